@@ -1,0 +1,1 @@
+"""Backend implementations. Each subpackage is imported only when its backend is requested."""
