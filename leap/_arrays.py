@@ -18,11 +18,12 @@ _CHECK_FINITE = True
 
 @contextlib.contextmanager
 def finite_checks(enabled: bool) -> Iterator[None]:
-    """Temporarily enable or disable finiteness checks at the API boundary.
+    """Temporarily enable or disable the data-dependent checks at the API boundary.
 
-    Shape and dtype checks always run. The finiteness check reads every element (and, for CUDA
-    tensors, synchronises the device), so a training loop whose inputs are produced by leap
-    itself may turn it off around its hot path.
+    Shape and dtype checks always run. Value checks (finiteness, index and radius ranges, unit
+    directions) read every element and, for CUDA tensors, synchronise the device, so a training
+    loop or benchmark whose inputs are produced by leap itself may turn them off around its hot
+    path.
     """
     global _CHECK_FINITE
     old, _CHECK_FINITE = _CHECK_FINITE, enabled
@@ -30,6 +31,11 @@ def finite_checks(enabled: bool) -> Iterator[None]:
         yield
     finally:
         _CHECK_FINITE = old
+
+
+def value_checks_enabled() -> bool:
+    """Whether data-dependent checks run (see :func:`finite_checks`)."""
+    return _CHECK_FINITE
 
 
 def is_torch(x: Any) -> bool:

@@ -41,6 +41,7 @@ from leap._arrays import (
     check_positive,
     check_same_device,
     is_torch,
+    value_checks_enabled,
 )
 
 Array = Any
@@ -218,11 +219,11 @@ class Backend(abc.ABC):
         check_array("goals", goals, ("N", 4), _FLOAT, dims=dims, finite=True)
         max_range = check_positive("max_range", max_range)
         n, p = dims["N"], dims["P"]
-        if n and (int(tile.min()) < 0 or int(tile.max()) >= scene.num_tiles):
+        if n and value_checks_enabled() and (int(tile.min()) < 0 or int(tile.max()) >= scene.num_tiles):
             raise ValueError(f"tile must lie in [0, {scene.num_tiles}), got [{int(tile.min())}, {int(tile.max())}]")
-        if n and float(goals[:, 3].min()) < 0:
+        if n and value_checks_enabled() and float(goals[:, 3].min()) < 0:
             raise ValueError("goals[:, 3] (sphere radius) must be ≥ 0")
-        if p:
+        if p and value_checks_enabled():
             norm = (directions * directions).sum(-1)
             if float(abs(norm - 1).max()) > 1e-4:
                 raise ValueError("directions must be unit vectors (|d| = 1 within 5e-5)")
@@ -268,7 +269,7 @@ class Backend(abc.ABC):
         check_array("cost", cost, ("T", "H", "W"), _FLOAT, dims=dims, no_nan=True)
         check_array("slope", slope, ("T", "H", "W", 2), _FLOAT, dims=dims, finite=True)
         check_array("goal_mask", goal_mask, ("T", "H", "W"), "bool", dims=dims)
-        if cost.numel() if is_torch(cost) else cost.size:
+        if value_checks_enabled() and (cost.numel() if is_torch(cost) else cost.size):
             if float(cost.min()) < 1.0:
                 raise ValueError(f"cost must be ≥ 1 (a(x) = 1 + clearance term) or +inf, got min {float(cost.min())}")
         resolution = check_positive("resolution", resolution)
@@ -526,7 +527,7 @@ def get_backend(name: str | None = None) -> Backend:
             raise BackendError(
                 f"backend {name!r} is registered but unavailable: {type(e).__name__}: {e}. "
                 f"Registered backends: {', '.join(sorted(_REGISTRY))}; install the extra with "
-                f"`pip install leap-nav[{name}]`."
+                f"`pip install 'leap-nav[{name}]'` if it is one of ours."
             ) from e
         instance = cls()
         _INSTANCES[name] = instance

@@ -1,0 +1,368 @@
+"""``leap-bench``: throughput of leap's operations against the ray-caster design IsaacLab uses.
+
+Sub-benchmarks (``leap-bench raycast --help`` etc.):
+
+* ``raycast`` — per backend and per terrain family: ms per full depth pass, rays/s, and the ratio to
+  the Warp mesh-BVH baselines (the exact column mesh, and IsaacLab's heightfield triangulation),
+  with a ray-by-ray agreement check of the column-mesh baseline against our depths;
+* ``eikonal`` — tiles/s of the cost-to-go solve at 640 × 400;
+* ``belief`` — env-updates/s of the two-scale belief update and views;
+* ``env`` — environment steps/s of :class:`leap.learn.env.NavEnv` with random actions.
+
+Each case warms up, repeats, synchronises the device and reports the median and interquartile
+spread. Results go to stdout as a Markdown table and, with ``--json``, to a JSON file with the
+device name and library versions.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import sys
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from leap import constants as C
+from leap.bench.timing import machine_info, measure
+
+
+def _default_device() -> str:
+    try:
+        import torch
+
+        return "cuda:0" if torch.cuda.is_available() else "cpu"
+    except Exception:
+        return "cpu"
+
+
+@dataclass(frozen=True, kw_only=True)
+class Common:
+    """Options shared by all sub-benchmarks."""
+
+    device: str = field(default_factory=_default_device)
+    """Torch device of the inputs ('cpu', 'cuda:0'); accelerated backends run where their inputs live."""
+    backends: tuple[str, ...] = ("taichi", "warp")
+    """Backends to measure (any registered name; 'numpy' only at small sizes)."""
+    warmup: int = 3
+    """Untimed calls before timing (compilation, caches)."""
+    repeats: int = 10
+    """Timed calls; the median and interquartile range are reported."""
+    seed: int = 0
+    """Seed of the random inputs."""
+    json: Path | None = None
+    """Write the results as JSON to this file (atomically)."""
+    markdown: Path | None = None
+    """Also write the Markdown table to this file."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class RaycastBench(Common):
+    """Depth passes: leap backends vs the Warp mesh-BVH baselines, per terrain family."""
+
+    envs: int = 4096
+    """Environments (one camera each)."""
+    width: int = C.CAMERA_WIDTH
+    """Image width [px]."""
+    height: int = C.CAMERA_HEIGHT
+    """Image height [px]."""
+    families: tuple[str, ...] = C.FAMILIES
+    """Terrain families (one row each)."""
+    tiles_per_family: int = 4
+    """Distinct tiles per family; environments are spread over them."""
+    resolution: float = C.TILE_RESOLUTION
+    """Heightmap resolution [m]."""
+    baselines: tuple[Literal["column", "heightfield"], ...] = ("column", "heightfield")
+    """Mesh-BVH baselines: the exact column mesh, and IsaacLab's heightfield triangulation."""
+    check_rays: int = 20000
+    """Rays compared between our depths and the column-mesh baseline (0 = skip)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class EikonalBench(Common):
+    """Cost-to-go solves batched over tiles."""
+
+    tiles: int = 500
+    """Tiles solved in one batched call (distinct layouts are cycled)."""
+    distinct: int = 5
+    """Distinct layouts (one per family, cycled) to keep input generation cheap."""
+    resolution: float = C.TILE_RESOLUTION
+    """Heightmap resolution [m] (0.025 → 640 × 400)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class BeliefBench(Common):
+    """Two-scale belief update (scroll, decay, diffusion, scatter) and views."""
+
+    envs: int = 4096
+    """Environments."""
+    points: int = C.CAMERA_WIDTH * C.CAMERA_HEIGHT
+    """Terrain points scattered per environment and step (a full depth image by default)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class EnvBench(Common):
+    """Environment steps with random actions (includes depth, belief, reward)."""
+
+    envs: int = 4096
+    """Environments."""
+    steps: int = 20
+    """Steps per timed call."""
+    preset: Literal["paper", "cpu"] = "paper"
+    """Environment preset of ``leap.learn.env.config``."""
+
+
+# ---------------------------------------------------------------------------------------------
+def _torch_inputs(device: str, *arrays: np.ndarray):
+    import torch
+
+    return tuple(torch.from_numpy(np.ascontiguousarray(a)).to(device) for a in arrays)
+
+
+def _backend_inputs(backend, device: str, *arrays: np.ndarray):
+    """Arrays in the kind the backend takes: torch on ``device`` if it accepts torch, else NumPy."""
+    if backend.accepts_torch:
+        return _torch_inputs(device, *arrays)
+    if not device.startswith("cpu"):
+        raise ValueError(f"backend {backend.name!r} runs on NumPy (CPU) only; use --device cpu")
+    return arrays
+
+
+def run_raycast(cfg: RaycastBench, progress) -> list[dict]:
+    from leap import get_backend
+    from leap._arrays import finite_checks, to_numpy
+    from leap.bench import baseline
+    from leap.bench.scenes import camera_poses, family_heights
+    from leap.camera import Intrinsics
+
+    rng = np.random.default_rng(cfg.seed)
+    dirs = Intrinsics(width=cfg.width, height=cfg.height).directions()
+    rows = []
+    wp_device = "cpu" if cfg.device.startswith("cpu") else cfg.device
+    for family in cfg.families:
+        heights = family_heights(family, cfg.tiles_per_family, resolution=cfg.resolution)
+        tile, origins, rot = camera_poses(heights, cfg.resolution, cfg.envs, rng=rng)
+        goals = np.zeros((cfg.envs, 4), np.float32)
+        rays = cfg.envs * len(dirs)
+        row: dict = {"family": family, "envs": cfg.envs, "rays": rays, "tiles": cfg.tiles_per_family}
+        ours_ranges = None
+        for name in cfg.backends:
+            progress.set_description(f"raycast {family} {name}")
+            be = get_backend(name)
+            h_in, t_in, o_in, r_in, d_in, g_in = _backend_inputs(be, cfg.device, heights, tile, origins, rot,
+                                                                 dirs, goals)
+            scene = be.scene(h_in, resolution=cfg.resolution)
+            out = be.raycast(scene, t_in, o_in, r_in, d_in, g_in, max_range=C.CAMERA_MAX_RANGE)
+            with finite_checks(False):
+                tm = measure(lambda: be.raycast(scene, t_in, o_in, r_in, d_in, g_in,  # noqa: B023
+                                                max_range=C.CAMERA_MAX_RANGE, out=out),  # noqa: B023
+                             device=cfg.device, warmup=cfg.warmup, repeats=cfg.repeats)
+            row[f"{name}_ms"] = tm.median_ms
+            row[f"{name}_iqr_ms"] = tm.spread_ms
+            row[f"{name}_grays_per_s"] = rays / tm.median_ms / 1e6
+            if ours_ranges is None:
+                ours_ranges = to_numpy(out[0])
+            progress.update(1)
+        for kind in cfg.baselines:
+            progress.set_description(f"raycast {family} bvh-{kind}")
+            ms = baseline.build_mesh_scene(heights, cfg.resolution, kind=kind, device=wp_device)
+            t_in, o_in, r_in, d_in = _torch_inputs(cfg.device, tile, origins, rot, dirs)
+            out = baseline.bvh_raycast(ms, t_in, o_in, r_in, d_in, max_range=C.CAMERA_MAX_RANGE)
+            tm = measure(lambda: baseline.bvh_raycast(ms, t_in, o_in, r_in, d_in,  # noqa: B023
+                                                      max_range=C.CAMERA_MAX_RANGE, out=out),  # noqa: B023
+                         device=cfg.device, warmup=cfg.warmup, repeats=cfg.repeats)
+            row[f"bvh_{kind}_ms"] = tm.median_ms
+            row[f"bvh_{kind}_iqr_ms"] = tm.spread_ms
+            row[f"bvh_{kind}_triangles"] = ms.num_triangles
+            if kind == "column" and ours_ranges is not None and cfg.check_rays:
+                b = to_numpy(out).ravel()
+                a = ours_ranges.ravel()
+                idx = rng.choice(a.size, size=min(cfg.check_rays, a.size), replace=False)
+                a, b = a[idx], b[idx]
+                both_inf = np.isinf(a) & np.isinf(b)
+                close = np.abs(a - b) <= 1e-3 * (1 + np.where(np.isfinite(a), a, 0))
+                row["column_agreement"] = float(np.mean(both_inf | close))
+            progress.update(1)
+        for name in cfg.backends:
+            for kind in cfg.baselines:
+                row[f"speedup_{name}_vs_{kind}"] = row[f"bvh_{kind}_ms"] / row[f"{name}_ms"]
+        rows.append(row)
+    return rows
+
+
+def run_eikonal(cfg: EikonalBench, progress) -> list[dict]:
+    from leap import get_backend
+    from leap._arrays import finite_checks
+    from leap.terrain.cost import cost_fields, feasible_mask, goal_mask_for
+    from leap.terrain.families import generate
+
+    costs, slopes, goals = [], [], []
+    for k in range(cfg.distinct):
+        t = generate(C.FAMILIES[k % len(C.FAMILIES)], k, resolution=cfg.resolution)
+        feas = feasible_mask(t.heights, resolution=cfg.resolution)
+        c, s = cost_fields(t.heights, feas, resolution=cfg.resolution)
+        costs.append(c)
+        slopes.append(s)
+        goals.append(goal_mask_for(t.heights.shape, t.goal_xy, resolution=cfg.resolution))
+    reps = [k % cfg.distinct for k in range(cfg.tiles)]
+    cost = np.stack([costs[k] for k in reps])
+    slope = np.stack([slopes[k] for k in reps])
+    goal = np.stack([goals[k] for k in reps])
+    rows = []
+    for name in cfg.backends:
+        progress.set_description(f"eikonal {name}")
+        be = get_backend(name)
+        c_in, s_in, g_in = _backend_inputs(be, cfg.device, cost, slope, goal)
+        info = {}
+
+        def solve():
+            res = be.eikonal_solve(c_in, s_in, g_in, resolution=cfg.resolution)  # noqa: B023
+            info["sweeps"] = int(np.max(res.sweeps))  # noqa: B023
+            info["residual"] = float(np.max(res.residual))  # noqa: B023
+
+        with finite_checks(False):
+            tm = measure(solve, device=cfg.device, warmup=min(cfg.warmup, 1), repeats=cfg.repeats)
+        rows.append({"backend": name, "tiles": cfg.tiles, "H": cost.shape[1], "W": cost.shape[2],
+                     "ms": tm.median_ms, "iqr_ms": tm.spread_ms, "tiles_per_s": cfg.tiles / tm.median_ms * 1e3,
+                     **info})
+        progress.update(1)
+    return rows
+
+
+def run_belief(cfg: BeliefBench, progress) -> list[dict]:
+    from leap import get_backend
+    from leap._arrays import finite_checks
+
+    rng = np.random.default_rng(cfg.seed)
+    n, p = cfg.envs, cfg.points
+    agent = rng.uniform(2, 14, (n, 2)).astype(np.float32)
+    pts = np.concatenate([agent[:, None, :] + rng.uniform(-6, 6, (n, p, 2)),
+                          rng.uniform(-0.5, 0.5, (n, p, 1))], -1).astype(np.float32)
+    pmask = rng.random((n, p)) < 0.9
+    gpts = pts[:, :64].copy()
+    gmask = rng.random((n, 64)) < 0.05
+    yaw = rng.uniform(-math.pi, math.pi, n).astype(np.float32)
+    foot = np.zeros(n, np.float32)
+    rows = []
+    for name in cfg.backends:
+        progress.set_description(f"belief {name}")
+        be = get_backend(name)
+        arrs = _backend_inputs(be, cfg.device, agent, pts, pmask, gpts, gmask, yaw, foot)
+        a_in, p_in, m_in, g_in, gm_in, y_in, f_in = arrs
+        states = [be.belief_init(n, sc, like=a_in) for sc in (C.FINE, C.COARSE)]
+        for s in states:
+            be.belief_reset(s, m_in[:, 0] | True, a_in)
+
+        def step():
+            for s in states:  # noqa: B023
+                be.belief_update(s, agent_xy=a_in, points=p_in, point_mask=m_in,  # noqa: B023
+                                 goal_points=g_in, goal_mask=gm_in)  # noqa: B023
+                be.belief_view(s, agent_xy=a_in, yaw=y_in, foot_z=f_in)  # noqa: B023
+
+        with finite_checks(False):
+            tm = measure(step, device=cfg.device, warmup=cfg.warmup, repeats=cfg.repeats)
+        rows.append({"backend": name, "envs": n, "points": p, "ms": tm.median_ms, "iqr_ms": tm.spread_ms,
+                     "env_updates_per_s": n / tm.median_ms * 1e3})
+        progress.update(1)
+    return rows
+
+
+def run_env(cfg: EnvBench, progress) -> list[dict]:
+    import torch
+
+    from leap.learn.env import make_env_for_benchmark  # raises ImportError until the env exists
+
+    rows = []
+    for name in cfg.backends:
+        progress.set_description(f"env {name}")
+        env = make_env_for_benchmark(num_envs=cfg.envs, backend=name, device=cfg.device, preset=cfg.preset,
+                                     seed=cfg.seed)
+        env.reset()
+        gen = torch.Generator(device=env.device).manual_seed(cfg.seed)
+
+        def steps():
+            for _ in range(cfg.steps):
+                env.step(torch.randn((env.num_envs, env.action_dim), generator=gen, device=env.device))  # noqa: B023
+
+        tm = measure(steps, device=cfg.device, warmup=1, repeats=cfg.repeats)
+        rows.append({"backend": name, "envs": cfg.envs, "ms_per_step": tm.median_ms / cfg.steps,
+                     "env_steps_per_s": cfg.envs * cfg.steps / tm.median_ms * 1e3})
+        progress.update(1)
+    return rows
+
+
+# ---------------------------------------------------------------------------------------------
+def _markdown(kind: str, rows: list[dict]) -> str:
+    if not rows:
+        return f"### {kind}\n\n(no rows)\n"
+    keys = list(rows[0])
+    for r in rows[1:]:
+        keys += [k for k in r if k not in keys]
+
+    def fmt(v) -> str:
+        if isinstance(v, float):
+            return f"{v:.4g}"
+        return str(v)
+
+    lines = [f"### {kind}", "", "| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
+    lines += ["| " + " | ".join(fmt(r.get(k, "")) for k in keys) + " |" for r in rows]
+    if kind == "raycast":
+        for k in keys:
+            if k.startswith("speedup_"):
+                vals = np.array([r[k] for r in rows])
+                lines.append(f"\n{k}: mean ± std over families = {vals.mean():.2f} ± {vals.std():.2f}")
+    return "\n".join(lines) + "\n"
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+_RUNNERS = {"raycast": run_raycast, "eikonal": run_eikonal, "belief": run_belief, "env": run_env}
+
+
+def _cases(kind: str, cfg) -> int:
+    if kind == "raycast":
+        return len(cfg.families) * (len(cfg.backends) + len(cfg.baselines))
+    return len(cfg.backends)
+
+
+def run(kind: str, cfg: Common) -> dict:
+    """Run one sub-benchmark; return {'benchmark', 'config', 'machine', 'rows'} and print the table."""
+    from tqdm import tqdm
+
+    with tqdm(total=_cases(kind, cfg), file=sys.stderr, leave=False) as progress:
+        rows = _RUNNERS[kind](cfg, progress)
+    result = {"benchmark": kind, "config": {k: (str(v) if isinstance(v, Path) else v)
+                                            for k, v in dataclasses.asdict(cfg).items()},
+              "machine": machine_info(cfg.device), "rows": rows}
+    md = _markdown(kind, rows)
+    print(f"machine: {json.dumps(result['machine'])}")
+    print(md)
+    if cfg.json is not None:
+        _write_atomic(cfg.json, json.dumps(result, indent=2, default=str))
+    if cfg.markdown is not None:
+        _write_atomic(cfg.markdown, md)
+    return result
+
+
+def main(argv: list[str] | None = None) -> None:
+    import tyro
+
+    kinds = {"raycast": RaycastBench, "eikonal": EikonalBench, "belief": BeliefBench, "env": EnvBench}
+    cfg = tyro.extras.subcommand_cli_from_dict(kinds, args=argv, description=__doc__.split("\n\n")[0])
+    kind = next(k for k, v in kinds.items() if type(cfg) is v)
+    run(kind, cfg)
+
+
+if __name__ == "__main__":
+    main()
