@@ -1,0 +1,310 @@
+"""NumPy reference of the cost-to-go φ (SPEC §4): Jacobi iteration of the 8-neighbour triangle update.
+
+φ solves the anisotropic eikonal (Hamilton–Jacobi–Bellman) equation
+
+    min_d [c(x, d) + ∇φ(x)·d] = 0,   φ = 0 on the goal,   c(x, d) = a(x) + (s(x)·d)²,
+
+with a(x) = ``cost`` (≥ 1, +inf on infeasible cells) and s(x) = ``slope`` = sqrt(w_h)·∇h(x).
+
+The discrete operator is the semi-Lagrangian 8-neighbour triangle update (Tsitsiklis 1995;
+Sethian–Vladimirsky 2003). Around each cell the eight neighbour offsets e_0..e_7 are taken in
+angular order (counter-clockwise from +x) and split the plane into eight triangles
+(x, x + e_k, x + e_{k+1}). A step p = r·((1 − t)·e_k + t·e_{k+1}) leaves x towards a point on the
+far edge of triangle k, where φ is linearly interpolated:
+
+    φ_new(x) = min(φ(x),  min_{k = 0..7, t ∈ {0, 1/(K−1), ..., 1}}
+                   |p|·c(x, p/|p|) + (1 − t)·φ(x + e_k) + t·φ(x + e_{k+1})).
+
+The running cost |p|·c(x, p/|p|) is evaluated at the cell being updated (x). K fixed samples of t
+keep every backend computing the same function (K = 2 is plain 8-neighbour Dijkstra).
+
+Iteration is **Jacobi**: every cell is updated from the previous iterate, starting from the
+finite sentinel ``EIKONAL_SENTINEL`` = 1e9 everywhere except the goal (0). The iterate decreases
+monotonically to the fixed point; a tile stops when max |Δφ| < ``tol`` or after ``max_sweeps``.
+
+Conventions (decisions where the spec is silent, also in ``docs/eikonal.md``):
+
+* Neighbours outside the tile are +inf (the sentinel): no path leaves the tile.
+* Infeasible cells (cost = +inf) keep the sentinel, so they are never entered; they are exposed
+  as +inf, as are feasible cells not connected to the goal.
+* Goal cells are pinned to φ = 0 even when their cost is +inf (a goal placed on an obstacle is a
+  terrain bug, but φ stays well defined: neighbouring feasible cells can still reach it).
+* Inside the iteration the sentinel stands in for +inf, since (1 − t)·inf at t = 1 is NaN. A
+  candidate that interpolates towards a sentinel neighbour with weight ≥ 1/(K − 1) is ≥ 1e9/(K − 1)
+  and never beats the pure-vertex candidate of a reachable neighbour, so reachable values are
+  exact and unreachable cells stay exactly at the sentinel.
+* The default sweep cap is ``4·(H + W)`` (:func:`default_max_sweeps`): the Jacobi front advances
+  one cell per sweep, so a tile converges in about (longest shortest path, in cells) sweeps plus a
+  few for the interpolation to settle; 4·(H + W) leaves room for winding paths. A tile that hits
+  the cap unconverged is reported (``sweeps == cap``, ``residual ≥ tol``) with a RuntimeWarning.
+* The residual of a sweep is max |Δφ| over the tile; it is +inf while the sweep still reaches
+  new cells (a cell leaving the sentinel), so "converged" means the front has stopped *and* the
+  values have settled.
+
+Memory: the running costs |p|·c of all 8·K steps are precomputed per cell in float64
+(8·K·8 B = 576 B per cell for K = 9; 147 MB for one 640 × 400 tile). Tiles are solved in chunks
+so that this table stays under ``_CHUNK_BYTES``; tiles within a chunk are vectorised together and
+each stops on its own.
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import NamedTuple
+
+import numpy as np
+
+from leap import constants as C
+from leap.api import EikonalResult
+
+__all__ = ["NEIGHBOURS", "Step", "Stencil", "best_step", "default_max_sweeps", "solve", "stencil"]
+
+NEIGHBOURS = np.array([(1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1)], dtype=np.int64)
+"""The 8 neighbour offsets e_k = (dx, dy) [cells], in angular order (counter-clockwise from +x).
+
+Triangle k is spanned by e_k and e_{(k+1) mod 8}. A neighbour (dx, dy) of cell (ix, iy) is
+``phi[iy + dy, ix + dx]``.
+"""
+
+_CHUNK_BYTES = 256 * 2**20
+"""Upper bound on the float64 running-cost table of one chunk of tiles [bytes]."""
+
+
+class Stencil(NamedTuple):
+    """The fixed steps of the triangle update at one resolution (§4).
+
+    Attributes:
+        t: Interpolation parameters t_j = j/(K − 1), shape (K,), float64.
+        step: Step vectors p_kj = r·((1 − t_j)·e_k + t_j·e_{k+1}) [m], shape (8, K, 2), float64,
+            (x, y) components.
+        length: |p_kj| [m], shape (8, K), float64.
+        direction: Unit directions p_kj/|p_kj|, shape (8, K, 2), float64.
+    """
+
+    t: np.ndarray
+    step: np.ndarray
+    length: np.ndarray
+    direction: np.ndarray
+
+
+def stencil(resolution: float, samples: int) -> Stencil:
+    """The 8·K steps of the triangle update for cell size ``resolution`` [m] and K = ``samples``."""
+    t = np.linspace(0.0, 1.0, samples)
+    e = NEIGHBOURS.astype(np.float64)
+    e_next = np.roll(e, -1, axis=0)  # e_{k+1}, with e_8 = e_0
+    step = resolution * ((1.0 - t)[None, :, None] * e[:, None, :] + t[None, :, None] * e_next[:, None, :])
+    length = np.linalg.norm(step, axis=-1)
+    return Stencil(t=t, step=step, length=length, direction=step / length[..., None])
+
+
+def default_max_sweeps(height: int, width: int) -> int:
+    """The default Jacobi sweep cap for an (H, W) tile: 4·(H + W) (see the module docstring)."""
+    return 4 * (int(height) + int(width))
+
+
+def _running_costs(cost: np.ndarray, slope: np.ndarray, st: Stencil) -> np.ndarray:
+    """|p_kj|·c(x, p_kj/|p_kj|) for every cell and step, evaluated at the cell x being updated.
+
+    Args:
+        cost: a(x), shape (T, H, W), float64 (+inf on infeasible cells).
+        slope: s(x), shape (T, H, W, 2), float64.
+        st: The stencil.
+
+    Returns:
+        Running costs [m-equivalent], shape (8, K, T, H, W), float64 (+inf where cost is +inf).
+    """
+    d = st.direction  # (8, K, 2)
+    # s·d for every step: (8, K, T, H, W)
+    s_dot_d = (d[..., 0, None, None, None] * slope[None, None, ..., 0]
+               + d[..., 1, None, None, None] * slope[None, None, ..., 1])
+    # |p| · c(x, d) with c = a + (s·d)²
+    return st.length[..., None, None, None] * (cost[None, None] + s_dot_d**2)
+
+
+def _sweep(phi: np.ndarray, run_cost: np.ndarray, st: Stencil, goal: np.ndarray) -> np.ndarray:
+    """One Jacobi sweep of the triangle update on a batch of tiles.
+
+    Args:
+        phi: Current iterate, shape (T, H, W), float64, sentinel for "not reached".
+        run_cost: Running costs from :func:`_running_costs`, shape (8, K, T, H, W), float64.
+        st: The stencil.
+        goal: Goal cells, shape (T, H, W), bool (pinned to 0).
+
+    Returns:
+        The next iterate, shape (T, H, W), float64.
+    """
+    n_tiles, h, w = phi.shape
+    # Neighbours outside the tile read the sentinel (+inf): pad by one cell.
+    padded = np.full((n_tiles, h + 2, w + 2), C.EIKONAL_SENTINEL)
+    padded[:, 1:-1, 1:-1] = phi
+    # neighbour[k][:, iy, ix] = φ at (ix, iy) + e_k
+    neighbour = [padded[:, 1 + dy:1 + dy + h, 1 + dx:1 + dx + w] for dx, dy in NEIGHBOURS]
+    t = st.t[:, None, None, None]  # (K, 1, 1, 1), broadcast over (T, H, W)
+    new = phi.copy()
+    for k in range(8):
+        phi_a, phi_b = neighbour[k], neighbour[(k + 1) % 8]
+        # candidate_j = |p_kj|·c(x, d_kj) + (1 − t_j)·φ(x + e_k) + t_j·φ(x + e_{k+1}),   shape (K, T, H, W)
+        candidate = run_cost[k] + (1.0 - t) * phi_a + t * phi_b
+        np.minimum(new, candidate.min(axis=0), out=new)
+    new[goal] = 0.0
+    return new
+
+
+def _solve_chunk(cost: np.ndarray, slope: np.ndarray, goal: np.ndarray, st: Stencil, tol: float,
+                 max_sweeps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Jacobi iteration for a chunk of tiles; each tile stops on its own (see :func:`solve`)."""
+    n_tiles = cost.shape[0]
+    run_cost = _running_costs(cost, slope, st)
+    phi = np.full(cost.shape, C.EIKONAL_SENTINEL)
+    phi[goal] = 0.0
+    sweeps = np.zeros(n_tiles, np.int64)
+    residual = np.full(n_tiles, np.inf)
+    active = np.arange(n_tiles)
+    while active.size:
+        if active.size == n_tiles:
+            old, rc, g = phi, run_cost, goal
+        else:
+            old, rc, g = phi[active], run_cost[:, :, active], goal[active]
+        new = _sweep(old, rc, st, g)
+        # max |Δφ| per tile; +inf while the front still reaches new cells (sentinel → finite).
+        delta = np.where((old >= C.EIKONAL_SENTINEL) & (new < C.EIKONAL_SENTINEL), np.inf, np.abs(old - new))
+        res = delta.reshape(active.size, -1).max(axis=1, initial=0.0)
+        phi[active] = new
+        sweeps[active] += 1
+        residual[active] = res
+        active = active[(res >= tol) & (sweeps[active] < max_sweeps)]
+    return phi, sweeps, residual
+
+
+def solve(cost: np.ndarray, slope: np.ndarray, goal_mask: np.ndarray, *, resolution: float,
+          samples: int = C.EIKONAL_SAMPLES, tol: float = C.EIKONAL_TOL,
+          max_sweeps: int | None = None) -> EikonalResult:
+    """Cost-to-go φ by Jacobi iteration of the 8-neighbour triangle update (§4).
+
+    Arguments are assumed valid (``leap.api.Backend.eikonal_solve`` validates them).
+
+    Args:
+        cost: Isotropic cost a(x) ≥ 1, shape (T, H, W), float32; +inf marks infeasible cells.
+        slope: s(x) = sqrt(w_h)·∇h(x), shape (T, H, W, 2), float32, (x, y) components, finite.
+        goal_mask: Cells with φ = 0, shape (T, H, W), bool.
+        resolution: Cell size r [m], > 0.
+        samples: K ≥ 2 samples of t per triangle edge.
+        tol: Stop a tile when max |Δφ| < tol [m].
+        max_sweeps: Sweep cap per tile; ``None`` = :func:`default_max_sweeps` (4·(H + W)).
+
+    Returns:
+        ``EikonalResult(phi, sweeps, residual)``: φ [m-equivalent], shape (T, H, W), float32,
+        +inf on infeasible or unreachable cells; sweeps run per tile, shape (T,), int64; final
+        max |Δφ| per tile [m], shape (T,), float64 (+inf if the last sweep still reached new cells).
+    """
+    cost64 = np.asarray(cost, np.float64)
+    slope64 = np.asarray(slope, np.float64)
+    goal = np.asarray(goal_mask, bool)
+    n_tiles, h, w = cost64.shape
+    cap = default_max_sweeps(h, w) if max_sweeps is None else int(max_sweeps)
+    st = stencil(resolution, samples)
+
+    phi = np.empty((n_tiles, h, w), np.float64)
+    sweeps = np.zeros(n_tiles, np.int64)
+    residual = np.zeros(n_tiles, np.float64)
+    per_tile = 8 * samples * h * w * 8  # bytes of the running-cost table of one tile
+    chunk = max(1, _CHUNK_BYTES // max(per_tile, 1))
+    for lo in range(0, n_tiles, chunk):
+        sl = slice(lo, lo + chunk)
+        phi[sl], sweeps[sl], residual[sl] = _solve_chunk(cost64[sl], slope64[sl], goal[sl], st, tol, cap)
+
+    unconverged = np.flatnonzero(residual >= tol)
+    if unconverged.size:
+        warnings.warn(
+            f"eikonal: {unconverged.size} tile(s) hit max_sweeps={cap} before max |Δφ| < tol={tol} "
+            f"(tiles {unconverged[:8].tolist()}, residuals {residual[unconverged[:8]].tolist()})",
+            RuntimeWarning, stacklevel=2)
+    out = np.where(phi >= 0.5 * C.EIKONAL_SENTINEL, np.inf, phi).astype(np.float32)
+    return EikonalResult(phi=out, sweeps=sweeps, residual=residual)
+
+
+class Step(NamedTuple):
+    """The minimising step of the triangle update at some cells (§4, §5).
+
+    Attributes:
+        value: min over (k, t) of |p|·c(x, p/|p|) + (1 − t)·φ(x + e_k) + t·φ(x + e_{k+1}) [m],
+            shape (N,), float64; +inf where no neighbour is reachable.
+        k: Minimising triangle index (into :data:`NEIGHBOURS`), shape (N,), int64; −1 where
+            ``value`` is +inf.
+        t: Minimising interpolation parameter, shape (N,), float64 (0 where ``value`` is +inf).
+        step: The minimising step p [m], shape (N, 2), float64, (x, y); 0 where ``value`` is +inf.
+    """
+
+    value: np.ndarray
+    k: np.ndarray
+    t: np.ndarray
+    step: np.ndarray
+
+
+def best_step(phi: np.ndarray, cost: np.ndarray, slope: np.ndarray, cells: np.ndarray, *,
+              resolution: float, samples: int = C.EIKONAL_SAMPLES, prefer: np.ndarray | None = None,
+              tie_rtol: float = 1e-6) -> Step:
+    """The minimising (k, t) of the triangle update at the given cells of one tile (§5).
+
+    This is the optimal travel direction argmin_d [c(x, d) + ∇φ·d] as the scheme discretises it
+    (not −∇φ, which is wrong under anisotropy). At a converged φ, ``value`` equals φ(x) within
+    the solver tolerance on reachable non-goal cells.
+
+    Ties matter where the metric is not convex: there the optimum is a zig-zag between two
+    mirrored directions of equal value (φ is flat across the zig-zag wedge). Candidates within
+    ``tie_rtol``·max(1, value) of the minimum count as tied; with ``prefer`` the tied step most
+    aligned with it is returned (e.g. the direction to the goal, so a traced path zig-zags around
+    the straight line instead of running to the edge of the wedge), otherwise the first in
+    (k, t) order.
+
+    Args:
+        phi: Cost-to-go of one tile [m], shape (H, W), float32 or float64, +inf where unreachable.
+        cost: a(x), shape (H, W), float32 (+inf on infeasible cells).
+        slope: s(x), shape (H, W, 2), float32.
+        cells: Cell indices (ix, iy) to evaluate, shape (N, 2), integer, inside the tile.
+        resolution: Cell size r [m], > 0.
+        samples: K ≥ 2, as used by the solver.
+        prefer: Optional tie-break direction per cell, shape (N, 2) (need not be unit).
+        tie_rtol: Relative tolerance defining ties, ≥ 0.
+
+    Returns:
+        A :class:`Step` with per-cell value, k, t and step vector.
+    """
+    phi = np.asarray(phi, np.float64)
+    h, w = phi.shape
+    cells = np.asarray(cells, np.int64).reshape(-1, 2)
+    n = cells.shape[0]
+    if n and (cells.min() < 0 or cells[:, 0].max() >= w or cells[:, 1].max() >= h):
+        raise ValueError(f"cells must be (ix, iy) indices inside the ({h}, {w}) tile")
+    st = stencil(resolution, samples)
+    ix, iy = cells[:, 0], cells[:, 1]
+    a = np.asarray(cost, np.float64)[iy, ix]  # (N,)
+    s = np.asarray(slope, np.float64)[iy, ix]  # (N, 2)
+    # Running cost |p|·(a + (s·d)²) for every step: (8, K, N)
+    s_dot_d = st.direction[..., None, 0] * s[:, 0] + st.direction[..., None, 1] * s[:, 1]
+    run_cost = st.length[..., None] * (a + s_dot_d**2)
+    # φ at the 8 neighbours with the sentinel for +inf and outside the tile: (8, N)
+    finite_phi = np.where(np.isfinite(phi), phi, C.EIKONAL_SENTINEL)
+    nx, ny = ix + NEIGHBOURS[:, 0, None], iy + NEIGHBOURS[:, 1, None]
+    inside = (nx >= 0) & (nx < w) & (ny >= 0) & (ny < h)
+    phi_nb = np.where(inside, finite_phi[np.clip(ny, 0, h - 1), np.clip(nx, 0, w - 1)], C.EIKONAL_SENTINEL)
+    phi_a, phi_b = phi_nb[:, None, :], np.roll(phi_nb, -1, axis=0)[:, None, :]
+    t = st.t[None, :, None]
+    candidate = (run_cost + (1.0 - t) * phi_a + t * phi_b).reshape(8 * samples, n)  # (8·K, N)
+    value = candidate.min(axis=0, initial=np.inf)
+    if prefer is None:
+        best = np.argmin(candidate, axis=0) if n else np.zeros(0, np.int64)
+    else:
+        prefer = np.asarray(prefer, np.float64).reshape(n, 2)
+        tied = candidate <= value + tie_rtol * np.maximum(1.0, value)
+        steps = st.step.reshape(8 * samples, 2)
+        # cos of the angle between each step and the preferred direction; −inf where not tied
+        align = (steps @ prefer.T) / (st.length.reshape(-1, 1) * np.maximum(np.linalg.norm(prefer, axis=1), 1e-300))
+        best = np.argmax(np.where(tied, align, -np.inf), axis=0)
+    value = candidate[best, np.arange(n)]
+    k, j = np.divmod(best, samples)
+    reachable = value < 0.5 * C.EIKONAL_SENTINEL
+    return Step(value=np.where(reachable, value, np.inf),
+                k=np.where(reachable, k, -1),
+                t=np.where(reachable, st.t[j], 0.0),
+                step=np.where(reachable[:, None], st.step[k, j], 0.0))

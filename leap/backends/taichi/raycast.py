@@ -1,0 +1,338 @@
+"""Exact column-model raycasting in Taichi (§1, §7), batched over (environment, ray).
+
+One kernel launch covers all N × P rays. Each ray is clipped to the tile's xy rectangle, to
+``max_range`` and to the tile's highest column, then walks the cells it crosses (a 2D DDA in
+*cell units relative to the tile*, z kept in metres). In each cell [t_in, t_out] the first point
+of S is the entry point (a wall, or the origin inside S) if z(t_in) ≤ h, else the top hit
+t = (h − z0)/dz if the ray sinks to h before t_out. Cell boundaries are recomputed from the
+integer cell index each step (t = (ix + 1 − u0)/du), never accumulated, so float32 stepping
+does not drift; t only grows (t ← max(t, t_boundary)).
+
+Conservative leaps (all optional, built once per scene by :func:`build_accel`):
+
+* **max-mipmap** — max-pooled height grids at block sizes ``mip_blocks`` (coarsest first). If
+  the ray stays above a block's maximum over its whole segment in the block it jumps to the
+  block's exit face (a single block size is the plain coarse broad-phase grid).
+* **occupancy distance transform** — for K height levels z_k per tile, the Chebyshev distance
+  D_k to the nearest column higher than z_k. A ray above z_k at cell c leaps to where it leaves
+  the square of cells within D_k − 1 of c, or sinks to z_k, whichever is first.
+
+Both only skip cells whose columns lie entirely below the ray, so the output equals the plain
+DDA's; the measured speed of each variant is in ``docs/backend-taichi.md``.
+
+The goal sphere is intersected analytically with the stable perpendicular-distance form of the
+discriminant (ρ² − |oc − (oc·d)d|²), and its bit is set when its entry range is ≤ ``max_range``
+and strictly below the terrain range (an origin inside the sphere enters it at t = 0).
+"""
+
+# No `from __future__ import annotations` here: Taichi reads kernel annotations as objects.
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from leap.backends import accel as host_accel
+from leap.backends.taichi import runtime as rt
+from leap.backends.taichi.runtime import ti
+
+__all__ = ["DEFAULT_ACCEL", "RaycastAccel", "build_accel", "raycast"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class RaycastAccel:
+    """Which conservative acceleration maps the Taichi raycaster builds and uses (§7)."""
+
+    mip_blocks: tuple[int, ...] = (16,)
+    """Block sides [cells] of the max-pooled grids, any order (used coarsest first); () = none."""
+    dt_levels: int = 0
+    """Height levels K of the occupancy distance transform; 0 = not used."""
+
+    def __post_init__(self) -> None:
+        if any(int(b) < 2 for b in self.mip_blocks):
+            raise ValueError(f"mip_blocks must all be ≥ 2 cells, got {self.mip_blocks}")
+        if int(self.dt_levels) < 0:
+            raise ValueError(f"dt_levels must be ≥ 0, got {self.dt_levels}")
+
+
+DEFAULT_ACCEL = RaycastAccel()
+"""The configuration chosen by the CPU measurement in ``docs/backend-taichi.md``."""
+
+
+def build_accel(heights: Any, config: RaycastAccel = DEFAULT_ACCEL) -> dict[str, Any]:
+    """Acceleration maps for a scene, as arrays of the same kind/device as ``heights``.
+
+    Args:
+        heights: Terrain heights [m], shape (T, H, W), float32 (NumPy or torch).
+        config: Which maps to build.
+
+    Returns:
+        Dict with ``hmax`` (T,) float32 tile maxima [m]; ``mip`` (T, Lv, Hc, Wc) float32 and
+        ``blocks`` (Lv,) int32, coarsest first; ``dt`` (T, K, H, W) int16 and ``levels`` (T, K)
+        float32 (dummy size-1 arrays when unused); and ``config``.
+    """
+    h = rt.to_host(heights)
+    t = h.shape[0]
+    blocks = sorted({int(b) for b in config.mip_blocks}, reverse=True)
+    if blocks:
+        mip = host_accel.max_mipmap(h, blocks)
+    else:
+        mip = np.full((t, 1, 1, 1), np.inf, np.float32)
+    if config.dt_levels:
+        levels = host_accel.occupancy_levels(h, config.dt_levels)
+        dist = host_accel.occupancy_distance(h, levels)
+    else:
+        levels = np.full((t, 1), np.inf, np.float32)
+        dist = np.zeros((t, 1, 1, 1), np.int16)
+    maps = {
+        "hmax": h.reshape(t, -1).max(axis=1).astype(np.float32),
+        "mip": mip,
+        "blocks": np.asarray(blocks or [1], np.int32),
+        "levels": levels,
+        "dt": dist,
+    }
+    out: dict[str, Any] = {k: rt.from_numpy(heights, v) for k, v in maps.items()}
+    out["config"] = config
+    out["num_mip"] = len(blocks)
+    out["use_dt"] = bool(config.dt_levels)
+    return out
+
+
+@ti.func
+def _exit_t(lo: ti.i32, hi: ti.i32, s: ti.i32, p0: ti.f32, inv: ti.f32) -> ti.f32:
+    """Ray parameter where the coordinate p0 + t/inv leaves [lo, hi] moving with sign s."""
+    te = ti.math.inf
+    if s > 0:
+        te = (ti.cast(hi, ti.f32) - p0) * inv
+    elif s < 0:
+        te = (ti.cast(lo, ti.f32) - p0) * inv
+    return te
+
+
+@ti.func
+def _floor_clamped(p: ti.f32, lo: ti.i32, hi: ti.i32) -> ti.i32:
+    """floor(p) clamped to [lo, hi]."""
+    return ti.max(lo, ti.min(hi, ti.cast(ti.floor(p), ti.i32)))
+
+
+@ti.kernel
+def _raycast_kernel(
+    heights: ti.types.ndarray(dtype=ti.f32, ndim=3),
+    hmax: ti.types.ndarray(dtype=ti.f32, ndim=1),
+    mip: ti.types.ndarray(dtype=ti.f32, ndim=4),
+    blocks: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    levels: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    dist: ti.types.ndarray(dtype=ti.i16, ndim=4),
+    tile: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    origins: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    rotations: ti.types.ndarray(dtype=ti.f32, ndim=3),
+    directions: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    goals: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    inv_res: ti.f32,
+    max_range: ti.f32,
+    ranges: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    goal_hit: ti.types.ndarray(dtype=ti.u8, ndim=2),
+    num_mip: ti.template(),
+    use_dt: ti.template(),
+):
+    H = heights.shape[1]
+    W = heights.shape[2]
+    K = levels.shape[1]
+    for n, p in ti.ndrange(origins.shape[0], directions.shape[0]):
+        tl = tile[n]
+        ox, oy, oz = origins[n, 0], origins[n, 1], origins[n, 2]
+        cx, cy, cz = directions[p, 0], directions[p, 1], directions[p, 2]
+        dx = rotations[n, 0, 0] * cx + rotations[n, 0, 1] * cy + rotations[n, 0, 2] * cz
+        dy = rotations[n, 1, 0] * cx + rotations[n, 1, 1] * cy + rotations[n, 1, 2] * cz
+        dz = rotations[n, 2, 0] * cx + rotations[n, 2, 1] * cy + rotations[n, 2, 2] * cz
+        # Cell units relative to the tile corner (the world origin, §1); z stays in metres.
+        u0 = ox * inv_res
+        v0 = oy * inv_res
+        du = dx * inv_res
+        dv = dy * inv_res
+        sx = 0
+        sy = 0
+        inv_du = 0.0
+        inv_dv = 0.0
+        t0 = 0.0
+        t1 = max_range
+        if du != 0.0:
+            sx = 1 if du > 0.0 else -1
+            inv_du = 1.0 / du
+            ta = -u0 * inv_du
+            tb = (ti.cast(W, ti.f32) - u0) * inv_du
+            t0 = ti.max(t0, ti.min(ta, tb))
+            t1 = ti.min(t1, ti.max(ta, tb))
+        elif u0 < 0.0 or u0 >= ti.cast(W, ti.f32):
+            t1 = -1.0
+        if dv != 0.0:
+            sy = 1 if dv > 0.0 else -1
+            inv_dv = 1.0 / dv
+            ta = -v0 * inv_dv
+            tb = (ti.cast(H, ti.f32) - v0) * inv_dv
+            t0 = ti.max(t0, ti.min(ta, tb))
+            t1 = ti.min(t1, ti.max(ta, tb))
+        elif v0 < 0.0 or v0 >= ti.cast(H, ti.f32):
+            t1 = -1.0
+        # Above the tile's highest column there is nothing to hit.
+        hm = hmax[tl]
+        if dz > 0.0:
+            t1 = ti.min(t1, (hm - oz) / dz)
+        elif dz < 0.0:
+            t0 = ti.max(t0, (hm - oz) / dz)
+        elif oz > hm:
+            t1 = -1.0
+
+        result = ti.math.inf
+        if t0 <= t1:
+            t = t0
+            ix = _floor_clamped(u0 + du * t, 0, W - 1)
+            iy = _floor_clamped(v0 + dv * t, 0, H - 1)
+            while True:
+                done = False
+                leapt = False
+                # -- broad phase: max-mipmap blocks, coarsest first --------------------------
+                for lvl in ti.static(range(num_mip)):
+                    if not leapt and not done:
+                        b = blocks[lvl]
+                        bx = ix // b
+                        by = iy // b
+                        x_lo = bx * b
+                        y_lo = by * b
+                        tex = _exit_t(x_lo, x_lo + b, sx, u0, inv_du)
+                        tey = _exit_t(y_lo, y_lo + b, sy, v0, inv_dv)
+                        te = ti.min(tex, tey, t1)
+                        if ti.min(oz + dz * t, oz + dz * te) > mip[tl, lvl, by, bx]:
+                            if te < ti.min(tex, tey):  # the ray ends inside the block
+                                done = True
+                            else:
+                                leapt = True
+                                if tex < tey:  # ties step y first, as the reference walk
+                                    ix = x_lo + b if sx > 0 else x_lo - 1
+                                    iy = _floor_clamped(v0 + dv * te, y_lo, ti.min(y_lo + b, H) - 1)
+                                else:
+                                    iy = y_lo + b if sy > 0 else y_lo - 1
+                                    ix = _floor_clamped(u0 + du * te, x_lo, ti.min(x_lo + b, W) - 1)
+                                t = ti.max(t, te)
+                # -- occupancy distance transform at the highest level below the ray --------
+                if ti.static(use_dt):
+                    if not leapt and not done:
+                        z = oz + dz * t
+                        k = -1
+                        for kk in range(K):
+                            if levels[tl, kk] < z:
+                                k = kk
+                        if k >= 0:
+                            d = ti.cast(dist[tl, k, iy, ix], ti.i32)
+                            if d >= 2:
+                                x_lo = ix - d + 1
+                                y_lo = iy - d + 1
+                                tex = _exit_t(x_lo, ix + d, sx, u0, inv_du)
+                                tey = _exit_t(y_lo, iy + d, sy, v0, inv_dv)
+                                te = ti.min(tex, tey, t1)
+                                tz = ti.math.inf
+                                if dz < 0.0:
+                                    tz = (levels[tl, k] - oz) / dz
+                                if tz < te:
+                                    # Sinks to z_k inside the free square: resume the DDA there.
+                                    if tz > t:
+                                        t = tz
+                                        ix = _floor_clamped(u0 + du * t, ti.max(x_lo, 0), ti.min(ix + d, W) - 1)
+                                        iy = _floor_clamped(v0 + dv * t, ti.max(y_lo, 0), ti.min(iy + d, H) - 1)
+                                elif te < ti.min(tex, tey):
+                                    done = True
+                                else:
+                                    leapt = True
+                                    if tex < tey:  # ties step y first, as the reference walk
+                                        ix_new = ix + d if sx > 0 else x_lo - 1
+                                        iy = _floor_clamped(v0 + dv * te, ti.max(y_lo, 0), ti.min(iy + d, H) - 1)
+                                        ix = ix_new
+                                    else:
+                                        iy_new = iy + d if sy > 0 else y_lo - 1
+                                        ix = _floor_clamped(u0 + du * te, ti.max(x_lo, 0), ti.min(ix + d, W) - 1)
+                                        iy = iy_new
+                                    t = ti.max(t, te)
+                if done:
+                    break
+                if ix < 0 or ix >= W or iy < 0 or iy >= H:
+                    break
+                # -- exact step through one cell [t, t_out] ----------------------------------
+                h = heights[tl, iy, ix]
+                tnx = _exit_t(ix, ix + 1, sx, u0, inv_du)
+                tny = _exit_t(iy, iy + 1, sy, v0, inv_dv)
+                t_out = ti.min(tnx, tny, t1)
+                if oz + dz * t <= h:  # wall (or the origin inside S: t = 0)
+                    result = t
+                    break
+                if dz < 0.0 and oz + dz * t_out <= h:  # top of the column
+                    result = ti.min(ti.max((h - oz) / dz, t), t_out)
+                    break
+                if ti.min(tnx, tny) > t1:  # the ray ends in this cell (a wall at exactly t1 still counts)
+                    break
+                if tnx < tny:  # ties step y first, as the reference walk
+                    ix += sx
+                    t = ti.max(t, tnx)
+                else:
+                    iy += sy
+                    t = ti.max(t, tny)
+                if ix < 0 or ix >= W or iy < 0 or iy >= H:
+                    break
+        ranges[n, p] = result
+
+        # -- goal marker sphere (§7): before the terrain and within range --------------------
+        hit = ti.u8(0)
+        radius = goals[n, 3]
+        if radius > 0.0:
+            ocx = ox - goals[n, 0]
+            ocy = oy - goals[n, 1]
+            ocz = oz - goals[n, 2]
+            b_ = ocx * dx + ocy * dy + ocz * dz
+            qx = ocx - b_ * dx
+            qy = ocy - b_ * dy
+            qz = ocz - b_ * dz
+            disc = radius * radius - (qx * qx + qy * qy + qz * qz)
+            if disc >= 0.0:
+                sq = ti.sqrt(disc)
+                if -b_ + sq >= 0.0:
+                    ts = ti.max(-b_ - sq, 0.0)
+                    if ts <= max_range and ts < result:
+                        hit = ti.u8(1)
+        goal_hit[n, p] = hit
+
+
+def raycast(scene: Any, tile: Any, origins: Any, rotations: Any, directions: Any, goals: Any,
+            max_range: float, out: tuple[Any, Any] | None) -> tuple[Any, Any]:
+    """Launch the raycast kernel over all (environment, ray) pairs (arguments validated by the API).
+
+    Args:
+        scene: A :class:`leap.api.Scene` built by the taichi backend.
+        tile: Tile index per environment, shape (N,), int32/int64.
+        origins: Ray origins [m], shape (N, 3), float32.
+        rotations: Camera-to-world rotations, shape (N, 3, 3), float32.
+        directions: Unit camera-frame directions, shape (P, 3), float32.
+        goals: Goal sphere centre and radius [m], shape (N, 4), float32.
+        max_range: Range clip [m].
+        out: Optional preallocated ``(ranges, goal_hit)``.
+
+    Returns:
+        ``(ranges, goal_hit)``: (N, P) float32 [m] and (N, P) bool, of the inputs' kind/device.
+    """
+    acc = scene.accel
+    rt.ensure_arch(scene.heights, origins)
+    n, p = int(origins.shape[0]), int(directions.shape[0])
+    if out is not None and rt.is_contiguous(out[0]) and rt.is_contiguous(out[1]):
+        ranges, hit = out
+    else:
+        ranges, hit = rt.empty(origins, (n, p), "float32"), rt.empty(origins, (n, p), "bool")
+    if n and p:
+        _raycast_kernel(
+            scene.heights, acc["hmax"], acc["mip"], acc["blocks"], acc["levels"], acc["dt"],
+            rt.as_int32(tile), rt.contiguous(origins), rt.contiguous(rotations),
+            rt.contiguous(directions), rt.contiguous(goals),
+            float(1.0 / scene.resolution), float(max_range), ranges, rt.as_u8(hit),
+            acc["num_mip"], acc["use_dt"],
+        )
+    if out is not None and (ranges is not out[0]):
+        rt.copy_into(out[0], ranges)
+        rt.copy_into(out[1], hit)
+        return out
+    return ranges, hit

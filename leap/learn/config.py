@@ -1,0 +1,189 @@
+"""Training configuration and presets (SPEC §10, paper Table III; docs/training.md).
+
+One frozen dataclass, :class:`TrainConfig`, with a docstring line per field; presets are factory
+functions (:func:`paper`, :func:`cpu`) and variations are made with ``dataclasses.replace`` or on
+the ``leap-train`` command line (tyro).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Literal
+
+from leap import constants as C
+from leap.camera import Intrinsics
+from leap.learn.env.config import EnvConfig
+from leap.learn.policy import VARIANTS, PolicyConfig
+from leap.learn.ppo import PPOConfig
+
+_PPO = PPOConfig()  # paper Table III values, written once in ppo.py
+
+Variant = Literal["passive", "sweep", "active", "gt"]
+PAPER_STEPS = 900_000_000
+"""Paper training budget [env steps] for passive / sweep / active (§10)."""
+PAPER_STEPS_GT = 400_000_000
+"""Paper training budget [env steps] for the gt oracle (§10)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrainConfig:
+    """Everything ``leap-train`` needs (defaults: the paper's setting on one GPU)."""
+
+    variant: Variant = "active"
+    """Policy/camera variant (§11); overrides ``env.variant``."""
+    backend: str | None = None
+    """leap compute backend for raycast, belief and φ ('numpy', 'taichi', 'warp'); None: $LEAP_BACKEND or numpy."""
+    device: str = "cuda"
+    """Torch device of the policy and the environment tensors ('cpu', 'cuda'; 'cuda' → cuda:LOCAL_RANK under torchrun)."""
+    num_envs: int = 4096
+    """Environments per process (each torchrun rank steps its own); overrides ``env.num_envs``."""
+    total_steps: int = PAPER_STEPS
+    """Training budget in environment steps summed over all processes; iterations = total_steps // (rollout · num_envs · world size)."""
+    seed: int = 0
+    """Seed of the policy init, action sampling and minibatch order; rank r's environments use seed + 1000·r."""
+    rollout: int = 64
+    """Steps per environment per iteration (rollout length T)."""
+    epochs: int = _PPO.epochs
+    """PPO passes over each rollout."""
+    minibatches: int = _PPO.minibatches
+    """Minibatches per pass (per process)."""
+    gamma: float = _PPO.gamma
+    """Discount γ."""
+    lam: float = _PPO.lam
+    """GAE λ."""
+    lr: float = _PPO.lr
+    """Adam learning rate at the first iteration (linear to ``lr_final``)."""
+    lr_final: float = _PPO.lr_final
+    """Learning rate at the last iteration."""
+    value_coef: float = _PPO.value_coef
+    """Value-loss coefficient c_v."""
+    clip: float = _PPO.clip
+    """PPO clip ε (surrogate and value)."""
+    max_grad_norm: float = _PPO.max_grad_norm
+    """Gradient-norm clip."""
+    entropy_coef: float = _PPO.entropy_coef
+    """Entropy coefficient at the first iteration (linear to ``entropy_coef_final``)."""
+    entropy_coef_final: float = _PPO.entropy_coef_final
+    """Entropy coefficient at the last iteration."""
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    """Transformer architecture (§10)."""
+    env: EnvConfig = field(default_factory=EnvConfig)
+    """Environment configuration (preset-derived); its num_envs and variant are replaced by the fields above."""
+    families: tuple[str, ...] = C.FAMILIES
+    """Terrain families of the tile pool (§2)."""
+    tile_seeds: tuple[int, ...] = tuple(C.TRAIN_SEEDS)
+    """Training seeds per family (§2); the pool has len(families) · len(tile_seeds) tiles."""
+    tile_resolution: float = C.TILE_RESOLUTION
+    """Heightmap resolution the tiles are generated and solved at [m/cell] (cached on disk)."""
+    bf16: bool = False
+    """Run the policy forward passes under bfloat16 autocast (CUDA; CPU works but is slow)."""
+    compile: bool = False
+    """Wrap the policy forward in torch.compile."""
+    checkpoint_every: int = 50
+    """Write ``<log_dir>/checkpoint.pt`` every this many iterations (and at the end)."""
+    log_dir: str = "runs/leap"
+    """Directory of the TensorBoard events (or metrics.jsonl fallback) and checkpoints."""
+    resume: str | None = None
+    """Checkpoint to continue from exactly (model, optimiser, schedule position, curriculum, RNG)."""
+    stop_after: int | None = None
+    """Stop (with a checkpoint) after this many iterations of THIS invocation; for time-sliced jobs and tests."""
+    progress: bool = True
+    """Show a tqdm progress bar on rank 0."""
+    threads: int = 0
+    """torch intra-op CPU threads per process (torch.set_num_threads); 0 keeps torch's default."""
+
+    def __post_init__(self) -> None:
+        if self.variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {VARIANTS}, got {self.variant!r}")
+        for name in ("num_envs", "total_steps", "rollout", "checkpoint_every"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name} must be ≥ 1, got {getattr(self, name)}")
+        if self.threads < 0:
+            raise ValueError(f"threads must be ≥ 0, got {self.threads}")
+        if self.stop_after is not None and self.stop_after < 1:
+            raise ValueError(f"stop_after must be ≥ 1 or None, got {self.stop_after}")
+        if self.minibatches > self.rollout * self.num_envs:
+            raise ValueError(
+                f"minibatches ({self.minibatches}) must not exceed rollout · num_envs "
+                f"({self.rollout} · {self.num_envs})"
+            )
+        if not self.families or any(f not in C.FAMILIES for f in self.families):
+            raise ValueError(f"families must be a non-empty subset of {C.FAMILIES}, got {self.families}")
+        if not self.tile_seeds:
+            raise ValueError("tile_seeds must not be empty")
+        if not (self.tile_resolution > 0 and math.isfinite(self.tile_resolution)):
+            raise ValueError(f"tile_resolution must be > 0 m, got {self.tile_resolution}")
+        self.ppo()  # validates the PPO fields with PPOConfig's messages
+
+    def ppo(self) -> PPOConfig:
+        """The PPO hyper-parameters of this config."""
+        return PPOConfig(
+            epochs=self.epochs,
+            minibatches=self.minibatches,
+            gamma=self.gamma,
+            lam=self.lam,
+            lr=self.lr,
+            lr_final=self.lr_final,
+            value_coef=self.value_coef,
+            clip=self.clip,
+            max_grad_norm=self.max_grad_norm,
+            entropy_coef=self.entropy_coef,
+            entropy_coef_final=self.entropy_coef_final,
+        )
+
+    def env_config(self) -> EnvConfig:
+        """``env`` with this config's ``num_envs`` and ``variant``."""
+        return replace(self.env, num_envs=self.num_envs, variant=self.variant)
+
+    def num_iterations(self, world_size: int = 1) -> int:
+        """Training iterations for ``world_size`` processes (at least 1)."""
+        return max(1, self.total_steps // (self.rollout * self.num_envs * world_size))
+
+
+def paper(variant: Variant = "active", **overrides) -> TrainConfig:
+    """The paper's run (§10, Table III): 4096 envs per GPU, rollout 64, 900 M steps (400 M for gt),
+    the 200 × 116 D435 image, all 5 families × 100 training seeds at r = 0.025 m, bf16 on CUDA."""
+    cfg = TrainConfig(
+        variant=variant,
+        device="cuda",
+        num_envs=4096,
+        total_steps=PAPER_STEPS_GT if variant == "gt" else PAPER_STEPS,
+        env=EnvConfig(variant=variant),
+        bf16=True,
+    )
+    return replace(cfg, **overrides)
+
+
+def cpu(variant: Variant = "active", **overrides) -> TrainConfig:
+    """A run meant to show learning on a 2-core CPU within about an hour on an easy curriculum.
+
+    32 environments with a 40 × 24 px image (the D435 field of view over fewer pixels), two
+    families × 4 seeds solved at r = 0.1 m, initial difficulty 0.1 (spawns near the goal), a
+    narrower Transformer (width 64, MLP ×2), rollout 32, 4 minibatches of 256 samples, 150 k steps
+    (146 iterations), one torch thread per process.
+    """
+    cfg = TrainConfig(
+        variant=variant,
+        device="cpu",
+        backend="numpy",
+        num_envs=32,
+        total_steps=150_000,
+        rollout=32,
+        minibatches=4,
+        policy=PolicyConfig(width=64, heads=4, layers=3, mlp_ratio=2),
+        env=EnvConfig(
+            num_envs=32, variant=variant, camera=Intrinsics(width=40, height=24), initial_difficulty=0.1
+        ),
+        families=("islands", "pillars"),
+        tile_seeds=(0, 1, 2, 3),
+        tile_resolution=0.1,
+        checkpoint_every=10,
+        log_dir="runs/leap-cpu",
+        threads=1,
+    )
+    return replace(cfg, **overrides)
+
+
+PRESETS = {"paper": paper, "cpu": cpu}
+"""Preset factories by name (``leap-train --preset NAME``)."""

@@ -1,0 +1,357 @@
+"""``NavEnv``: N navigation environments stepped in lockstep as torch tensors (§5–§9, §11).
+
+The class only composes the parts — the tile pool (``tiles``), the curriculum (``curriculum``),
+the actuation and body dynamics (``dynamics``), the gimbal and camera (``camera``, ``gaze``), the
+backend's belief maps (§8), the observation terms (``observations``) and the reward
+(``reward``) — and keeps the per-environment episode state.
+
+One control step (dt = 0.1 s), for every environment at once:
+
+1. squash the raw action; scale and smooth the body channels (EMA); gimbal rates from the
+   action (active/gt), the sweep script (sweep) or zero (passive); integrate and clip the gimbal;
+2. integrate the body (blocked and fall rules), foot height z_t, attitude from the footprint;
+3. φ(x_t), reward, success / fall / timeout;
+4. render the depth image at the new pose, update both belief maps, build the observation;
+5. finished environments: update the curriculum, start a new episode in place (new tile, spawn,
+   randomisation, empty belief integrated with a first image at the spawn), and overwrite their
+   rows of the observation. ``info["final_obs"]`` keeps the rows from step 4.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch
+
+from leap import constants as C
+from leap._arrays import check_array, finite_checks
+from leap.api import Backend, BeliefState, get_backend
+from leap.learn.env import observations as obs_terms
+from leap.learn.env.camera import CameraRig, camera_pose, gimbal_rotation, integrate_gimbal
+from leap.learn.env.config import EnvConfig, Variant
+from leap.learn.env.curriculum import Curriculum, struggling, time_budget_steps
+from leap.learn.env.dynamics import Actuation, body_attitude, integrate_body, squash_actions
+from leap.learn.env.gaze import SweepGaze
+from leap.learn.env.reward import reward as step_reward
+from leap.learn.env.reward import success as is_success
+from leap.learn.env.tiles import TilePool
+
+__all__ = ["NavEnv"]
+
+_STATE_KEYS = ("tile", "xy", "yaw", "z", "rot", "pan", "tilt", "gimbal_rates", "history", "t", "budget",
+               "phi", "phi0", "marker_z", "episode_return")
+
+
+class NavEnv:
+    """Batched goal-oriented navigation with active perception.
+
+    Args:
+        cfg: Environment configuration (``cfg.num_envs`` environments).
+        tiles: A :class:`TilePool`, or solved tiles to stack into one on ``device``.
+        backend: Backend (or name) for raycast and belief ops; default: the pool's backend, else
+            ``get_backend()``.
+        device: Torch device of every tensor the environment returns.
+        seed: Seed of the episode randomisation and sensor-noise generators.
+
+    Observation dict (per-env shapes in :attr:`observation_shapes`): ``robot`` (N, 33),
+    ``privileged`` (N, 110), ``bm_fine`` / ``bm_coarse`` (N, 5, 32, 32) raw belief views
+    (μ̂ [m], σ̂ [m], n_c, n_g, n_v), ``gt_fine`` / ``gt_coarse`` (N, 2, 32, 32).
+    """
+
+    action_dim = 4
+
+    def __init__(self, cfg: EnvConfig, tiles: TilePool | Sequence[Any], *, backend: Backend | str | None = None,
+                 device: str | torch.device = "cpu", seed: int = 0) -> None:
+        if not isinstance(cfg, EnvConfig):
+            raise TypeError(f"cfg must be an EnvConfig, got {type(cfg).__name__}")
+        self.cfg = cfg
+        self.device = torch.device(device)
+        if isinstance(tiles, TilePool):
+            if backend is not None and get_backend(backend) is not tiles.backend:
+                raise ValueError(f"backend {get_backend(backend).name!r} differs from the pool's "
+                                 f"{tiles.backend.name!r}; build the pool with the backend you step with")
+            if tiles.device != self.device:
+                raise ValueError(f"the tile pool is on {tiles.device}, the environment on {self.device}")
+            self.pool = tiles
+        else:
+            self.pool = TilePool.from_tiles(tiles, backend=backend, device=self.device)
+        self.backend = self.pool.backend
+        self.num_envs = int(cfg.num_envs)
+        n, dev = self.num_envs, self.device
+        self.rig = CameraRig(cfg.camera, device=dev)
+        self.curriculum = Curriculum(n, initial=cfg.initial_difficulty, step=cfg.curriculum_step, device=dev)
+        self.actuation = Actuation.zeros(n, dev)
+        self.sweep = SweepGaze(cfg, n, dev)
+        seeds = np.random.SeedSequence(int(seed)).generate_state(2)
+        self._rng = torch.Generator(device=dev).manual_seed(int(seeds[0]))
+        self._noise_rng = torch.Generator(device=dev).manual_seed(int(seeds[1]))
+        like = torch.zeros(1, device=dev) if self.backend.accepts_torch else None
+        self.beliefs = {name: self.backend.belief_init(n, scale, like=like)
+                        for name, scale in (("fine", C.FINE), ("coarse", C.COARSE))}
+        f32 = dict(dtype=torch.float32, device=dev)
+        self.tile = torch.zeros(n, dtype=torch.int64, device=dev)
+        self.xy = torch.zeros(n, 2, **f32)
+        self.yaw = torch.zeros(n, **f32)
+        self.z = torch.zeros(n, **f32)
+        self.rot = torch.eye(3, **f32).repeat(n, 1, 1)
+        self.pan = torch.zeros(n, **f32)
+        self.tilt = torch.zeros(n, **f32)
+        self.gimbal_rates = torch.zeros(n, 2, **f32)
+        self.history = torch.zeros(n, obs_terms.HISTORY, 6, **f32)
+        self.t = torch.zeros(n, dtype=torch.int64, device=dev)
+        self.budget = torch.zeros(n, dtype=torch.int64, device=dev)
+        self.phi = torch.zeros(n, **f32)
+        self.phi0 = torch.zeros(n, **f32)
+        self.marker_z = torch.zeros(n, **f32)
+        self.episode_return = torch.zeros(n, **f32)
+
+    # -- interface ------------------------------------------------------------------------------
+    @property
+    def observation_shapes(self) -> dict[str, tuple[int, ...]]:
+        """Per-environment shape of each observation entry."""
+        v = C.FINE.view
+        return {"robot": (C.ROBOT_STATE_DIM,), "privileged": (C.PRIVILEGED_DIM,), "bm_fine": (5, v, v),
+                "bm_coarse": (5, C.COARSE.view, C.COARSE.view), "gt_fine": (2, v, v),
+                "gt_coarse": (2, C.COARSE.view, C.COARSE.view)}
+
+    @property
+    def difficulty(self) -> torch.Tensor:
+        """Curriculum difficulty d_i, shape (N,)."""
+        return self.curriculum.difficulty
+
+    def reset(self) -> dict[str, torch.Tensor]:
+        """Start a new episode in every environment; return the first observation."""
+        with finite_checks(False):
+            self._start_episodes(torch.ones(self.num_envs, dtype=torch.bool, device=self.device))
+            return self._observe(None)
+
+    def step(self, actions: torch.Tensor) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor,
+                                                     torch.Tensor, dict[str, Any]]:
+        """Advance every environment by one control step (dt).
+
+        Args:
+            actions: Raw actions (v, ψ̇, pan rate, tilt rate) before squashing, shape (N, 4),
+                float32, finite, on :attr:`device`.
+
+        Returns:
+            ``(obs, reward, terminated, truncated, info)``: obs after the in-place resets; reward
+            (N,) float32; terminated (N,) bool (success or fall); truncated (N,) bool (timeout).
+            ``info``: ``final_obs`` (the observation before the resets), ``done``, ``success``,
+            ``fall``, ``timeout``, ``out_of_tile`` (N,) bool; ``difficulty`` (N,) float32 (the
+            finished episode's d_i, before the curriculum update), ``episode_length`` (N,) int64
+            [steps], ``episode_return`` (N,) float32 (undiscounted) — meaningful where ``done``.
+        """
+        check_array("actions", actions, (self.num_envs, self.action_dim), "float32", finite=True)
+        if actions.device != self.device:
+            raise ValueError(f"actions must be on {self.device}, got {actions.device}")
+        with finite_checks(False):
+            return self._step(actions)
+
+    # -- step -----------------------------------------------------------------------------------
+    def _step(self, actions: torch.Tensor):
+        cfg, pool = self.cfg, self.pool
+        cmd = squash_actions(actions)
+        u = self.actuation.smooth(cmd[:, :2])
+        if cfg.variant is Variant.PASSIVE:
+            rates = torch.zeros_like(cmd[:, 2:])
+        elif cfg.variant is Variant.SWEEP:
+            rates = self.sweep.rates(self.pan, self.tilt, (self.t + 1).float() * cfg.dt)
+        else:
+            rates = cmd[:, 2:]
+        self.pan, self.tilt, self.gimbal_rates = integrate_gimbal(self.pan, self.tilt, rates[:, 0], rates[:, 1],
+                                                                  cfg.dt)
+        body = integrate_body(pool, self.tile, self.xy, self.yaw, u[:, 0], u[:, 1], dt=cfg.dt)
+        self.xy, self.yaw = body.xy, body.yaw
+        z = pool.height_at(self.tile, self.xy)
+        self.z = torch.where(torch.isnan(z), self.z, z)  # off the tile (a fall): keep the last foot level
+        self.rot = body_attitude(pool, self.tile, self.xy, self.yaw)
+        phi_prev, self.phi = self.phi, pool.phi_at(self.tile, self.xy)
+        fall = body.fall
+        success = is_success(self.phi) & ~fall
+        rew = step_reward(phi_prev, self.phi, pool.phi_spawn[self.tile], fall)
+        self.t = self.t + 1
+        timeout = (self.t >= self.budget) & ~(success | fall)
+        new = torch.cat([actions, body.speed[:, None], u[:, 1:2]], dim=1)  # a_{t−1}, v_t, ψ̇_t
+        self.history = torch.cat([new[:, None], self.history[:, :-1]], dim=1)
+        self.episode_return = self.episode_return + rew
+
+        self._sense(None)
+        obs = self._observe(None)
+        done = success | fall | timeout
+        info: dict[str, Any] = {
+            "final_obs": obs, "done": done, "success": success, "fall": fall, "timeout": timeout,
+            "out_of_tile": body.out_of_tile, "difficulty": self.curriculum.difficulty.clone(),
+            "episode_length": self.t.clone(), "episode_return": self.episode_return.clone(),
+        }
+        if bool(done.any()):
+            self.curriculum.update(done, success=success,
+                                   struggle=struggling(fall=fall, timeout=timeout, phi_end=self.phi, phi0=self.phi0))
+            idx = self._start_episodes(done)
+            fresh = self._observe(idx)
+            obs = {k: v.clone() for k, v in obs.items()}
+            for k, v in fresh.items():
+                obs[k][idx] = v
+        return obs, rew, success | fall, timeout, info
+
+    # -- episodes -------------------------------------------------------------------------------
+    def _start_episodes(self, mask: torch.Tensor) -> torch.Tensor:
+        """New episodes for the environments in ``mask`` (N,) bool; returns their indices.
+
+        Every random draw is made for all N environments and kept where ``mask`` holds.
+        """
+        cfg, pool, g, n, dev = self.cfg, self.pool, self._rng, self.num_envs, self.device
+        tile = torch.randint(pool.num_tiles, (n,), generator=g, device=dev)
+        yaw = -math.pi + 2 * math.pi * torch.rand(n, generator=g, device=dev)  # ψ0 ~ U[−π, π)
+        lo, hi = cfg.goal_height_range
+        lift = lo + (hi - lo) * torch.rand(n, generator=g, device=dev)
+        self.actuation.resample(mask, g)
+        self.sweep.resample(mask, g)
+
+        def keep(new, old):
+            m = mask.reshape(mask.shape + (1,) * (new.dim() - 1))
+            return torch.where(m, new, old)
+
+        self.tile = keep(tile, self.tile)
+        xy = pool.chain_point(self.tile, self.curriculum.difficulty)
+        self.xy = keep(xy, self.xy)
+        self.yaw = keep(yaw, self.yaw)
+        self.z = keep(pool.height_at(self.tile, self.xy, outside=0.0), self.z)
+        self.rot = keep(body_attitude(pool, self.tile, self.xy, self.yaw), self.rot)
+        self.marker_z = keep(pool.goal_z[self.tile] + lift, self.marker_z)
+        if cfg.variant is Variant.SWEEP:  # the sweep starts on its trajectory (gaze.py)
+            pan0, tilt0 = self.sweep.target(torch.zeros(n, device=dev))
+            pan0, tilt0 = pan0.clamp(-C.PAN_LIMIT, C.PAN_LIMIT), tilt0.clamp(-C.TILT_LIMIT, C.TILT_LIMIT)
+        else:
+            pan0 = tilt0 = torch.zeros(n, device=dev)
+        self.pan = keep(pan0, self.pan)
+        self.tilt = keep(tilt0, self.tilt)
+        self.gimbal_rates = keep(torch.zeros_like(self.gimbal_rates), self.gimbal_rates)
+        self.history = keep(torch.zeros_like(self.history), self.history)
+        self.t = keep(torch.zeros_like(self.t), self.t)
+        self.episode_return = keep(torch.zeros_like(self.episode_return), self.episode_return)
+        phi = pool.phi_at(self.tile, self.xy)
+        self.phi = keep(phi, self.phi)
+        self.phi0 = keep(phi, self.phi0)
+        phi_star = pool.phi_spawn[self.tile]
+        phi_budget = torch.where(torch.isfinite(self.phi0), self.phi0, phi_star)  # guard a spawn in F
+        self.budget = keep(time_budget_steps(phi_budget, phi_star, cfg.dt), self.budget)
+        idx = mask.nonzero()[:, 0]
+        self._sense(idx, reset=True)
+        return idx
+
+    # -- sensing and observation ----------------------------------------------------------------
+    def _goals(self, idx: torch.Tensor | None) -> torch.Tensor:
+        tile = self._take(self.tile, idx)
+        gxy = self.pool.goal_xy[tile]
+        radius = torch.full_like(gxy[:, :1], C.GOAL_RADIUS)
+        return torch.cat([gxy, self._take(self.marker_z, idx)[:, None], radius], dim=1)
+
+    @staticmethod
+    def _take(x: torch.Tensor, idx: torch.Tensor | None) -> torch.Tensor:
+        return x if idx is None else x[idx]
+
+    def _sense(self, idx: torch.Tensor | None, *, reset: bool = False) -> None:
+        """Render at the current pose and update both belief maps of ``idx`` (None = all).
+
+        With ``reset``, those grids are first cleared and centred on the agent (§8).
+        """
+        if idx is not None and idx.numel() == 0:
+            return
+        tk = lambda x: self._take(x, idx)  # noqa: E731
+        tile, xy = tk(self.tile), tk(self.xy)
+        body_xyz = torch.cat([xy, tk(self.z)[:, None]], dim=1)
+        origin, rot = camera_pose(body_xyz, tk(self.rot), tk(self.pan), tk(self.tilt))
+        frame = self.rig.render(self.backend, self.pool.scene, tile, origin, rot, self._goals(idx), self._noise_rng)
+        arrays = dict(agent_xy=xy, points=frame.points, point_mask=frame.point_mask,
+                      goal_points=frame.goal_points, goal_mask=frame.goal_mask)
+        if not self.backend.accepts_torch:
+            arrays = {k: v.cpu().numpy() for k, v in arrays.items()}
+        for state in self.beliefs.values():
+            sub = self._belief_subset(state, idx)
+            if reset:
+                mask = np.ones(sub.num_envs, bool) if not self.backend.accepts_torch else \
+                    torch.ones(sub.num_envs, dtype=torch.bool, device=self.device)
+                self.backend.belief_reset(sub, mask, arrays["agent_xy"])
+            self.backend.belief_update(sub, **arrays)
+            if idx is not None:
+                j = idx if self.backend.accepts_torch else idx.cpu().numpy()
+                state.stats[j] = sub.stats
+                state.origin[j] = sub.origin
+
+    def _belief_subset(self, state: BeliefState, idx: torch.Tensor | None) -> BeliefState:
+        if idx is None:
+            return state
+        j = idx if self.backend.accepts_torch else idx.cpu().numpy()
+        return BeliefState(scale=state.scale, stats=state.stats[j], origin=state.origin[j])
+
+    def _observe(self, idx: torch.Tensor | None) -> dict[str, torch.Tensor]:
+        """The observation dict of ``idx`` (None = all), from the current state."""
+        cfg, pool = self.cfg, self.pool
+        tk = lambda x: self._take(x, idx)  # noqa: E731
+        tile, xy, yaw, z, rot = tk(self.tile), tk(self.xy), tk(self.yaw), tk(self.z), tk(self.rot)
+        cam_dir = gimbal_rotation(tk(self.pan), tk(self.tilt))[:, :, 0]
+        gravity = -rot[:, 2, :]  # R_bodyᵀ · (0, 0, −1)
+        robot = obs_terms.robot_state(tk(self.history), cam_dir, tk(self.gimbal_rates), z, gravity)
+        goal_xy = pool.goal_xy[tile]
+        goal_rel = torch.cat([obs_terms.yaw_frame(yaw, goal_xy - xy), (tk(self.marker_z) - z)[:, None]], dim=1)
+        priv = obs_terms.privileged_vector(
+            family=pool.family[tile], instance=pool.instance[tile], difficulty=tk(self.curriculum.difficulty),
+            phi=tk(self.phi), phi_star=pool.phi_spawn[tile], goal_rel=goal_rel, phi_clip=cfg.phi_ratio_clip)
+        out = {"robot": robot, "privileged": priv}
+        for name, scale in (("fine", C.FINE), ("coarse", C.COARSE)):
+            out[f"bm_{name}"] = self._belief_view(self._belief_subset(self.beliefs[name], idx), xy, yaw, z)
+            out[f"gt_{name}"] = obs_terms.gt_maps(pool, tile, xy, yaw, z, goal_xy, scale,
+                                                  height_clip=cfg.gt_height_clip)
+        return out
+
+    def _belief_view(self, state: BeliefState, xy: torch.Tensor, yaw: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        if self.backend.accepts_torch:
+            return self.backend.belief_view(state, agent_xy=xy, yaw=yaw, foot_z=z)
+        view = self.backend.belief_view(state, agent_xy=xy.cpu().numpy(), yaw=yaw.cpu().numpy(),
+                                        foot_z=z.cpu().numpy())
+        return torch.from_numpy(np.asarray(view, np.float32)).to(self.device)
+
+    # -- checkpointing --------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to continue exactly: episode state, actuation, sweep phases,
+        curriculum, belief grids and both generators' states (all copies)."""
+        d: dict[str, Any] = {k: getattr(self, k).clone() for k in _STATE_KEYS}
+        d["num_envs"], d["num_tiles"] = self.num_envs, self.pool.num_tiles
+        d["actuation"] = self.actuation.state_dict()
+        d["sweep_phase"] = self.sweep.phase.clone()
+        d["curriculum"] = self.curriculum.state_dict()
+        d["rng"] = self._rng.get_state().clone()
+        d["noise_rng"] = self._noise_rng.get_state().clone()
+        d["beliefs"] = {name: {"stats": torch.as_tensor(np.array(s.stats) if isinstance(s.stats, np.ndarray)
+                                                        else s.stats.clone()),
+                               "origin": torch.as_tensor(np.array(s.origin) if isinstance(s.origin, np.ndarray)
+                                                         else s.origin.clone())}
+                        for name, s in self.beliefs.items()}
+        return d
+
+    def load_state_dict(self, d: dict[str, Any]) -> None:
+        """Restore a :meth:`state_dict` (same config size and tile pool)."""
+        if int(d["num_envs"]) != self.num_envs or int(d["num_tiles"]) != self.pool.num_tiles:
+            raise ValueError(f"state is for {d['num_envs']} envs on {d['num_tiles']} tiles; this environment "
+                             f"has {self.num_envs} envs on {self.pool.num_tiles} tiles")
+        for k in _STATE_KEYS:
+            cur = getattr(self, k)
+            v = torch.as_tensor(d[k]).to(device=self.device, dtype=cur.dtype)
+            if v.shape != cur.shape:
+                raise ValueError(f"state[{k!r}] must have shape {tuple(cur.shape)}, got {tuple(v.shape)}")
+            setattr(self, k, v.clone())
+        self.actuation.load_state_dict(d["actuation"])
+        self.sweep.phase = torch.as_tensor(d["sweep_phase"]).to(self.device).clone()
+        self.curriculum.load_state_dict(d["curriculum"])
+        self._rng.set_state(d["rng"].clone())
+        self._noise_rng.set_state(d["noise_rng"].clone())
+        for name, s in self.beliefs.items():
+            for key in ("stats", "origin"):
+                v = d["beliefs"][name][key]
+                if isinstance(getattr(s, key), np.ndarray):
+                    setattr(s, key, v.cpu().numpy().copy())
+                else:
+                    setattr(s, key, v.to(self.device).clone())

@@ -1,0 +1,245 @@
+"""Proximal policy optimisation for the shared masked actor-critic (SPEC §10, paper Table III).
+
+Written here rather than taken from rsl_rl: rsl_rl keeps separate actor and critic modules and
+the LEAP network is ONE encoder whose attention mask does the split, so there is one forward pass,
+one loss ``L = L_clip + c_v·L_V − c_e·H`` and one optimiser over one parameter list. (Feeding the
+same encoder to two optimisers, or listing its parameters twice, would step a shared parameter
+twice per update.)
+
+Per iteration: ``epochs`` passes over the rollout in ``minibatches`` random minibatches; for each,
+with r = π(a|s)/π_old(a|s) and per-minibatch normalised advantages Â::
+
+    L_clip = mean(max(−Â·r, −Â·clip(r, 1 − ε, 1 + ε)))
+    V_clip = V_old + clip(V − V_old, −ε, ε)
+    L_V    = mean(max((V − R)², (V_clip − R)²))          # value clipping (same ε)
+    H      = mean(entropy)                                 # controlled action channels only
+
+Adam with gradient-norm clip 0.2. Schedules are linear in the training progress
+p = iteration / (num_iterations − 1) ∈ [0, 1], so the first iteration uses the start value and
+the last exactly the end value: lr 5e-4 → 0, entropy coefficient 0.01 → −0.005.
+
+Diagnostics: approx-KL = mean((r − 1) − log r) (an unbiased, non-negative estimator of
+KL(π_old‖π), Schulman 2020, as in CleanRL), clip fraction = mean(|r − 1| > ε) and the explained
+variance of the value targets 1 − Var(R − V_old)/Var(R).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor, nn
+
+from leap.learn.distributed import DistInfo, all_reduce_gradients
+from leap.learn.policy import ActorCritic
+from leap.learn.storage import RolloutStorage
+
+
+@dataclass(frozen=True, kw_only=True)
+class PPOConfig:
+    """PPO hyper-parameters (defaults: paper Table III)."""
+
+    epochs: int = 4
+    """Passes over each rollout."""
+    minibatches: int = 64
+    """Minibatches per pass (per process)."""
+    gamma: float = 0.99
+    """Discount γ."""
+    lam: float = 0.95
+    """GAE λ."""
+    lr: float = 5e-4
+    """Adam learning rate at the first iteration."""
+    lr_final: float = 0.0
+    """Learning rate at the last iteration (linear schedule)."""
+    value_coef: float = 0.5
+    """Value-loss coefficient c_v."""
+    clip: float = 0.2
+    """Surrogate clip ε (also the value-clipping range)."""
+    max_grad_norm: float = 0.2
+    """Global gradient-norm clip."""
+    entropy_coef: float = 0.01
+    """Entropy coefficient c_e at the first iteration."""
+    entropy_coef_final: float = -0.005
+    """Entropy coefficient at the last iteration (linear schedule; negative = sharpen)."""
+    normalize_advantages: bool = True
+    """Normalise advantages to zero mean, unit std per minibatch."""
+
+    def __post_init__(self) -> None:
+        if self.epochs < 1 or self.minibatches < 1:
+            raise ValueError(f"epochs and minibatches must be ≥ 1, got {self.epochs}, {self.minibatches}")
+        if not (0.0 <= self.gamma <= 1.0 and 0.0 <= self.lam <= 1.0):
+            raise ValueError(f"gamma and lam must be in [0, 1], got {self.gamma}, {self.lam}")
+        if not (self.lr > 0 and self.lr_final >= 0):
+            raise ValueError(f"lr must be > 0 and lr_final ≥ 0, got {self.lr}, {self.lr_final}")
+        if not (self.clip > 0 and self.max_grad_norm > 0 and self.value_coef >= 0):
+            raise ValueError("clip and max_grad_norm must be > 0, value_coef ≥ 0")
+
+
+def linear_schedule(start: float, end: float, iteration: int, num_iterations: int) -> float:
+    """Linear interpolation from ``start`` (iteration 0) to ``end`` (iteration num_iterations − 1)."""
+    if num_iterations < 1 or not 0 <= iteration < num_iterations:
+        raise ValueError(f"iteration must be in [0, {num_iterations}), got {iteration}")
+    p = iteration / (num_iterations - 1) if num_iterations > 1 else 1.0
+    return start + (end - start) * p
+
+
+class NonFiniteLossError(FloatingPointError):
+    """A loss or the gradient norm became NaN/inf; names the term and where it happened."""
+
+    def __init__(self, term: str, iteration: int, epoch: int, minibatch: int, value: float) -> None:
+        self.term, self.iteration, self.epoch, self.minibatch, self.value = (
+            term,
+            iteration,
+            epoch,
+            minibatch,
+            value,
+        )
+        super().__init__(
+            f"non-finite {term} ({value}) at iteration {iteration}, epoch {epoch}, minibatch {minibatch}; "
+            "the parameters were not updated by this minibatch"
+        )
+
+
+def explained_variance(values: Tensor, returns: Tensor) -> float:
+    """1 − Var(R − V)/Var(R) over all samples (NaN when Var(R) = 0)."""
+    var_r = returns.float().var()
+    return float(1.0 - (returns - values).float().var() / var_r) if var_r > 0 else math.nan
+
+
+class PPO:
+    """PPO updates of one :class:`ActorCritic` (optionally through a compiled forward).
+
+    Args:
+        policy: The actor-critic whose parameters are optimised.
+        config: Hyper-parameters.
+        num_iterations: Total training iterations (schedule length).
+        forward: Callable used for the batched forward pass (e.g. ``torch.compile(policy)``);
+            defaults to ``policy`` itself.
+        dist_info: Process-group membership; gradients are all-reduced when it has > 1 rank.
+        autocast_dtype: Autocast dtype for the forward pass (``torch.bfloat16``) or None.
+    """
+
+    def __init__(
+        self,
+        policy: ActorCritic,
+        config: PPOConfig,
+        *,
+        num_iterations: int,
+        forward: Callable[[dict[str, Tensor]], tuple[Tensor, Tensor]] | nn.Module | None = None,
+        dist_info: DistInfo | None = None,
+        autocast_dtype: torch.dtype | None = None,
+    ) -> None:
+        if num_iterations < 1:
+            raise ValueError(f"num_iterations must be ≥ 1, got {num_iterations}")
+        self.policy, self.config, self.num_iterations = policy, config, num_iterations
+        self.forward = forward if forward is not None else policy
+        self.dist_info = dist_info or DistInfo()
+        self.autocast_dtype = autocast_dtype
+        self.params = [p for p in policy.parameters() if p.requires_grad]
+        self.optimizer = torch.optim.Adam(self.params, lr=config.lr)
+
+    def schedules(self, iteration: int) -> tuple[float, float]:
+        """``(learning rate, entropy coefficient)`` used at ``iteration``."""
+        c = self.config
+        return (
+            linear_schedule(c.lr, c.lr_final, iteration, self.num_iterations),
+            linear_schedule(c.entropy_coef, c.entropy_coef_final, iteration, self.num_iterations),
+        )
+
+    def autocast(self) -> contextlib.AbstractContextManager:
+        """Autocast context for the forward pass (no-op when ``autocast_dtype`` is None)."""
+        if self.autocast_dtype is None:
+            return contextlib.nullcontext()
+        device = next(self.policy.parameters()).device.type
+        return torch.autocast(device_type=device, dtype=self.autocast_dtype)
+
+    def losses(self, batch: dict, entropy_coef: float) -> dict[str, Tensor]:
+        """Loss terms of one minibatch (see the module docstring); all scalar tensors."""
+        c = self.config
+        with self.autocast():
+            mean, value = self.forward(batch["obs"])
+        log_prob, entropy = self.policy.log_prob_entropy(mean.float(), batch["actions"])
+        log_ratio = log_prob - batch["log_probs"]
+        ratio = log_ratio.exp()
+        adv = batch["advantages"]
+        if c.normalize_advantages and adv.numel() > 1:
+            adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+        surrogate = torch.max(-adv * ratio, -adv * ratio.clamp(1.0 - c.clip, 1.0 + c.clip)).mean()
+        old_v, ret = batch["values"], batch["returns"]
+        v_clipped = old_v + (value - old_v).clamp(-c.clip, c.clip)
+        value_loss = torch.max((value - ret).square(), (v_clipped - ret).square()).mean()
+        entropy_mean = entropy.mean()
+        total = surrogate + c.value_coef * value_loss - entropy_coef * entropy_mean
+        with torch.no_grad():
+            approx_kl = ((ratio - 1.0) - log_ratio).mean()
+            clip_frac = ((ratio - 1.0).abs() > c.clip).float().mean()
+        return {
+            "loss": total,
+            "surrogate": surrogate,
+            "value_loss": value_loss,
+            "entropy": entropy_mean,
+            "approx_kl": approx_kl,
+            "clip_fraction": clip_frac,
+        }
+
+    def update(
+        self, storage: RolloutStorage, iteration: int, *, generator: torch.Generator | None = None
+    ) -> dict[str, float]:
+        """Run ``epochs × minibatches`` PPO steps on a full storage (returns already computed).
+
+        Args:
+            storage: Rollout with advantages and returns filled.
+            iteration: Index of this iteration (selects the schedules).
+            generator: CPU generator for the minibatch permutations (saved in checkpoints).
+
+        Returns:
+            Means over minibatches of the loss terms, approx-KL and clip fraction, plus ``lr``,
+            ``entropy_coef``, ``grad_norm`` and ``explained_variance``.
+
+        Raises:
+            NonFiniteLossError: a loss term or the gradient norm is NaN/inf; the offending
+                minibatch is not applied.
+        """
+        c = self.config
+        lr, ent_coef = self.schedules(iteration)
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr
+        names = ("loss", "surrogate", "value_loss", "entropy", "approx_kl", "clip_fraction", "grad_norm")
+        sums = torch.zeros(len(names), device=storage.device)
+        count = 0
+        for epoch in range(c.epochs):
+            for mb, batch in enumerate(storage.minibatches(c.minibatches, generator)):
+                terms = self.losses(batch, ent_coef)
+                self.optimizer.zero_grad(set_to_none=True)
+                terms["loss"].backward()
+                all_reduce_gradients(self.params, self.dist_info)
+                grad_norm = nn.utils.clip_grad_norm_(self.params, c.max_grad_norm)
+                checked = torch.stack(
+                    [terms["surrogate"], terms["value_loss"], terms["entropy"], grad_norm.to(sums.device)]
+                ).detach()
+                finite = torch.isfinite(checked)
+                if not bool(finite.all()):  # one host sync per minibatch
+                    k = int((~finite).nonzero()[0, 0])
+                    term = ("surrogate loss", "value loss", "entropy", "gradient norm")[k]
+                    raise NonFiniteLossError(term, iteration, epoch, mb, float(checked[k]))
+                self.optimizer.step()
+                sums += torch.stack([terms[n].detach().float() for n in names[:-1]] + [grad_norm.float()])
+                count += 1
+        stats = dict(zip(names, (sums / count).tolist(), strict=True))
+        stats.update(
+            lr=lr,
+            entropy_coef=ent_coef,
+            explained_variance=explained_variance(storage.values, storage.returns),
+        )
+        return stats
+
+    def state_dict(self) -> dict:
+        """Optimiser state (the schedule position is the iteration, saved by the trainer)."""
+        return {"optimizer": self.optimizer.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore :meth:`state_dict`."""
+        self.optimizer.load_state_dict(state["optimizer"])

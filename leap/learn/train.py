@@ -1,0 +1,435 @@
+"""``leap-train``: PPO training of the LEAP navigation policy (SPEC §10; docs/training.md).
+
+    leap-train --preset cpu                      # a small run on the CPU
+    leap-train --preset paper --variant gt       # the paper's gt run (400 M steps) on one GPU
+    torchrun --nproc-per-node 4 -m leap.learn.train --preset paper    # 4 GPUs, 4 × 4096 envs
+
+Per iteration: a rollout of ``rollout`` steps per environment (no gradients, optional bf16
+autocast), GAE with truncation bootstrap, a PPO update, logging, and every ``checkpoint_every``
+iterations an atomic checkpoint that lets ``--resume`` continue exactly.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import torch
+from torch import Tensor
+
+from leap.learn import checkpoint as ckpt
+from leap.learn import distributed as D
+from leap.learn.config import PRESETS, TrainConfig
+from leap.learn.policy import ActorCritic, validate_obs
+from leap.learn.ppo import PPO, NonFiniteLossError
+from leap.learn.storage import RolloutStorage
+
+RANK_SEED_OFFSET = 1000
+"""Rank r's environments are seeded with ``seed + RANK_SEED_OFFSET · r``."""
+CHECKPOINT_NAME = "checkpoint.pt"
+"""File name of the rolling checkpoint inside ``log_dir``."""
+
+
+class Env(Protocol):
+    """The part of ``leap.learn.env.NavEnv`` that training uses."""
+
+    num_envs: int
+    observation_shapes: dict[str, tuple[int, ...]]
+
+    def reset(self) -> dict[str, Tensor]: ...
+    def step(self, actions: Tensor) -> tuple[dict[str, Tensor], Tensor, Tensor, Tensor, dict[str, Any]]: ...
+    def state_dict(self) -> dict: ...
+    def load_state_dict(self, state: dict) -> None: ...
+
+
+EnvFactory = Callable[[TrainConfig, torch.device, int], Env]
+"""Builds the environment of one process: ``(config, device, env_seed) -> env``."""
+
+
+class NonFiniteRolloutError(FloatingPointError):
+    """The environment produced a NaN/inf reward or the critic a NaN/inf value during a rollout."""
+
+
+def build_tiles(cfg: TrainConfig) -> list:
+    """Load (or generate, solve and cache) the tile pool: ``families × tile_seeds`` at ``tile_resolution``."""
+    from leap.terrain.cache import load_or_solve_many
+
+    requests = [(family, seed) for family in cfg.families for seed in cfg.tile_seeds]
+    return load_or_solve_many(requests, resolution=cfg.tile_resolution, backend=cfg.backend)
+
+
+def navenv_factory(cfg: TrainConfig, device: torch.device, env_seed: int) -> Env:
+    """The real environment: :class:`leap.learn.env.NavEnv` over :func:`build_tiles`."""
+    from leap.learn.env import NavEnv
+
+    return NavEnv(cfg.env_config(), build_tiles(cfg), backend=cfg.backend, device=str(device), seed=env_seed)
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrainResult:
+    """What a finished (or stopped) :func:`train` call leaves behind."""
+
+    iteration: int
+    """Iterations completed in total (including those before a resume)."""
+    global_step: int
+    """Environment steps taken in total over all processes."""
+    policy: ActorCritic
+    """The trained policy (on the training device)."""
+    stats: dict[str, float]
+    """Metrics of the last iteration."""
+    checkpoint: Path | None
+    """The last checkpoint written (rank 0), if any."""
+
+
+class _MetricLog:
+    """TensorBoard scalars, or ``metrics.jsonl`` when tensorboard is not installed."""
+
+    def __init__(self, log_dir: Path) -> None:
+        log_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self._tb = SummaryWriter(str(log_dir))
+            self._jsonl = None
+        except ImportError:
+            print(
+                f"leap-train: tensorboard is not installed; logging to {log_dir / 'metrics.jsonl'}",
+                file=sys.stderr,
+            )
+            self._tb = None
+            self._jsonl = open(log_dir / "metrics.jsonl", "a")  # closed in close()
+
+    def log(self, stats: dict[str, float], step: int) -> None:
+        if self._tb is not None:
+            for k, v in stats.items():
+                self._tb.add_scalar(k, v, step)
+        else:
+            self._jsonl.write(json.dumps({"step": step, **stats}) + "\n")
+            self._jsonl.flush()
+
+    def close(self) -> None:
+        if self._tb is not None:
+            self._tb.close()
+        else:
+            self._jsonl.close()
+
+
+def _final_values(forward, info: dict, idx: Tensor, n: int, device: torch.device) -> Tensor | None:
+    """V(final_obs) of the truncated environments ``idx`` (zeros elsewhere), or None if none."""
+    if idx.numel() == 0:
+        return None
+    final_obs = {k: v[idx] for k, v in info["final_obs"].items()}
+    out = torch.zeros(n, device=device)
+    out[idx] = forward(final_obs)[1].float()
+    return out
+
+
+def train(
+    cfg: TrainConfig,
+    *,
+    env_factory: EnvFactory | None = None,
+    dist_info: D.DistInfo | None = None,
+) -> TrainResult:
+    """Train (or resume training) a policy as described by ``cfg``.
+
+    Args:
+        cfg: The run configuration.
+        env_factory: Builds this process's environment; default :func:`navenv_factory`.
+        dist_info: Process-group membership; default: read from torchrun's environment.
+
+    Returns:
+        The final :class:`TrainResult`.
+
+    Raises:
+        NonFiniteLossError, NonFiniteRolloutError: training diverged; the last good checkpoint
+            is kept untouched and the message names the loss (or rollout quantity) and iteration.
+    """
+    info = dist_info or D.init_distributed(cfg.device)
+    device = D.rank_device(cfg.device, info)
+    env_factory = env_factory or navenv_factory
+    log_dir = Path(cfg.log_dir)
+    ckpt_path = log_dir / CHECKPOINT_NAME
+
+    # -- build ----------------------------------------------------------------------------------
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)  # identical policy init on every rank (then broadcast anyway)
+    policy = ActorCritic(variant=cfg.variant, config=cfg.policy).to(device)
+    D.broadcast_module(policy, info)
+    forward = torch.compile(policy) if cfg.compile else policy
+    num_iterations = cfg.num_iterations(info.world_size)
+    autocast_dtype = torch.bfloat16 if cfg.bf16 else None
+    ppo = PPO(
+        policy,
+        cfg.ppo(),
+        num_iterations=num_iterations,
+        forward=forward,
+        dist_info=info,
+        autocast_dtype=autocast_dtype,
+    )
+    env = env_factory(cfg, device, cfg.seed + RANK_SEED_OFFSET * info.rank)
+    if env.num_envs != cfg.num_envs:
+        raise ValueError(
+            f"env_factory built {env.num_envs} environments, config asks num_envs={cfg.num_envs}"
+        )
+    storage = RolloutStorage(
+        num_steps=cfg.rollout,
+        num_envs=cfg.num_envs,
+        obs_shapes=env.observation_shapes,
+        action_dim=4,
+        device=device,
+    )
+    gens = {
+        "sample": torch.Generator(device=device).manual_seed(cfg.seed + 1 + info.rank),
+        "shuffle": torch.Generator().manual_seed(cfg.seed + 2 + info.rank),
+    }
+
+    start, global_step = 0, 0
+    if cfg.resume is not None:
+        state = ckpt.load_checkpoint(cfg.resume, map_location=device)
+        _check_compatible(state, cfg, info)
+        policy.load_state_dict(state["policy"])
+        ppo.load_state_dict(state["ppo"])
+        start, global_step = int(state["iteration"]), int(state["global_step"])
+        mine = state["ranks"][info.rank]
+        env.load_state_dict(mine["env"])
+        obs = {k: v.to(device) for k, v in mine["obs"].items()}
+        ckpt.set_rng_state(mine["rng"], gens)
+    else:
+        obs = env.reset()
+    validate_obs(obs, name="env.reset()")
+
+    metric_log = _MetricLog(log_dir) if info.is_main else None
+    bar = None
+    if info.is_main and cfg.progress:
+        from tqdm import tqdm
+
+        bar = tqdm(
+            total=num_iterations,
+            initial=start,
+            unit="it",
+            dynamic_ncols=True,
+            desc=f"leap-train {cfg.variant}",
+        )
+
+    def save(iteration: int) -> Path | None:
+        rank_state = {
+            "env": env.state_dict(),
+            "obs": {k: v.detach().cpu() for k, v in obs.items()},
+            "rng": ckpt.rng_state(gens),
+        }
+        ranks = D.gather_objects(rank_state, info)
+        path = None
+        if info.is_main:
+            path = ckpt.save_checkpoint(
+                ckpt_path,
+                {
+                    "iteration": iteration,
+                    "global_step": global_step,
+                    "world_size": info.world_size,
+                    "num_envs": cfg.num_envs,
+                    "rollout": cfg.rollout,
+                    "variant": cfg.variant,
+                    "config": repr(cfg),
+                    "policy": policy.state_dict(),
+                    "ppo": ppo.state_dict(),
+                    "ranks": ranks,
+                },
+            )
+        D.barrier(info)
+        return path
+
+    stats: dict[str, float] = {}
+    last_ckpt: Path | None = None
+    iteration = start
+    try:
+        while iteration < num_iterations:
+            t0 = time.perf_counter()
+            obs, episode = _rollout(
+                env, forward, policy, storage, obs, cfg, gens["sample"], ppo.autocast, device
+            )
+            with torch.no_grad(), ppo.autocast():
+                last_values = forward(obs)[1].float()
+            storage.compute_returns(last_values, gamma=cfg.gamma, lam=cfg.lam)
+            _check_rollout(storage, iteration)
+            t1 = time.perf_counter()
+            stats = ppo.update(storage, iteration, generator=gens["shuffle"])
+            t2 = time.perf_counter()
+            storage.clear()
+            iteration += 1
+            global_step += cfg.rollout * cfg.num_envs * info.world_size
+            stats.update(_episode_stats(episode, info))
+            stats.update(
+                steps_per_s=cfg.rollout * cfg.num_envs * info.world_size / (t2 - t0),
+                rollout_s=t1 - t0,
+                update_s=t2 - t1,
+            )
+            if metric_log is not None:
+                metric_log.log(stats, global_step)
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(
+                    sps=f"{stats['steps_per_s']:.0f}",
+                    success=f"{stats['success_rate']:.2f}",
+                    difficulty=f"{stats['difficulty']:.2f}",
+                    refresh=False,
+                )
+            stopping = cfg.stop_after is not None and iteration - start >= cfg.stop_after
+            if iteration % cfg.checkpoint_every == 0 or iteration == num_iterations or stopping:
+                last_ckpt = save(iteration)
+            if stopping:
+                break
+    except (NonFiniteLossError, NonFiniteRolloutError) as e:
+        if info.is_main:
+            kept = (
+                f"last good checkpoint kept: {ckpt_path}"
+                if ckpt_path.exists()
+                else "no checkpoint was written yet"
+            )
+            print(f"leap-train: stopping, training diverged: {e}. {kept}", file=sys.stderr)
+        raise
+    finally:
+        if bar is not None:
+            bar.close()
+        if metric_log is not None:
+            metric_log.close()
+    return TrainResult(
+        iteration=iteration, global_step=global_step, policy=policy, stats=stats, checkpoint=last_ckpt
+    )
+
+
+def _rollout(env, forward, policy, storage, obs, cfg, generator, autocast, device):
+    """Collect ``cfg.rollout`` steps into ``storage``; returns the next obs and episode tallies."""
+    n = cfg.num_envs
+    # Tallies (tensors, no host sync): episodes ended, successes, falls, timeouts, return, length.
+    tally = torch.zeros(6, device=device)
+    difficulty = torch.zeros((), device=device)
+    with torch.no_grad():
+        for _ in range(cfg.rollout):
+            with autocast():
+                mean, value = forward(obs)
+            mean = mean.float()
+            actions = policy.sample(mean, generator)
+            log_prob, _ = policy.log_prob_entropy(mean, actions)
+            storage.add_action(obs, actions, log_prob, value.float())
+            obs, reward, terminated, truncated, info = env.step(actions)
+            boot_idx = (truncated & ~terminated).nonzero()[:, 0]
+            with autocast():
+                final_values = _final_values(forward, info, boot_idx, n, device)
+            storage.add_outcome(reward, terminated, truncated, final_values, gamma=cfg.gamma)
+            done = (terminated | truncated).float()
+            tally += torch.stack(
+                [
+                    done.sum(),
+                    (info["success"].float() * done).sum(),
+                    (info["fall"].float() * done).sum(),
+                    (info["timeout"].float() * done).sum(),
+                    (info["episode_return"].float() * done).sum(),
+                    (info["episode_length"].float() * done).sum(),
+                ]
+            )
+            difficulty += info["difficulty"].float().mean()
+    return obs, {"tally": tally, "difficulty": difficulty / cfg.rollout}
+
+
+def _episode_stats(episode: dict, info: D.DistInfo) -> dict[str, float]:
+    """Episode metrics of one iteration, summed over ranks (rates are NaN if no episode ended)."""
+    packed = torch.cat([episode["tally"], episode["difficulty"][None]])
+    if info.enabled:
+        packed = D.all_reduce_mean(packed, info)  # means of sums: ratios below are unaffected
+    ended, success, fall, timeout, ret, length, difficulty = packed.tolist()
+    rate = (lambda x: x / ended) if ended > 0 else (lambda x: math.nan)
+    return {
+        "episodes": ended * info.world_size,
+        "success_rate": rate(success),
+        "fall_rate": rate(fall),
+        "timeout_rate": rate(timeout),
+        "episode_return": rate(ret),
+        "episode_length": rate(length),
+        "difficulty": difficulty,
+    }
+
+
+def _check_rollout(storage: RolloutStorage, iteration: int) -> None:
+    """Raise :class:`NonFiniteRolloutError` naming the first non-finite rollout quantity."""
+    for name, x in (("reward", storage.rewards), ("value", storage.values), ("return", storage.returns)):
+        bad = ~torch.isfinite(x)
+        if bool(bad.any()):
+            t, e = (int(i) for i in bad.nonzero()[0])
+            raise NonFiniteRolloutError(
+                f"non-finite {name} ({float(x[t, e])}) in the rollout of iteration {iteration} "
+                f"(step {t}, env {e}); rewards include the γ·V(final_obs) truncation bootstrap"
+            )
+
+
+def _check_compatible(state: dict, cfg: TrainConfig, info: D.DistInfo) -> None:
+    for key, want in (
+        ("world_size", info.world_size),
+        ("num_envs", cfg.num_envs),
+        ("rollout", cfg.rollout),
+        ("variant", cfg.variant),
+    ):
+        if state[key] != want:
+            raise ValueError(
+                f"cannot resume: the checkpoint has {key}={state[key]!r}, this run {key}={want!r}"
+            )
+
+
+# -- command line -------------------------------------------------------------------------------
+def parse_args(argv: Sequence[str] | None = None) -> TrainConfig:
+    """Parse ``leap-train`` arguments: ``--preset {cpu,paper}`` (default paper) and ``--variant``
+    choose the preset's defaults, every :class:`TrainConfig` field can then be overridden."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--preset", choices=sorted(PRESETS), default="paper")
+    pre.add_argument("--variant", default="active")
+    known, rest = pre.parse_known_args(argv)
+    if known.variant not in ("passive", "sweep", "active", "gt"):
+        raise SystemExit(
+            f"leap-train: --variant must be one of passive, sweep, active, gt; got {known.variant!r}"
+        )
+    import tyro
+
+    default = PRESETS[known.preset](known.variant)
+    return tyro.cli(
+        TrainConfig,
+        default=default,
+        args=rest,
+        prog="leap-train",
+        description=(
+            f"Train the LEAP navigation policy with PPO (preset: {known.preset}).\n"
+            "Choose the defaults with --preset {cpu,paper} (default paper) and --variant "
+            "{passive,sweep,active,gt}; every field below overrides the preset."
+        ),
+    )
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Console entry point ``leap-train``; returns the process exit status."""
+    cfg = parse_args(argv)
+    info = D.init_distributed(cfg.device)
+    try:
+        result = train(cfg, dist_info=info)
+    except (NonFiniteLossError, NonFiniteRolloutError):
+        return 2
+    finally:
+        D.shutdown(info)
+    if info.is_main:
+        s = result.stats
+        print(
+            f"leap-train: {result.iteration} iterations, {result.global_step} steps; "
+            f"success {s.get('success_rate', math.nan):.3f}, difficulty {s.get('difficulty', math.nan):.3f}; "
+            f"checkpoint {result.checkpoint}"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,124 @@
+"""The Warp raycaster (§7): hand-computed goldens, conservative acceleration maps, the NumPy reference."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import leap
+from leap.backends.warp import raycast as wr
+
+R = 0.5
+"""Golden tile resolution [m]: 8 × 4 cells = 4 m × 2 m."""
+
+
+@pytest.fixture(scope="module")
+def scene(backend):
+    """Tile 0: ground at 0 with a column ix = 5 (x ∈ [2.5, 3]) of height 1 across all rows; tile 1 at −5."""
+    h = np.zeros((2, 4, 8), np.float32)
+    h[0, :, 5] = 1.0
+    h[1] = -5.0
+    return backend.scene(h, resolution=R)
+
+
+def _cast(backend, scene, origin, direction, *, goal=(0, 0, 0, 0), max_range=10.0, tile=0):
+    d = np.asarray(direction, np.float64)
+    ranges, hit = backend.raycast(
+        scene, np.array([tile], np.int64), np.array([origin], np.float32), np.eye(3, dtype=np.float32)[None],
+        (d / np.linalg.norm(d))[None].astype(np.float32), np.array([goal], np.float32), max_range=max_range)
+    return float(ranges[0, 0]), bool(hit[0, 0])
+
+
+@pytest.mark.parametrize(
+    ("origin", "direction", "expected"),
+    [
+        ((0.25, 1.0, 0.5), (1, 0, 0), 2.25),              # wall face x = 2.5
+        ((2.0, 1.0, 2.0), (0.6, 0, -0.8), 1.25),          # over the wall edge, onto the top z = 1 at x = 2.75
+        ((1.0, 1.0, 1.0), (0, 0, -1), 1.0),               # straight down onto the ground
+        ((0.25, 0.25, 1.0), (1, 0, -1), math.sqrt(2)),    # 45° down: ground at x = 1.25
+        ((2.75, 1.0, 0.5), (1, 0, 0), 0.0),               # origin inside the column: 0
+        ((-1.0, 1.0, -0.5), (1, 0, 0), 1.0),              # from outside the tile: the border wall x = 0
+        ((3.5, 1.0, 0.5), (-1, 0, 0), 0.5),               # −x into the column's far face x = 3
+        ((1.0, 1.0, 0.5), (0, 0, 1), math.inf),           # straight up
+        ((1.0, 1.0, 0.5), (0, 1, 0), math.inf),           # level, along the ground, leaves the tile
+        ((5.0, 1.0, 1.0), (1, 0, -0.1), math.inf),        # away from the tile
+    ],
+)
+def test_golden_ranges(backend, scene, origin, direction, expected):
+    """Ranges on the column solid, computed by hand on the golden tile."""
+    t, hit = _cast(backend, scene, origin, direction)
+    assert not hit
+    if math.isinf(expected):
+        assert math.isinf(t)
+    else:
+        assert t == pytest.approx(expected, abs=1e-6)
+
+
+def test_tile_selection_and_range_clip(backend, scene):
+    """Tile 1 (pit at −5) is selected per env; a hit beyond max_range reads +inf."""
+    assert _cast(backend, scene, (1.0, 1.0, 1.0), (0, 0, -1), tile=1)[0] == pytest.approx(6.0)
+    assert math.isinf(_cast(backend, scene, (1.0, 1.0, 1.0), (0, 0, -1), tile=1, max_range=5.9)[0])
+
+
+def test_goal_bit(backend, scene):
+    """The goal bit: sphere before the terrain → set; behind the wall, out of range, or radius 0 → unset."""
+    ray = ((0.25, 1.0, 0.5), (1, 0, 0))  # wall at t = 2.25
+    assert _cast(backend, scene, *ray, goal=(1.25, 1.0, 0.5, 0.25)) == (pytest.approx(2.25), True)
+    assert not _cast(backend, scene, *ray, goal=(3.5, 1.0, 0.5, 0.25))[1]       # behind the wall
+    assert not _cast(backend, scene, *ray, goal=(1.25, 1.0, 0.5, 0.0))[1]       # no sphere
+    assert not _cast(backend, scene, *ray, goal=(1.25, 1.0, 0.5, 0.25), max_range=0.5)[1]  # entry at t = 0.75
+    assert _cast(backend, scene, *ray, goal=(0.25, 1.0, 0.5, 0.1))[1]           # origin inside the sphere
+
+
+def test_accel_maps_are_block_maxima(rng):
+    """coarse[t, by, bx] is the max over the (partial) B × B block, tile_max the max of the tile."""
+    h = rng.normal(size=(2, 11, 13)).astype(np.float32)
+    acc = wr.build_accel(h, block=4)
+    coarse = acc["coarse"].numpy()
+    assert coarse.shape == (2, 3, 4)
+    assert coarse[1, 2, 3] == h[1, 8:, 12:].max() and coarse[0, 1, 2] == h[0, 4:8, 8:12].max()
+    np.testing.assert_array_equal(acc["tile_max"].numpy(), h.max(axis=(1, 2)))
+
+
+def _random_rays(rng, h, r, n=6, p=400):
+    t, rows, cols = h.shape
+    ext = np.array([cols * r, rows * r])
+    origins = np.concatenate([rng.uniform(-0.3, 1.3, (n, 2)) * ext, rng.uniform(-0.5, 2.5, (n, 1))], 1)
+    rotations = np.stack([np.linalg.qr(rng.normal(size=(3, 3)))[0] for _ in range(n)])
+    d = rng.normal(size=(p, 3))
+    d[:3] = [[0, 0, -1], [1, 0, 0], [0, 1, 0]]  # vertical and axis-parallel rays
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    goals = np.concatenate([origins + rng.normal(0, 1.0, (n, 3)), rng.uniform(0.2, 0.8, (n, 1))], 1)
+    goals[0, 3] = 0.0  # an env without a sphere
+    f = np.float32
+    return (rng.integers(0, t, n), origins.astype(f), rotations.astype(f), d.astype(f), goals.astype(f))
+
+
+@pytest.mark.parametrize("quantised", [False, True])
+def test_block_size_does_not_change_output(rng, quantised):
+    """The acceleration is conservative: B = 1 (every cell walked), 4, 8 and 16 give identical output."""
+    h = rng.random((2, 23, 37)).astype(np.float32) * 1.5
+    if quantised:
+        h = np.round(h * 4) / 4  # plateaus: many exact ties with the block maxima
+    rays = _random_rays(rng, h, 0.1)
+    ref = wr.raycast(wr.build_accel(h, block=1), 0.1, *rays, 4.0)
+    for b in (4, 8, 16):
+        got = wr.raycast(wr.build_accel(h, block=b), 0.1, *rays, 4.0)
+        np.testing.assert_array_equal(got[0], ref[0])
+        np.testing.assert_array_equal(got[1], ref[1])
+
+
+def test_matches_numpy_reference(backend, rng):
+    """Random rays (from inside, above, below and outside the tile) agree with the NumPy reference."""
+    h = (rng.random((3, 30, 50)) * 2.0).astype(np.float32)
+    rays = _random_rays(rng, h, 0.1)
+    ref_backend = leap.get_backend("numpy")
+    want_t, want_hit = ref_backend.raycast(ref_backend.scene(h, resolution=0.1), *rays, max_range=6.0)
+    got_t, got_hit = backend.raycast(backend.scene(h, resolution=0.1), *rays, max_range=6.0)
+    np.testing.assert_array_equal(np.isfinite(got_t), np.isfinite(want_t))
+    fin = np.isfinite(want_t)
+    np.testing.assert_array_less(np.abs(got_t[fin] - want_t[fin]), 1e-4 * (1 + want_t[fin]))
+    np.testing.assert_array_equal(got_hit, want_hit)
+    assert 0.1 < fin.mean() < 0.9 and 0 < want_hit.sum()  # the case exercises hits, misses and goal bits

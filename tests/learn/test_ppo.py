@@ -1,0 +1,123 @@
+"""Tests of the PPO update (SPEC §10, paper Table III)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from leap.learn.policy import ActorCritic, PolicyConfig
+from leap.learn.ppo import PPO, NonFiniteLossError, PPOConfig, linear_schedule
+from leap.learn.storage import RolloutStorage
+
+pytestmark = pytest.mark.usefixtures("single_thread")
+SMALL = PolicyConfig(width=32, heads=4, layers=2, mlp_ratio=2)
+
+
+def _filled_storage(pi: ActorCritic, make_obs, t: int = 4, n: int = 8) -> RolloutStorage:
+    """A full rollout of random observations, actions sampled from ``pi`` and made-up rewards."""
+    obs = make_obs(t * n, seed=7)
+    s = RolloutStorage(
+        num_steps=t, num_envs=n, obs_shapes={k: tuple(v.shape[1:]) for k, v in obs.items()}, action_dim=4
+    )
+    g = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        for k in range(t):
+            o = {key: v[k * n : (k + 1) * n] for key, v in obs.items()}
+            mean, value = pi(o)
+            a = pi.sample(mean, g)
+            lp, _ = pi.log_prob_entropy(mean, a)
+            s.add_action(o, a, lp, value)
+            reward = -(a[:, 0] - o["robot"][:, 0]).square()
+            s.add_outcome(
+                reward, torch.zeros(n, dtype=torch.bool), torch.zeros(n, dtype=torch.bool), None, gamma=0.9
+            )
+        s.compute_returns(pi(o)[1], gamma=0.9, lam=0.95)
+    return s
+
+
+def test_schedules_hit_their_endpoints():
+    """lr 5e-4 → 0 and entropy 0.01 → −0.005: exact at the first and last iteration, linear between."""
+    ppo = PPO(ActorCritic(variant="active", config=SMALL), PPOConfig(), num_iterations=5)
+    assert ppo.schedules(0) == (5e-4, 0.01)
+    lr, ent = ppo.schedules(4)
+    assert lr == 0.0 and ent == pytest.approx(-0.005, abs=1e-15)
+    lr, ent = ppo.schedules(2)
+    assert lr == pytest.approx(2.5e-4) and ent == pytest.approx(0.0025)
+    assert linear_schedule(1.0, 3.0, 0, 1) == 3.0  # a one-iteration run uses the end value
+    with pytest.raises(ValueError, match="iteration"):
+        linear_schedule(1.0, 0.0, 5, 5)
+
+
+def test_update_sets_the_scheduled_lr(make_obs):
+    """After update(iteration=k) the optimiser's lr is the schedule's value at k."""
+    torch.manual_seed(0)
+    pi = ActorCritic(variant="active", config=SMALL)
+    ppo = PPO(pi, PPOConfig(epochs=1, minibatches=2), num_iterations=3)
+    stats = ppo.update(_filled_storage(pi, make_obs), 1, generator=torch.Generator().manual_seed(0))
+    assert ppo.optimizer.param_groups[0]["lr"] == pytest.approx(2.5e-4) == stats["lr"]
+    assert stats["entropy_coef"] == pytest.approx(0.0025)
+    for key in (
+        "surrogate",
+        "value_loss",
+        "entropy",
+        "approx_kl",
+        "clip_fraction",
+        "grad_norm",
+        "explained_variance",
+    ):
+        assert math.isfinite(stats[key]), key
+    assert stats["approx_kl"] >= 0 and 0 <= stats["clip_fraction"] <= 1
+
+
+def test_ppo_decreases_loss_on_a_fixed_batch(make_obs):
+    """Repeated PPO updates on one fixed rollout lower its total loss (and fit the value targets)."""
+    torch.manual_seed(0)
+    pi = ActorCritic(variant="active", config=SMALL)
+    s = _filled_storage(pi, make_obs)
+    ppo = PPO(
+        pi, PPOConfig(epochs=1, minibatches=1, max_grad_norm=1.0, lr=1e-3, lr_final=1e-3), num_iterations=1
+    )
+    batch = next(s.minibatches(1, torch.Generator().manual_seed(0)))
+    with torch.no_grad():
+        before = ppo.losses(batch, 0.01)
+    for _ in range(20):
+        ppo.update(s, 0, generator=torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        after = ppo.losses(batch, 0.01)
+    assert after["loss"] < before["loss"] - 1e-3
+    assert after["value_loss"] < before["value_loss"]
+
+
+def test_nan_loss_is_diagnosed_and_not_applied(make_obs, monkeypatch):
+    """A NaN value loss raises NonFiniteLossError naming the term and iteration; parameters are untouched."""
+    torch.manual_seed(0)
+    pi = ActorCritic(variant="active", config=SMALL)
+    s = _filled_storage(pi, make_obs)
+    s.returns[0, 0] = math.nan
+    ppo = PPO(pi, PPOConfig(epochs=1, minibatches=1, normalize_advantages=False), num_iterations=10)
+    before = [p.detach().clone() for p in pi.parameters()]
+    with pytest.raises(NonFiniteLossError, match=r"value loss.*iteration 3") as e:
+        ppo.update(s, 3)
+    assert e.value.term == "value loss" and e.value.iteration == 3
+    assert all(torch.equal(a, b) for a, b in zip(before, pi.parameters(), strict=True))
+
+
+def test_gradient_norm_is_clipped(make_obs):
+    """The reported pre-clip grad norm may exceed 0.2, but the applied gradient's norm is ≤ 0.2."""
+    torch.manual_seed(0)
+    pi = ActorCritic(variant="active", config=SMALL)
+    s = _filled_storage(pi, make_obs)
+    ppo = PPO(pi, PPOConfig(epochs=1, minibatches=1), num_iterations=2)
+    captured = {}
+    orig = ppo.optimizer.step
+
+    def step(*a, **k):
+        captured["norm"] = torch.linalg.vector_norm(torch.stack([p.grad.norm() for p in ppo.params]))
+        return orig(*a, **k)
+
+    ppo.optimizer.step = step
+    stats = ppo.update(s, 0)
+    assert captured["norm"] <= 0.2 + 1e-5
+    assert stats["grad_norm"] > 0

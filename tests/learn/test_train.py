@@ -1,0 +1,246 @@
+"""Tests of the training loop, checkpoints/resume, divergence handling, multi-process and the CLI."""
+
+from __future__ import annotations
+
+import functools
+import os
+import socket
+from dataclasses import replace
+
+import pytest
+import torch
+import torch.multiprocessing as mp
+
+from leap.learn import checkpoint as ckpt
+from leap.learn import distributed as D
+from leap.learn import train as T
+from leap.learn.config import TrainConfig, cpu, paper
+from leap.learn.policy import ActorCritic, PolicyConfig
+from leap.learn.ppo import PPO, NonFiniteLossError
+
+pytestmark = pytest.mark.usefixtures("single_thread")
+
+
+def tiny(log_dir, **overrides) -> TrainConfig:
+    """4 fake envs × rollout 4, 1 epoch of 2 minibatches, a 1-layer width-16 policy, 4 iterations."""
+    cfg = TrainConfig(
+        variant="active",
+        device="cpu",
+        num_envs=4,
+        total_steps=4 * 4 * 4,
+        rollout=4,
+        epochs=1,
+        minibatches=2,
+        policy=PolicyConfig(width=16, heads=2, layers=1, mlp_ratio=1),
+        log_dir=str(log_dir),
+        checkpoint_every=1,
+        progress=False,
+    )
+    return replace(cfg, **overrides)
+
+
+def _params(policy) -> torch.Tensor:
+    return torch.cat([p.detach().reshape(-1) for p in policy.state_dict().values()])
+
+
+def test_train_runs_logs_and_checkpoints(tmp_path, env_factory):
+    """A 4-iteration run completes, logs metrics and leaves a checkpoint at iteration 4."""
+    result = T.train(tiny(tmp_path), env_factory=env_factory)
+    assert result.iteration == 4 and result.global_step == 64
+    state = ckpt.load_checkpoint(tmp_path / T.CHECKPOINT_NAME)
+    assert state["iteration"] == 4 and state["world_size"] == 1
+    assert torch.equal(_params(result.policy), torch.cat([v.reshape(-1) for v in state["policy"].values()]))
+    for key in ("success_rate", "difficulty", "steps_per_s", "approx_kl", "explained_variance"):
+        assert key in result.stats
+    assert any(p.name.startswith("events.") or p.name == "metrics.jsonl" for p in tmp_path.iterdir())
+
+
+def test_resume_continues_exactly(tmp_path, env_factory):
+    """Stop after 2 of 4 iterations, resume from the checkpoint: parameters equal an uninterrupted run."""
+    full = T.train(tiny(tmp_path / "full"), env_factory=env_factory)
+    part = T.train(tiny(tmp_path / "part", stop_after=2), env_factory=env_factory)
+    assert part.iteration == 2
+    assert not torch.equal(_params(part.policy), _params(full.policy))
+    resumed = T.train(
+        tiny(tmp_path / "part", resume=str(tmp_path / "part" / T.CHECKPOINT_NAME)), env_factory=env_factory
+    )
+    assert resumed.iteration == 4 and resumed.global_step == full.global_step
+    assert torch.equal(_params(resumed.policy), _params(full.policy))
+
+
+def test_resume_refuses_an_incompatible_checkpoint(tmp_path, env_factory):
+    """Resuming with another num_envs names the mismatching field."""
+    T.train(tiny(tmp_path, stop_after=1), env_factory=env_factory)
+    with pytest.raises(ValueError, match="num_envs"):
+        T.train(tiny(tmp_path, num_envs=8, resume=str(tmp_path / T.CHECKPOINT_NAME)), env_factory=env_factory)
+
+
+def test_nan_reward_stops_and_keeps_last_good_checkpoint(tmp_path, env_factory, capsys):
+    """A NaN reward in iteration 2's rollout stops the run naming it; the iteration-2 checkpoint stays."""
+    factory = functools.partial(env_factory, nan_reward_at=4 * 2 + 3)  # step 3 of iteration index 2
+    with pytest.raises(T.NonFiniteRolloutError, match=r"non-finite reward .* iteration 2 \(step 2, env 0\)"):
+        T.train(tiny(tmp_path), env_factory=factory)
+    assert ckpt.load_checkpoint(tmp_path / T.CHECKPOINT_NAME)["iteration"] == 2
+    assert "last good checkpoint kept" in capsys.readouterr().err
+
+
+def test_nan_loss_stops_and_keeps_last_good_checkpoint(tmp_path, env_factory, monkeypatch):
+    """A NaN injected into the value loss at iteration 1 stops the run; the iteration-1 checkpoint is intact."""
+    orig = PPO.update
+
+    def update(self, storage, iteration, **kw):
+        if iteration == 1:
+            storage.returns[0, 0] = float("nan")
+        return orig(self, storage, iteration, **kw)
+
+    monkeypatch.setattr(PPO, "update", update)
+    with pytest.raises(NonFiniteLossError, match="iteration 1") as e:
+        T.train(tiny(tmp_path), env_factory=env_factory)
+    assert e.value.iteration == 1
+    state = ckpt.load_checkpoint(tmp_path / T.CHECKPOINT_NAME)
+    assert state["iteration"] == 1
+    assert all(torch.isfinite(v).all() for v in state["policy"].values())
+
+
+def test_checkpoint_write_is_atomic(tmp_path, monkeypatch):
+    """A failing write leaves the previous checkpoint untouched and no temp file behind."""
+    path = tmp_path / "c.pt"
+    ckpt.save_checkpoint(path, {"x": 1})
+
+    def boom(*a, **k):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(torch, "save", boom)
+    with pytest.raises(OSError, match="disk full"):
+        ckpt.save_checkpoint(path, {"x": 2})
+    assert ckpt.load_checkpoint(path)["x"] == 1
+    assert [p.name for p in tmp_path.iterdir()] == ["c.pt"]
+
+
+def test_ppo_learns_the_fake_task(tmp_path, env_factory, make_obs):
+    """On the fake task (reward −(a₀ − target)²) 15 iterations bring the mean action towards the target."""
+    cfg = tiny(
+        tmp_path,
+        num_envs=16,
+        rollout=8,
+        total_steps=16 * 8 * 15,
+        epochs=4,
+        minibatches=2,
+        checkpoint_every=100,
+        entropy_coef=0.0,
+        entropy_coef_final=0.0,
+        lr=1e-2,
+        max_grad_norm=1.0,
+    )
+    obs = make_obs(256, seed=9)
+    target = torch.linspace(-1, 1, 256)
+    obs["robot"].zero_()
+    obs["robot"][:, 0] = target
+
+    def error(policy) -> float:
+        with torch.no_grad():
+            return (policy(obs)[0][:, 0] - target).square().mean().item()
+
+    torch.manual_seed(cfg.seed)
+    before = error(ActorCritic(variant=cfg.variant, config=cfg.policy))  # the run's initial policy
+    after = error(T.train(cfg, env_factory=env_factory).policy)
+    assert before > 0.3  # ≈ E[target²] = 1/3: the initial mean is ≈ 0
+    assert after < 0.7 * before, (before, after)
+
+
+# -- two gloo processes -----------------------------------------------------------------------
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _worker(rank: int, world: int, port: int, log_dir: str, factory, out_dir: str) -> None:
+    os.environ.update(
+        MASTER_ADDR="127.0.0.1",
+        MASTER_PORT=str(port),
+        RANK=str(rank),
+        WORLD_SIZE=str(world),
+        LOCAL_RANK=str(rank),
+    )
+    torch.set_num_threads(1)
+    info = D.init_distributed("cpu")
+    try:
+        result = T.train(tiny(log_dir, total_steps=4 * 4 * 2 * 3), env_factory=factory, dist_info=info)
+        torch.save(
+            {"params": _params(result.policy), "iteration": result.iteration, "step": result.global_step},
+            os.path.join(out_dir, f"rank{rank}.pt"),
+        )
+    finally:
+        D.shutdown(info)
+
+
+def test_two_gloo_processes_keep_identical_parameters(tmp_path, env_factory):
+    """2 CPU ranks (gloo), own envs and seeds, all-reduced gradients: parameters stay bit-identical."""
+    mp.spawn(
+        _worker,
+        args=(2, _free_port(), str(tmp_path / "run"), env_factory, str(tmp_path)),
+        nprocs=2,
+        join=True,
+    )
+    r0, r1 = (torch.load(tmp_path / f"rank{r}.pt") for r in (0, 1))
+    assert r0["iteration"] == r1["iteration"] == 3 and r0["step"] == 96
+    assert torch.equal(r0["params"], r1["params"])
+    state = ckpt.load_checkpoint(tmp_path / "run" / T.CHECKPOINT_NAME)
+    assert state["world_size"] == 2 and len(state["ranks"]) == 2
+    assert not torch.equal(state["ranks"][0]["obs"]["robot"], state["ranks"][1]["obs"]["robot"])  # own envs
+
+
+# -- the real environment -----------------------------------------------------------------------
+def _real_args(log_dir, *extra: str) -> list[str]:
+    """``leap-train`` arguments of a tiny real run: cpu preset, 2 envs, rollout 4, one pillars tile."""
+    return [
+        "--preset", "cpu", "--num-envs", "2", "--rollout", "4", "--minibatches", "2", "--epochs", "1",
+        "--total-steps", "16", "--families", "pillars", "--tile-seeds", "0", "--log-dir", str(log_dir),
+        "--no-progress", "--policy.width", "16", "--policy.layers", "1", *extra,
+    ]  # fmt: skip
+
+
+def test_leap_train_runs_the_real_navenv_and_resumes_exactly(tmp_path, monkeypatch):
+    """``leap-train`` on the real NavEnv: 2 iterations in one go equal 1 + resume + 1 (bit-identical)."""
+    monkeypatch.setenv("LEAP_CACHE_DIR", str(tmp_path / "tiles"))
+    assert T.main(_real_args(tmp_path / "full")) == 0
+    assert T.main(_real_args(tmp_path / "part", "--stop-after", "1")) == 0
+    assert ckpt.load_checkpoint(tmp_path / "part" / T.CHECKPOINT_NAME)["iteration"] == 1
+    assert T.main(_real_args(tmp_path / "part", "--resume", str(tmp_path / "part" / T.CHECKPOINT_NAME))) == 0
+    full, part = (ckpt.load_checkpoint(tmp_path / d / T.CHECKPOINT_NAME) for d in ("full", "part"))
+    assert full["iteration"] == part["iteration"] == 2
+    for k, v in full["policy"].items():
+        assert torch.equal(v, part["policy"][k]), k
+    assert torch.equal(full["ranks"][0]["env"]["xy"], part["ranks"][0]["env"]["xy"])
+
+
+# -- command line -----------------------------------------------------------------------------
+def test_cli_help_lists_presets_and_fields(capsys):
+    """``leap-train --help`` exits 0 and documents --preset and the config fields."""
+    with pytest.raises(SystemExit) as e:
+        T.main(["--help"])
+    assert e.value.code == 0
+    out = capsys.readouterr().out
+    for flag in ("--preset", "--num-envs", "--total-steps", "--resume", "--bf16", "--env.initial-difficulty"):
+        assert flag in out, flag
+
+
+def test_cli_presets_and_overrides():
+    """--preset/--variant pick the factory defaults (gt: 400 M steps); other flags override them."""
+    cfg = T.parse_args(["--preset", "paper", "--variant", "gt"])
+    assert cfg == paper("gt") and cfg.total_steps == 400_000_000 and cfg.num_envs == 4096
+    cfg = T.parse_args(["--preset", "cpu", "--num-envs", "8", "--lr", "1e-3"])
+    assert cfg == replace(cpu(), num_envs=8, lr=1e-3)
+    assert cfg.env_config().num_envs == 8 and cfg.env_config().variant.value == "active"
+    assert paper().total_steps == 900_000_000
+
+
+def test_config_validation_names_the_field():
+    """Bad TrainConfig values raise errors naming the field."""
+    with pytest.raises(ValueError, match="variant"):
+        TrainConfig(variant="oracle")
+    with pytest.raises(ValueError, match="minibatches"):
+        TrainConfig(num_envs=2, rollout=2, minibatches=64)
+    with pytest.raises(ValueError, match="families"):
+        TrainConfig(families=("mountains",))
