@@ -71,8 +71,8 @@ def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo):
     outcome = yield
     report = outcome.get_result()
     if report.failed and "backend_name" in getattr(getattr(item, "callspec", None), "params", {}):
-        report.sections.append(("leap conformance", f"{harness.replay_hint()}: {harness.SEED_ENV}={harness.SEED} "
-                                                    f"pytest '{item.nodeid}'"))
+        report.sections.append(("leap conformance", f"seed {harness.SEED}; replay this test with: "
+                                                    f"{harness.SEED_ENV}={harness.SEED} pytest '{item.nodeid}'"))
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus, config) -> None:

@@ -2,8 +2,8 @@
 
 * :func:`blocky_heights` — tiles of blocky columns (flat tops, shared heights), slopes and ramps,
   pits, and optional jitter: the column model's hard cases (walls, plateaus, drops) in a few cells.
-* :func:`cost_fields` — (cost, slope) for the eikonal from heights: §3 feasibility (3 × 3 height
-  range, footprint dilation) and §4 a(x), s(x). Uses ``leap.terrain.cost`` when it is there.
+* :func:`cost_fields` — (cost, slope) for the eikonal from heights, by ``leap.terrain.cost``
+  (§3 feasibility, §4 a(x) and s(x)).
 * :func:`cameras` — camera poses above the terrain (some outside the tile) with goal spheres.
 * :func:`off_boundary` — coordinates kept ≥ 5 % of a cell away from cell boundaries.
 
@@ -15,9 +15,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import ndimage
 
 from leap import constants as C
+from leap.terrain import cost as terrain_cost
 
 
 def blocky_heights(rng: np.random.Generator, num_tiles: int, height: int, width: int, *,
@@ -66,33 +66,8 @@ def blocky_heights(rng: np.random.Generator, num_tiles: int, height: int, width:
 # ------------------------------------------------------------------------------------------------
 # Eikonal inputs
 # ------------------------------------------------------------------------------------------------
-def _own_cost_fields(heights: np.ndarray, resolution: float) -> tuple[np.ndarray, np.ndarray]:
-    """§3/§4 cost fields from heights, written for the suite (used when leap.terrain is absent)."""
-    cost = np.empty(heights.shape, np.float32)
-    slope = np.empty(heights.shape + (2,), np.float32)
-    radius = C.FOOTPRINT_RADIUS / resolution
-    k = int(math.floor(radius))
-    yy, xx = np.mgrid[-k:k + 1, -k:k + 1]
-    disk = xx**2 + yy**2 <= radius**2
-    for t, h in enumerate(heights.astype(np.float64)):
-        spread = ndimage.maximum_filter(h, 3, mode="nearest") - ndimage.minimum_filter(h, 3, mode="nearest")
-        bad = ndimage.binary_dilation(spread > C.DH_MAX, structure=disk)
-        bad[0, :] = bad[-1, :] = bad[:, 0] = bad[:, -1] = True          # the border band
-        dist = ndimage.distance_transform_edt(~bad) * resolution        # to the nearest infeasible centre
-        a = 1.0 + C.W_C * np.maximum(0.0, C.CLEARANCE_CUTOFF - dist) ** 2
-        cost[t] = np.where(bad, np.inf, a)
-        gy, gx = np.gradient(h, resolution)
-        slope[t] = math.sqrt(C.W_H) * np.stack([gx, gy], -1)
-    slope[~np.isfinite(cost)] = 0.0
-    return cost, np.clip(slope, -10.0, 10.0).astype(np.float32)
-
-
 def cost_fields(heights: np.ndarray, resolution: float) -> tuple[np.ndarray, np.ndarray]:
-    """Isotropic cost a(x) (+inf infeasible) and slope s(x) for every tile (§3, §4).
-
-    Uses ``leap.terrain.cost.feasible_mask`` / ``cost_fields`` when that module exists (the project's
-    own pipeline), else the suite's own version of §3/§4. The eikonal comparison does not depend
-    on which: both backends get the same arrays.
+    """Isotropic cost a(x) (+inf infeasible) and slope s(x) of every tile, by the project's §3/§4 pipeline.
 
     Args:
         heights: Terrain heights [m], shape (T, H, W), float32.
@@ -101,17 +76,13 @@ def cost_fields(heights: np.ndarray, resolution: float) -> tuple[np.ndarray, np.
     Returns:
         ``(cost, slope)``: shape (T, H, W) float32 (≥ 1 or +inf) and (T, H, W, 2) float32, finite.
     """
-    try:
-        from leap.terrain import cost as terrain_cost
-    except ImportError:
-        return _own_cost_fields(heights, resolution)
     costs, slopes = [], []
     for h in heights:
         feasible = terrain_cost.feasible_mask(h, resolution=resolution)
         a, s = terrain_cost.cost_fields(h, feasible, resolution=resolution)
-        costs.append(np.asarray(a, np.float32))
-        slopes.append(np.asarray(s, np.float32))
-    return np.stack(costs), np.stack(slopes)
+        costs.append(a)
+        slopes.append(s)
+    return np.stack(costs).astype(np.float32), np.stack(slopes).astype(np.float32)
 
 
 def goal_discs(rng: np.random.Generator, cost: np.ndarray, resolution: float, radius: float = 0.3) -> np.ndarray:

@@ -60,7 +60,7 @@ def make_sequence(key: str, scale: C.BeliefScale, *, num_envs: int = 3, steps: i
         if k == 3:
             pos[0] += 5 * L * r                                          # env 0 teleports: grid cleared
         if k == 4:
-            reset = np.array([False, True, False])                       # env 1 is reset mid-sequence
+            reset = np.arange(num_envs) == 1                             # env 1 is reset mid-sequence
         agent = inputs.off_boundary(rng, pos, r)
         # Terrain points in a square 3 cells wider than the grid on each side (some fall outside).
         half = (L / 2 + 3) * r

@@ -14,19 +14,27 @@ towards the far edge of one of the eight triangles) and tries, in order:
    (the one with the smaller φ among those with positive weight);
 3. **re-centre**: x → centre of c → that neighbour centre (always valid, see below).
 
-A move is accepted only when every cell its segment passes through has finite φ (so it is
-feasible or a goal cell) and φ strictly decreases at every change of cell along it. The third
-option always passes: the update's interpolated value is below φ(c), so one of the two neighbours
-has φ < φ(c), and a segment from a cell centre to an adjacent centre crosses no other cell (a
-diagonal one only touches the two side cells at a corner point). Hence the chain never enters an
-infeasible cell, φ of the cell under the chain is non-increasing along it (strictly at every cell
-change), and tracing terminates. Moves longer than ``step`` are split into equal pieces ≤ ``step``.
-Tracing stops in the first cell with φ = 0; the last chain point is that goal cell's centre.
+Every cell a move's segment passes through must have finite φ (so it is feasible, or a goal
+cell), and φ may not increase from cell to cell along it. The vertex moves (2, 3) need φ to drop
+at every change of cell. A drift may also enter a cell of *equal* φ, at most
+``_MAX_LEVEL_ENTRIES`` times per cell: where the metric is not convex (w_h·|∇h|² > a) the optimum
+is a zig-zag between two mirrored directions across a region of flat φ, and the chain must be
+able to cross that region. Ties between the mirrored directions go to the one closer to the
+direction of the nearest goal cell, so the zig-zag straddles the straight line.
+
+The third option always passes: the update's interpolated value is below φ(c), so one of the two
+neighbours has φ < φ(c), and a segment from a cell centre to an adjacent centre crosses no other
+cell (a diagonal one only touches the two side cells at a corner point, as the 8-neighbour
+update itself does). Hence the chain never enters an infeasible cell, φ of the cell under the
+chain never increases along it, and tracing terminates. Moves longer than ``step`` are split
+into equal pieces ≤ ``step``. Tracing stops in the first cell with φ = 0; the last chain point
+is that goal cell's centre.
 """
 
 from __future__ import annotations
 
 import math
+from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,6 +44,11 @@ from leap.backends.numpy.eikonal import NEIGHBOURS, best_step
 
 __all__ = ["Chain", "cells_on_segment", "trace_chain"]
 
+_MAX_LEVEL_ENTRIES = 4
+"""How often the chain may enter one cell without φ dropping (a termination guard for zig-zags)."""
+_POINT_CLEARANCE = 1e-5
+"""Least distance [m] (per axis) from a new chain point to a cell of +inf φ, so float32 rounding
+(≤ 1e-6 m on a 16 m tile) can never move a point into one."""
 _STEP_MARGIN = 1e-4
 """Relative margin under ``step`` so stored float32 chain steps never exceed it."""
 
@@ -134,7 +147,7 @@ def cells_on_segment(p0: np.ndarray, p1: np.ndarray, resolution: float) -> np.nd
 
 
 def _cell_of(xy: np.ndarray, resolution: float) -> tuple[int, int]:
-    return int(math.floor(xy[0] / resolution)), int(math.floor(xy[1] / resolution))
+    return math.floor(xy[0] / resolution), math.floor(xy[1] / resolution)
 
 
 def _centre(cell: tuple[int, int], resolution: float) -> np.ndarray:
@@ -151,7 +164,7 @@ class _Tracer:
         self.h, self.w = phi.shape
         goal_iy, goal_ix = np.nonzero(phi <= 0.0)
         self.goal_centres = (np.stack([goal_ix, goal_iy], axis=-1) + 0.5) * resolution  # (G, 2) [m]
-        self.visited: set[tuple[int, int]] = set()
+        self.entries: Counter[tuple[int, int]] = Counter()
 
     def phi_at(self, cell: tuple[int, int]) -> float:
         ix, iy = cell
@@ -176,26 +189,55 @@ class _Tracer:
                 for i, weight in options if weight > 0.0]
         return s.step[0], min(nbrs, key=self.phi_at)
 
-    def valid(self, p0: np.ndarray, p1: np.ndarray, *, strict: bool) -> bool:
-        """Whether the segment p0 → p1 is an admissible move (see the module docstring).
+    def plan(self, start: np.ndarray, target: np.ndarray, step: float) -> list[np.ndarray]:
+        """The points of a straight move start → target in an odd number of equal pieces ≤ ``step``.
+
+        Points are rounded to float32 (what :class:`Chain` stores), so the checks below see the
+        stored chain. An odd count keeps intermediate points off the midpoint of a centre-to-centre
+        move, which is a cell edge or corner.
+        """
+        n = max(1, math.ceil(np.linalg.norm(target - start) / step * (1.0 - 1e-9)))
+        n += 1 - n % 2
+        return [_f32(start + (target - start) * (i / n)) for i in range(1, n + 1)]
+
+    def cells_of(self, start: np.ndarray, pts: list[np.ndarray]) -> list[tuple[int, int]]:
+        """The cells the polyline start → pts passes through, in order, consecutive duplicates removed."""
+        cells: list[tuple[int, int]] = [_cell_of(start, self.r)]
+        for a, b in zip([start, *pts[:-1]], pts, strict=True):
+            for c in cells_on_segment(a, b, self.r)[1:]:
+                if (int(c[0]), int(c[1])) != cells[-1]:
+                    cells.append((int(c[0]), int(c[1])))
+        return cells
+
+    def admissible(self, start: np.ndarray, pts: list[np.ndarray], *, strict: bool) -> bool:
+        """Whether the polyline start → pts is an admissible move (see the module docstring).
 
         Every cell it passes through must have finite φ, and φ must not increase from cell to
         cell. With ``strict``, φ must drop at every change of cell; otherwise a change to a cell
-        of equal φ is allowed once per cell (into a cell not visited before), which lets the chain
-        run along the flat φ of a convexified (zig-zag) region while still terminating.
+        of equal φ is allowed, at most ``_MAX_LEVEL_ENTRIES`` times per cell, which lets the chain
+        zig-zag across the flat φ of a convexified (non-convex metric) region while still
+        terminating. Every new point must also keep ``_POINT_CLEARANCE`` from cells of +inf φ, so
+        rounding never moves a stored point into one.
         """
-        cells = [(int(c[0]), int(c[1])) for c in cells_on_segment(p0, p1, self.r)]
+        cells = self.cells_of(start, pts)
         values = [self.phi_at(c) for c in cells]
         if not all(math.isfinite(v) for v in values):
             return False
-        for (a, b), cell in zip(zip(values, values[1:]), cells[1:]):
-            if b > a or (b == a and (strict or cell in self.visited)):
+        for a, b, cell in zip(values[:-1], values[1:], cells[1:], strict=True):
+            if b > a or (b == a and (strict or self.entries[cell] >= _MAX_LEVEL_ENTRIES)):
                 return False
-        return True
+        eps = _POINT_CLEARANCE
+        return all(math.isfinite(self.phi_at(_cell_of(p + np.array([dx, dy]), self.r)))
+                   for p in pts for dx in (-eps, eps) for dy in (-eps, eps))
 
-    def accept(self, p0: np.ndarray, p1: np.ndarray) -> None:
-        """Record the cells of an accepted move as visited."""
-        self.visited.update((int(c[0]), int(c[1])) for c in cells_on_segment(p0, p1, self.r))
+    def accept(self, start: np.ndarray, pts: list[np.ndarray]) -> None:
+        """Count the entries into the cells of an accepted move."""
+        self.entries.update(self.cells_of(start, pts)[1:])
+
+
+def _f32(xy: np.ndarray) -> np.ndarray:
+    """``xy`` rounded to float32 (the stored precision), as float64."""
+    return np.asarray(xy, np.float32).astype(np.float64)
 
 
 def trace_chain(phi: np.ndarray, cost: np.ndarray, slope: np.ndarray, *, resolution: float, start_xy,
@@ -254,6 +296,7 @@ def trace_chain(phi: np.ndarray, cost: np.ndarray, slope: np.ndarray, *, resolut
     # the float32 rounding of coordinates on a 16 m tile).
     step_eff = step * (1.0 - _STEP_MARGIN)
     tracer = _Tracer(phi, cost, slope, r, int(samples))
+    x = _f32(x)
     cell = _cell_of(x, r)
     if not len(tracer.goal_centres):
         raise ValueError("phi has no goal cell (phi == 0)")
@@ -261,18 +304,15 @@ def trace_chain(phi: np.ndarray, cost: np.ndarray, slope: np.ndarray, *, resolut
         raise ValueError(f"phi(start_xy) is +inf: start_xy {tuple(x.tolist())} (cell {cell}) is infeasible "
                          "or not connected to the goal")
     if max_points is None:
-        per_cell = 4 + 4 * math.ceil(2 * math.sqrt(2) * r / step)
+        per_cell = (_MAX_LEVEL_ENTRIES + 1) * (4 + 4 * math.ceil(2 * math.sqrt(2) * r / step))
         max_points = int(np.isfinite(phi).sum()) * per_cell + 2
 
-    points = [x.copy()]
-    tracer.visited.add(cell)
+    points = [x]
+    tracer.entries[cell] += 1
 
-    def move_to(target: np.ndarray) -> None:
-        start = points[-1]
-        tracer.accept(start, target)
-        n = max(1, math.ceil(np.linalg.norm(target - start) / step_eff * (1.0 - 1e-9)))
-        for i in range(1, n + 1):
-            points.append(start + (target - start) * (i / n))
+    def take(pts: list[np.ndarray]) -> None:
+        tracer.accept(points[-1], pts)
+        points.extend(pts)
         if len(points) > max_points:
             raise RuntimeError(f"trace_chain exceeded max_points={max_points}")
 
@@ -282,18 +322,18 @@ def trace_chain(phi: np.ndarray, cost: np.ndarray, slope: np.ndarray, *, resolut
             raise RuntimeError(f"no descent step at cell {cell} (phi = {tracer.phi_at(cell)}): "
                                "phi is not a converged solution of the update")
         length = float(np.linalg.norm(p_star))
-        drift = x + min(step_eff, length) / length * p_star
-        vertex = _centre(better, r)
-        if tracer.valid(x, drift, strict=False):  # 1. along the optimal direction
-            move_to(drift)
-        elif tracer.valid(x, vertex, strict=True):  # 2. straight to the better neighbour centre
-            move_to(vertex)
+        drift = tracer.plan(x, x + min(step_eff, length) / length * p_star, step_eff)
+        vertex = tracer.plan(x, _centre(better, r), step_eff)
+        if tracer.admissible(x, drift, strict=False):  # 1. along the optimal direction
+            take(drift)
+        elif tracer.admissible(x, vertex, strict=True):  # 2. straight to the better neighbour centre
+            take(vertex)
         else:  # 3. back to the cell centre (inside the cell), then to the neighbour centre
-            move_to(_centre(cell, r))
-            move_to(vertex)
+            take(tracer.plan(x, _centre(cell, r), step_eff))
+            take(tracer.plan(points[-1], _centre(better, r), step_eff))
         x = points[-1]
         cell = _cell_of(x, r)
-    goal_centre = _centre(cell, r)
+    goal_centre = _f32(_centre(cell, r))
     if np.linalg.norm(goal_centre - x) > 0.0:
-        move_to(goal_centre)
+        take(tracer.plan(x, goal_centre, step_eff))
     return Chain.from_points(np.asarray(points))

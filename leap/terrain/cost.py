@@ -84,7 +84,7 @@ def disk_offsets(radius: float, resolution: float) -> np.ndarray:
         (i² + j²)·r² ≤ radius² (inclusive, with a 1e-9 relative slack for decimal resolutions).
     """
     rad = _check_nonneg("radius", radius) / _check_positive("resolution", resolution)
-    n = int(math.floor(rad * (1 + _DISK_RTOL)))
+    n = math.floor(rad * (1 + _DISK_RTOL))
     j, i = np.mgrid[-n:n + 1, -n:n + 1]
     return (i * i + j * j) <= rad * rad * (1 + 2 * _DISK_RTOL)
 
@@ -226,7 +226,7 @@ def goal_mask_for(shape: tuple[int, int], goal_xy, *, resolution: float) -> np.n
     xy = np.asarray(goal_xy, np.float64)
     if xy.shape != (2,) or not np.isfinite(xy).all():
         raise ValueError(f"goal_xy must be a finite (x, y) pair [m], got {goal_xy!r}")
-    ix, iy = int(math.floor(xy[0] / r)), int(math.floor(xy[1] / r))
+    ix, iy = math.floor(xy[0] / r), math.floor(xy[1] / r)
     if not (0 <= ix < w and 0 <= iy < h):
         raise ValueError(
             f"goal_xy {tuple(xy.tolist())} lies outside the tile [0, {w * r}) × [0, {h * r}) m")

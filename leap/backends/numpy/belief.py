@@ -39,7 +39,7 @@ import numpy as np
 from leap import constants as C
 from leap.api import BeliefState
 
-__all__ = ["reset", "update", "view", "world_cell"]
+__all__ = ["exposure", "reset", "update", "view", "view_cell_centres", "world_cell"]
 
 # Channel indices of BeliefState.stats (constants.BELIEF_STATS order).
 N, S1, S2, G, V = range(5)

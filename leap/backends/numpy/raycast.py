@@ -67,9 +67,9 @@ __all__ = ["COARSE_BLOCK", "build_accel", "raycast", "sphere_entry", "terrain_ra
 COARSE_BLOCK: Final = 8
 """Side B [cells] of a coarse max-pooled block (8 × 8 cells = 0.2 m at r = 0.025 m).
 
-Chosen by measurement on the 640 × 400 tile (docs/raycast.md): smaller blocks skip less per
-jump, larger blocks are skipped less often by the low, grazing rays of a camera 0.4 m above
-ground."""
+Chosen by measurement on a stepped 640 × 400 tile (docs/raycast.md): smaller blocks skip less
+per jump; larger blocks hold taller maxima, so rays running low over the terrain (a camera
+0.4 m above ground) can skip them less often."""
 
 
 # ------------------------------------------------------------------------------------------------

@@ -24,6 +24,7 @@ all in float64 and rounded once. Constants (α, λ, κ0, σ0, r, L, V) are kerne
 """
 
 # No `from __future__ import annotations` here: Taichi reads kernel annotations as objects.
+import threading
 from typing import Any
 
 from leap import constants as C
@@ -44,9 +45,10 @@ def _world_cell(x: ti.f32, res: ti.f64) -> ti.f64:
 def _reset(stats: ti.types.ndarray(dtype=ti.f32, ndim=4), origin: ti.types.ndarray(dtype=ti.i32, ndim=2),
            mask: ti.types.ndarray(dtype=ti.u8, ndim=1), agent_xy: ti.types.ndarray(dtype=ti.f32, ndim=2),
            res: ti.f64, half: ti.i32):
-    for n, c, iy, ix in ti.ndrange(stats.shape[0], stats.shape[1], stats.shape[2], stats.shape[3]):
+    for n, c, iy in ti.ndrange(stats.shape[0], stats.shape[1], stats.shape[2]):
         if mask[n] != 0:
-            stats[n, c, iy, ix] = 0.0
+            for ix in range(stats.shape[3]):
+                stats[n, c, iy, ix] = 0.0
     for n in range(stats.shape[0]):
         if mask[n] != 0:
             for a in ti.static(range(2)):
@@ -69,44 +71,74 @@ def _scrolled(stats: ti.template(), n: ti.i32, c: ti.i32, jy: ti.i32, jx: ti.i32
 @ti.kernel
 def _advance(stats: ti.types.ndarray(dtype=ti.f32, ndim=4), origin: ti.types.ndarray(dtype=ti.i32, ndim=2),
              agent_xy: ti.types.ndarray(dtype=ti.f32, ndim=2), work: ti.types.ndarray(dtype=ti.f64, ndim=4),
-             res: ti.f64, half: ti.i32, decay: ti.f64, diffusion: ti.f64):
+             shift: ti.types.ndarray(dtype=ti.i32, ndim=2), res: ti.f64, half: ti.i32, decay: ti.f64,
+             diffusion: ti.f64):
     L = stats.shape[3]
-    for n, c, iy, ix in ti.ndrange(stats.shape[0], stats.shape[1], L, L):
-        # 1. scroll so the agent's cell becomes stored cell L // 2, 2. decay (§8).
-        sx = ti.cast(_world_cell(agent_xy[n, 0], res), ti.i32) - half - origin[n, 0]
-        sy = ti.cast(_world_cell(agent_xy[n, 1], res), ti.i32) - half - origin[n, 1]
-        x = _scrolled(stats, n, c, iy, ix, sy, sx, decay)
-        if c <= 2:
-            # 3. X ← X + λ·Δ₄X on n, S1, S2; a neighbour outside the grid is the cell itself.
-            up = x
-            down = x
-            left = x
-            right = x
-            if iy > 0:
-                up = _scrolled(stats, n, c, iy - 1, ix, sy, sx, decay)
-            if iy < L - 1:
-                down = _scrolled(stats, n, c, iy + 1, ix, sy, sx, decay)
-            if ix > 0:
-                left = _scrolled(stats, n, c, iy, ix - 1, sy, sx, decay)
-            if ix < L - 1:
-                right = _scrolled(stats, n, c, iy, ix + 1, sy, sx, decay)
-            x = x + diffusion * (up + down + left + right - 4.0 * x)
-        work[n, c, iy, ix] = x
+    # Scroll by new_origin − origin, new_origin = floor(agent_xy / r) − L // 2 (once per environment).
     for n in range(stats.shape[0]):
         for a in ti.static(range(2)):
-            origin[n, a] = ti.cast(_world_cell(agent_xy[n, a], res), ti.i32) - half
+            shift[n, a] = ti.cast(_world_cell(agent_xy[n, a], res), ti.i32) - half - origin[n, a]
+    # One thread per grid row (n, c, iy); the row is walked serially (cheap index arithmetic).
+    for n, c, iy in ti.ndrange(stats.shape[0], stats.shape[1], L):
+        sx = shift[n, 0]
+        sy = shift[n, 1]
+        for ix in range(L):
+            # 1. scroll so the agent's cell becomes stored cell L // 2, 2. decay (§8).
+            x = _scrolled(stats, n, c, iy, ix, sy, sx, decay)
+            if c <= 2:
+                # 3. X ← X + λ·Δ₄X on n, S1, S2; a neighbour outside the grid is the cell itself.
+                up = x
+                down = x
+                left = x
+                right = x
+                if iy > 0:
+                    up = _scrolled(stats, n, c, iy - 1, ix, sy, sx, decay)
+                if iy < L - 1:
+                    down = _scrolled(stats, n, c, iy + 1, ix, sy, sx, decay)
+                if ix > 0:
+                    left = _scrolled(stats, n, c, iy, ix - 1, sy, sx, decay)
+                if ix < L - 1:
+                    right = _scrolled(stats, n, c, iy, ix + 1, sy, sx, decay)
+                x = x + diffusion * (up + down + left + right - 4.0 * x)
+            work[n, c, iy, ix] = x
+    for n in range(stats.shape[0]):
+        for a in ti.static(range(2)):
+            origin[n, a] += shift[n, a]
 
 
 @ti.func
-def _deposit(work: ti.template(), n: ti.i32, c: ti.i32, px: ti.f32, py: ti.f32, ox: ti.i32, oy: ti.i32,
-             res: ti.f64, value: ti.f64):
-    """work[n, c, cell] += value for the stored cell containing (px, py); dropped if outside or non-finite."""
-    L = work.shape[3]
+def _stored_cell(px: ti.f32, py: ti.f32, ox: ti.i32, oy: ti.i32, res: ti.f64, L: ti.i32) -> ti.math.ivec2:
+    """Stored cell (ix, iy) containing (px, py): floor(p / r) − origin; (−1, −1) if outside or non-finite."""
+    cell = ti.math.ivec2(-1, -1)
     if ti.abs(px) < ti.math.inf and ti.abs(py) < ti.math.inf:
         cx = _world_cell(px, res) - ti.cast(ox, ti.f64)
         cy = _world_cell(py, res) - ti.cast(oy, ti.f64)
         if 0.0 <= cx < ti.cast(L, ti.f64) and 0.0 <= cy < ti.cast(L, ti.f64):
-            ti.atomic_add(work[n, c, ti.cast(cy, ti.i32), ti.cast(cx, ti.i32)], value)
+            cell = ti.math.ivec2(ti.cast(cx, ti.i32), ti.cast(cy, ti.i32))
+    return cell
+
+
+@ti.func
+def _add_point(work: ti.template(), points: ti.template(), point_mask: ti.template(), origin: ti.template(),
+               n: ti.i32, p: ti.i32, res: ti.f64, L: ti.i32):
+    """4. n += 1, S1 += z, S2 += z² in the stored cell of terrain point p (z in float64)."""
+    if point_mask[n, p] != 0 and ti.abs(points[n, p, 2]) < ti.math.inf:
+        cell = _stored_cell(points[n, p, 0], points[n, p, 1], origin[n, 0], origin[n, 1], res, L)
+        if cell[0] >= 0:
+            z = ti.cast(points[n, p, 2], ti.f64)
+            ti.atomic_add(work[n, 0, cell[1], cell[0]], 1.0)
+            ti.atomic_add(work[n, 1, cell[1], cell[0]], z)
+            ti.atomic_add(work[n, 2, cell[1], cell[0]], z * z)
+
+
+@ti.func
+def _add_goal(work: ti.template(), goal_points: ti.template(), goal_mask: ti.template(), origin: ti.template(),
+              n: ti.i32, q: ti.i32, res: ti.f64, L: ti.i32):
+    """5. G += 1 in the stored cell of goal hit q."""
+    if goal_mask[n, q] != 0:
+        cell = _stored_cell(goal_points[n, q, 0], goal_points[n, q, 1], origin[n, 0], origin[n, 1], res, L)
+        if cell[0] >= 0:
+            ti.atomic_add(work[n, 3, cell[1], cell[0]], 1.0)
 
 
 @ti.kernel
@@ -114,28 +146,33 @@ def _scatter(stats: ti.types.ndarray(dtype=ti.f32, ndim=4), origin: ti.types.nda
              agent_xy: ti.types.ndarray(dtype=ti.f32, ndim=2), work: ti.types.ndarray(dtype=ti.f64, ndim=4),
              points: ti.types.ndarray(dtype=ti.f32, ndim=3), point_mask: ti.types.ndarray(dtype=ti.u8, ndim=2),
              goal_points: ti.types.ndarray(dtype=ti.f32, ndim=3),
-             goal_mask: ti.types.ndarray(dtype=ti.u8, ndim=2), res: ti.f64):
+             goal_mask: ti.types.ndarray(dtype=ti.u8, ndim=2), res: ti.f64, per_env: ti.template()):
     N = stats.shape[0]
     L = stats.shape[3]
     # 4. terrain points: n += 1, S1 += z, S2 += z² (z in float64, as the reference).
-    for n, p in ti.ndrange(N, points.shape[1]):
-        if point_mask[n, p] != 0 and ti.abs(points[n, p, 2]) < ti.math.inf:
-            z = ti.cast(points[n, p, 2], ti.f64)
-            px = points[n, p, 0]
-            py = points[n, p, 1]
-            _deposit(work, n, 0, px, py, origin[n, 0], origin[n, 1], res, 1.0)
-            _deposit(work, n, 1, px, py, origin[n, 0], origin[n, 1], res, z)
-            _deposit(work, n, 2, px, py, origin[n, 0], origin[n, 1], res, z * z)
-    # 5. goal hits: G += 1.
-    for n, q in ti.ndrange(N, goal_points.shape[1]):
-        if goal_mask[n, q] != 0:
-            _deposit(work, n, 3, goal_points[n, q, 0], goal_points[n, q, 1], origin[n, 0], origin[n, 1],
-                     res, 1.0)
+    if ti.static(per_env):
+        # CPU: one thread per environment adds its points in order (no atomics; deterministic and
+        # the same summation order as the reference's np.add.at).
+        for n in range(N):
+            for p in range(points.shape[1]):
+                _add_point(work, points, point_mask, origin, n, p, res, L)
+            for q in range(goal_points.shape[1]):
+                _add_goal(work, goal_points, goal_mask, origin, n, q, res, L)
+    else:
+        # GPU: one thread per point, float64 atomics.
+        for n, p in ti.ndrange(N, points.shape[1]):
+            _add_point(work, points, point_mask, origin, n, p, res, L)
+        # 5. goal hits: G += 1.
+        for n, q in ti.ndrange(N, goal_points.shape[1]):
+            _add_goal(work, goal_points, goal_mask, origin, n, q, res, L)
     # 6. the agent's visit: V += 1 (stored cell L // 2 by construction of the scroll).
     for n in range(N):
-        _deposit(work, n, 4, agent_xy[n, 0], agent_xy[n, 1], origin[n, 0], origin[n, 1], res, 1.0)
-    for n, c, iy, ix in ti.ndrange(N, stats.shape[1], L, L):
-        stats[n, c, iy, ix] = ti.cast(work[n, c, iy, ix], ti.f32)
+        cell = _stored_cell(agent_xy[n, 0], agent_xy[n, 1], origin[n, 0], origin[n, 1], res, L)
+        if cell[0] >= 0:
+            work[n, 4, cell[1], cell[0]] += 1.0
+    for n, c, iy in ti.ndrange(N, stats.shape[1], L):
+        for ix in range(L):
+            stats[n, c, iy, ix] = ti.cast(work[n, c, iy, ix], ti.f32)
 
 
 @ti.kernel
@@ -183,6 +220,25 @@ def _view(stats: ti.types.ndarray(dtype=ti.f32, ndim=4), origin: ti.types.ndarra
         out[n, 4, i, j] = ti.cast(v, ti.f32)
 
 
+_work = threading.local()
+
+
+def _work_grid(stats: Any) -> tuple[Any, Any]:
+    """The float64 work grid and (N, 2) int32 shifts for ``stats``, reused across updates.
+
+    One set per thread, kept for the last (kind, device, shape) seen.
+
+    Allocating (and first touching) ~100 MB per update at 1024 environments costs more than the
+    update itself on the CPU, so the buffer is kept; its contents never outlive one update.
+    """
+    key = (rt.is_torch(stats), str(getattr(stats, "device", "cpu")), tuple(int(s) for s in stats.shape))
+    cache = getattr(_work, "grids", None)
+    if cache is None or cache[0] != key:
+        cache = (key, rt.empty(stats, key[2], "float64"), rt.empty(stats, (key[2][0], 2), "int32"))
+        _work.grids = cache
+    return cache[1], cache[2]
+
+
 def _check_writable(state: BeliefState) -> None:
     if not (rt.is_contiguous(state.stats) and rt.is_contiguous(state.origin)):
         raise ValueError("state.stats and state.origin must be C-contiguous for the taichi backend "
@@ -222,11 +278,12 @@ def update(state: BeliefState, agent_xy: Any, points: Any, point_mask: Any, goal
     if not state.num_envs:
         return
     agent_xy = rt.contiguous(agent_xy)
-    work = rt.empty(state.stats, tuple(int(s) for s in state.stats.shape), "float64")
-    _advance(state.stats, state.origin, agent_xy, work, float(scale.resolution), scale.grid // 2,
+    work, shift = _work_grid(state.stats)
+    _advance(state.stats, state.origin, agent_xy, work, shift, float(scale.resolution), scale.grid // 2,
              float(scale.decay), float(scale.diffusion))
     _scatter(state.stats, state.origin, agent_xy, work, rt.contiguous(points), rt.as_u8(point_mask),
-             rt.contiguous(goal_points), rt.as_u8(goal_mask), float(scale.resolution))
+             rt.contiguous(goal_points), rt.as_u8(goal_mask), float(scale.resolution),
+             rt.current_arch() == "cpu")
 
 
 def view(state: BeliefState, agent_xy: Any, yaw: Any, foot_z: Any, out: Any | None) -> Any:

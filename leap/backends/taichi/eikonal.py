@@ -62,6 +62,51 @@ def _init(goal: ti.types.ndarray(dtype=ti.u8, ndim=3), phi: ti.types.ndarray(dty
         sweeps[t] = 0
 
 
+@ti.func
+def _relax(cost: ti.template(), slope: ti.template(), goal: ti.template(), src: ti.template(), dst: ti.template(),
+           changed_src: ti.template(), changed_dst: ti.template(), active: ti.template(), res: ti.template(),
+           length: ti.template(), direction: ti.template(), tvals: ti.template(), sentinel: ti.f32,
+           t: ti.i32, iy: ti.i32, ix: ti.i32):
+    """One Jacobi update of cell (t, iy, ix): dst = min(src, triangle candidates); flags and residual."""
+    H = src.shape[1]
+    W = src.shape[2]
+    K = tvals.shape[0]
+    old = src[t, iy, ix]
+    new = old
+    if active[t] != 0 and goal[t, iy, ix] == 0 and cost[t, iy, ix] < ti.math.inf:
+        # Skip the cell unless a neighbour changed in the previous sweep (exact: see module doc).
+        need = False
+        for k in ti.static(range(8)):
+            jx = ix + _OFFSETS[k][0]
+            jy = iy + _OFFSETS[k][1]
+            if 0 <= jx < W and 0 <= jy < H:
+                if changed_src[t, jy, jx] != 0:
+                    need = True
+        if need:
+            a = cost[t, iy, ix]
+            sx = slope[t, iy, ix, 0]
+            sy = slope[t, iy, ix, 1]
+            best = old
+            for k in ti.static(range(8)):
+                pa = _neighbour(src, t, ix + _OFFSETS[k][0], iy + _OFFSETS[k][1], sentinel)
+                pb = _neighbour(src, t, ix + _OFFSETS[(k + 1) % 8][0], iy + _OFFSETS[(k + 1) % 8][1],
+                                sentinel)
+                if ti.min(pa, pb) < best:
+                    for j in range(K):
+                        tj = tvals[j]
+                        sd = sx * direction[k, j, 0] + sy * direction[k, j, 1]
+                        cand = length[k, j] * (a + sd * sd) + (1.0 - tj) * pa + tj * pb
+                        best = ti.min(best, cand)
+            new = best
+    dst[t, iy, ix] = new
+    changed_dst[t, iy, ix] = ti.u8(1) if new != old else ti.u8(0)
+    if new != old:
+        delta = ti.abs(new - old)
+        if old >= sentinel:
+            delta = ti.math.inf  # the front still reaches new cells
+        ti.atomic_max(res[t], delta)
+
+
 @ti.kernel
 def _sweep(cost: ti.types.ndarray(dtype=ti.f32, ndim=3), slope: ti.types.ndarray(dtype=ti.f32, ndim=4),
            goal: ti.types.ndarray(dtype=ti.u8, ndim=3),
@@ -70,46 +115,18 @@ def _sweep(cost: ti.types.ndarray(dtype=ti.f32, ndim=3), slope: ti.types.ndarray
            changed_dst: ti.types.ndarray(dtype=ti.u8, ndim=3),
            active: ti.types.ndarray(dtype=ti.i32, ndim=1), res: ti.types.ndarray(dtype=ti.f32, ndim=1),
            length: ti.types.ndarray(dtype=ti.f32, ndim=2), direction: ti.types.ndarray(dtype=ti.f32, ndim=3),
-           tvals: ti.types.ndarray(dtype=ti.f32, ndim=1), sentinel: ti.f32):
-    H = src.shape[1]
-    W = src.shape[2]
-    K = tvals.shape[0]
-    for t, iy, ix in ti.ndrange(src.shape[0], H, W):
-        old = src[t, iy, ix]
-        new = old
-        if active[t] != 0 and goal[t, iy, ix] == 0 and cost[t, iy, ix] < ti.math.inf:
-            # Neighbour values (sentinel outside the tile) and whether any changed last sweep.
-            nb = ti.Vector([sentinel] * 8, dt=ti.f32)
-            need = False
-            for k in ti.static(range(8)):
-                jx = ix + _OFFSETS[k][0]
-                jy = iy + _OFFSETS[k][1]
-                if 0 <= jx < W and 0 <= jy < H:
-                    nb[k] = src[t, jy, jx]
-                    if changed_src[t, jy, jx] != 0:
-                        need = True
-            if need:
-                a = cost[t, iy, ix]
-                sx = slope[t, iy, ix, 0]
-                sy = slope[t, iy, ix, 1]
-                best = old
-                for k in ti.static(range(8)):
-                    pa = nb[k]
-                    pb = nb[(k + 1) % 8]
-                    if ti.min(pa, pb) < best:
-                        for j in range(K):
-                            tj = tvals[j]
-                            sd = sx * direction[k, j, 0] + sy * direction[k, j, 1]
-                            cand = length[k, j] * (a + sd * sd) + (1.0 - tj) * pa + tj * pb
-                            best = ti.min(best, cand)
-                new = best
-        dst[t, iy, ix] = new
-        changed_dst[t, iy, ix] = ti.u8(1) if new != old else ti.u8(0)
-        if new != old:
-            delta = ti.abs(new - old)
-            if old >= sentinel:
-                delta = ti.math.inf  # the front still reaches new cells
-            ti.atomic_max(res[t], delta)
+           tvals: ti.types.ndarray(dtype=ti.f32, ndim=1), sentinel: ti.f32, by_rows: ti.template()):
+    if ti.static(by_rows):
+        # CPU: a thread per row, the row walked serially (cheap index arithmetic, sequential access).
+        for t, iy in ti.ndrange(src.shape[0], src.shape[1]):
+            for ix in range(src.shape[2]):
+                _relax(cost, slope, goal, src, dst, changed_src, changed_dst, active, res, length, direction,
+                       tvals, sentinel, t, iy, ix)
+    else:
+        # GPU: a thread per cell.
+        for t, iy, ix in ti.ndrange(src.shape[0], src.shape[1], src.shape[2]):
+            _relax(cost, slope, goal, src, dst, changed_src, changed_dst, active, res, length, direction,
+                   tvals, sentinel, t, iy, ix)
 
 
 @ti.kernel
@@ -178,10 +195,11 @@ def solve(cost: Any, slope: Any, goal_mask: Any, *, resolution: float, samples: 
     if n_tiles == 0:
         return EikonalResult(phi=out, sweeps=np.zeros(0, np.int64), residual=np.zeros(0, np.float64))
 
+    by_rows = rt.current_arch() == "cpu"
     _init(goal, phi[0], changed[0], active, res, sweeps, sentinel)
     for s in range(cap):
         _sweep(cost, slope, goal, phi[0], phi[1], changed[0], changed[1], active, res,
-               length, direction, tvals, sentinel)
+               length, direction, tvals, sentinel, by_rows)
         _finish_sweep(active, res, sweeps, residual, float(tol), cap)
         phi.reverse()
         changed.reverse()

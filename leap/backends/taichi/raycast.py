@@ -131,8 +131,10 @@ def _raycast_kernel(
     max_range: ti.f32,
     ranges: ti.types.ndarray(dtype=ti.f32, ndim=2),
     goal_hit: ti.types.ndarray(dtype=ti.u8, ndim=2),
+    steps: ti.types.ndarray(dtype=ti.i32, ndim=2),
     num_mip: ti.template(),
     use_dt: ti.template(),
+    count_steps: ti.template(),
 ):
     H = heights.shape[1]
     W = heights.shape[2]
@@ -183,11 +185,13 @@ def _raycast_kernel(
             t1 = -1.0
 
         result = ti.math.inf
+        iterations = 0
         if t0 <= t1:
             t = t0
             ix = _floor_clamped(u0 + du * t, 0, W - 1)
             iy = _floor_clamped(v0 + dv * t, 0, H - 1)
             while True:
+                iterations += 1
                 done = False
                 leapt = False
                 # -- broad phase: max-mipmap blocks, coarsest first --------------------------
@@ -277,6 +281,8 @@ def _raycast_kernel(
                 if ix < 0 or ix >= W or iy < 0 or iy >= H:
                     break
         ranges[n, p] = result
+        if ti.static(count_steps):
+            steps[n, p] = iterations
 
         # -- goal marker sphere (§7): before the terrain and within range --------------------
         hit = ti.u8(0)
@@ -299,8 +305,13 @@ def _raycast_kernel(
         goal_hit[n, p] = hit
 
 
+def _dummy_steps(like: Any) -> Any:
+    """A 1 × 1 int32 placeholder for the unused step-count argument."""
+    return rt.empty(like, (1, 1), "int32")
+
+
 def raycast(scene: Any, tile: Any, origins: Any, rotations: Any, directions: Any, goals: Any,
-            max_range: float, out: tuple[Any, Any] | None) -> tuple[Any, Any]:
+            max_range: float, out: tuple[Any, Any] | None, *, steps: Any | None = None) -> tuple[Any, Any]:
     """Launch the raycast kernel over all (environment, ray) pairs (arguments validated by the API).
 
     Args:
@@ -312,6 +323,9 @@ def raycast(scene: Any, tile: Any, origins: Any, rotations: Any, directions: Any
         goals: Goal sphere centre and radius [m], shape (N, 4), float32.
         max_range: Range clip [m].
         out: Optional preallocated ``(ranges, goal_hit)``.
+        steps: Optional (N, P) int32 array (contiguous, same kind as the inputs) that receives the
+            number of traversal iterations (leap + cell step) of each ray: the deterministic work
+            measure behind the choice of acceleration (``docs/backend-taichi.md``).
 
     Returns:
         ``(ranges, goal_hit)``: (N, P) float32 [m] and (N, P) bool, of the inputs' kind/device.
@@ -329,7 +343,8 @@ def raycast(scene: Any, tile: Any, origins: Any, rotations: Any, directions: Any
             rt.as_int32(tile), rt.contiguous(origins), rt.contiguous(rotations),
             rt.contiguous(directions), rt.contiguous(goals),
             float(1.0 / scene.resolution), float(max_range), ranges, rt.as_u8(hit),
-            acc["num_mip"], acc["use_dt"],
+            steps if steps is not None else _dummy_steps(origins),
+            acc["num_mip"], acc["use_dt"], steps is not None,
         )
     if out is not None and (ranges is not out[0]):
         rt.copy_into(out[0], ranges)

@@ -93,7 +93,7 @@ def _scroll_decay_diffuse(old: wp.array4d(dtype=wp.float32), origin: wp.array2d(
     x = _shifted(old, n, c, iy, ix, sx, sy)
     if c <= 2:
         # 3. X + λ·Δ₄X, zero flux: a neighbour outside the grid contributes nothing.
-        lap = float(0.0)
+        lap = float(0.0)  # noqa: UP018 (a mutable Warp variable, not a constant)
         if iy > 0:
             lap += _shifted(old, n, c, iy - 1, ix, sx, sy) - x
         if iy < L - 1:
@@ -220,8 +220,8 @@ def _view_kernel(stats: wp.array4d(dtype=wp.float32), origin: wp.array2d(dtype=w
     cnt = wp.float64(0.0)
     s1 = wp.float64(0.0)
     s2 = wp.float64(0.0)
-    g = float(0.0)
-    vis = float(0.0)
+    g = float(0.0)  # noqa: UP018 (a mutable Warp variable, not a constant)
+    vis = float(0.0)  # noqa: UP018 (a mutable Warp variable, not a constant)
     if ix >= 0 and ix < L and iy >= 0 and iy < L:  # outside the grid reads as an empty cell
         cnt = wp.float64(stats[n, 0, iy, ix])
         s1 = wp.float64(stats[n, 1, iy, ix])

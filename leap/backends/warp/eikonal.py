@@ -113,7 +113,7 @@ def _sweep_kernel(
     n_rows = phi_in.shape[1]
     n_cols = phi_in.shape[2]
     # Recompute only if something in the 3 × 3 neighbourhood changed last sweep (exact skip).
-    dirty = int(0)
+    dirty = int(0)  # noqa: UP018, RUF046 (a mutable Warp variable, not a constant)
     for jy in range(wp.max(iy - 1, 0), wp.min(iy + 2, n_rows)):
         for jx in range(wp.max(ix - 1, 0), wp.min(ix + 2, n_cols)):
             if changed_in[t, jy, jx] != wp.uint8(0):

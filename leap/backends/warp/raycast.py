@@ -15,18 +15,21 @@ recomputed from its integer grid line, t = (k − p)·(1/d), never accumulated, 
 stays at float32 rounding of a ≤ W + H cell coordinate (≈ 1e-6 m at r = 0.025 m), independent of
 the number of steps. Ties (a ray through a cell corner) step y first, as in the reference.
 
-**Acceleration (conservative, §7).** Two maps are built once per scene, on the scene's device:
+**Acceleration (conservative, §7)** — a max-mipmap of two levels over the cells, built once per
+scene on the scene's device (compact float32 arrays, ~7 % of the heights):
 
-* ``coarse`` — max-pooled heights over B × B blocks, shape (T, ceil(H/B), ceil(W/B)), float32;
-* ``tile_max`` — the maximum of each tile, shape (T,), float32.
+* ``coarse`` — max of each B × B block of cells, shape (T, ceil(H/B), ceil(W/B));
+* ``coarse2`` — max of each R × R group of blocks, shape (T, ceil(H/(B·R)), ceil(W/(B·R)));
+* ``tile_max`` — the maximum of each tile, shape (T,).
 
-The walk is a single loop over a two-level state (block or cell), which keeps divergence low on
-a GPU: at block level it tests the ray's segment through the block — z is linear, so if z > block
-max at both ends no cell of the block can be hit and the whole block is skipped; otherwise it
-descends to the cells of the block and walks them until it crosses into the next block, where it
-climbs back to block level. A ray that climbs (d_z ≥ 0) above ``tile_max`` stops at once (the
-sky half of a level camera costs one iteration). B = 8 was chosen by measurement
-(``docs/backend-warp.md``).
+The walk is one loop over a three-level state (group, block or cell), which keeps divergence
+low on a GPU. At a node of level ≥ 1 it tests the ray's segment through the node: z is linear,
+so if z > the node's max at both ends no cell inside can be hit and the node is skipped with
+one step; otherwise it descends one level at the ray's position. After each step it climbs back
+while the step crossed into a new parent node. A ray that climbs (d_z ≥ 0) above ``tile_max``
+stops at once (the sky half of a level camera costs one iteration). B = R = 4 was chosen by
+measuring the walk's iterations per ray on camera rays over a 640 × 400 tile
+(``docs/backend-warp.md``); every choice returns bit-identical output.
 """
 
 from __future__ import annotations
@@ -39,10 +42,12 @@ import warp as wp
 from leap._arrays import is_torch
 from leap.backends.warp import runtime as rt
 
-__all__ = ["COARSE_BLOCK", "build_accel", "raycast"]
+__all__ = ["COARSE_BLOCK", "GROUP_RATIO", "build_accel", "raycast"]
 
-COARSE_BLOCK: Final = 8
-"""Side B [cells] of a max-pooled block (0.2 m at r = 0.025 m); measured, see docs/backend-warp.md."""
+COARSE_BLOCK: Final = 4
+"""Side B [cells] of a max-pooled block (0.1 m at r = 0.025 m); measured, see docs/backend-warp.md."""
+GROUP_RATIO: Final = 4
+"""Blocks per side R of a group, the second max-pooled level (B·R = 16 cells = 0.4 m); measured."""
 
 _TINY = wp.constant(1.0e-30)
 """|d| [cells/m] below which an axis is treated as never crossed (crossing times ±1e30 per cell)."""
@@ -78,21 +83,23 @@ def _tile_max_kernel(coarse: wp.array3d(dtype=wp.float32), tile_max: wp.array(dt
     tile_max[t] = m
 
 
-def build_accel(heights: Any, *, block: int = COARSE_BLOCK) -> dict[str, Any]:
+def build_accel(heights: Any, *, block: int = COARSE_BLOCK, ratio: int = GROUP_RATIO) -> dict[str, Any]:
     """Acceleration maps of every tile, built on the heights' device (§7, conservative).
 
     Args:
         heights: Terrain heights [m], shape (T, H, W), float32 (NumPy array or torch tensor),
             T, H, W ≥ 1.
-        block: Block side B [cells], ≥ 1 (1 disables block skipping: every cell is walked).
+        block: Block side B [cells], ≥ 1 (1 disables all skipping: every cell is walked).
+        ratio: Blocks per group side R, ≥ 1 (1 disables the group level).
 
     Returns:
         ``{"heights": wp.array (T, H, W) view of heights, "coarse": wp.array (T, Hb, Wb),
-        "tile_max": wp.array (T,), "block": B}`` with Hb = ceil(H/B), Wb = ceil(W/B).
+        "coarse2": wp.array (T, Hg, Wg), "tile_max": wp.array (T,), "block": B, "ratio": R}`` with
+        Hb = ceil(H/B), Wb = ceil(W/B), Hg = ceil(Hb/R), Wg = ceil(Wb/R) (max over the group's blocks).
     """
-    block = int(block)
-    if block < 1:
-        raise ValueError(f"block must be an integer ≥ 1, got {block}")
+    block, ratio = int(block), int(ratio)
+    if block < 1 or ratio < 1:
+        raise ValueError(f"block and ratio must be integers ≥ 1, got block={block}, ratio={ratio}")
     device = rt.device_of(heights)
     if is_torch(heights):
         heights = heights.contiguous()
@@ -100,14 +107,18 @@ def build_accel(heights: Any, *, block: int = COARSE_BLOCK) -> dict[str, Any]:
         heights = np.ascontiguousarray(heights)
     t, h, w = (int(s) for s in heights.shape)
     hb, wb = -(-h // block), -(-w // block)
+    hg, wg = -(-hb // ratio), -(-wb // ratio)
     with rt.stream_scope(heights):
         h_wp = rt.wrap(heights, wp.float32, device)
         coarse = wp.empty((t, hb, wb), dtype=wp.float32, device=device)
+        coarse2 = wp.empty((t, hg, wg), dtype=wp.float32, device=device)
         tile_max = wp.empty((t,), dtype=wp.float32, device=device)
         rt.launch(_coarse_max_kernel, (t, hb, wb), [h_wp, block, coarse], device)
-        rt.launch(_tile_max_kernel, t, [coarse, tile_max], device)
+        rt.launch(_coarse_max_kernel, (t, hg, wg), [coarse, ratio, coarse2], device)
+        rt.launch(_tile_max_kernel, t, [coarse2, tile_max], device)
     # Keep the contiguous source alive with its view (wp.array(copy=False) does not own NumPy memory).
-    return {"heights": h_wp, "heights_src": heights, "coarse": coarse, "tile_max": tile_max, "block": block}
+    return {"heights": h_wp, "heights_src": heights, "coarse": coarse, "coarse2": coarse2,
+            "tile_max": tile_max, "block": block, "ratio": ratio}
 
 
 # ------------------------------------------------------------------------------------------------
@@ -143,12 +154,24 @@ def _sphere_entry(o: wp.vec3, d: wp.vec3, c: wp.vec3, radius: float) -> float:
     return cc / (-b + wp.sqrt(disc))  # the smaller root, without cancellation
 
 
+@wp.func
+def _level_size(level: int, block: int, ratio: int) -> int:
+    """Side [cells] of a node of the walk's level: 1, B or B·R."""
+    if level == 0:
+        return 1
+    if level == 1:
+        return block
+    return block * ratio
+
+
 @wp.kernel
 def _raycast_kernel(
     heights: wp.array3d(dtype=wp.float32),
     coarse: wp.array3d(dtype=wp.float32),
+    coarse2: wp.array3d(dtype=wp.float32),
     tile_max: wp.array(dtype=wp.float32),
     block: int,
+    ratio: int,
     inv_res: float,
     max_iter: int,
     tile: wp.array(dtype=wp.int32),
@@ -198,37 +221,41 @@ def _raycast_kernel(
 
     result = inf
     t_in = t_enter
-    n_iter = int(0)
+    n_iter = int(0)  # noqa: UP018, RUF046 (a mutable Warp variable, not a constant)
     hmax = tile_max[ti]
     live = t_enter <= t_exit
     if live and dz >= 0.0 and oz + t_enter * dz > hmax:
         live = False  # climbing above the highest column: no hit
 
     if live:
+        # Levels: 0 = cells, 1 = blocks of B cells, 2 = groups of R blocks (B·R cells).
+        top = int(0)  # noqa: UP018, RUF046 (a mutable Warp variable, not a constant)
+        if block > 1:
+            top = 1
+            if ratio > 1:
+                top = 2
         fx = wp.clamp(int(wp.floor(px + t_enter * dx * inv_res)), 0, n_cols - 1)
         fy = wp.clamp(int(wp.floor(py + t_enter * dy * inv_res)), 0, n_rows - 1)
-        fine_valid = int(1)  # (fx, fy) hold the ray's cell at t_in
-        level = int(0)       # 1: block level, 0: cell level
-        bx = fx // block
-        by = fy // block
-        if block > 1:
-            level = 1
+        # (fx, fy) hold the ray's cell at t_in while fine_valid is 1.
+        fine_valid = int(1)  # noqa: UP018, RUF046 (a mutable Warp variable, not a constant)
+        level = top
+        size = _level_size(level, block, ratio)  # node side [cells]
+        cx = fx // size
+        cy = fy // size
         for _it in range(max_iter):
             n_iter += 1
-            # Cell range [x0, x1) × [y0, y1) of the current node (a block or one cell).
-            x0 = fx
-            y0 = fy
-            x1 = fx + 1
-            y1 = fy + 1
-            hv = float(0.0)
-            if level == 1:
-                x0 = bx * block
-                y0 = by * block
-                x1 = wp.min(x0 + block, n_cols)
-                y1 = wp.min(y0 + block, n_rows)
-                hv = coarse[ti, by, bx]
+            # Cell range [x0, x1) × [y0, y1) of the current node, and its max height.
+            x0 = cx * size
+            y0 = cy * size
+            x1 = wp.min(x0 + size, n_cols)
+            y1 = wp.min(y0 + size, n_rows)
+            hv = float(0.0)  # noqa: UP018 (a mutable Warp variable, not a constant)
+            if level == 0:
+                hv = heights[ti, cy, cx]
+            elif level == 1:
+                hv = coarse[ti, cy, cx]
             else:
-                hv = heights[ti, fy, fx]
+                hv = coarse2[ti, cy, cx]
             kx = x0
             if sx > 0:
                 kx = x1
@@ -242,49 +269,65 @@ def _raycast_kernel(
             z_in = oz + t_in * dz
             z_end = oz + t_end * dz
             if wp.min(z_in, z_end) <= hv:
-                if level == 1:
-                    # Descend into the block at the ray's cell (clamped: the entry point lies on
-                    # the block's boundary up to rounding).
-                    level = 0
-                    if fine_valid == 0:
-                        fx = wp.clamp(int(wp.floor(px + t_in * dx * inv_res)), x0, x1 - 1)
-                        fy = wp.clamp(int(wp.floor(py + t_in * dy * inv_res)), y0, y1 - 1)
-                        fine_valid = 1
-                    continue
-                # Hit in this cell: a wall (or the origin's column) at t_in, else the column top.
-                if z_in <= hv:
-                    result = t_in
-                else:
-                    result = wp.clamp((hv - oz) / dz, t_in, t_end)
-                break
+                if level == 0:
+                    # Hit in this cell: a wall (or the origin's column) at t_in, else the column top.
+                    if z_in <= hv:
+                        result = t_in
+                    else:
+                        result = wp.clamp((hv - oz) / dz, t_in, t_end)
+                    break
+                # Descend to the child node holding the ray at t_in: the ancestor of the exact
+                # cell (fx, fy) when it is known, else from the position (clamped into this node:
+                # the entry point lies on its boundary up to rounding).
+                level = level - 1
+                child = _level_size(level, block, ratio)
+                gx = fx
+                gy = fy
+                if fine_valid == 0:
+                    gx = int(wp.floor(px + t_in * dx * inv_res))
+                    gy = int(wp.floor(py + t_in * dy * inv_res))
+                cx = wp.clamp(gx // child, x0 // child, (x1 - 1) // child)
+                cy = wp.clamp(gy // child, y0 // child, (y1 - 1) // child)
+                size = child
+                continue
             if t_out >= t_exit:
                 break  # left the tile or reached max_range
             t_in = t_out
             x_first = tx < ty  # tie rule of the reference: y first at equal times
-            if level == 1:
-                if x_first:
-                    bx = bx + sx
-                else:
-                    by = by + sy
+            if x_first:
+                cx = cx + sx
+            else:
+                cy = cy + sy
+            if cx < 0 or cx * size >= n_cols or cy < 0 or cy * size >= n_rows:
+                break
+            if level > 0:
                 fine_valid = 0
                 if dz >= 0.0 and oz + t_in * dz > hmax:
-                    break
-            else:
+                    break  # climbing above the highest column
+            # Climb while the step crossed into a new parent node.
+            while level < top:
+                r = block
+                if level == 1:
+                    r = ratio
+                ci = cy
+                sc = sy
                 if x_first:
-                    fx = fx + sx
-                else:
-                    fy = fy + sy
-                if fx < 0 or fx >= n_cols or fy < 0 or fy >= n_rows:
+                    ci = cx
+                    sc = sx
+                if not ((sc > 0 and ci % r == 0) or (sc < 0 and ci % r == r - 1)):
                     break
-                if block > 1:
-                    if fx // block != bx or fy // block != by:
-                        bx = fx // block
-                        by = fy // block
-                        level = 1  # (fx, fy) stay valid for the descent into the new block
+                if level == 0:
+                    fx = cx
+                    fy = cy
+                    fine_valid = 1  # (fx, fy) stay valid for a descent back into this cell
+                cx = cx // r
+                cy = cy // r
+                size = size * r
+                level = level + 1
 
     # Goal marker: set when it is entered within range and strictly before the terrain.
-    c = wp.vec3(goals[n, 0], goals[n, 1], goals[n, 2])
-    ts = _sphere_entry(wp.vec3(ox, oy, oz), wp.vec3(dx, dy, dz), c, goals[n, 3])
+    centre = wp.vec3(goals[n, 0], goals[n, 1], goals[n, 2])
+    ts = _sphere_entry(wp.vec3(ox, oy, oz), wp.vec3(dx, dy, dz), centre, goals[n, 3])
     hit = wp.uint8(0)
     if ts <= max_range and ts < result:
         hit = wp.uint8(1)
@@ -297,6 +340,17 @@ def _raycast_kernel(
 # ------------------------------------------------------------------------------------------------
 # Host wrapper
 # ------------------------------------------------------------------------------------------------
+_NO_COUNTS: dict[str, wp.array] = {}
+
+
+def _no_counts(device: Any) -> wp.array:
+    """An empty (0, 0) int32 array per device: 'no iteration counts wanted' (no allocation per call)."""
+    key = str(device)
+    if key not in _NO_COUNTS:
+        _NO_COUNTS[key] = wp.empty((0, 0), dtype=wp.int32, device=device)
+    return _NO_COUNTS[key]
+
+
 def _contiguous(x: Any) -> Any:
     return x.contiguous() if is_torch(x) else np.ascontiguousarray(x)
 
@@ -335,14 +389,15 @@ def raycast(accel: dict[str, Any], resolution: float, tile: Any, origins: Any, r
     if n == 0 or p == 0:
         return ranges, goal_hit
     tile32 = tile.to(dtype=__import__("torch").int32) if is_torch(tile) else np.asarray(tile, np.int32)
-    h_wp, coarse = accel["heights"], accel["coarse"]
+    h_wp, coarse, coarse2 = accel["heights"], accel["coarse"], accel["coarse2"]
     n_rows, n_cols = h_wp.shape[1], h_wp.shape[2]
-    hb, wb = coarse.shape[1], coarse.shape[2]
-    # Each iteration moves by ≥ 1 cell or block along x or y, or descends once into a block.
-    max_iter = 2 * (n_rows + n_cols) + 3 * (hb + wb) + 16
+    # Each iteration steps one node along x or y at some level, or descends one level; a node is
+    # entered at most once per level, and each entry costs at most one descent.
+    max_iter = 2 * (n_rows + n_cols + coarse.shape[1] + coarse.shape[2] + coarse2.shape[1] + coarse2.shape[2]) + 16
     with rt.stream_scope(origins):
         rt.launch(_raycast_kernel, (n, p), [
-            h_wp, coarse, accel["tile_max"], int(accel["block"]), float(1.0 / resolution), max_iter,
+            h_wp, coarse, coarse2, accel["tile_max"], int(accel["block"]), int(accel["ratio"]),
+            float(1.0 / resolution), max_iter,
             rt.wrap(_contiguous(tile32), wp.int32, device),
             rt.wrap(_contiguous(origins), wp.float32, device),
             rt.wrap(_contiguous(rotations), wp.float32, device),
@@ -351,6 +406,6 @@ def raycast(accel: dict[str, Any], resolution: float, tile: Any, origins: Any, r
             float(max_range),
             rt.wrap(ranges, wp.float32, device),
             rt.wrap(goal_hit, wp.uint8, device),
-            wp.empty((0, 0), dtype=wp.int32, device=device) if iterations is None else iterations,
+            _no_counts(device) if iterations is None else iterations,
         ], device)
     return ranges, goal_hit

@@ -94,13 +94,21 @@ class FamilySpec:
     """One line describing the layout."""
     line_blocked: bool
     """The straight line spawn → goal crosses infeasible cells on every instance."""
-    hidden: tuple[str, ...]
-    """Features that a level gaze from the spawn (heading to the goal) never hits."""
+    hidden_decks: tuple[str, ...]
+    """Surfaces (crossing decks) that no ray of a level gaze from the spawn, heading to the goal,
+    hits: no hit lands on their columns (top or wall)."""
+    hidden_pits: tuple[str, ...]
+    """Pits that no ray of that gaze looks into: no hit inside their footprint below the rim."""
+
+    @property
+    def hidden(self) -> tuple[str, ...]:
+        """All features hidden from a level gaze at the spawn."""
+        return self.hidden_decks + self.hidden_pits
 
 
 def _spec(name: str, module: ModuleType) -> FamilySpec:
     return FamilySpec(name=name, plan=module.plan, summary=module.SUMMARY, line_blocked=module.LINE_BLOCKED,
-                      hidden=tuple(module.HIDDEN))
+                      hidden_decks=tuple(module.HIDDEN_DECKS), hidden_pits=tuple(module.HIDDEN_PITS))
 
 
 FAMILY_SPECS: dict[str, FamilySpec] = {

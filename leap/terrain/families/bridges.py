@@ -4,12 +4,14 @@ Layout (canonical frame; paper Fig. 1):
 
 * deck A (spawn) and deck B (goal) at ground level, separated by a fatal chasm across the whole
   tile, 3–4 m long, starting at x ≈ 6–7 m;
-* two arched bridges (0.70–0.85 m wide, crest 0.30–0.50 m above the decks) span the chasm, one
-  in each outer third of the tile (y ≈ 1.3–3.0 m and 7.0–8.7 m), so the straight line
-  spawn → goal (spawn and goal at y ≈ 4–6 m) runs into the chasm;
+* two arched bridges (deck 0.70–0.85 m wide between railings 0.1 m wide and 0.45–0.6 m high,
+  crest 0.30–0.50 m above the decks) span the chasm, one in each outer third of the tile
+  (y ≈ 1.3–3.0 m and 7.0–8.7 m), so the straight line spawn → goal (spawn and goal at
+  y ≈ 4–6 m) runs into the chasm;
 * on the decoy bridge (either one, at random) a pit 0.6–0.9 m long cuts the deck on the far side
-  of the crest (60–80 % of the span): from the spawn a level gaze sees the near half of both
-  bridges, but never the floor of the pit — it stays occluded until the agent is near;
+  of the crest (60–80 % of the span): the crest hides it end-on (the deck beyond the crest falls
+  away faster than a sight line from 0.4 m), the railings from the side, so from the spawn no
+  ray looks into it — it stays occluded until the agent is near;
 * 1–2 blocks (0.5–1.0 m high) stand on each deck.
 """
 
@@ -28,11 +30,18 @@ from leap.terrain.families.base import (
     rect_radius,
     uniform,
 )
-from leap.terrain.primitives import Op, Rect, box, pit, plank
+from leap.terrain.primitives import Arch, Op, Rect, box, pit, plank
 
-HIDDEN = ("decoy_pit",)
+HIDDEN_DECKS: tuple[str, ...] = ()
+HIDDEN_PITS: tuple[str, ...] = ("decoy_pit",)
 LINE_BLOCKED = True
 SUMMARY = "two decks over a chasm, two arched bridges: one clear, one a decoy with an occluded pit"
+
+_RAIL = 0.1
+"""Railing width [m]."""
+_RAIL_HEIGHT = (0.45, 0.6)
+"""Railing top above the deck [m]: a wall (> Δh_max) at least as high as the camera, so no ray
+from the side looks into the decoy's pit."""
 
 
 def plan(rng: np.random.Generator) -> Plan:
@@ -49,14 +58,21 @@ def plan(rng: np.random.Generator) -> Plan:
     spans: list[Rect] = []
     pit_rect = None
     for k, y in enumerate((uniform(rng, 1.3, 3.0), uniform(rng, 7.0, 8.7))):
-        width = uniform(rng, 0.70, 0.85)
-        op = plank(xa, y, xb, y, width, 0.0, rise=uniform(rng, 0.30, 0.50), overlap=0.1)
+        inner = uniform(rng, 0.70, 0.85)
+        width = inner + 2 * _RAIL
+        rise = uniform(rng, 0.30, 0.50)
+        op = plank(xa, y, xb, y, width, 0.0, rise=rise, overlap=0.1)
         ops.append(op)
         spans.append(op.shape)  # type: ignore[arg-type]
+        rail_h = uniform(rng, *_RAIL_HEIGHT)
+        for side in (-1.0, 1.0):  # railings over the chasm only, following the arch
+            yr = y + side * 0.5 * (inner + _RAIL)
+            ops.append(Op(shape=Rect(cx=0.5 * (xa + xb), cy=yr, length=xb - xa, width=_RAIL),
+                          profile=Arch(z_end=rail_h, rise=rise)))
         if k == decoy:
             length = uniform(rng, 0.6, 0.9)
             cx = xa + uniform(rng, 0.6, 0.8) * (xb - xa)
-            pit_rect = Rect(cx=cx, cy=y, length=length, width=width + 0.2)
+            pit_rect = Rect(cx=cx, cy=y, length=length, width=inner)
             ops.append(pit(pit_rect, floor))
     assert pit_rect is not None
 

@@ -33,7 +33,8 @@ from leap.terrain.families.base import (
 )
 from leap.terrain.primitives import Op, Rect, box, plank, ramp
 
-HIDDEN = ("bridges",)
+HIDDEN_DECKS: tuple[str, ...] = ("bridges",)
+HIDDEN_PITS: tuple[str, ...] = ()
 LINE_BLOCKED = True
 SUMMARY = "three uphill stages cut by fatal trenches, crossed only by two depressed bridges"
 

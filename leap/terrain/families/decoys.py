@@ -4,9 +4,14 @@ Layout (canonical frame):
 
 * the spawn stands on the centre platform (x ≈ 5.4–6.0 … 10.0–10.6 m), flanked on both sides by
   fatal chasms 1.2–1.5 m wide across the whole tile, beyond which lie the outer platforms;
-* each chasm is crossed by three short bridges (0.60–0.75 m wide) at y ≈ 1.3–2.3, 4.3–5.7 and
-  7.7–8.7 m; exactly one per side is clear, the other two are cut by a pit 0.45–0.6 m long in
-  the middle of the span, whose floor a level gaze from the spawn cannot reach;
+* each chasm is crossed by three short bridges (0.60–0.75 m wide, decks 0.27–0.32 m below the
+  platforms, so the platform edge hides them from afar and from the side) at y ≈ 1.3–2.3,
+  4.3–5.7 and 7.7–8.7 m; exactly one per side is clear, the other two are cut by a pit
+  0.45–0.55 m long at 30–50 % of the span;
+* the spawn keeps ≥ 2 m from both chasms. A sight line from 0.4 m grazing the platform edge at
+  distance L sinks 0.4/L per metre, so it reaches a deck 0.27 m down only ≥ 0.68·L past the edge
+  — beyond the far end of the pit (≤ 1 m past the edge for L ≥ 1.7 m): no ray from the spawn
+  looks into a pit;
 * the goal is on one of the outer platforms (the side is randomised, and the whole layout is
   mirrored at random as well), placed so that the straight line spawn → goal stays ≥ 0.8 m
   off the clear bridge.
@@ -19,7 +24,8 @@ import numpy as np
 from leap.terrain.families.base import EXTENT, FATAL_FLOOR, Plan, disk_at, line_y_at, uniform
 from leap.terrain.primitives import Op, Rect, box, pit, plank
 
-HIDDEN = ("decoy_pits",)
+HIDDEN_DECKS: tuple[str, ...] = ()
+HIDDEN_PITS = ("decoy_pits",)
 LINE_BLOCKED = True
 SUMMARY = "spawn on a centre platform; each side three short bridges, exactly one clear"
 
@@ -27,7 +33,7 @@ SUMMARY = "spawn on a centre platform; each side three short bridges, exactly on
 def plan(rng: np.random.Generator) -> Plan:
     """Lay out one ``decoys`` instance (canonical frame)."""
     c0, c1 = uniform(rng, 5.4, 6.0), uniform(rng, 10.0, 10.6)
-    w0, w1 = uniform(rng, 1.2, 1.5), uniform(rng, 1.2, 1.5)
+    w0, w1 = uniform(rng, 1.2, 1.4), uniform(rng, 1.2, 1.4)
     chasms = [(c0 - w0, c0), (c1, c1 + w1)]  # (x start, x end) of the left and right chasms
     ops: list[Op] = [box(0.5 * (a + b), EXTENT[1] / 2, b - a, EXTENT[1] + 1.0, uniform(rng, *FATAL_FLOOR))
                      for a, b in chasms]
@@ -42,18 +48,20 @@ def plan(rng: np.random.Generator) -> Plan:
         floor = uniform(rng, *FATAL_FLOOR)
         for k, (lo, hi) in enumerate(((1.3, 2.3), (4.3, 5.7), (7.7, 8.7))):
             y, width = uniform(rng, lo, hi), uniform(rng, 0.60, 0.75)
-            op = plank(a, y, b, y, width, 0.0, overlap=0.05)
+            op = plank(a, y, b, y, width, -uniform(rng, 0.27, 0.32), overlap=0.05)
             ops.append(op)
             side.append(op.shape)  # type: ignore[arg-type]
             if k != ok:
-                rect = Rect(cx=a + uniform(rng, 0.4, 0.6) * (b - a), cy=y, length=uniform(rng, 0.45, 0.6),
+                near = b if b <= c0 else a  # the end next to the centre platform
+                frac = uniform(rng, 0.3, 0.5)
+                rect = Rect(cx=near + frac * (a + b - 2 * near), cy=y, length=uniform(rng, 0.45, 0.55),
                             width=width + 0.2)
                 pits.append(rect)
                 ops.append(pit(rect, floor))
         spans.append(side)
 
     goal_side = int(rng.integers(2))  # 0: low-x platform, 1: high-x platform
-    spawn = (uniform(rng, c0 + 1.6, c1 - 1.6), uniform(rng, 4.0, 6.0))
+    spawn = (uniform(rng, c0 + 2.0, c1 - 2.0), uniform(rng, 4.0, 6.0))
     a, b = chasms[goal_side]
     good = spans[goal_side][clear[goal_side]]
     for _ in range(200):

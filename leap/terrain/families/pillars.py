@@ -20,7 +20,8 @@ import numpy as np
 from leap.terrain.families.base import EXTENT, Plan, uniform
 from leap.terrain.primitives import Flat, Op, Rect, box, pillar
 
-HIDDEN: tuple[str, ...] = ()
+HIDDEN_DECKS: tuple[str, ...] = ()
+HIDDEN_PITS: tuple[str, ...] = ()
 LINE_BLOCKED = False
 SUMMARY = "a maze of dense pillars: alleys between pillars, dead ends, 1–2 entrances and exits"
 

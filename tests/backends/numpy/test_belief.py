@@ -316,10 +316,10 @@ def test_bad_state_raises(backend):
     """A state of the wrong type, stats shape or origin dtype is rejected, naming it."""
     state = fresh(backend, TINY, [[0.0, 0.0]])
     kw = {"agent_xy": f32([[0.0, 0.0]]), "yaw": f32([0.0]), "foot_z": f32([0.0])}
-    with pytest.raises(TypeError, match="state must be a leap.api.BeliefState"):
+    with pytest.raises(TypeError, match=r"state must be a leap\.api\.BeliefState"):
         backend.belief_view(state.stats, **kw)
     state.origin = state.origin.astype(np.int64)
-    with pytest.raises(TypeError, match="state.origin must have dtype int32"):
+    with pytest.raises(TypeError, match=r"state\.origin must have dtype int32"):
         backend.belief_view(state, **kw)
     state.origin = state.origin.astype(np.int32)
     state.stats = np.zeros((1, 5, 9, 9), np.float32)

@@ -315,6 +315,25 @@ def test_chunked_solve_matches_unchunked(monkeypatch):
     np.testing.assert_array_equal(full.sweeps, chunked.sweeps)
 
 
+def test_active_cell_sweeps_are_bit_identical_to_dense_sweeps(monkeypatch):
+    """Recomputing only cells next to a change gives bit-identical φ, sweeps and residuals."""
+    rng = np.random.default_rng(11)
+    cost = (1 + 2 * ndimage.gaussian_filter(rng.random((2, 30, 40)), (0, 2, 2))).astype(np.float32)
+    cost[rng.random((2, 30, 40)) < 0.08] = np.inf
+    cost[:, 5:25, 20] = np.inf
+    slope = (rng.normal(size=(2, 30, 40, 2)) * 1.5).astype(np.float32)
+    goal = np.zeros((2, 30, 40), bool)
+    goal[0, 15, 3] = goal[1, 2, 38] = True
+    results = []
+    for fraction in (-1.0, 2.0):  # always dense, never dense
+        monkeypatch.setattr(E, "_DENSE_FRACTION", fraction)
+        results.append(E.solve(cost, slope, goal, resolution=0.1))
+    dense, active = results
+    np.testing.assert_array_equal(dense.phi, active.phi)
+    np.testing.assert_array_equal(dense.sweeps, active.sweeps)
+    np.testing.assert_array_equal(dense.residual, active.residual)
+
+
 def test_best_step_value_is_the_fixed_point():
     """At the converged φ, best_step's value equals φ on reachable non-goal cells (within tol)."""
     rng = np.random.default_rng(7)

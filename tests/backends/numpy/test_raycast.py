@@ -108,11 +108,18 @@ def _cast(backend, scene, origin, direction, *, goal=(0.0, 0.0, 0.0, 0.0), max_r
         # the column ix = 5 (x = 2.75), below its top: the border wall at t = 1.
         ((2.75, 3.0, 0.5), (0, -1, 0), 1.0),
     ],
+    ids=["wall", "top", "ground-before-column", "miss-up", "origin-in-column", "origin-on-top",
+         "origin-on-ground", "outside-border-wall", "outside-far-column-face", "outside-far-border",
+         "outside-corner-entry", "outside-never-enters", "vertical-ground", "vertical-top", "vertical-up",
+         "vertical-outside", "outside-y-border-wall"],
 )
 def test_golden_single_ray(backend, golden_scene, origin, direction, expected):
     """A single ray's range equals the hand-computed wall / top / border / vertical / miss value."""
     t, hit = _cast(backend, golden_scene, origin, direction)
-    assert t == pytest.approx(expected, rel=1e-6, abs=1e-6) if math.isfinite(expected) else t == math.inf
+    if math.isfinite(expected):
+        assert t == pytest.approx(expected, rel=1e-6, abs=1e-6)
+    else:
+        assert t == math.inf
     assert not hit
 
 
@@ -158,6 +165,8 @@ def test_tile_and_rotation_select_the_world_ray(backend, golden_scene):
         # Origin inside terrain and sphere: range 0 and the tie goes to the terrain.
         ((2.75, 1.0, 0.5, 0.5), (2.75, 1.0, 0.5), (1, 0, 0), False, 10.0),
     ],
+    ids=["in-front", "behind-wall", "origin-inside", "radius-0", "behind-origin", "within-range",
+         "beyond-range", "range-between", "near-miss", "tie-goes-to-terrain"],
 )
 def test_goal_sphere_golden(backend, golden_scene, goal, origin, direction, expected_hit, max_range):
     """The goal bit follows t_s ≤ max_range and t_s < terrain range; ranges ignore the sphere."""

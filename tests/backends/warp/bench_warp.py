@@ -11,6 +11,7 @@ import argparse
 import time
 
 import numpy as np
+import warp as wp
 
 from leap import constants as C
 from leap.api import get_backend
@@ -66,18 +67,22 @@ def main() -> None:
     ap.add_argument("--device", default="cpu", help="'cpu' (NumPy inputs) or 'cuda' (torch CUDA tensors)")
     ap.add_argument("--envs", type=int, default=64)
     ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--blocks", default="1,4,8,16,32")
+    ap.add_argument("--mipmaps", default="1x1,8x1,4x4", help="B x R pairs to time")
     ap.add_argument("--skip-eikonal", action="store_true")
     args = ap.parse_args()
     rng = np.random.default_rng(0)
     be = get_backend("warp")
-    conv = (lambda a: a)
-    sync = (lambda: None)
-    if args.device == "cuda":
+    cuda = args.device == "cuda"
+    if cuda:
         import torch
 
-        conv = (lambda a: torch.from_numpy(np.ascontiguousarray(a)).cuda())
-        sync = torch.cuda.synchronize
+    def conv(a):
+        """NumPy input, or a CUDA tensor of it with --device cuda."""
+        return torch.from_numpy(np.ascontiguousarray(a)).cuda() if cuda else a
+
+    def sync():
+        if cuda:
+            torch.cuda.synchronize()
 
     heights = bench_tile(rng)
     origins, rot, goals = cameras(rng, heights, args.envs)
@@ -86,8 +91,8 @@ def main() -> None:
     h_in = conv(heights[None])
     ins = [conv(x) for x in (tile, origins, rot, dirs, goals)]
     ref = None
-    for b in (int(s) for s in args.blocks.split(",")):
-        acc = wr.build_accel(h_in, block=b)
+    for b, r in (tuple(int(v) for v in s.split("x")) for s in args.mipmaps.split(",")):
+        acc = wr.build_accel(h_in, block=b, ratio=r)
         out = wr.raycast(acc, C.TILE_RESOLUTION, *ins, C.CAMERA_MAX_RANGE)
 
         def run(acc=acc, out=out):
@@ -95,10 +100,14 @@ def main() -> None:
             sync()
 
         t = timed(run, args.repeat)
+        its = wp.zeros((args.envs, dirs.shape[0]), dtype=wp.int32, device=acc["coarse"].device)  # instrumentation
+        wr.raycast(acc, C.TILE_RESOLUTION, *ins, C.CAMERA_MAX_RANGE, iterations=its)
+        its = its.numpy()
         rng_np = np.asarray(out[0].cpu() if hasattr(out[0], "cpu") else out[0])
-        same = "" if ref is None else f", identical to B=1: {np.array_equal(rng_np, ref)}"
+        same = "" if ref is None else f", identical to the first: {np.array_equal(rng_np, ref)}"
         ref = rng_np if ref is None else ref
-        print(f"raycast {args.envs} envs x {dirs.shape[0]} rays, B={b:2d}: {t * 1e3:9.1f} ms "
+        print(f"raycast {args.envs} envs x {dirs.shape[0]} rays, B={b:2d} R={r}: {t * 1e3:8.1f} ms, iterations/ray "
+               f"mean {its.mean():.1f} p99 {np.percentile(its, 99):.0f} max {its.max()}; "
               f"({args.envs * dirs.shape[0] / t / 1e6:.2f} Mrays/s; hit fraction {np.isfinite(rng_np).mean():.3f}{same})")
 
     if not args.skip_eikonal:
@@ -136,7 +145,7 @@ def main() -> None:
         xy_in, pts_in, mask_in, gp_in, gm_in = (conv(a) for a in (xy, pts, mask, gp, gm))
         be.belief_reset(st, conv(np.ones(n, bool)), xy_in)
 
-        def upd():
+        def upd(st=st, xy_in=xy_in, pts_in=pts_in, mask_in=mask_in, gp_in=gp_in, gm_in=gm_in):
             be.belief_update(st, agent_xy=xy_in, points=pts_in, point_mask=mask_in, goal_points=gp_in,
                              goal_mask=gm_in)
             sync()
@@ -144,7 +153,7 @@ def main() -> None:
         yaw, fz = conv(np.zeros(n, np.float32)), conv(np.zeros(n, np.float32))
         vout = be.belief_view(st, agent_xy=xy_in, yaw=yaw, foot_z=fz)
 
-        def view():
+        def view(st=st, xy_in=xy_in, yaw=yaw, fz=fz, vout=vout):
             be.belief_view(st, agent_xy=xy_in, yaw=yaw, foot_z=fz, out=vout)
             sync()
 

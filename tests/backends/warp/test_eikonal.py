@@ -14,7 +14,7 @@ from leap.backends.warp import eikonal as we
 def _strip(cost_row, goal_ix, *, slope_x=0.0):
     """A 1 × W tile (T = 1) with the given costs, one goal cell and a uniform slope s_x."""
     cost = np.asarray(cost_row, np.float32)[None, None, :]
-    slope = np.zeros(cost.shape + (2,), np.float32)
+    slope = np.zeros((*cost.shape, 2), np.float32)
     slope[..., 0] = slope_x
     goal = np.zeros(cost.shape, bool)
     goal[0, 0, goal_ix] = True

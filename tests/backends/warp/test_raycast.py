@@ -73,12 +73,13 @@ def test_goal_bit(backend, scene):
 
 
 def test_accel_maps_are_block_maxima(rng):
-    """coarse[t, by, bx] is the max over the (partial) B × B block, tile_max the max of the tile."""
+    """coarse is the max over (partial) B × B blocks, coarse2 over R × R blocks of it, tile_max over the tile."""
     h = rng.normal(size=(2, 11, 13)).astype(np.float32)
-    acc = wr.build_accel(h, block=4)
-    coarse = acc["coarse"].numpy()
-    assert coarse.shape == (2, 3, 4)
+    acc = wr.build_accel(h, block=4, ratio=2)
+    coarse, coarse2 = acc["coarse"].numpy(), acc["coarse2"].numpy()
+    assert coarse.shape == (2, 3, 4) and coarse2.shape == (2, 2, 2)
     assert coarse[1, 2, 3] == h[1, 8:, 12:].max() and coarse[0, 1, 2] == h[0, 4:8, 8:12].max()
+    assert coarse2[0, 1, 1] == h[0, 8:, 8:].max() and coarse2[1, 0, 0] == h[1, :8, :8].max()
     np.testing.assert_array_equal(acc["tile_max"].numpy(), h.max(axis=(1, 2)))
 
 
@@ -97,15 +98,15 @@ def _random_rays(rng, h, r, n=6, p=400):
 
 
 @pytest.mark.parametrize("quantised", [False, True])
-def test_block_size_does_not_change_output(rng, quantised):
-    """The acceleration is conservative: B = 1 (every cell walked), 4, 8 and 16 give identical output."""
+def test_mipmap_shape_does_not_change_output(rng, quantised):
+    """The acceleration is conservative: every (B, R), incl. B = 1 (every cell walked), gives identical output."""
     h = rng.random((2, 23, 37)).astype(np.float32) * 1.5
     if quantised:
         h = np.round(h * 4) / 4  # plateaus: many exact ties with the block maxima
     rays = _random_rays(rng, h, 0.1)
-    ref = wr.raycast(wr.build_accel(h, block=1), 0.1, *rays, 4.0)
-    for b in (4, 8, 16):
-        got = wr.raycast(wr.build_accel(h, block=b), 0.1, *rays, 4.0)
+    ref = wr.raycast(wr.build_accel(h, block=1, ratio=1), 0.1, *rays, 4.0)
+    for b, r in ((4, 1), (8, 1), (16, 1), (4, 4), (2, 3), (3, 8)):
+        got = wr.raycast(wr.build_accel(h, block=b, ratio=r), 0.1, *rays, 4.0)
         np.testing.assert_array_equal(got[0], ref[0])
         np.testing.assert_array_equal(got[1], ref[1])
 

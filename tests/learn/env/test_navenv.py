@@ -239,3 +239,28 @@ def test_state_dict_round_trip_reproduces_the_next_steps(pool):
         for k in o1:
             assert torch.equal(o1[k], o2[k]), k
     assert any(bool(i["done"].any()) for *_, i in first)  # the window crossed at least one reset
+
+
+
+@pytest.mark.cuda
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_cuda_env_matches_cpu(flat_tile, pillar_tile):
+    """On cuda (NumPy backend via the host) outputs stay on the device and, from the same episode
+    state, the body path, rewards and terminations match the cpu run until the first reset."""
+    tiles = [flat_tile, pillar_tile]
+    cpu, gpu = make_env(tiles, num_envs=4, seed=1), make_env(tiles, num_envs=4, seed=1, device="cuda")
+    cpu.reset()
+    gpu.reset()
+    # Same episodes on both (the generators are device-specific: keep the gpu's own streams).
+    gpu.load_state_dict({**cpu.state_dict(), "rng": gpu._rng.get_state(), "noise_rng": gpu._noise_rng.get_state()})
+    for a in _actions(4, 30, seed=3):
+        o1, r1, t1, u1, _ = cpu.step(a)
+        o2, r2, t2, u2, _ = gpu.step(a.cuda())
+        assert all(v.device.type == "cuda" for v in o2.values()) and r2.device.type == "cuda"
+        assert {k: v.shape for k, v in o1.items()} == {k: v.shape for k, v in o2.items()}
+        assert torch.equal(t1, t2.cpu()) and torch.equal(u1, u2.cpu())
+        torch.testing.assert_close(r1, r2.cpu(), atol=1e-4, rtol=0)
+        torch.testing.assert_close(cpu.xy, gpu.xy.cpu(), atol=1e-4, rtol=0)
+        torch.testing.assert_close(o1["robot"], o2["robot"].cpu(), atol=1e-4, rtol=0)
+        if t1.any() or u1.any():
+            break
