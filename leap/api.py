@@ -131,7 +131,9 @@ class EikonalResult(NamedTuple):
     Attributes:
         phi: Cost-to-go φ [m-equivalent], shape (T, H, W), float32; +inf where unreachable.
         sweeps: Jacobi sweeps run per tile, shape (T,), int64 (NumPy, on the host).
-        residual: Final max |Δφ| over finite cells per tile [m], shape (T,), float64 (host).
+        residual: Final max |Δφ| over finite cells per tile [m], shape (T,), float64 (host);
+            +inf while the last sweep still reached new cells (a moving front never counts as
+            converged).
     """
 
     phi: Array

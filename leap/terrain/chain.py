@@ -255,7 +255,7 @@ def trace_chain(phi: np.ndarray, cost: np.ndarray, slope: np.ndarray, *, resolut
         step: Largest distance between consecutive chain points [m], > 0 (§5: 0.1 m).
         samples: K of the triangle update (the solver's, so the directions are its minimisers).
         max_points: Safety cap on the number of chain points; ``None`` = a bound derived from the
-            number of reachable cells (tracing visits each cell at most once).
+            number of reachable cells (each is entered a bounded number of times).
 
     Returns:
         The :class:`Chain` from ``start_xy`` to the centre of the first goal cell reached.
@@ -329,7 +329,9 @@ def trace_chain(phi: np.ndarray, cost: np.ndarray, slope: np.ndarray, *, resolut
         elif tracer.admissible(x, vertex, strict=True):  # 2. straight to the better neighbour centre
             take(vertex)
         else:  # 3. back to the cell centre (inside the cell), then to the neighbour centre
-            take(tracer.plan(x, _centre(cell, r), step_eff))
+            centre = _f32(_centre(cell, r))
+            if np.any(centre != x):
+                take(tracer.plan(x, centre, step_eff))
             take(tracer.plan(points[-1], _centre(better, r), step_eff))
         x = points[-1]
         cell = _cell_of(x, r)

@@ -66,7 +66,7 @@ def draw_solved(ax: Axes, solved: SolvedTile, *, title: str | None = None, color
     norm = np.where(np.isfinite(solved.phi), solved.phi / solved.phi_spawn, np.nan)
     xs = (np.arange(t.shape[1]) + 0.5) * t.resolution
     ys = (np.arange(t.shape[0]) + 0.5) * t.resolution
-    cs = ax.contour(xs, ys, norm, levels=PHI_LEVELS, cmap="plasma", linewidths=0.7, vmin=0, vmax=1.5)
+    cs = ax.contour(xs, ys, norm, levels=PHI_LEVELS, cmap="plasma", linewidths=1.0, vmin=0, vmax=1.5)
     for name in FAMILY_SPECS[t.family].hidden:
         for s in t.feature_shapes(name):
             _outline(ax, s, edgecolor="red", linewidth=1.0, linestyle="--")

@@ -75,11 +75,14 @@ def _relax(cost: ti.template(), slope: ti.template(), goal: ti.template(), src: 
     new = old
     if active[t] != 0 and goal[t, iy, ix] == 0 and cost[t, iy, ix] < ti.math.inf:
         # Skip the cell unless a neighbour changed in the previous sweep (exact: see module doc).
+        # Neighbour values (the sentinel outside the tile: no path leaves it).
+        nb = ti.Vector([sentinel] * 8, dt=ti.f32)
         need = False
         for k in ti.static(range(8)):
             jx = ix + _OFFSETS[k][0]
             jy = iy + _OFFSETS[k][1]
             if 0 <= jx < W and 0 <= jy < H:
+                nb[k] = src[t, jy, jx]
                 if changed_src[t, jy, jx] != 0:
                     need = True
         if need:
@@ -88,9 +91,8 @@ def _relax(cost: ti.template(), slope: ti.template(), goal: ti.template(), src: 
             sy = slope[t, iy, ix, 1]
             best = old
             for k in ti.static(range(8)):
-                pa = _neighbour(src, t, ix + _OFFSETS[k][0], iy + _OFFSETS[k][1], sentinel)
-                pb = _neighbour(src, t, ix + _OFFSETS[(k + 1) % 8][0], iy + _OFFSETS[(k + 1) % 8][1],
-                                sentinel)
+                pa = nb[k]
+                pb = nb[(k + 1) % 8]
                 if ti.min(pa, pb) < best:
                     for j in range(K):
                         tj = tvals[j]

@@ -190,16 +190,21 @@ def _raycast_kernel(
             t = t0
             ix = _floor_clamped(u0 + du * t, 0, W - 1)
             iy = _floor_clamped(v0 + dv * t, 0, H - 1)
+            # Per level, the block whose test last failed: for a ray that does not climb, the
+            # test's minimum z (at the block exit) stays the same inside the block, so it is not
+            # repeated there.
+            failed_bx = ti.Vector([-1] * ti.static(max(num_mip, 1)), dt=ti.i32)
+            failed_by = ti.Vector([-1] * ti.static(max(num_mip, 1)), dt=ti.i32)
             while True:
                 iterations += 1
                 done = False
                 leapt = False
                 # -- broad phase: max-mipmap blocks, coarsest first --------------------------
                 for lvl in ti.static(range(num_mip)):
-                    if not leapt and not done:
-                        b = blocks[lvl]
-                        bx = ix // b
-                        by = iy // b
+                    b = blocks[lvl]
+                    bx = ix // b
+                    by = iy // b
+                    if not leapt and not done and not (dz <= 0.0 and bx == failed_bx[lvl] and by == failed_by[lvl]):
                         x_lo = bx * b
                         y_lo = by * b
                         tex = _exit_t(x_lo, x_lo + b, sx, u0, inv_du)
@@ -217,6 +222,9 @@ def _raycast_kernel(
                                     iy = y_lo + b if sy > 0 else y_lo - 1
                                     ix = _floor_clamped(u0 + du * te, x_lo, ti.min(x_lo + b, W) - 1)
                                 t = ti.max(t, te)
+                        else:
+                            failed_bx[lvl] = bx
+                            failed_by[lvl] = by
                 # -- occupancy distance transform at the highest level below the ray --------
                 if ti.static(use_dt):
                     if not leapt and not done:

@@ -184,7 +184,9 @@ def update(state: BeliefState, agent_xy: Any, points: Any, point_mask: Any, goal
         stats = rt.wrap(state.stats, wp.float32, device)
         origin = rt.wrap(state.origin, wp.int32, device)
         xy = rt.wrap(_contiguous(agent_xy), wp.float32, device)
-        old = wp.empty(stats.shape, dtype=wp.float32, device=device)
+        # The old grids, read by the fused kernel while it writes the new ones (allocated like the
+        # state, so torch's caching allocator / graph pool serves CUDA tensors).
+        old = rt.wrap(rt.empty_like_kind(state.stats, tuple(state.stats.shape), np.float32), wp.float32, device)
         wp.copy(old, stats)
         rt.launch(_scroll_decay_diffuse, (n, 5, L, L),
                   [old, origin, xy, res, half, float(scale.decay), float(scale.diffusion), stats], device)

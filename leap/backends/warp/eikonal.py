@@ -72,13 +72,19 @@ def _step_table(resolution: float, samples: int) -> np.ndarray:
 @wp.kernel
 def _init_kernel(cost: wp.array3d(dtype=wp.float32), goal: wp.array3d(dtype=wp.uint8), sentinel: float,
                  phi: wp.array3d(dtype=wp.float32), changed: wp.array3d(dtype=wp.uint8)):
-    """φ = 0 on goal cells (even infeasible ones, as the reference), the sentinel elsewhere; all changed."""
+    """φ = 0 on goal cells (even infeasible ones, as the reference), the sentinel elsewhere.
+
+    The goal cells count as changed (sentinel → 0), so the first sweep recomputes their
+    neighbours only: every other cell sees sentinels alone and would keep the sentinel.
+    """
     t, iy, ix = wp.tid()
     v = sentinel
+    flag = wp.uint8(0)
     if goal[t, iy, ix] != wp.uint8(0):
         v = 0.0
+        flag = wp.uint8(1)
     phi[t, iy, ix] = v
-    changed[t, iy, ix] = wp.uint8(1)
+    changed[t, iy, ix] = flag
 
 
 @wp.func

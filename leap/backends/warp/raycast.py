@@ -116,9 +116,10 @@ def build_accel(heights: Any, *, block: int = COARSE_BLOCK, ratio: int = GROUP_R
         rt.launch(_coarse_max_kernel, (t, hb, wb), [h_wp, block, coarse], device)
         rt.launch(_coarse_max_kernel, (t, hg, wg), [coarse, ratio, coarse2], device)
         rt.launch(_tile_max_kernel, t, [coarse2, tile_max], device)
-    # Keep the contiguous source alive with its view (wp.array(copy=False) does not own NumPy memory).
-    return {"heights": h_wp, "heights_src": heights, "coarse": coarse, "coarse2": coarse2,
-            "tile_max": tile_max, "block": block, "ratio": ratio}
+    # h_wp views `heights` without a copy (and keeps a reference to it): changing the scene's heights
+    # in place afterwards would leave the maps stale — build a new scene instead.
+    return {"heights": h_wp, "coarse": coarse, "coarse2": coarse2, "tile_max": tile_max,
+            "block": block, "ratio": ratio}
 
 
 # ------------------------------------------------------------------------------------------------

@@ -74,6 +74,7 @@ def plan(rng: np.random.Generator) -> Plan:
     return Plan(
         ops=ops, spawn=spawn, goal=goal,
         features={"decoy_pits": pits,
+                  "bridges": spans[0] + spans[1],
                   "clear_bridges": [spans[0][clear[0]], spans[1][clear[1]]],
                   "goal_side_bridges": spans[goal_side],
                   "chasms": [Rect(cx=0.5 * (a + b), cy=EXTENT[1] / 2, length=b - a, width=EXTENT[1])

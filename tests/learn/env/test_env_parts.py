@@ -235,3 +235,16 @@ def test_progress_telescopes():
 def test_res_fixture_matches():
     """The hand-made tiles use the fixture resolution (guards the golden indices above)."""
     assert RES == 0.05
+
+
+def test_config_validates_and_converts_variant():
+    """A variant string becomes the enum; bad values raise naming the field."""
+    from leap.learn.env import Variant
+
+    assert cpu_test_config(variant="sweep").variant is Variant.SWEEP
+    with pytest.raises(ValueError, match="variant"):
+        cpu_test_config(variant="lazy")
+    with pytest.raises(ValueError, match="initial_difficulty"):
+        cpu_test_config(initial_difficulty=1.5)
+    with pytest.raises(ValueError, match="goal_height_range"):
+        cpu_test_config(goal_height_range=(0.2, 1.0))

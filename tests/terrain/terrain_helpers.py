@@ -1,4 +1,4 @@
-"""Shared helpers for the terrain tests: a depth camera on the tile (§6, §7) and straight lines."""
+"""Helpers for the terrain tests: a depth camera on the tile (§6, §7) and straight lines."""
 
 from __future__ import annotations
 
