@@ -18,7 +18,7 @@ from pathlib import Path
 from leap import constants as C
 from leap.api import BackendError
 from leap.terrain import cache
-from leap.terrain.families import FAMILY_SPECS, generate, validate_request
+from leap.terrain.families import generate, validate_request
 from leap.terrain.figures import save_family_figure, save_overview
 from leap.terrain.solve import resolve_backend, solve_tiles
 

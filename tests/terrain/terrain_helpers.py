@@ -9,6 +9,7 @@ import numpy as np
 
 import leap
 from leap import constants as C
+from leap.backends.numpy import NumpyBackend
 from leap.camera import D435
 from leap.terrain.primitives import Disk, Rect, shapes_mask
 from leap.terrain.tile import Tile
@@ -101,3 +102,16 @@ def line_cells(tile: Tile, a: tuple[float, float], b: tuple[float, float]) -> tu
     n = int(math.hypot(b[0] - a[0], b[1] - a[1]) / (tile.resolution / 8)) + 2
     t = np.linspace(0.0, 1.0, n)[:, None]
     return tile.cell_of(np.asarray(a) + t * (np.asarray(b) - np.asarray(a)))
+
+
+class CountingBackend(NumpyBackend):
+    """The NumPy reference, counting eikonal solves and the tiles in each (to check batching/caching)."""
+
+    name = "numpy"
+
+    def __init__(self) -> None:
+        self.batches: list[int] = []
+
+    def _eikonal(self, cost, slope, goal_mask, resolution, samples, tol, max_sweeps):
+        self.batches.append(int(cost.shape[0]))
+        return super()._eikonal(cost, slope, goal_mask, resolution, samples, tol, max_sweeps)

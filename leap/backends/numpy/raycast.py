@@ -64,12 +64,12 @@ from leap.backends.accel import max_pool
 
 __all__ = ["COARSE_BLOCK", "build_accel", "raycast", "sphere_entry", "terrain_ranges"]
 
-COARSE_BLOCK: Final = 8
-"""Side B [cells] of a coarse max-pooled block (8 × 8 cells = 0.2 m at r = 0.025 m).
+COARSE_BLOCK: Final = 16
+"""Side B [cells] of a coarse max-pooled block (16 × 16 cells = 0.4 m at r = 0.025 m).
 
-Chosen by measurement on a stepped 640 × 400 tile (docs/raycast.md): smaller blocks skip less
-per jump; larger blocks hold taller maxima, so rays running low over the terrain (a camera
-0.4 m above ground) can skip them less often."""
+Chosen by measurement on the five terrain families at 640 × 400 (docs/raycast.md): B = 16 was
+the fastest of 4, 8, 12, 16, 24, 32 overall. Smaller blocks skip less per jump; larger blocks
+hold taller maxima, so rays running low over the terrain can skip them less often."""
 
 
 # ------------------------------------------------------------------------------------------------

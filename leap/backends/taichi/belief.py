@@ -13,9 +13,15 @@ order (top-level loops of one kernel):
    X ← X + λ·Δ₄X on n, S1, S2 with a zero-flux boundary (a missing neighbour counts as the cell
    itself) — written, in float64, to a work grid;
 2. the new origins;
-3. atomic scatter into the work grid: terrain points (n += 1, S1 += z, S2 += z²), goal hits
-   (G += 1), the agent's visit (V += 1); non-finite and out-of-grid points are dropped;
-   then the work grid is rounded to float32 into the state, once, as the reference does.
+3. scatter into the work grid: terrain points (n += 1, S1 += z, S2 += z²), goal hits (G += 1),
+   the agent's visit (V += 1); non-finite and out-of-grid points are dropped; then the work grid
+   is rounded to float32 into the state, once, as the reference does. On the CPU one thread adds
+   one environment's points in order (no atomics; the reference's summation order, so the state
+   is bit-identical); on CUDA one thread per point adds with float64 atomics (order-dependent
+   only in the last float64 bits, below float32 rounding).
+
+Grids are walked one row per thread (the row serially), which keeps the index arithmetic out of
+the inner loop; the float64 work grid is kept between updates (``_work_grid``).
 
 The view reads, per (n, i, j), the stored cell containing the view cell's centre
 agent_xy + R(ψ)·((i − (V−1)/2)·r, (j − (V−1)/2)·r) and exposes (μ̂, σ̂, n_c, n_g, n_v) relative to

@@ -19,6 +19,8 @@ only copies its values through. The host reads the number of active tiles every
 ``CHECK_EVERY`` sweeps, so there is no per-sweep host synchronisation, yet each tile reports
 exactly the sweep count and residual of the reference's stopping rule.
 
+On the CPU a thread relaxes one grid row serially; on CUDA a thread relaxes one cell.
+
 Exact acceleration (same iterates, bit for bit, as plain Jacobi): a cell none of whose 8
 neighbours changed in the previous sweep would compute φ_new = φ, since its value already is
 the minimum over the same candidates; such cells are skipped. A per-cell "changed" flag is
@@ -75,17 +77,21 @@ def _relax(cost: ti.template(), slope: ti.template(), goal: ti.template(), src: 
     new = old
     if active[t] != 0 and goal[t, iy, ix] == 0 and cost[t, iy, ix] < ti.math.inf:
         # Skip the cell unless a neighbour changed in the previous sweep (exact: see module doc).
-        # Neighbour values (the sentinel outside the tile: no path leaves it).
-        nb = ti.Vector([sentinel] * 8, dt=ti.f32)
         need = False
         for k in ti.static(range(8)):
             jx = ix + _OFFSETS[k][0]
             jy = iy + _OFFSETS[k][1]
             if 0 <= jx < W and 0 <= jy < H:
-                nb[k] = src[t, jy, jx]
                 if changed_src[t, jy, jx] != 0:
                     need = True
         if need:
+            # Neighbour values (the sentinel outside the tile: no path leaves it).
+            nb = ti.Vector([sentinel] * 8, dt=ti.f32)
+            for k in ti.static(range(8)):
+                jx = ix + _OFFSETS[k][0]
+                jy = iy + _OFFSETS[k][1]
+                if 0 <= jx < W and 0 <= jy < H:
+                    nb[k] = src[t, jy, jx]
             a = cost[t, iy, ix]
             sx = slope[t, iy, ix, 0]
             sy = slope[t, iy, ix, 1]

@@ -42,14 +42,15 @@ __all__ = ["DEFAULT_ACCEL", "RaycastAccel", "build_accel", "raycast"]
 class RaycastAccel:
     """Which conservative acceleration maps the Taichi raycaster builds and uses (§7)."""
 
-    mip_blocks: tuple[int, ...] = (16,)
-    """Block sides [cells] of the max-pooled grids, any order (used coarsest first); () = none."""
+    mip_blocks: tuple[int, ...] = (8, 32)
+    """Block sides [cells] of the max-pooled grids, powers of two ≥ 2, any order (used coarsest
+    first); () = none."""
     dt_levels: int = 0
     """Height levels K of the occupancy distance transform; 0 = not used."""
 
     def __post_init__(self) -> None:
-        if any(int(b) < 2 for b in self.mip_blocks):
-            raise ValueError(f"mip_blocks must all be ≥ 2 cells, got {self.mip_blocks}")
+        if any(int(b) < 2 or int(b) & (int(b) - 1) for b in self.mip_blocks):
+            raise ValueError(f"mip_blocks must all be powers of two ≥ 2 cells, got {self.mip_blocks}")
         if int(self.dt_levels) < 0:
             raise ValueError(f"dt_levels must be ≥ 0, got {self.dt_levels}")
 
@@ -67,7 +68,7 @@ def build_accel(heights: Any, config: RaycastAccel = DEFAULT_ACCEL) -> dict[str,
 
     Returns:
         Dict with ``hmax`` (T,) float32 tile maxima [m]; ``mip`` (T, Lv, Hc, Wc) float32 and
-        ``blocks`` (Lv,) int32, coarsest first; ``dt`` (T, K, H, W) int16 and ``levels`` (T, K)
+        ``block_shift`` (Lv,) int32 (block side = 2^shift), coarsest first; ``dt`` (T, K, H, W) int16 and ``levels`` (T, K)
         float32 (dummy size-1 arrays when unused); and ``config``.
     """
     h = rt.to_host(heights)
@@ -86,7 +87,7 @@ def build_accel(heights: Any, config: RaycastAccel = DEFAULT_ACCEL) -> dict[str,
     maps = {
         "hmax": h.reshape(t, -1).max(axis=1).astype(np.float32),
         "mip": mip,
-        "blocks": np.asarray(blocks or [1], np.int32),
+        "block_shift": np.asarray([b.bit_length() - 1 for b in blocks] or [0], np.int32),
         "levels": levels,
         "dt": dist,
     }
@@ -119,7 +120,7 @@ def _raycast_kernel(
     heights: ti.types.ndarray(dtype=ti.f32, ndim=3),
     hmax: ti.types.ndarray(dtype=ti.f32, ndim=1),
     mip: ti.types.ndarray(dtype=ti.f32, ndim=4),
-    blocks: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    block_shift: ti.types.ndarray(dtype=ti.i32, ndim=1),
     levels: ti.types.ndarray(dtype=ti.f32, ndim=2),
     dist: ti.types.ndarray(dtype=ti.i16, ndim=4),
     tile: ti.types.ndarray(dtype=ti.i32, ndim=1),
@@ -201,10 +202,12 @@ def _raycast_kernel(
                 leapt = False
                 # -- broad phase: max-mipmap blocks, coarsest first --------------------------
                 for lvl in ti.static(range(num_mip)):
-                    b = blocks[lvl]
-                    bx = ix // b
-                    by = iy // b
-                    if not leapt and not done and not (dz <= 0.0 and bx == failed_bx[lvl] and by == failed_by[lvl]):
+                    shift = block_shift[lvl]  # block side b = 2^shift (a shift, not a division)
+                    b = 1 << shift
+                    bx = ix >> shift
+                    by = iy >> shift
+                    known_fail = dz <= 0.0 and bx == failed_bx[lvl] and by == failed_by[lvl]
+                    if not leapt and not done and not known_fail:
                         x_lo = bx * b
                         y_lo = by * b
                         tex = _exit_t(x_lo, x_lo + b, sx, u0, inv_du)
@@ -347,7 +350,7 @@ def raycast(scene: Any, tile: Any, origins: Any, rotations: Any, directions: Any
         ranges, hit = rt.empty(origins, (n, p), "float32"), rt.empty(origins, (n, p), "bool")
     if n and p:
         _raycast_kernel(
-            scene.heights, acc["hmax"], acc["mip"], acc["blocks"], acc["levels"], acc["dt"],
+            scene.heights, acc["hmax"], acc["mip"], acc["block_shift"], acc["levels"], acc["dt"],
             rt.as_int32(tile), rt.contiguous(origins), rt.contiguous(rotations),
             rt.contiguous(directions), rt.contiguous(goals),
             float(1.0 / scene.resolution), float(max_range), ranges, rt.as_u8(hit),

@@ -31,6 +31,9 @@ from leap._arrays import is_torch
 from leap.api import BeliefState
 from leap.backends.warp import runtime as rt
 
+# Forward kernels only: no adjoints are generated or compiled (halves compile time and code size).
+wp.set_module_options({"enable_backward": False})
+
 __all__ = ["reset", "update", "view"]
 
 

@@ -39,6 +39,9 @@ from leap._arrays import is_torch
 from leap.api import EikonalResult
 from leap.backends.warp import runtime as rt
 
+# Forward kernels only: no adjoints are generated or compiled (halves compile time and code size).
+wp.set_module_options({"enable_backward": False})
+
 __all__ = ["CHECK_EVERY", "default_max_sweeps", "solve"]
 
 CHECK_EVERY: Final = 8

@@ -42,6 +42,9 @@ import warp as wp
 from leap._arrays import is_torch
 from leap.backends.warp import runtime as rt
 
+# Forward kernels only: no adjoints are generated or compiled (halves compile time and code size).
+wp.set_module_options({"enable_backward": False})
+
 __all__ = ["COARSE_BLOCK", "GROUP_RATIO", "build_accel", "raycast"]
 
 COARSE_BLOCK: Final = 4

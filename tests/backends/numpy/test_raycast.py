@@ -429,7 +429,7 @@ def test_build_accel_is_a_max_pool_with_partial_blocks():
     # Partial corner block (by = 1, bx = 2) holds cells iy ∈ {3, 4}, ix = 6: max h[1, 4, 6].
     assert cm[1, 1, 2] == h[1, 4, 6]
     assert cm[0, 0, 0] == h[0, 2, 2]
-    assert rc.build_accel(h, 0.1)["coarse_max"].shape == (2, 1, 1)  # B = 8 > H, W: one block
+    assert rc.build_accel(h, 0.1, block=8)["coarse_max"].shape == (2, 1, 1)  # B > H, W: one block
 
 
 @pytest.mark.parametrize("block", [1, 3, rc.COARSE_BLOCK, 64])
@@ -481,7 +481,7 @@ def test_coarse_accel_is_used(rng):
     equality above is not vacuous."""
     h = np.zeros((1, 16, 16), np.float32)
     h[0, :, 8:12] = 1.0  # a wall inside block (bx = 1) for B = 8
-    accel = rc.build_accel(h, 0.1)
+    accel = rc.build_accel(h, 0.1, block=8)
     rays = (0.1, np.zeros(1, np.int64), np.array([[0.05, 0.8, 0.5]], np.float32), np.eye(3, dtype=np.float32)[None],
             np.array([[1, 0, 0]], np.float32), np.zeros((1, 4), np.float32), 10.0)
     wrong = {**accel, "coarse_max": np.zeros_like(accel["coarse_max"])}

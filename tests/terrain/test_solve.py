@@ -1,0 +1,61 @@
+"""Solving tiles (§3–§5): batching, agreement with a one-tile solve, and clear failures."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from terrain_helpers import CountingBackend
+
+from leap.terrain.families import generate
+from leap.terrain.solve import solve_tile, solve_tiles
+from leap.terrain.tile import Tile
+
+
+def _corridor(wall: bool) -> Tile:
+    """A flat 2 × 1 m tile at r = 0.1 m, optionally cut in two by a 1 m high wall at x ≈ 1 m."""
+    h = np.zeros((10, 20), np.float32)
+    if wall:
+        h[:, 9:11] = 1.0
+    return Tile(family="islands", seed=0, resolution=0.1, heights=h, spawn_xy=(0.45, 0.55), spawn_yaw=0.0,
+                goal_xy=(1.55, 0.55), goal_z=1.0, features={})
+
+
+def test_flat_corridor_golden():
+    """On flat ground far from walls φ(x0*) is the straight distance plus the clearance penalty: finite,
+    and the chain is a straight line from x0* into the goal cell."""
+    s = solve_tile(_corridor(wall=False), backend=CountingBackend())
+    assert s.feasible.shape == (10, 20) and s.cost.shape == (10, 20) and s.slope.shape == (10, 20, 2)
+    # 1.1 m apart; every cell of a 1 m wide tile is within δ = 0.575 m of the border band, so
+    # a(x) > 1 and φ(x0*) > 1.1 m, but it stays below the worst case a ≤ 1 + 10·0.575² ≈ 4.3.
+    assert 1.1 < s.phi_spawn < 1.1 * 4.31
+    np.testing.assert_allclose(s.chain.points[0], (0.45, 0.55), atol=1e-6)
+    np.testing.assert_allclose(s.chain.points[:, 1], 0.55, atol=0.06)
+    assert s.sweeps >= 1 and s.residual < 1e-5
+
+
+def test_unreachable_goal_is_a_clear_error():
+    """A wall between spawn and goal makes φ(x0*) infinite: solve_tile raises naming the tile."""
+    with pytest.raises(ValueError, match=r"φ\(x0\*\) is not finite"):
+        solve_tile(_corridor(wall=True), backend="numpy")
+
+
+def test_batch_solves_each_group_once_and_matches_single_solves():
+    """solve_tiles solves same-shape tiles in one batched eikonal call; the result equals solve_tile's."""
+    tiles = [generate("bridges", 0, resolution=0.1), generate("decoys", 0, resolution=0.1), _corridor(False)]
+    be = CountingBackend()
+    batch = solve_tiles(tiles, backend=be)
+    assert sorted(be.batches) == [1, 2]  # (100, 160) tiles together, the (10, 20) tile alone
+    single = solve_tile(tiles[1], backend=be)
+    np.testing.assert_array_equal(batch[1].phi, single.phi)
+    np.testing.assert_array_equal(batch[1].chain.points, single.chain.points)
+    assert [s.tile for s in batch] == tiles
+
+
+def test_bad_arguments():
+    """Non-tiles and unknown backends are refused with a message naming them."""
+    with pytest.raises(TypeError, match=r"tiles\[0\]"):
+        solve_tiles([np.zeros((4, 4))])  # type: ignore[list-item]
+    with pytest.raises(Exception, match="unknown backend 'nope'"):
+        solve_tile(_corridor(False), backend="nope")
+    with pytest.raises(TypeError, match="backend"):
+        solve_tile(_corridor(False), backend=3)  # type: ignore[arg-type]
