@@ -52,7 +52,7 @@ dirs = torch.from_numpy(inp["directions"]).cuda()
 P = dirs.shape[0]
 keep = []
 
-def launch(n, maps, block, ratio, out_r, out_h, stream):
+def launch(n, maps, block, ratio, out_r, out_h, stream, tpb=256):
     hts, c1, c2, tmax = maps
     H, W = heights.shape[1:]
     max_iter = 2 * (H + W + c1.shape[1] + c1.shape[2] + c2.shape[1] + c2.shape[2]) + 16
@@ -62,8 +62,8 @@ def launch(n, maps, block, ratio, out_r, out_h, stream):
             arr(rots[:n]), arr(dirs), arr(goals[:n]), ctypes.c_float(10.0), arr(out_r), arr(out_h), arr(empty)]
     params = (ctypes.c_void_p * len(args))(*[ctypes.cast(ctypes.pointer(a), ctypes.c_void_p) for a in args])
     keep.append((args, params))
-    grid = (n * P + 255) // 256
-    chk(cu.cuLaunchKernel(fn, grid, 1, 1, 256, 1, 1, 0, stream, ctypes.addressof(params), 0))
+    grid = (n * P + tpb - 1) // tpb
+    chk(cu.cuLaunchKernel(fn, grid, 1, 1, tpb, 1, 1, 0, stream, ctypes.addressof(params), 0))
 
 origins = torch.from_numpy(inp["origins"]).cuda()
 rots = torch.from_numpy(inp["rotations"]).cuda()
@@ -100,3 +100,18 @@ for block, ratio in [(4, 4), (1, 1), (8, 1), (16, 1), (2, 8), (8, 4), (4, 8), (8
         keep.clear()
     print(f"B={block:2d} R={ratio}: vs CPU: same hit/miss {same_fin:.6f}, max |dt| {err:.2e}, goal agree {ghit:.6f}; "
           + ", ".join(f"{n} envs {ms:.3f} ms ({n * P / ms / 1e6:.1f} Grays/s)" for n, ms in res), flush=True)
+
+block, ratio = 4, 4
+c1 = maxpool(heights, block); c2 = maxpool(c1, ratio)
+maps = (torch.from_numpy(heights).cuda(), torch.from_numpy(c1).cuda(), torch.from_numpy(c2).cuda(),
+        torch.from_numpy(c2.max(axis=(1, 2))).cuda())
+r = torch.empty(N, P, device="cuda"); g = torch.empty(N, P, dtype=torch.uint8, device="cuda")
+for tpb in (64, 128, 256, 512, 1024):
+    for _ in range(3):
+        launch(N, maps, block, ratio, r, g, stream, tpb)
+    e0, e1 = torch.cuda.Event(enable_timing=True), torch.cuda.Event(enable_timing=True)
+    e0.record()
+    for _ in range(20):
+        launch(N, maps, block, ratio, r, g, stream, tpb)
+    e1.record(); torch.cuda.synchronize(); keep.clear()
+    print(f"threads/block {tpb}: 4096 envs {e0.elapsed_time(e1) / 20:.3f} ms", flush=True)

@@ -160,15 +160,15 @@ def cpu(variant: Variant = "active", **overrides) -> TrainConfig:
 
     32 environments with a 40 × 24 px image (the D435 field of view over fewer pixels), two
     families × 4 seeds solved at r = 0.1 m, initial difficulty 0.1 (spawns near the goal), a
-    narrower Transformer (width 64, MLP ×2), rollout 32, 4 minibatches of 256 samples, 150 k steps
-    (146 iterations), one torch thread per process.
+    narrower Transformer (width 64, MLP ×2), rollout 32, 4 minibatches of 256 samples, 300 k steps
+    (292 iterations of 1024 steps), one torch thread (``--threads 2`` on an idle 2-core box).
     """
     cfg = TrainConfig(
         variant=variant,
         device="cpu",
         backend="numpy",
         num_envs=32,
-        total_steps=150_000,
+        total_steps=300_000,
         rollout=32,
         minibatches=4,
         policy=PolicyConfig(width=64, heads=4, layers=3, mlp_ratio=2),

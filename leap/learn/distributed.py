@@ -57,6 +57,8 @@ def init_distributed(device: str) -> DistInfo:
     info = DistInfo(
         rank=int(os.environ["RANK"]), world_size=world, local_rank=int(os.environ.get("LOCAL_RANK", "0"))
     )
+    if device.startswith("cuda"):
+        torch.cuda.set_device(info.local_rank)  # NCCL collectives (and gather_object) use it
     if not dist.is_initialized():
         dist.init_process_group("nccl" if device.startswith("cuda") else "gloo")
     return info
@@ -117,16 +119,6 @@ def gather_objects(obj: object, info: DistInfo) -> list[object] | None:
     out: list[object] | None = [None] * info.world_size if info.is_main else None
     dist.gather_object(obj, out, dst=0)
     return out
-
-
-def scatter_object(objs: list[object] | None, info: DistInfo) -> object:
-    """Rank 0 sends ``objs[r]`` to rank r; returns this rank's object."""
-    if not info.enabled:
-        assert objs is not None
-        return objs[0]
-    out: list[object] = [None]
-    dist.scatter_object_list(out, objs if info.is_main else None, src=0)
-    return out[0]
 
 
 def barrier(info: DistInfo) -> None:

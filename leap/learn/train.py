@@ -193,7 +193,8 @@ def train(
 
     start, global_step = 0, 0
     if cfg.resume is not None:
-        state = ckpt.load_checkpoint(cfg.resume, map_location=device)
+        # Loaded on the CPU: RNG states must stay CPU tensors; load_state_dict moves the rest.
+        state = ckpt.load_checkpoint(cfg.resume, map_location="cpu")
         _check_compatible(state, cfg, info)
         policy.load_state_dict(state["policy"])
         ppo.load_state_dict(state["ppo"])
@@ -220,11 +221,7 @@ def train(
         )
 
     def save(iteration: int) -> Path | None:
-        rank_state = {
-            "env": env.state_dict(),
-            "obs": {k: v.detach().cpu() for k, v in obs.items()},
-            "rng": ckpt.rng_state(gens),
-        }
+        rank_state = _to_cpu({"env": env.state_dict(), "obs": obs, "rng": ckpt.rng_state(gens)})
         ranks = D.gather_objects(rank_state, info)
         path = None
         if info.is_main:
@@ -258,7 +255,7 @@ def train(
             with torch.no_grad(), ppo.autocast():
                 last_values = forward(obs)[1].float()
             storage.compute_returns(last_values, gamma=cfg.gamma, lam=cfg.lam)
-            _check_rollout(storage, iteration)
+            _check_rollout(storage, iteration, info)
             t1 = time.perf_counter()
             stats = ppo.update(storage, iteration, generator=gens["shuffle"])
             t2 = time.perf_counter()
@@ -303,6 +300,17 @@ def train(
     return TrainResult(
         iteration=iteration, global_step=global_step, policy=policy, stats=stats, checkpoint=last_ckpt
     )
+
+
+def _to_cpu(obj: Any) -> Any:
+    """A copy of nested dicts/lists/tuples with every tensor detached and moved to the CPU."""
+    if isinstance(obj, Tensor):
+        return obj.detach().cpu()
+    if isinstance(obj, dict):
+        return {k: _to_cpu(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return type(obj)(_to_cpu(v) for v in obj)
+    return obj
 
 
 def _rollout(env, forward, policy, storage, obs, cfg, generator, autocast, device):
@@ -357,16 +365,28 @@ def _episode_stats(episode: dict, info: D.DistInfo) -> dict[str, float]:
     }
 
 
-def _check_rollout(storage: RolloutStorage, iteration: int) -> None:
-    """Raise :class:`NonFiniteRolloutError` naming the first non-finite rollout quantity."""
+def _check_rollout(storage: RolloutStorage, iteration: int, info: D.DistInfo) -> None:
+    """Raise :class:`NonFiniteRolloutError` naming the first non-finite rollout quantity.
+
+    Collective: every rank learns whether any rank saw one (one all-reduce of a flag), so all ranks
+    stop together instead of some waiting in the next all-reduce forever.
+    """
+    found = None
     for name, x in (("reward", storage.rewards), ("value", storage.values), ("return", storage.returns)):
         bad = ~torch.isfinite(x)
         if bool(bad.any()):
             t, e = (int(i) for i in bad.nonzero()[0])
-            raise NonFiniteRolloutError(
+            found = (
                 f"non-finite {name} ({float(x[t, e])}) in the rollout of iteration {iteration} "
-                f"(step {t}, env {e}); rewards include the γ·V(final_obs) truncation bootstrap"
+                f"(step {t}, env {e}, rank {info.rank}); rewards include the γ·V(final_obs) truncation bootstrap"
             )
+            break
+    if info.enabled:
+        flag = torch.tensor([float(found is not None)], device=storage.device)
+        if float(D.all_reduce_mean(flag, info)) > 0 and found is None:
+            found = f"non-finite rollout data on another rank in iteration {iteration}"
+    if found is not None:
+        raise NonFiniteRolloutError(found)
 
 
 def _check_compatible(state: dict, cfg: TrainConfig, info: D.DistInfo) -> None:

@@ -32,8 +32,15 @@ from leap.terrain.families import GENERATOR_VERSION, generate, validate_request
 from leap.terrain.solve import resolve_backend, solve_tiles
 from leap.terrain.tile import SolvedTile, Tile
 
-__all__ = ["FORMAT_VERSION", "cache_path", "default_cache_dir", "load", "load_or_solve", "load_or_solve_many",
-           "save"]
+__all__ = [
+    "FORMAT_VERSION",
+    "cache_path",
+    "default_cache_dir",
+    "load",
+    "load_or_solve",
+    "load_or_solve_many",
+    "save",
+]
 
 FORMAT_VERSION = 1
 """Layout of an entry's arrays and header; bump when it changes."""
@@ -49,7 +56,9 @@ def default_cache_dir() -> Path:
     return Path(env).expanduser() if env else Path.home() / ".cache" / "leap" / "tiles"
 
 
-def cache_path(family: str, seed: int, *, resolution: float, cache_dir: str | os.PathLike | None = None) -> Path:
+def cache_path(
+    family: str, seed: int, *, resolution: float, cache_dir: str | os.PathLike | None = None
+) -> Path:
     """Where the entry for (family, seed, resolution) lives (the file may not exist)."""
     family, seed, resolution = validate_request(family, seed, resolution)
     root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
@@ -58,18 +67,33 @@ def cache_path(family: str, seed: int, *, resolution: float, cache_dir: str | os
 
 def _header(s: SolvedTile, backend: str) -> dict:
     t = s.tile
-    return {"family": t.family, "seed": t.seed, "resolution": t.resolution, "generator_version": GENERATOR_VERSION,
-            "format_version": FORMAT_VERSION, "backend": backend, "phi_spawn": s.phi_spawn, "sweeps": s.sweeps,
-            "residual": s.residual, "shape": list(t.shape)}
+    return {
+        "family": t.family,
+        "seed": t.seed,
+        "resolution": t.resolution,
+        "generator_version": GENERATOR_VERSION,
+        "format_version": FORMAT_VERSION,
+        "backend": backend,
+        "phi_spawn": s.phi_spawn,
+        "sweeps": s.sweeps,
+        "residual": s.residual,
+        "shape": list(t.shape),
+    }
 
 
 def save(solved: SolvedTile, path: str | os.PathLike, *, backend: str = "unknown") -> Path:
     """Write ``solved`` to ``path`` atomically (temporary file in the same directory + ``os.replace``)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    arrays = {"heights": solved.tile.heights, "feasible": solved.feasible, "cost": solved.cost,
-              "slope": solved.slope, "phi": solved.phi, "chain_points": solved.chain.points,
-              "chain_arclength": solved.chain.arclength}
+    arrays = {
+        "heights": solved.tile.heights,
+        "feasible": solved.feasible,
+        "cost": solved.cost,
+        "slope": solved.slope,
+        "phi": solved.phi,
+        "chain_points": solved.chain.points,
+        "chain_arclength": solved.chain.arclength,
+    }
     header = np.frombuffer(json.dumps(_header(solved, backend)).encode(), np.uint8)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.stem + ".", suffix=".tmp")
     try:
@@ -77,6 +101,7 @@ def save(solved: SolvedTile, path: str | os.PathLike, *, backend: str = "unknown
             np.savez_compressed(f, header=header, **arrays)
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)  # mkstemp creates 0600; entries are plain shared data
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -98,8 +123,13 @@ def load(path: str | os.PathLike, tile: Tile) -> SolvedTile | None:
         with np.load(path, allow_pickle=False) as z:
             data = {k: z[k] for k in (*_ARRAYS, "header")}
         header = json.loads(bytes(data["header"]).decode())
-        want = {"family": tile.family, "seed": tile.seed, "resolution": tile.resolution,
-                "generator_version": GENERATOR_VERSION, "format_version": FORMAT_VERSION}
+        want = {
+            "family": tile.family,
+            "seed": tile.seed,
+            "resolution": tile.resolution,
+            "generator_version": GENERATOR_VERSION,
+            "format_version": FORMAT_VERSION,
+        }
         if any(header.get(k) != v for k, v in want.items()):
             raise ValueError(f"header {header} does not match {want}")
         h, w = tile.shape
@@ -114,17 +144,37 @@ def load(path: str | os.PathLike, tile: Tile) -> SolvedTile | None:
         ix, iy = tile.cell_of(tile.spawn_xy)
         if not (np.isfinite(phi_spawn) and phi_spawn == float(data["phi"][iy, ix])):
             raise ValueError("phi_spawn is inconsistent with phi")
-        return SolvedTile(tile=tile, feasible=data["feasible"].astype(bool), cost=data["cost"].astype(np.float32),
-                          slope=data["slope"].astype(np.float32), phi=data["phi"].astype(np.float32), chain=chain,
-                          phi_spawn=phi_spawn, sweeps=int(header["sweeps"]), residual=float(header["residual"]))
-    except (OSError, EOFError, ValueError, KeyError, TypeError, zipfile.BadZipFile, json.JSONDecodeError) as e:
+        return SolvedTile(
+            tile=tile,
+            feasible=data["feasible"].astype(bool),
+            cost=data["cost"].astype(np.float32),
+            slope=data["slope"].astype(np.float32),
+            phi=data["phi"].astype(np.float32),
+            chain=chain,
+            phi_spawn=phi_spawn,
+            sweeps=int(header["sweeps"]),
+            residual=float(header["residual"]),
+        )
+    except (
+        OSError,
+        EOFError,
+        ValueError,
+        KeyError,
+        TypeError,
+        zipfile.BadZipFile,
+        json.JSONDecodeError,
+    ) as e:
         _log.warning("tile cache entry %s is unusable (%s: %s); re-solving", path, type(e).__name__, e)
         return None
 
 
-def load_or_solve_many(requests: Sequence[tuple[str, int]], *, resolution: float,
-                       backend: str | Backend | None = None,
-                       cache_dir: str | os.PathLike | None = None) -> list[SolvedTile]:
+def load_or_solve_many(
+    requests: Sequence[tuple[str, int]],
+    *,
+    resolution: float,
+    backend: str | Backend | None = None,
+    cache_dir: str | os.PathLike | None = None,
+) -> list[SolvedTile]:
     """Solved tiles for many (family, seed) pairs; cache misses are solved in one batch and stored.
 
     Args:
@@ -148,8 +198,14 @@ def load_or_solve_many(requests: Sequence[tuple[str, int]], *, resolution: float
     return out  # type: ignore[return-value]
 
 
-def load_or_solve(family: str, seed: int, *, resolution: float, backend: str | Backend | None = None,
-                  cache_dir: str | os.PathLike | None = None) -> SolvedTile:
+def load_or_solve(
+    family: str,
+    seed: int,
+    *,
+    resolution: float,
+    backend: str | Backend | None = None,
+    cache_dir: str | os.PathLike | None = None,
+) -> SolvedTile:
     """The solved tile for (family, seed, resolution), from the cache or solved and stored.
 
     Args:
@@ -159,4 +215,6 @@ def load_or_solve(family: str, seed: int, *, resolution: float, backend: str | B
         backend: Backend used on a cache miss (name, instance, or ``None`` for the default).
         cache_dir: Cache root (default ``$LEAP_CACHE_DIR`` or ``~/.cache/leap/tiles``).
     """
-    return load_or_solve_many([(family, seed)], resolution=resolution, backend=backend, cache_dir=cache_dir)[0]
+    return load_or_solve_many([(family, seed)], resolution=resolution, backend=backend, cache_dir=cache_dir)[
+        0
+    ]

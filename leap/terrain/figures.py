@@ -44,8 +44,10 @@ def _outline(ax: Axes, shape: Rect | Disk, **kw) -> None:
     if isinstance(shape, Rect):
         c, s = math.cos(shape.angle), math.sin(shape.angle)
         hl, hw = 0.5 * shape.length, 0.5 * shape.width
-        corners = [(shape.cx + c * u - s * v, shape.cy + s * u + c * v)
-                   for u, v in ((-hl, -hw), (hl, -hw), (hl, hw), (-hl, hw))]
+        corners = [
+            (shape.cx + c * u - s * v, shape.cy + s * u + c * v)
+            for u, v in ((-hl, -hw), (hl, -hw), (hl, hw), (-hl, hw))
+        ]
         ax.add_patch(Polygon(corners, closed=True, fill=False, **kw))
     else:
         ax.add_patch(Circle((shape.cx, shape.cy), shape.radius, fill=False, **kw))
@@ -58,8 +60,15 @@ def draw_solved(ax: Axes, solved: SolvedTile, *, title: str | None = None, color
     extent = (0.0, ex, 0.0, ey)
     h = t.heights
     lo, hi = np.percentile(h, [1, 99.5])
-    img = ax.imshow(h, origin="lower", extent=extent, cmap="gist_earth", vmin=lo - 0.3, vmax=hi + 0.2,
-                    interpolation="nearest")
+    img = ax.imshow(
+        h,
+        origin="lower",
+        extent=extent,
+        cmap="gist_earth",
+        vmin=lo - 0.3,
+        vmax=hi + 0.2,
+        interpolation="nearest",
+    )
     core = cost_mod.untraversable(h, dh_max=C.DH_MAX)
     layer = np.where(core, 2, np.where(solved.feasible, 0, 1))
     ax.imshow(layer, origin="lower", extent=extent, cmap=_INFEASIBLE, vmin=0, vmax=2, interpolation="nearest")
@@ -73,11 +82,23 @@ def draw_solved(ax: Axes, solved: SolvedTile, *, title: str | None = None, color
     p = solved.chain.points
     ax.plot(p[:, 0], p[:, 1], color="yellow", linewidth=1.8, solid_capstyle="round")
     nodes = solved.chain.at_difficulty(np.linspace(0.0, 1.0, 11))
-    ax.plot(nodes[:, 0], nodes[:, 1], "o", color="yellow", markersize=3.5, markeredgecolor="k", markeredgewidth=0.5)
+    ax.plot(
+        nodes[:, 0],
+        nodes[:, 1],
+        "o",
+        color="yellow",
+        markersize=3.5,
+        markeredgecolor="k",
+        markeredgewidth=0.5,
+    )
     sx, sy = t.spawn_xy
     ax.plot([sx], [sy], "o", markersize=9, markerfacecolor="none", markeredgecolor="cyan", markeredgewidth=2)
-    ax.annotate("", xy=(sx + 0.9 * math.cos(t.spawn_yaw), sy + 0.9 * math.sin(t.spawn_yaw)), xytext=(sx, sy),
-                arrowprops={"arrowstyle": "->", "color": "cyan", "lw": 1.2})
+    ax.annotate(
+        "",
+        xy=(sx + 0.9 * math.cos(t.spawn_yaw), sy + 0.9 * math.sin(t.spawn_yaw)),
+        xytext=(sx, sy),
+        arrowprops={"arrowstyle": "->", "color": "cyan", "lw": 1.2},
+    )
     gx, gy = t.goal_xy
     ax.plot([gx], [gy], "*", markersize=15, color="lime", markeredgecolor="k", markeredgewidth=0.6)
     ax.set_xlim(0, ex)
@@ -85,22 +106,35 @@ def draw_solved(ax: Axes, solved: SolvedTile, *, title: str | None = None, color
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.set_title(title if title is not None else
-                 f"{t.family} · seed {t.seed} · φ(x0*) = {solved.phi_spawn:.1f} m", fontsize=9, family="monospace")
+    ax.set_title(
+        title if title is not None else f"{t.family} · seed {t.seed} · φ(x0*) = {solved.phi_spawn:.1f} m",
+        fontsize=9,
+        family="monospace",
+    )
     if colorbar:
         fig = ax.figure
-        fig.colorbar(img, ax=ax, fraction=0.03, pad=0.01, label="height [m]")
-        fig.colorbar(cs, ax=ax, fraction=0.03, pad=0.06, label="φ / φ(x0*)")
+        fig.colorbar(img, ax=ax, location="right", fraction=0.035, pad=0.02, label="height [m]")
+        fig.colorbar(cs, ax=ax, location="bottom", fraction=0.05, pad=0.12, aspect=40, label="φ / φ(x0*)")
 
 
 def _legend(ax: Axes) -> None:
     handles = [
         Line2D([], [], color="k", linewidth=6, label="untraversable (Δh > 0.4 m)"),
-        Line2D([], [], color=(0.35, 0.35, 0.38), linewidth=6, alpha=0.75, label="footprint dilation (0.15 m)"),
+        Line2D(
+            [], [], color=(0.35, 0.35, 0.38), linewidth=6, alpha=0.75, label="footprint dilation (0.15 m)"
+        ),
         Line2D([], [], color="yellow", marker="o", markeredgecolor="k", label="waypoint chain, d = 0…1"),
         Line2D([], [], color="cyan", marker="o", markerfacecolor="none", linestyle="none", label="spawn x0*"),
-        Line2D([], [], color="lime", marker="*", markersize=12, markeredgecolor="k", linestyle="none",
-               label="goal"),
+        Line2D(
+            [],
+            [],
+            color="lime",
+            marker="*",
+            markersize=12,
+            markeredgecolor="k",
+            linestyle="none",
+            label="goal",
+        ),
         Line2D([], [], color="red", linestyle="--", label="hidden from a level gaze"),
         Line2D([], [], color="purple", label="φ/φ(x0*) contours, 0.1 apart"),
     ]
@@ -114,6 +148,7 @@ def _save(fig: Figure, path: Path, dpi: int) -> Path:
     os.close(fd)
     try:
         fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
+        os.chmod(tmp, 0o644)  # mkstemp creates 0600
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -141,7 +176,9 @@ def save_overview(solved: Sequence[SolvedTile], path: str | os.PathLike, *, dpi:
     for ax, s in zip(axes, solved, strict=False):
         draw_solved(ax, s)
     _legend(axes[n])
-    for ax in axes[n + 1:]:
+    for ax in axes[n + 1 :]:
         ax.axis("off")
-    fig.suptitle("LEAP terrain families (paper Fig. 4): normalised cost-to-go and waypoint chains", fontsize=11)
+    fig.suptitle(
+        "LEAP terrain families (paper Fig. 4): normalised cost-to-go and waypoint chains", fontsize=11
+    )
     return _save(fig, Path(path), dpi)

@@ -88,8 +88,12 @@ class Rect:
         return replace(self, cx=cx, cy=cy, angle=math.remainder(a, 2 * math.pi))
 
     def to_json(self) -> dict[str, Any]:
-        return {"shape": "rect", "centre": [self.cx, self.cy], "size": [self.length, self.width],
-                "angle": self.angle}
+        return {
+            "shape": "rect",
+            "centre": [self.cx, self.cy],
+            "size": [self.length, self.width],
+            "angle": self.angle,
+        }
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -120,8 +124,9 @@ class Disk:
         return self.cx - self.radius, self.cx + self.radius, self.cy - self.radius, self.cy + self.radius
 
     def flipped(self, extent: tuple[float, float], flip_x: bool, flip_y: bool) -> Disk:
-        return replace(self, cx=extent[0] - self.cx if flip_x else self.cx,
-                       cy=extent[1] - self.cy if flip_y else self.cy)
+        return replace(
+            self, cx=extent[0] - self.cx if flip_x else self.cx, cy=extent[1] - self.cy if flip_y else self.cy
+        )
 
     def to_json(self) -> dict[str, Any]:
         return {"shape": "disk", "centre": [self.cx, self.cy], "radius": self.radius, "inner": self.inner}
@@ -215,21 +220,43 @@ class Op:
 # ------------------------------------------------------------------------------------------------
 # Constructors: the terrain vocabulary
 # ------------------------------------------------------------------------------------------------
-def box(cx: float, cy: float, length: float, width: float, z: float, *, angle: float = 0.0,
-        mode: Mode = "set") -> Op:
+def box(
+    cx: float, cy: float, length: float, width: float, z: float, *, angle: float = 0.0, mode: Mode = "set"
+) -> Op:
     """A flat-topped box or platform of top height z [m] (a raised block when z > 0)."""
     return Op(shape=Rect(cx=cx, cy=cy, length=length, width=width, angle=angle), profile=Flat(z=z), mode=mode)
 
 
-def ramp(cx: float, cy: float, length: float, width: float, z0: float, z1: float, *,
-         angle: float = 0.0, mode: Mode = "set") -> Op:
+def ramp(
+    cx: float,
+    cy: float,
+    length: float,
+    width: float,
+    z0: float,
+    z1: float,
+    *,
+    angle: float = 0.0,
+    mode: Mode = "set",
+) -> Op:
     """A slope rising linearly from z0 at the −u end to z1 at the +u end [m]."""
-    return Op(shape=Rect(cx=cx, cy=cy, length=length, width=width, angle=angle),
-              profile=Linear(z0=z0, z1=z1), mode=mode)
+    return Op(
+        shape=Rect(cx=cx, cy=cy, length=length, width=width, angle=angle),
+        profile=Linear(z0=z0, z1=z1),
+        mode=mode,
+    )
 
 
-def plank(x0: float, y0: float, x1: float, y1: float, width: float, z: float | tuple[float, float], *,
-          rise: float = 0.0, overlap: float = 0.0) -> Op:
+def plank(
+    x0: float,
+    y0: float,
+    x1: float,
+    y1: float,
+    width: float,
+    z: float | tuple[float, float],
+    *,
+    rise: float = 0.0,
+    overlap: float = 0.0,
+) -> Op:
     """A bridge/plank of ``width`` [m] from (x0, y0) to (x1, y1), extended by ``overlap`` at both ends.
 
     Args:
@@ -237,8 +264,9 @@ def plank(x0: float, y0: float, x1: float, y1: float, width: float, z: float | t
         rise: Arch rise at mid-span above a constant deck [m] (0: flat).
     """
     length = math.hypot(x1 - x0, y1 - y0) + 2 * overlap
-    rect = Rect(cx=0.5 * (x0 + x1), cy=0.5 * (y0 + y1), length=length, width=width,
-                angle=math.atan2(y1 - y0, x1 - x0))
+    rect = Rect(
+        cx=0.5 * (x0 + x1), cy=0.5 * (y0 + y1), length=length, width=width, angle=math.atan2(y1 - y0, x1 - x0)
+    )
     if isinstance(z, tuple):
         if rise:
             raise ValueError("plank: a sloped deck (z given as a pair) cannot also have a rise")
@@ -253,11 +281,13 @@ def pillar(cx: float, cy: float, size: float, z: float, *, angle: float = 0.0, r
     return Op(shape=Rect(cx=cx, cy=cy, length=size, width=size, angle=angle), profile=Flat(z=z), mode="max")
 
 
-def steps(cx: float, cy: float, length: float, width: float, z0: float, z1: float, n: int, *,
-          angle: float = 0.0) -> Op:
+def steps(
+    cx: float, cy: float, length: float, width: float, z0: float, z1: float, n: int, *, angle: float = 0.0
+) -> Op:
     """A flight of ``n`` treads from height z0 to z1 [m] along the u axis."""
-    return Op(shape=Rect(cx=cx, cy=cy, length=length, width=width, angle=angle),
-              profile=Stairs(z0=z0, z1=z1, n=n))
+    return Op(
+        shape=Rect(cx=cx, cy=cy, length=length, width=width, angle=angle), profile=Stairs(z0=z0, z1=z1, n=n)
+    )
 
 
 def pit(shape: Shape, depth_z: float) -> Op:
@@ -291,8 +321,10 @@ def grid_shape(extent: tuple[float, float], resolution: float) -> tuple[int, int
     for size in (extent[1], extent[0]):
         n = round(size / resolution)
         if n < 1 or abs(n * resolution - size) > 1e-9 * max(1.0, size):
-            raise ValueError(f"resolution {resolution} m must divide the tile extent {extent} m "
-                             f"into a whole number of cells (e.g. 0.025, 0.05, 0.1, 0.2)")
+            raise ValueError(
+                f"resolution {resolution} m must divide the tile extent {extent} m "
+                f"into a whole number of cells (e.g. 0.025, 0.05, 0.1, 0.2)"
+            )
         dims.append(n)
     return dims[0], dims[1]
 
@@ -339,8 +371,9 @@ def evaluate(ops: Iterable[Op], xs: np.ndarray, ys: np.ndarray, *, base: float =
     return z
 
 
-def rasterise(ops: Iterable[Op], extent: tuple[float, float], resolution: float, *,
-              base: float = 0.0) -> np.ndarray:
+def rasterise(
+    ops: Iterable[Op], extent: tuple[float, float], resolution: float, *, base: float = 0.0
+) -> np.ndarray:
     """Heights of a layout on the cell centres of the grid covering ``extent`` [m].
 
     Returns:
@@ -391,8 +424,9 @@ class ValueNoise:
         return top * (1 - sy)[:, None] + bot * sy[:, None]
 
 
-def value_noise(rng: np.random.Generator, extent: tuple[float, float], *, amplitude: float,
-                cell: float) -> ValueNoise:
+def value_noise(
+    rng: np.random.Generator, extent: tuple[float, float], *, amplitude: float, cell: float
+) -> ValueNoise:
     """Draw a :class:`ValueNoise` field covering ``extent`` [m] (lattice pitch ``cell`` [m])."""
     if amplitude < 0 or cell <= 0:
         raise ValueError(f"value_noise needs amplitude ≥ 0 and cell > 0, got {amplitude}, {cell}")
@@ -400,7 +434,9 @@ def value_noise(rng: np.random.Generator, extent: tuple[float, float], *, amplit
     return ValueNoise(values=rng.uniform(-amplitude, amplitude, size=(ny, nx)), cell=cell)
 
 
-def obstacle_distance(blocked: np.ndarray, resolution: float, *, keep_out: Sequence[Shape] = ()) -> np.ndarray:
+def obstacle_distance(
+    blocked: np.ndarray, resolution: float, *, keep_out: Sequence[Shape] = ()
+) -> np.ndarray:
     """Distance [m] from each cell centre to the nearest blocked cell, the border or a keep-out shape.
 
     The tile border counts as an obstacle (cells outside the tile are untraversable, §3).
@@ -424,8 +460,8 @@ def obstacle_distance(blocked: np.ndarray, resolution: float, *, keep_out: Seque
 class PitConfig:
     """Random pit injection (§2): how many pits, their size and depth, and their spacing."""
 
-    count: tuple[int, int] = (2, 6)
-    """Number of pits to try to place, drawn uniformly from [lo, hi]."""
+    count: tuple[int, int] = (2, 5)
+    """Number of pits, drawn uniformly from [lo, hi]; fewer where the open ground runs out."""
     size: tuple[float, float] = (0.4, 1.0)
     """Pit diameter (disks) or side (squares) [m]."""
     depth: tuple[float, float] = (0.8, 1.5)
@@ -434,17 +470,22 @@ class PitConfig:
     """Free ground kept between a pit and any other obstacle, pit or the border [m]. Larger than
     the feasibility band of both (2 × (r + 0.15 m)), so the ring of free ground around every pit
     stays feasible and pits never disconnect the terrain."""
-    attempts: int = 40
-    """Candidate positions drawn per pit before giving up on it (rejection sampling)."""
 
 
-def inject_pits(rng: np.random.Generator, plan_heights: np.ndarray, blocked: np.ndarray, resolution: float,
-                cfg: PitConfig, *, keep_out: Sequence[Shape] = ()) -> list[Op]:
+def inject_pits(
+    rng: np.random.Generator,
+    plan_heights: np.ndarray,
+    blocked: np.ndarray,
+    resolution: float,
+    cfg: PitConfig,
+    *,
+    keep_out: Sequence[Shape] = (),
+) -> list[Op]:
     """Place random pits on open ground, each isolated from every obstacle by ``cfg.margin``.
 
-    A pit is accepted only where the distance from its footprint to the nearest obstacle
-    (untraversable cell, earlier pit, tile border or ``keep_out`` shape) is at least
-    ``cfg.margin``, so adding pits never cuts a route (the ring around each pit is free).
+    Each pit's centre is drawn uniformly among the places where the distance from its footprint
+    to the nearest obstacle (blocked cell, earlier pit, tile border or ``keep_out`` shape) is at
+    least ``cfg.margin``, so adding pits never cuts a route (the ring around each pit is free).
     Decisions are taken on ``plan_heights`` — a fixed planning raster — so they do not depend
     on the resolution the tile is finally rasterised at.
 
@@ -463,25 +504,27 @@ def inject_pits(rng: np.random.Generator, plan_heights: np.ndarray, blocked: np.
     extent = (w * resolution, h * resolution)
     dist = obstacle_distance(blocked, resolution, keep_out=keep_out)
     ops: list[Op] = []
-    n = int(rng.integers(cfg.count[0], cfg.count[1] + 1))
-    for _ in range(n):
-        for _ in range(cfg.attempts):
-            size = float(rng.uniform(*cfg.size))
-            square = bool(rng.random() < 0.5)
-            angle = float(rng.uniform(0, math.pi / 2))
-            cx, cy = float(rng.uniform(0, extent[0])), float(rng.uniform(0, extent[1]))
-            depth = float(rng.uniform(*cfg.depth))
-            reach = size * (math.sqrt(0.5) if square else 0.5)  # circumradius
-            ix, iy = min(int(cx / resolution), w - 1), min(int(cy / resolution), h - 1)
-            # The distance at the nearest cell centre is within r/√2 of the true one.
-            if dist[iy, ix] < reach + cfg.margin + resolution:
-                continue
-            shape: Shape = (Rect(cx=cx, cy=cy, length=size, width=size, angle=angle) if square
-                            else Disk(cx=cx, cy=cy, radius=0.5 * size))
-            ground = float(plan_heights[iy, ix])
-            ops.append(pit(shape, ground - depth))
-            # Later pits keep their margin from this one too.
-            footprint = shapes_mask([shape], extent, resolution)
-            dist = np.minimum(dist, ndimage.distance_transform_edt(~footprint) * resolution)
-            break
+    for _ in range(int(rng.integers(cfg.count[0], cfg.count[1] + 1))):
+        size = float(rng.uniform(*cfg.size))
+        square = bool(rng.random() < 0.5)
+        angle = float(rng.uniform(0, math.pi / 2))
+        depth = float(rng.uniform(*cfg.depth))
+        reach = size * (math.sqrt(0.5) if square else 0.5)  # circumradius
+        # Centre cells where the footprint keeps the margin; the distance at a cell centre is
+        # within r/√2 of the distance at any point of the cell, hence the extra r.
+        iy_ok, ix_ok = np.nonzero(dist >= reach + cfg.margin + resolution)
+        if ix_ok.size == 0:
+            continue
+        k = int(rng.integers(ix_ok.size))
+        ix, iy = int(ix_ok[k]), int(iy_ok[k])
+        cx, cy = (ix + float(rng.uniform())) * resolution, (iy + float(rng.uniform())) * resolution
+        shape: Shape = (
+            Rect(cx=cx, cy=cy, length=size, width=size, angle=angle)
+            if square
+            else Disk(cx=cx, cy=cy, radius=0.5 * size)
+        )
+        ops.append(pit(shape, float(plan_heights[iy, ix]) - depth))
+        # Later pits keep their margin from this one too.
+        footprint = shapes_mask([shape], extent, resolution)
+        dist = np.minimum(dist, ndimage.distance_transform_edt(~footprint) * resolution)
     return ops

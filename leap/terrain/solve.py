@@ -23,7 +23,9 @@ __all__ = ["resolve_backend", "solve_tile", "solve_tiles"]
 def resolve_backend(backend: str | Backend | None) -> Backend:
     """A backend instance from a name, an instance, or ``None`` (``$LEAP_BACKEND``, else 'numpy')."""
     if backend is not None and not isinstance(backend, (str, Backend)):
-        raise TypeError(f"backend must be a backend name, a leap.Backend or None, got {type(backend).__name__}")
+        raise TypeError(
+            f"backend must be a backend name, a leap.Backend or None, got {type(backend).__name__}"
+        )
     return get_backend(backend)  # type: ignore[arg-type]
 
 
@@ -70,7 +72,9 @@ def solve_tiles(tiles: Sequence[Tile], *, backend: str | Backend | None = None) 
             c, s = cost_mod.cost_fields(t.heights, f, resolution=r)
             g = cost_mod.goal_mask_for(t.shape, t.goal_xy, resolution=r)
             if not f[g].all():
-                raise ValueError(f"{t.family} seed {t.seed}: the goal cell {t.goal_xy} is infeasible at r = {r:g} m")
+                raise ValueError(
+                    f"{t.family} seed {t.seed}: the goal cell {t.goal_xy} is infeasible at r = {r:g} m"
+                )
             feas.append(f)
             costs.append(c)
             slopes.append(s)
@@ -83,9 +87,20 @@ def solve_tiles(tiles: Sequence[Tile], *, backend: str | Backend | None = None) 
             ix, iy = t.cell_of(t.spawn_xy)
             phi_spawn = float(phi[iy, ix])
             if not np.isfinite(phi_spawn):
-                raise ValueError(f"{t.family} seed {t.seed}: φ(x0*) is not finite at r = {r:g} m "
-                                 f"(the goal is unreachable from the spawn {t.spawn_xy})")
+                raise ValueError(
+                    f"{t.family} seed {t.seed}: φ(x0*) is not finite at r = {r:g} m "
+                    f"(the goal is unreachable from the spawn {t.spawn_xy})"
+                )
             ch = chain_mod.trace_chain(phi, costs[k], slopes[k], resolution=r, start_xy=t.spawn_xy)
-            out[i] = SolvedTile(tile=t, feasible=feas[k], cost=costs[k], slope=slopes[k], phi=phi, chain=ch,
-                                phi_spawn=phi_spawn, sweeps=int(res.sweeps[k]), residual=float(res.residual[k]))
+            out[i] = SolvedTile(
+                tile=t,
+                feasible=feas[k],
+                cost=costs[k],
+                slope=slopes[k],
+                phi=phi,
+                chain=ch,
+                phi_spawn=phi_spawn,
+                sweeps=int(res.sweeps[k]),
+                residual=float(res.residual[k]),
+            )
     return out  # type: ignore[return-value]

@@ -51,8 +51,10 @@ class Tile:
     def __post_init__(self) -> None:
         h = self.heights
         if not (isinstance(h, np.ndarray) and h.dtype == np.float32 and h.ndim == 2):
-            raise TypeError(f"heights must be a float32 numpy array of shape (H, W), got "
-                            f"{type(h).__name__} {getattr(h, 'dtype', '')} {getattr(h, 'shape', '')}")
+            raise TypeError(
+                f"heights must be a float32 numpy array of shape (H, W), got "
+                f"{type(h).__name__} {getattr(h, 'dtype', '')} {getattr(h, 'shape', '')}"
+            )
         if not np.isfinite(h).all():
             raise ValueError("heights must be finite")
         h.flags.writeable = False
@@ -86,7 +88,9 @@ class Tile:
         ex, ey = self.extent
         outside = ~((p[..., 0] >= 0) & (p[..., 0] < ex) & (p[..., 1] >= 0) & (p[..., 1] < ey))
         if outside.any():
-            raise ValueError(f"xy must lie inside the tile [0, {ex}) × [0, {ey}) m, got {p[outside][:3].tolist()}")
+            raise ValueError(
+                f"xy must lie inside the tile [0, {ex}) × [0, {ey}) m, got {p[outside][:3].tolist()}"
+            )
         ix = np.minimum(np.floor(p[..., 0] / self.resolution).astype(np.int64), self.shape[1] - 1)
         iy = np.minimum(np.floor(p[..., 1] / self.resolution).astype(np.int64), self.shape[0] - 1)
         return ix, iy
@@ -113,8 +117,10 @@ class Tile:
         """One line: family, seed, resolution, spawn → goal."""
         sx, sy = self.spawn_xy
         gx, gy = self.goal_xy
-        return (f"{self.family} seed {self.seed} at r = {self.resolution:g} m: spawn ({sx:.2f}, {sy:.2f}) → "
-                f"goal ({gx:.2f}, {gy:.2f}), {math.hypot(gx - sx, gy - sy):.1f} m apart")
+        return (
+            f"{self.family} seed {self.seed} at r = {self.resolution:g} m: spawn ({sx:.2f}, {sy:.2f}) → "
+            f"goal ({gx:.2f}, {gy:.2f}), {math.hypot(gx - sx, gy - sy):.1f} m apart"
+        )
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import functools
+import json
 import os
 import socket
+import sys
 from dataclasses import replace
 
 import pytest
@@ -55,6 +57,16 @@ def test_train_runs_logs_and_checkpoints(tmp_path, env_factory):
     assert any(p.name.startswith("events.") or p.name == "metrics.jsonl" for p in tmp_path.iterdir())
 
 
+def test_without_tensorboard_metrics_go_to_jsonl(tmp_path, env_factory, monkeypatch, capsys):
+    """With tensorboard unimportable, each iteration appends one JSON line and stderr says so."""
+    monkeypatch.setitem(sys.modules, "torch.utils.tensorboard", None)  # makes the import fail
+    T.train(tiny(tmp_path, total_steps=4 * 4 * 2), env_factory=env_factory)
+    lines = (tmp_path / "metrics.jsonl").read_text().splitlines()
+    assert [json.loads(line)["step"] for line in lines] == [16, 32]
+    assert "success_rate" in json.loads(lines[0])
+    assert "tensorboard is not installed" in capsys.readouterr().err
+
+
 def test_resume_continues_exactly(tmp_path, env_factory):
     """Stop after 2 of 4 iterations, resume from the checkpoint: parameters equal an uninterrupted run."""
     full = T.train(tiny(tmp_path / "full"), env_factory=env_factory)
@@ -78,7 +90,7 @@ def test_resume_refuses_an_incompatible_checkpoint(tmp_path, env_factory):
 def test_nan_reward_stops_and_keeps_last_good_checkpoint(tmp_path, env_factory, capsys):
     """A NaN reward in iteration 2's rollout stops the run naming it; the iteration-2 checkpoint stays."""
     factory = functools.partial(env_factory, nan_reward_at=4 * 2 + 3)  # step 3 of iteration index 2
-    with pytest.raises(T.NonFiniteRolloutError, match=r"non-finite reward .* iteration 2 \(step 2, env 0\)"):
+    with pytest.raises(T.NonFiniteRolloutError, match=r"non-finite reward .* iteration 2 \(step 2, env 0, rank 0\)"):
         T.train(tiny(tmp_path), env_factory=factory)
     assert ckpt.load_checkpoint(tmp_path / T.CHECKPOINT_NAME)["iteration"] == 2
     assert "last good checkpoint kept" in capsys.readouterr().err

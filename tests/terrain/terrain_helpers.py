@@ -27,14 +27,14 @@ class Gaze:
     """Column (cell y index) each hit lands on, shape (M,)."""
 
 
-def gaze(tile: Tile, *, body_xy: tuple[float, float] | None = None, yaw: float | None = None,
-         tilt: float = 0.0) -> Gaze:
+def gaze(
+    tile: Tile, *, body_xy: tuple[float, float] | None = None, yaw: float | None = None, tilt: float = 0.0
+) -> Gaze:
     """Raycast a D435 on a level body with pan 0 (§6, §7), using the NumPy raycaster.
 
     The camera sits 0.3 m ahead of and 0.4 m above the body centre (z = ground height under the
     body); ``tilt`` [rad] rotates it about its y axis (negative = looking down). Each hit is
-    attributed to the column it lands on: the cell containing the hit point nudged 0.1 mm further
-    along the ray, so a wall hit belongs to the column whose wall it is and a top hit to its cell.
+    attributed to the column it lands on (§1 column model): its top, or a wall of it.
 
     Args:
         tile: The terrain.
@@ -54,16 +54,33 @@ def gaze(tile: Tile, *, body_xy: tuple[float, float] | None = None, yaw: float |
     be = leap.get_backend("numpy")
     scene = be.scene(np.ascontiguousarray(tile.heights[None]), resolution=tile.resolution)
     dirs = D435.directions()
-    ranges, _ = be.raycast(scene, np.zeros(1, np.int64), origin[None].astype(np.float32),
-                           rot[None].astype(np.float32), dirs, np.zeros((1, 4), np.float32))
+    ranges, _ = be.raycast(
+        scene,
+        np.zeros(1, np.int64),
+        origin[None].astype(np.float32),
+        rot[None].astype(np.float32),
+        dirs,
+        np.zeros((1, 4), np.float32),
+    )
     t = ranges[0].astype(np.float64)
     ok = np.isfinite(t)
     d = dirs[ok].astype(np.float64) @ rot.T
     points = origin + t[ok, None] * d
-    nudged = points + 1e-4 * d
     h, w = tile.shape
-    ix = np.clip(np.floor(nudged[:, 0] / tile.resolution).astype(int), 0, w - 1)
-    iy = np.clip(np.floor(nudged[:, 1] / tile.resolution).astype(int), 0, h - 1)
+
+    def cell(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return (
+            np.clip(np.floor(q[:, 0] / tile.resolution).astype(int), 0, w - 1),
+            np.clip(np.floor(q[:, 1] / tile.resolution).astype(int), 0, h - 1),
+        )
+
+    # The column hit is the one whose solid holds the point: the cell containing it if that column
+    # reaches the point's height (a top hit, or the wall of that column), else the cell just beyond
+    # along the ray (a wall hit computed a hair on the air side of the wall).
+    ix0, iy0 = cell(points)
+    ix1, iy1 = cell(points + 1e-4 * d)
+    own = tile.heights[iy0, ix0] >= points[:, 2] - 1e-4
+    ix, iy = np.where(own, ix0, ix1), np.where(own, iy0, iy1)
     return Gaze(points=points, ix=ix, iy=iy)
 
 

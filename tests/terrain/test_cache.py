@@ -39,16 +39,19 @@ def test_many_batches_the_misses_only(tmp_path):
     """load_or_solve_many solves only the missing entries, in one batch."""
     be = CountingBackend()
     cache.load_or_solve(FAMILY, SEED, resolution=R, backend=be, cache_dir=tmp_path)
-    out = cache.load_or_solve_many([(FAMILY, SEED), ("decoys", 1), ("decoys", 2)], resolution=R, backend=be,
-                                   cache_dir=tmp_path)
+    out = cache.load_or_solve_many(
+        [(FAMILY, SEED), ("decoys", 1), ("decoys", 2)], resolution=R, backend=be, cache_dir=tmp_path
+    )
     assert be.batches == [1, 2]
     assert [(s.tile.family, s.tile.seed) for s in out] == [(FAMILY, SEED), ("decoys", 1), ("decoys", 2)]
 
 
 def test_keys_separate_family_seed_resolution_and_version(tmp_path, monkeypatch):
     """Entries are keyed by family, seed, resolution and generator version; a version bump misses."""
-    paths = {cache.cache_path(f, s, resolution=r, cache_dir=tmp_path)
-             for f, s, r in [("bridges", 1, 0.1), ("bridges", 2, 0.1), ("decoys", 1, 0.1), ("bridges", 1, 0.025)]}
+    paths = {
+        cache.cache_path(f, s, resolution=r, cache_dir=tmp_path)
+        for f, s, r in [("bridges", 1, 0.1), ("bridges", 2, 0.1), ("decoys", 1, 0.1), ("bridges", 1, 0.025)]
+    }
     assert len(paths) == 4
     be = CountingBackend()
     cache.load_or_solve(FAMILY, SEED, resolution=R, backend=be, cache_dir=tmp_path)
@@ -99,7 +102,7 @@ def test_corrupt_or_stale_entry_is_resolved(tmp_path, damage):
         path.write_bytes(data[: len(data) // 2])
     elif damage == "flipped":
         mid = len(data) // 2
-        path.write_bytes(data[:mid] + bytes([data[mid] ^ 0xFF]) + data[mid + 1:])
+        path.write_bytes(data[:mid] + bytes([data[mid] ^ 0xFF]) + data[mid + 1 :])
     elif damage == "empty":
         path.write_bytes(b"")
     else:  # another tile's entry under this name

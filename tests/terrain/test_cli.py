@@ -12,8 +12,22 @@ PNG = b"\x89PNG\r\n\x1a\n"
 def test_cli_writes_family_and_overview_pngs(tmp_path, capsys):
     """One family at r = 0.1 m: its PNG and the overview are written; a rerun reads the cache."""
     out, cache_dir = tmp_path / "figs", tmp_path / "cache"
-    args = ["--families", "decoys", "--seed", "1", "--resolution", "0.1", "--out", str(out),
-            "--cache-dir", str(cache_dir), "--dpi", "30", "--backend", "numpy"]
+    args = [
+        "--families",
+        "decoys",
+        "--seed",
+        "1",
+        "--resolution",
+        "0.1",
+        "--out",
+        str(out),
+        "--cache-dir",
+        str(cache_dir),
+        "--dpi",
+        "30",
+        "--backend",
+        "numpy",
+    ]
     assert main(args) == 0
     for name in ("decoys.png", "overview.png"):
         assert (out / name).read_bytes()[:8] == PNG
@@ -26,7 +40,18 @@ def test_cli_writes_family_and_overview_pngs(tmp_path, capsys):
 def test_cli_no_cache(tmp_path, monkeypatch):
     """--no-cache solves afresh and writes nothing to the cache directory."""
     monkeypatch.setenv("LEAP_CACHE_DIR", str(tmp_path / "cache"))
-    assert main(["--families", "bridges", "--out", str(tmp_path), "--no-cache", "--dpi", "30"]) == 0
+    args = [
+        "--families",
+        "bridges",
+        "--resolution",
+        "0.1",
+        "--out",
+        str(tmp_path),
+        "--no-cache",
+        "--dpi",
+        "30",
+    ]
+    assert main(args) == 0
     assert (tmp_path / "bridges.png").is_file()
     assert not (tmp_path / "cache").exists()
 
@@ -39,8 +64,16 @@ def test_cli_help(capsys):
     assert "leap-terrains" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("bad", [["--families", "mesas"], ["--resolution", "0.03"], ["--seed", "-2"],
-                                 ["--backend", "nope"], ["--dpi", "1"]])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        ["--families", "mesas"],
+        ["--resolution", "0.03"],
+        ["--seed", "-2"],
+        ["--backend", "nope"],
+        ["--dpi", "1"],
+    ],
+)
 def test_cli_bad_arguments_exit_2(bad, tmp_path, capsys):
     """Bad arguments exit with status 2 and a message, before solving anything."""
     with pytest.raises(SystemExit) as e:

@@ -48,11 +48,11 @@ def test_different_seeds_differ(family):
 # attempt))) so a change in the layout code or in NumPy's generators is caught. Bump
 # GENERATOR_VERSION (which invalidates the tile cache) and these values together.
 GOLDEN_SEED0 = {
-    "islands": (12.937571, 4.593217, 2.946149, 6.335557, 0.937784),
-    "crests": (14.858419, 7.524328, 1.90487, 4.031794, 2.576587),
-    "pillars": (1.018687, 3.605952, 14.576114, 7.239977, 1.245969),
-    "bridges": (12.551418, 4.500253, 3.239432, 4.068684, 1.741615),
-    "decoys": (8.213672, 4.440677, 13.865287, 3.121199, 1.472918),
+    "islands": (12.937571, 4.593217, 2.946149, 6.335557, 1.094593),
+    "crests": (14.858419, 7.524328, 1.90487, 4.031794, 2.445593),
+    "pillars": (1.018687, 3.605952, 14.576114, 7.239977, 0.903448),
+    "bridges": (12.551418, 4.500253, 3.239432, 4.068684, 1.001623),
+    "decoys": (8.213672, 4.440677, 13.865287, 3.121199, 1.395489),
 }
 
 
@@ -93,7 +93,10 @@ def test_training_and_heldout_seeds_are_disjoint():
     heldout = {C.HELDOUT_SEED_OFFSET + k for k in range(100)}
     assert set(C.TRAIN_SEEDS).isdisjoint(heldout) and len(C.TRAIN_SEEDS) == 100
     for family in FAMILIES:
-        a, b = generate(family, 7, resolution=0.1), generate(family, C.HELDOUT_SEED_OFFSET + 7, resolution=0.1)
+        a, b = (
+            generate(family, 7, resolution=0.1),
+            generate(family, C.HELDOUT_SEED_OFFSET + 7, resolution=0.1),
+        )
         assert not np.array_equal(a.heights, b.heights)
 
 
@@ -104,7 +107,9 @@ def test_bad_family_lists_the_families():
         generate("canyons", 0)
 
 
-@pytest.mark.parametrize(("seed", "err"), [(-1, ValueError), (1.5, TypeError), (True, TypeError), ("3", TypeError)])
+@pytest.mark.parametrize(
+    ("seed", "err"), [(-1, ValueError), (1.5, TypeError), (True, TypeError), ("3", TypeError)]
+)
 def test_bad_seed(seed, err):
     """Seeds must be non-negative ints (bools and floats are refused)."""
     with pytest.raises(err, match="seed"):
@@ -210,8 +215,11 @@ def _axis_feasible(t: Tile, feasible: np.ndarray, shape: Rect) -> bool:
     """Whether every cell on the long axis of ``shape`` is feasible."""
     c, s = math.cos(shape.angle), math.sin(shape.angle)
     h = 0.5 * shape.length
-    return bool(feasible[line_cells(t, (shape.cx - h * c, shape.cy - h * s),
-                                    (shape.cx + h * c, shape.cy + h * s))[::-1]].all())
+    return bool(
+        feasible[
+            line_cells(t, (shape.cx - h * c, shape.cy - h * s), (shape.cx + h * c, shape.cy + h * s))[::-1]
+        ].all()
+    )
 
 
 @pytest.mark.parametrize("seed", [0, 1, HELDOUT[0]])

@@ -58,10 +58,12 @@ def test_annulus_and_moat_membership():
 
 def test_modes_max_min_add():
     """'max' raises, 'min' lowers, 'add' adds; later ops act on earlier results."""
-    ops = [P.box(1.0, 0.5, 2.0, 1.0, 1.0),
-           P.box(0.5, 0.5, 1.0, 1.0, 0.5, mode="max"),   # cell 0: max(1, 0.5) = 1
-           P.box(1.5, 0.5, 1.0, 1.0, 0.25, mode="min"),  # cell 1: min(1, 0.25) = 0.25
-           P.box(1.0, 0.5, 2.0, 1.0, 0.5, mode="add")]   # both + 0.5
+    ops = [
+        P.box(1.0, 0.5, 2.0, 1.0, 1.0),
+        P.box(0.5, 0.5, 1.0, 1.0, 0.5, mode="max"),  # cell 0: max(1, 0.5) = 1
+        P.box(1.5, 0.5, 1.0, 1.0, 0.25, mode="min"),  # cell 1: min(1, 0.25) = 0.25
+        P.box(1.0, 0.5, 2.0, 1.0, 0.5, mode="add"),
+    ]  # both + 0.5
     np.testing.assert_allclose(P.rasterise(ops, (2.0, 1.0), 1.0), [[1.5, 0.75]])
 
 
@@ -77,7 +79,9 @@ def _random_layout(rng: np.random.Generator) -> list[P.Op]:
         cx, cy = rng.uniform(0, 16), rng.uniform(0, 10)
         kind = rng.integers(4)
         if kind == 0:
-            ops.append(P.ramp(cx, cy, rng.uniform(0.5, 4), rng.uniform(0.5, 3), 0.0, 1.0, angle=rng.uniform(-3, 3)))
+            ops.append(
+                P.ramp(cx, cy, rng.uniform(0.5, 4), rng.uniform(0.5, 3), 0.0, 1.0, angle=rng.uniform(-3, 3))
+            )
         elif kind == 1:
             ops.append(P.plank(cx, cy, cx + rng.uniform(-3, 3), cy + rng.uniform(-3, 3), 0.6, 0.2, rise=0.4))
         elif kind == 2:
@@ -131,7 +135,10 @@ def test_bad_shapes_and_modes_are_refused():
 
 def test_shape_json_round_trip():
     """to_json/shape_from_json reproduce rectangles and annuli exactly."""
-    for s in (P.Rect(cx=1.5, cy=2.0, length=3.0, width=0.6, angle=0.3), P.Disk(cx=1.0, cy=2.0, radius=2.0, inner=1.0)):
+    for s in (
+        P.Rect(cx=1.5, cy=2.0, length=3.0, width=0.6, angle=0.3),
+        P.Disk(cx=1.0, cy=2.0, radius=2.0, inner=1.0),
+    ):
         assert P.shape_from_json(s.to_json()) == s
 
 

@@ -16,8 +16,17 @@ def _corridor(wall: bool) -> Tile:
     h = np.zeros((10, 20), np.float32)
     if wall:
         h[:, 9:11] = 1.0
-    return Tile(family="islands", seed=0, resolution=0.1, heights=h, spawn_xy=(0.45, 0.55), spawn_yaw=0.0,
-                goal_xy=(1.55, 0.55), goal_z=1.0, features={})
+    return Tile(
+        family="islands",
+        seed=0,
+        resolution=0.1,
+        heights=h,
+        spawn_xy=(0.45, 0.55),
+        spawn_yaw=0.0,
+        goal_xy=(1.55, 0.55),
+        goal_z=1.0,
+        features={},
+    )
 
 
 def test_flat_corridor_golden():

@@ -10,9 +10,17 @@ from leap.terrain.tile import Tile
 
 
 def _tile(heights: np.ndarray, r: float = 0.5) -> Tile:
-    return Tile(family="islands", seed=0, resolution=r, heights=heights, spawn_xy=(0.25, 0.25), spawn_yaw=0.0,
-                goal_xy=(1.75, 0.75), goal_z=1.2,
-                features={"plank": Rect(cx=1.0, cy=0.5, length=1.0, width=0.4).to_json(), "notes": {"k": 1}})
+    return Tile(
+        family="islands",
+        seed=0,
+        resolution=r,
+        heights=heights,
+        spawn_xy=(0.25, 0.25),
+        spawn_yaw=0.0,
+        goal_xy=(1.75, 0.75),
+        goal_z=1.2,
+        features={"plank": Rect(cx=1.0, cy=0.5, length=1.0, width=0.4).to_json(), "notes": {"k": 1}},
+    )
 
 
 def test_height_at_reads_the_column_containing_the_point():
@@ -20,8 +28,9 @@ def test_height_at_reads_the_column_containing_the_point():
     h = np.arange(8, dtype=np.float32).reshape(2, 4)  # r = 0.5: a 2 × 1 m tile
     t = _tile(h)
     assert t.shape == (2, 4) and t.extent == (2.0, 1.0)
-    np.testing.assert_array_equal(t.height_at([[0.0, 0.0], [0.49, 0.49], [0.5, 0.0], [1.99, 0.99]]),
-                                  np.float32([0, 0, 1, 7]))
+    np.testing.assert_array_equal(
+        t.height_at([[0.0, 0.0], [0.49, 0.49], [0.5, 0.0], [1.99, 0.99]]), np.float32([0, 0, 1, 7])
+    )
     assert float(t.height_at((1.2, 0.7))) == 6.0
     assert t.goal_xyz == (1.75, 0.75, 1.2)
 

@@ -14,9 +14,9 @@ import os
 
 os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "False")  # before Taichi is first imported
 
-from leap.api import Backend, BeliefState, EikonalResult, Scene  # noqa: E402
-from leap.backends.taichi import belief, eikonal, raycast, runtime  # noqa: E402
-from leap.backends.taichi.raycast import DEFAULT_ACCEL, RaycastAccel  # noqa: E402
+from leap.api import Backend, BeliefState, EikonalResult, Scene
+from leap.backends.taichi import belief, eikonal, raycast, runtime
+from leap.backends.taichi.raycast import DEFAULT_ACCEL, RaycastAccel
 
 __all__ = ["RaycastAccel", "TaichiBackend"]
 

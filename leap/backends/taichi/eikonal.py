@@ -19,7 +19,9 @@ only copies its values through. The host reads the number of active tiles every
 ``CHECK_EVERY`` sweeps, so there is no per-sweep host synchronisation, yet each tile reports
 exactly the sweep count and residual of the reference's stopping rule.
 
-On the CPU a thread relaxes one grid row serially; on CUDA a thread relaxes one cell.
+On the CPU a thread relaxes one grid row serially, and a row whose own and adjacent rows had no
+change in the previous sweep is only copied (per-row flags, ping-ponged like the cell flags);
+on CUDA a thread relaxes one cell.
 
 Exact acceleration (same iterates, bit for bit, as plain Jacobi): a cell none of whose 8
 neighbours changed in the previous sweep would compute φ_new = φ, since its value already is
@@ -53,11 +55,15 @@ _OFFSETS = tuple((int(dx), int(dy)) for dx, dy in NEIGHBOURS)
 def _init(goal: ti.types.ndarray(dtype=ti.u8, ndim=3), phi: ti.types.ndarray(dtype=ti.f32, ndim=3),
           changed: ti.types.ndarray(dtype=ti.u8, ndim=3), active: ti.types.ndarray(dtype=ti.i32, ndim=1),
           res: ti.types.ndarray(dtype=ti.f32, ndim=1), sweeps: ti.types.ndarray(dtype=ti.i32, ndim=1),
-          sentinel: ti.f32):
-    for t, iy, ix in ti.ndrange(phi.shape[0], phi.shape[1], phi.shape[2]):
-        g = goal[t, iy, ix]
-        phi[t, iy, ix] = 0.0 if g != 0 else sentinel
-        changed[t, iy, ix] = g
+          row: ti.types.ndarray(dtype=ti.u8, ndim=2), sentinel: ti.f32):
+    for t, iy in ti.ndrange(phi.shape[0], phi.shape[1]):
+        any_goal = ti.u8(0)
+        for ix in range(phi.shape[2]):
+            g = goal[t, iy, ix]
+            phi[t, iy, ix] = 0.0 if g != 0 else sentinel
+            changed[t, iy, ix] = g
+            any_goal |= g
+        row[t, iy] = any_goal
     for t in range(active.shape[0]):
         active[t] = 1
         res[t] = 0.0
@@ -68,8 +74,8 @@ def _init(goal: ti.types.ndarray(dtype=ti.u8, ndim=3), phi: ti.types.ndarray(dty
 def _relax(cost: ti.template(), slope: ti.template(), goal: ti.template(), src: ti.template(), dst: ti.template(),
            changed_src: ti.template(), changed_dst: ti.template(), active: ti.template(), res: ti.template(),
            length: ti.template(), direction: ti.template(), tvals: ti.template(), sentinel: ti.f32,
-           t: ti.i32, iy: ti.i32, ix: ti.i32):
-    """One Jacobi update of cell (t, iy, ix): dst = min(src, triangle candidates); flags and residual."""
+           t: ti.i32, iy: ti.i32, ix: ti.i32) -> ti.i32:
+    """One Jacobi update of cell (t, iy, ix): dst = min(src, candidates); flags, residual; 1 if changed."""
     H = src.shape[1]
     W = src.shape[2]
     K = tvals.shape[0]
@@ -108,11 +114,14 @@ def _relax(cost: ti.template(), slope: ti.template(), goal: ti.template(), src: 
             new = best
     dst[t, iy, ix] = new
     changed_dst[t, iy, ix] = ti.u8(1) if new != old else ti.u8(0)
+    changed = 0
     if new != old:
+        changed = 1
         delta = ti.abs(new - old)
         if old >= sentinel:
             delta = ti.math.inf  # the front still reaches new cells
         ti.atomic_max(res[t], delta)
+    return changed
 
 
 @ti.kernel
@@ -123,15 +132,28 @@ def _sweep(cost: ti.types.ndarray(dtype=ti.f32, ndim=3), slope: ti.types.ndarray
            changed_dst: ti.types.ndarray(dtype=ti.u8, ndim=3),
            active: ti.types.ndarray(dtype=ti.i32, ndim=1), res: ti.types.ndarray(dtype=ti.f32, ndim=1),
            length: ti.types.ndarray(dtype=ti.f32, ndim=2), direction: ti.types.ndarray(dtype=ti.f32, ndim=3),
-           tvals: ti.types.ndarray(dtype=ti.f32, ndim=1), sentinel: ti.f32, by_rows: ti.template()):
+           tvals: ti.types.ndarray(dtype=ti.f32, ndim=1), sentinel: ti.f32,
+           row_src: ti.types.ndarray(dtype=ti.u8, ndim=2), row_dst: ti.types.ndarray(dtype=ti.u8, ndim=2),
+           by_rows: ti.template()):
     if ti.static(by_rows):
         # CPU: a thread per row, the row walked serially (cheap index arithmetic, sequential access).
-        for t, iy in ti.ndrange(src.shape[0], src.shape[1]):
-            for ix in range(src.shape[2]):
-                _relax(cost, slope, goal, src, dst, changed_src, changed_dst, active, res, length, direction,
-                       tvals, sentinel, t, iy, ix)
+        # A row none of whose cells' neighbours changed (rows iy−1..iy+1 unchanged) is copied.
+        H = src.shape[1]
+        for t, iy in ti.ndrange(src.shape[0], H):
+            need = active[t] != 0 and (row_src[t, iy] != 0 or (iy > 0 and row_src[t, iy - 1] != 0)
+                                       or (iy < H - 1 and row_src[t, iy + 1] != 0))
+            any_changed = 0
+            if need:
+                for ix in range(src.shape[2]):
+                    any_changed |= _relax(cost, slope, goal, src, dst, changed_src, changed_dst, active, res, length,
+                                          direction, tvals, sentinel, t, iy, ix)
+            else:
+                for ix in range(src.shape[2]):
+                    dst[t, iy, ix] = src[t, iy, ix]
+                    changed_dst[t, iy, ix] = ti.u8(0)
+            row_dst[t, iy] = ti.u8(any_changed)
     else:
-        # GPU: a thread per cell.
+        # GPU: a thread per cell (row flags unused).
         for t, iy, ix in ti.ndrange(src.shape[0], src.shape[1], src.shape[2]):
             _relax(cost, slope, goal, src, dst, changed_src, changed_dst, active, res, length, direction,
                    tvals, sentinel, t, iy, ix)
@@ -195,6 +217,7 @@ def solve(cost: Any, slope: Any, goal_mask: Any, *, resolution: float, samples: 
     cost, slope, goal = rt.contiguous(cost), rt.contiguous(slope), rt.as_u8(goal_mask)
     phi = [rt.empty(cost, (n_tiles, h, w), "float32") for _ in range(2)]
     changed = [rt.empty(cost, (n_tiles, h, w), "uint8") for _ in range(2)]
+    rows = [rt.empty(cost, (n_tiles, h), "uint8") for _ in range(2)]  # any cell of the row changed
     active = rt.empty(cost, (n_tiles,), "int32")
     res = rt.empty(cost, (n_tiles,), "float32")
     sweeps = rt.empty(cost, (n_tiles,), "int32")
@@ -204,13 +227,14 @@ def solve(cost: Any, slope: Any, goal_mask: Any, *, resolution: float, samples: 
         return EikonalResult(phi=out, sweeps=np.zeros(0, np.int64), residual=np.zeros(0, np.float64))
 
     by_rows = rt.current_arch() == "cpu"
-    _init(goal, phi[0], changed[0], active, res, sweeps, sentinel)
+    _init(goal, phi[0], changed[0], active, res, sweeps, rows[0], sentinel)
     for s in range(cap):
         _sweep(cost, slope, goal, phi[0], phi[1], changed[0], changed[1], active, res,
-               length, direction, tvals, sentinel, by_rows)
+               length, direction, tvals, sentinel, rows[0], rows[1], by_rows)
         _finish_sweep(active, res, sweeps, residual, float(tol), cap)
         phi.reverse()
         changed.reverse()
+        rows.reverse()
         if (s + 1) % CHECK_EVERY == 0 and _count_active(active) == 0:
             break
     _expose(phi[0], out, sentinel)

@@ -158,7 +158,8 @@ def _raycast_kernel(
         inv_dv = 0.0
         t0 = 0.0
         t1 = max_range
-        if du != 0.0:
+        # Components below 1e-30 cells/m count as 0 (their reciprocal would overflow to inf·0 = NaN).
+        if ti.abs(du) > 1e-30:
             sx = 1 if du > 0.0 else -1
             inv_du = 1.0 / du
             ta = -u0 * inv_du
@@ -167,7 +168,7 @@ def _raycast_kernel(
             t1 = ti.min(t1, ti.max(ta, tb))
         elif u0 < 0.0 or u0 >= ti.cast(W, ti.f32):
             t1 = -1.0
-        if dv != 0.0:
+        if ti.abs(dv) > 1e-30:
             sy = 1 if dv > 0.0 else -1
             inv_dv = 1.0 / dv
             ta = -v0 * inv_dv

@@ -30,7 +30,7 @@ from leap.api import BackendError
 
 os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "False")  # no banner on import
 
-import taichi as ti  # noqa: E402
+import taichi as ti
 
 ARCH_ENV = "LEAP_TAICHI_ARCH"
 """Environment variable that forces the Taichi arch ('cpu' or 'cuda')."""

@@ -92,8 +92,8 @@ def build_accel(heights: Any, *, block: int = COARSE_BLOCK, ratio: int = GROUP_R
     Args:
         heights: Terrain heights [m], shape (T, H, W), float32 (NumPy array or torch tensor),
             T, H, W ≥ 1.
-        block: Block side B [cells], ≥ 1 (1 disables all skipping: every cell is walked).
-        ratio: Blocks per group side R, ≥ 1 (1 disables the group level).
+        block: Block side B [cells], a power of two (1 disables all skipping: every cell is walked).
+        ratio: Blocks per group side R, a power of two (1 disables the group level).
 
     Returns:
         ``{"heights": wp.array (T, H, W) view of heights, "coarse": wp.array (T, Hb, Wb),
@@ -101,8 +101,9 @@ def build_accel(heights: Any, *, block: int = COARSE_BLOCK, ratio: int = GROUP_R
         Hb = ceil(H/B), Wb = ceil(W/B), Hg = ceil(Hb/R), Wg = ceil(Wb/R) (max over the group's blocks).
     """
     block, ratio = int(block), int(ratio)
-    if block < 1 or ratio < 1:
-        raise ValueError(f"block and ratio must be integers ≥ 1, got block={block}, ratio={ratio}")
+    if block < 1 or ratio < 1 or block & (block - 1) or ratio & (ratio - 1):
+        raise ValueError(f"block and ratio must be powers of two ≥ 1 (the walk shifts by their log2), "
+                         f"got block={block}, ratio={ratio}")
     device = rt.device_of(heights)
     if is_torch(heights):
         heights = heights.contiguous()
@@ -159,13 +160,13 @@ def _sphere_entry(o: wp.vec3, d: wp.vec3, c: wp.vec3, radius: float) -> float:
 
 
 @wp.func
-def _level_size(level: int, block: int, ratio: int) -> int:
-    """Side [cells] of a node of the walk's level: 1, B or B·R."""
+def _level_shift(level: int, block_log2: int, ratio_log2: int) -> int:
+    """log2 of the side [cells] of a node of the walk's level: 0, log2 B or log2 (B·R)."""
     if level == 0:
-        return 1
+        return 0
     if level == 1:
-        return block
-    return block * ratio
+        return block_log2
+    return block_log2 + ratio_log2
 
 
 @wp.kernel
@@ -174,8 +175,8 @@ def _raycast_kernel(
     coarse: wp.array3d(dtype=wp.float32),
     coarse2: wp.array3d(dtype=wp.float32),
     tile_max: wp.array(dtype=wp.float32),
-    block: int,
-    ratio: int,
+    block_log2: int,
+    ratio_log2: int,
     inv_res: float,
     max_iter: int,
     tile: wp.array(dtype=wp.int32),
@@ -234,25 +235,25 @@ def _raycast_kernel(
     if live:
         # Levels: 0 = cells, 1 = blocks of B cells, 2 = groups of R blocks (B·R cells).
         top = int(0)  # noqa: UP018, RUF046 (a mutable Warp variable, not a constant)
-        if block > 1:
+        if block_log2 > 0:
             top = 1
-            if ratio > 1:
+            if ratio_log2 > 0:
                 top = 2
         fx = wp.clamp(int(wp.floor(px + t_enter * dx * inv_res)), 0, n_cols - 1)
         fy = wp.clamp(int(wp.floor(py + t_enter * dy * inv_res)), 0, n_rows - 1)
         # (fx, fy) hold the ray's cell at t_in while fine_valid is 1.
         fine_valid = int(1)  # noqa: UP018, RUF046 (a mutable Warp variable, not a constant)
         level = top
-        size = _level_size(level, block, ratio)  # node side [cells]
-        cx = fx // size
-        cy = fy // size
+        shift = _level_shift(level, block_log2, ratio_log2)  # node side = 2^shift cells
+        cx = fx >> shift
+        cy = fy >> shift
         for _it in range(max_iter):
             n_iter += 1
             # Cell range [x0, x1) × [y0, y1) of the current node, and its max height.
-            x0 = cx * size
-            y0 = cy * size
-            x1 = wp.min(x0 + size, n_cols)
-            y1 = wp.min(y0 + size, n_rows)
+            x0 = cx << shift
+            y0 = cy << shift
+            x1 = wp.min(x0 + (1 << shift), n_cols)
+            y1 = wp.min(y0 + (1 << shift), n_rows)
             hv = float(0.0)  # noqa: UP018 (a mutable Warp variable, not a constant)
             if level == 0:
                 hv = heights[ti, cy, cx]
@@ -284,15 +285,15 @@ def _raycast_kernel(
                 # cell (fx, fy) when it is known, else from the position (clamped into this node:
                 # the entry point lies on its boundary up to rounding).
                 level = level - 1
-                child = _level_size(level, block, ratio)
+                shift = _level_shift(level, block_log2, ratio_log2)
                 gx = fx
                 gy = fy
                 if fine_valid == 0:
                     gx = int(wp.floor(px + t_in * dx * inv_res))
                     gy = int(wp.floor(py + t_in * dy * inv_res))
-                cx = wp.clamp(gx // child, x0 // child, (x1 - 1) // child)
-                cy = wp.clamp(gy // child, y0 // child, (y1 - 1) // child)
-                size = child
+                # (>> is an arithmetic shift: floor division, also for a cell −1 off by rounding)
+                cx = wp.clamp(gx >> shift, x0 >> shift, (x1 - 1) >> shift)
+                cy = wp.clamp(gy >> shift, y0 >> shift, (y1 - 1) >> shift)
                 continue
             if t_out >= t_exit:
                 break  # left the tile or reached max_range
@@ -302,7 +303,7 @@ def _raycast_kernel(
                 cx = cx + sx
             else:
                 cy = cy + sy
-            if cx < 0 or cx * size >= n_cols or cy < 0 or cy * size >= n_rows:
+            if cx < 0 or (cx << shift) >= n_cols or cy < 0 or (cy << shift) >= n_rows:
                 break
             if level > 0:
                 fine_valid = 0
@@ -310,23 +311,24 @@ def _raycast_kernel(
                     break  # climbing above the highest column
             # Climb while the step crossed into a new parent node.
             while level < top:
-                r = block
+                up = block_log2  # log2 of the children per side of the parent node
                 if level == 1:
-                    r = ratio
+                    up = ratio_log2
+                mask = (1 << up) - 1
                 ci = cy
                 sc = sy
                 if x_first:
                     ci = cx
                     sc = sx
-                if not ((sc > 0 and ci % r == 0) or (sc < 0 and ci % r == r - 1)):
+                if not ((sc > 0 and (ci & mask) == 0) or (sc < 0 and (ci & mask) == mask)):
                     break
                 if level == 0:
                     fx = cx
                     fy = cy
                     fine_valid = 1  # (fx, fy) stay valid for a descent back into this cell
-                cx = cx // r
-                cy = cy // r
-                size = size * r
+                cx = cx >> up
+                cy = cy >> up
+                shift = shift + up
                 level = level + 1
 
     # Goal marker: set when it is entered within range and strictly before the terrain.
@@ -400,7 +402,8 @@ def raycast(accel: dict[str, Any], resolution: float, tile: Any, origins: Any, r
     max_iter = 2 * (n_rows + n_cols + coarse.shape[1] + coarse.shape[2] + coarse2.shape[1] + coarse2.shape[2]) + 16
     with rt.stream_scope(origins):
         rt.launch(_raycast_kernel, (n, p), [
-            h_wp, coarse, coarse2, accel["tile_max"], int(accel["block"]), int(accel["ratio"]),
+            h_wp, coarse, coarse2, accel["tile_max"], int(accel["block"]).bit_length() - 1,
+            int(accel["ratio"]).bit_length() - 1,
             float(1.0 / resolution), max_iter,
             rt.wrap(_contiguous(tile32), wp.int32, device),
             rt.wrap(_contiguous(origins), wp.float32, device),

@@ -68,7 +68,7 @@ class NavEnv:
         if not isinstance(cfg, EnvConfig):
             raise TypeError(f"cfg must be an EnvConfig, got {type(cfg).__name__}")
         self.cfg = cfg
-        self.device = torch.device(device)
+        self.device = torch.empty(0, device=device).device  # 'cuda' → 'cuda:0', comparable with tensors'
         if isinstance(tiles, TilePool):
             if backend is not None and get_backend(backend) is not tiles.backend:
                 raise ValueError(f"backend {get_backend(backend).name!r} differs from the pool's "

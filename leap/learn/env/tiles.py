@@ -93,7 +93,7 @@ class TilePool:
         if not tiles:
             raise ValueError("tiles must hold at least one solved tile")
         backend = get_backend(backend)
-        device = torch.device(device)
+        device = torch.empty(0, device=device).device  # resolves 'cuda' to 'cuda:N'
         res = float(tiles[0].tile.resolution)
         shape = np.shape(tiles[0].tile.heights)
         heights, phi, feas, chains, arcs = [], [], [], [], []

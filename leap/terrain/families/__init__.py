@@ -8,8 +8,9 @@ Each family module (:mod:`.islands`, :mod:`.crests`, :mod:`.pillars`, :mod:`.bri
    attempt))`` — never Python's ``hash()`` — so a (family, seed) pair gives the same bytes on
    every machine and every run;
 2. mirrors the layout about x = 8 m and/or y = 5 m at random;
-3. injects random pits (§2) on open ground, each keeping ≥ 1 m of free ground to every other
-   obstacle, so pits can never cut a route (:func:`leap.terrain.primitives.inject_pits`);
+3. injects random pits (§2) on open ground reachable from the spawn, each keeping ≥ 1 m of free
+   ground to every other obstacle, so pits can never cut a route
+   (:func:`leap.terrain.primitives.inject_pits`);
 4. adds a smooth height jitter (±2.5 cm value noise on a 0.5 m lattice);
 5. verifies on the fixed 0.1 m planning grid that the spawn and goal cells are feasible and
    connected (§3); if not, it redraws the whole layout with the next ``attempt`` — a
@@ -107,8 +108,14 @@ class FamilySpec:
 
 
 def _spec(name: str, module: ModuleType) -> FamilySpec:
-    return FamilySpec(name=name, plan=module.plan, summary=module.SUMMARY, line_blocked=module.LINE_BLOCKED,
-                      hidden_decks=tuple(module.HIDDEN_DECKS), hidden_pits=tuple(module.HIDDEN_PITS))
+    return FamilySpec(
+        name=name,
+        plan=module.plan,
+        summary=module.SUMMARY,
+        line_blocked=module.LINE_BLOCKED,
+        hidden_decks=tuple(module.HIDDEN_DECKS),
+        hidden_pits=tuple(module.HIDDEN_PITS),
+    )
 
 
 FAMILY_SPECS: dict[str, FamilySpec] = {
@@ -128,7 +135,9 @@ def validate_request(family: str, seed: int, resolution: float) -> tuple[str, in
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
         raise TypeError(f"seed must be an int, got {type(seed).__name__}")
     if seed < 0:
-        raise ValueError(f"seed must be ≥ 0 (training 0..99, held-out {C.HELDOUT_SEED_OFFSET} + k), got {seed}")
+        raise ValueError(
+            f"seed must be ≥ 0 (training 0..99, held-out {C.HELDOUT_SEED_OFFSET} + k), got {seed}"
+        )
     if isinstance(resolution, bool) or not isinstance(resolution, (int, float, np.floating)):
         raise TypeError(f"resolution must be a number [m], got {type(resolution).__name__}")
     resolution = float(resolution)
@@ -137,8 +146,10 @@ def validate_request(family: str, seed: int, resolution: float) -> tuple[str, in
     for size in EXTENT:
         n = round(size / resolution)
         if abs(n * resolution - size) > 1e-9 * size:
-            raise ValueError(f"resolution {resolution} m must divide the {EXTENT[0]:g} × {EXTENT[1]:g} m tile "
-                             f"into whole cells (e.g. 0.025, 0.05, 0.1, 0.2)")
+            raise ValueError(
+                f"resolution {resolution} m must divide the {EXTENT[0]:g} × {EXTENT[1]:g} m tile "
+                f"into whole cells (e.g. 0.025, 0.05, 0.1, 0.2)"
+            )
     return family, int(seed), resolution
 
 
@@ -163,8 +174,13 @@ def _draw(spec: FamilySpec, seed: int, attempt: int):
     plan_h = rasterise(plan.ops, EXTENT, PLAN_RESOLUTION)
     keep_out: list[Shape] = [*plan.keep_out]
     keep_out += [_disk(plan.spawn, SPAWN_GOAL_KEEP_OUT), _disk(plan.goal, SPAWN_GOAL_KEEP_OUT)]
-    pits = inject_pits(rng, plan_h, cost.untraversable(plan_h, dh_max=C.DH_MAX), PLAN_RESOLUTION, PITS,
-                       keep_out=keep_out)
+    # Pits go only on ground the agent can walk to: everything outside the spawn's component of
+    # traversable cells (moat and chasm floors, platform and pillar tops) counts as blocked.
+    blocked = cost.untraversable(plan_h, dh_max=C.DH_MAX)
+    labels, _ = ndimage.label(~blocked, structure=np.ones((3, 3), bool))
+    sx, sy = plan.spawn
+    blocked |= labels != labels[int(sy / PLAN_RESOLUTION), int(sx / PLAN_RESOLUTION)]
+    pits = inject_pits(rng, plan_h, blocked, PLAN_RESOLUTION, PITS, keep_out=keep_out)
     noise = value_noise(rng, EXTENT, amplitude=JITTER_AMPLITUDE, cell=JITTER_CELL)
     marker = float(rng.uniform(*GOAL_MARKER_HEIGHT))
     return plan, plan.ops + pits, pits, noise, marker, (flip_x, flip_y)
@@ -203,20 +219,33 @@ def generate(family: str, seed: int, *, resolution: float = C.TILE_RESOLUTION) -
     for attempt in range(MAX_ATTEMPTS):
         plan, ops, pits, noise, marker, flips = _draw(spec, seed, attempt)
         check = _heights(ops, noise, PLAN_RESOLUTION).astype(np.float32)
-        if _connected(cost.feasible_mask(check, resolution=PLAN_RESOLUTION), plan.spawn, plan.goal,
-                      PLAN_RESOLUTION):
+        if _connected(
+            cost.feasible_mask(check, resolution=PLAN_RESOLUTION), plan.spawn, plan.goal, PLAN_RESOLUTION
+        ):
             break
     else:
         raise RuntimeError(f"{family} seed {seed}: no connected layout in {MAX_ATTEMPTS} attempts")
 
     heights = check if resolution == PLAN_RESOLUTION else _heights(ops, noise, resolution).astype(np.float32)
     gx, gy = plan.goal
-    ground = float(evaluate(ops, np.array([gx]), np.array([gy]))[0, 0] + noise(np.array([gx]), np.array([gy]))[0, 0])
+    ground = float(
+        evaluate(ops, np.array([gx]), np.array([gy]))[0, 0] + noise(np.array([gx]), np.array([gy]))[0, 0]
+    )
     sx, sy = plan.spawn
-    features = {k: ([s.to_json() for s in v] if isinstance(v, list) else v.to_json())
-                for k, v in plan.features.items()}
+    features = {
+        k: ([s.to_json() for s in v] if isinstance(v, list) else v.to_json())
+        for k, v in plan.features.items()
+    }
     features["random_pits"] = [op.shape.to_json() for op in pits]
     features["notes"] = {**plan.notes, "attempt": attempt, "mirrored_x": flips[0], "mirrored_y": flips[1]}
-    return Tile(family=family, seed=seed, resolution=resolution, heights=heights,
-                spawn_xy=(sx, sy), spawn_yaw=math.atan2(gy - sy, gx - sx), goal_xy=(gx, gy),
-                goal_z=ground + marker, features=features)
+    return Tile(
+        family=family,
+        seed=seed,
+        resolution=resolution,
+        heights=heights,
+        spawn_xy=(sx, sy),
+        spawn_yaw=math.atan2(gy - sy, gx - sx),
+        goal_xy=(gx, gy),
+        goal_z=ground + marker,
+        features=features,
+    )

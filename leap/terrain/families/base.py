@@ -59,13 +59,20 @@ class Plan:
             return (EXTENT[0] - p[0] if flip_x else p[0], EXTENT[1] - p[1] if flip_y else p[1])
 
         def sh(s: Shape | list[Shape]) -> Shape | list[Shape]:
-            return [x.flipped(EXTENT, flip_x, flip_y) for x in s] if isinstance(s, list) \
+            return (
+                [x.flipped(EXTENT, flip_x, flip_y) for x in s]
+                if isinstance(s, list)
                 else s.flipped(EXTENT, flip_x, flip_y)
+            )
 
-        return replace(self, ops=[op.flipped(EXTENT, flip_x, flip_y) for op in self.ops],
-                       spawn=pt(self.spawn), goal=pt(self.goal),
-                       features={k: sh(v) for k, v in self.features.items()},
-                       keep_out=[s.flipped(EXTENT, flip_x, flip_y) for s in self.keep_out])
+        return replace(
+            self,
+            ops=[op.flipped(EXTENT, flip_x, flip_y) for op in self.ops],
+            spawn=pt(self.spawn),
+            goal=pt(self.goal),
+            features={k: sh(v) for k, v in self.features.items()},
+            keep_out=[s.flipped(EXTENT, flip_x, flip_y) for s in self.keep_out],
+        )
 
 
 def uniform(rng: np.random.Generator, lo: float, hi: float) -> float:
@@ -73,8 +80,9 @@ def uniform(rng: np.random.Generator, lo: float, hi: float) -> float:
     return float(rng.uniform(lo, hi))
 
 
-def clear_of(shape_centre: tuple[float, float], radius: float, placed: list[tuple[float, float, float]],
-             gap: float) -> bool:
+def clear_of(
+    shape_centre: tuple[float, float], radius: float, placed: list[tuple[float, float, float]], gap: float
+) -> bool:
     """True when a disk (centre, radius) keeps ``gap`` [m] from every placed (x, y, radius) disk."""
     x, y = shape_centre
     return all(math.hypot(x - px, y - py) >= radius + pr + gap for px, py, pr in placed)

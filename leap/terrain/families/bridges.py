@@ -67,8 +67,12 @@ def plan(rng: np.random.Generator) -> Plan:
         rail_h = uniform(rng, *_RAIL_HEIGHT)
         for side in (-1.0, 1.0):  # railings over the chasm only, following the arch
             yr = y + side * 0.5 * (inner + _RAIL)
-            ops.append(Op(shape=Rect(cx=0.5 * (xa + xb), cy=yr, length=xb - xa, width=_RAIL),
-                          profile=Arch(z_end=rail_h, rise=rise)))
+            ops.append(
+                Op(
+                    shape=Rect(cx=0.5 * (xa + xb), cy=yr, length=xb - xa, width=_RAIL),
+                    profile=Arch(z_end=rail_h, rise=rise),
+                )
+            )
         if k == decoy:
             length = uniform(rng, 0.6, 0.9)
             cx = xa + uniform(rng, 0.6, 0.8) * (xb - xa)
@@ -84,21 +88,39 @@ def plan(rng: np.random.Generator) -> Plan:
     for lo, hi in ((0.8, xa - 0.8), (xb + 0.8, EXTENT[0] - 0.8)):
         for _ in range(int(rng.integers(1, 3))):
             for _ in range(30):
-                rect = Rect(cx=uniform(rng, lo, hi), cy=uniform(rng, 1.0, EXTENT[1] - 1.0),
-                            length=uniform(rng, 0.5, 1.5), width=uniform(rng, 0.5, 1.5),
-                            angle=uniform(rng, 0, math.pi))
+                rect = Rect(
+                    cx=uniform(rng, lo, hi),
+                    cy=uniform(rng, 1.0, EXTENT[1] - 1.0),
+                    length=uniform(rng, 0.5, 1.5),
+                    width=uniform(rng, 0.5, 1.5),
+                    angle=uniform(rng, 0, math.pi),
+                )
                 if clear_of((rect.cx, rect.cy), rect_radius(rect), placed, gap=0.9):
                     placed.append((rect.cx, rect.cy, rect_radius(rect)))
                     blocks.append(rect)
-                    ops.append(box(rect.cx, rect.cy, rect.length, rect.width, uniform(rng, 0.5, 1.0),
-                                   angle=rect.angle))
+                    ops.append(
+                        box(
+                            rect.cx,
+                            rect.cy,
+                            rect.length,
+                            rect.width,
+                            uniform(rng, 0.5, 1.0),
+                            angle=rect.angle,
+                        )
+                    )
                     break
 
     return Plan(
-        ops=ops, spawn=spawn, goal=goal,
-        features={"decoy_pit": pit_rect, "decoy_bridge": spans[decoy], "clear_bridge": spans[1 - decoy],
-                  "chasm": Rect(cx=0.5 * (xa + xb), cy=EXTENT[1] / 2, length=xb - xa, width=EXTENT[1]),
-                  "blocks": blocks},
+        ops=ops,
+        spawn=spawn,
+        goal=goal,
+        features={
+            "decoy_pit": pit_rect,
+            "decoy_bridge": spans[decoy],
+            "clear_bridge": spans[1 - decoy],
+            "chasm": Rect(cx=0.5 * (xa + xb), cy=EXTENT[1] / 2, length=xb - xa, width=EXTENT[1]),
+            "blocks": blocks,
+        },
         notes={"decoy": decoy},
         keep_out=[disk_at((x, s.cy), 1.0) for s in spans for x in (xa - 0.3, xb + 0.3)],
     )

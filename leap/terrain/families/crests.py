@@ -44,8 +44,14 @@ def plan(rng: np.random.Generator) -> Plan:
     grade = uniform(rng, 0.04, 0.08)
     centres = [uniform(rng, 5.4, 6.0), uniform(rng, 10.3, 10.9)]
     widths = [uniform(rng, 0.9, 1.2), uniform(rng, 0.9, 1.2)]
-    edges = [0.0, centres[0] - widths[0] / 2, centres[0] + widths[0] / 2,
-             centres[1] - widths[1] / 2, centres[1] + widths[1] / 2, EXTENT[0]]
+    edges = [
+        0.0,
+        centres[0] - widths[0] / 2,
+        centres[0] + widths[0] / 2,
+        centres[1] - widths[1] / 2,
+        centres[1] + widths[1] / 2,
+        EXTENT[0],
+    ]
 
     def ground(x: float, stage: int) -> float:
         del stage  # one plane: the stages differ only by where the trenches cut it
@@ -57,8 +63,16 @@ def plan(rng: np.random.Generator) -> Plan:
     ops: list[Op] = []
     for k in range(3):
         x0, x1 = edges[2 * k], edges[2 * k + 1]
-        ops.append(ramp(0.5 * (x0 + x1), EXTENT[1] / 2, x1 - x0 + (0.2 if k in (0, 2) else 0.0),
-                        EXTENT[1] + 1.0, ground(x0, k), ground(x1, k)))
+        ops.append(
+            ramp(
+                0.5 * (x0 + x1),
+                EXTENT[1] / 2,
+                x1 - x0 + (0.2 if k in (0, 2) else 0.0),
+                EXTENT[1] + 1.0,
+                ground(x0, k),
+                ground(x1, k),
+            )
+        )
     for k in range(2):
         ops.append(box(centres[k], EXTENT[1] / 2, widths[k], EXTENT[1] + 1.0, uniform(rng, *FATAL_FLOOR)))
 
@@ -72,8 +86,14 @@ def plan(rng: np.random.Generator) -> Plan:
         ys.append(y)
         drop = uniform(rng, *DECK_DROP)
         xa, xb = edges[2 * k + 1], edges[2 * k + 2]
-        op = plank(xa - 0.05, y, xb + 0.05, y, uniform(rng, 0.60, 0.70),
-                   (ground(xa - 0.05, k) - drop, ground(xb + 0.05, k + 1) - drop))
+        op = plank(
+            xa - 0.05,
+            y,
+            xb + 0.05,
+            y,
+            uniform(rng, 0.60, 0.70),
+            (ground(xa - 0.05, k) - drop, ground(xb + 0.05, k + 1) - drop),
+        )
         ops.append(op)
         bridges.append(op.shape)  # type: ignore[arg-type]
 
@@ -86,24 +106,42 @@ def plan(rng: np.random.Generator) -> Plan:
         x0, x1 = edges[2 * k] + 0.8, edges[2 * k + 1] - 0.8
         for _ in range(int(rng.integers(0, 3))):
             for _ in range(30):
-                rect = Rect(cx=uniform(rng, x0, x1), cy=uniform(rng, 1.0, EXTENT[1] - 1.0),
-                            length=uniform(rng, 0.5, 1.4), width=uniform(rng, 0.5, 1.4),
-                            angle=uniform(rng, 0, math.pi))
+                rect = Rect(
+                    cx=uniform(rng, x0, x1),
+                    cy=uniform(rng, 1.0, EXTENT[1] - 1.0),
+                    length=uniform(rng, 0.5, 1.4),
+                    width=uniform(rng, 0.5, 1.4),
+                    angle=uniform(rng, 0, math.pi),
+                )
                 if clear_of((rect.cx, rect.cy), rect_radius(rect), placed, gap=0.9):
                     placed.append((rect.cx, rect.cy, rect_radius(rect)))
                     blocks.append(rect)
-                    ops.append(box(rect.cx, rect.cy, rect.length, rect.width, ground(rect.cx, k)
-                                   + uniform(rng, 0.5, 1.0), angle=rect.angle))
+                    ops.append(
+                        box(
+                            rect.cx,
+                            rect.cy,
+                            rect.length,
+                            rect.width,
+                            ground(rect.cx, k) + uniform(rng, 0.5, 1.0),
+                            angle=rect.angle,
+                        )
+                    )
                     break
 
     landings = [disk_at((edges[2 * k + 1] - 0.3, y), 1.0) for k, y in enumerate(ys)]
     landings += [disk_at((edges[2 * k + 2] + 0.3, y), 1.0) for k, y in enumerate(ys)]
     return Plan(
-        ops=ops, spawn=spawn, goal=goal,
-        features={"bridges": bridges,
-                  "trenches": [Rect(cx=c, cy=EXTENT[1] / 2, length=w, width=EXTENT[1])
-                               for c, w in zip(centres, widths, strict=True)],
-                  "blocks": blocks},
+        ops=ops,
+        spawn=spawn,
+        goal=goal,
+        features={
+            "bridges": bridges,
+            "trenches": [
+                Rect(cx=c, cy=EXTENT[1] / 2, length=w, width=EXTENT[1])
+                for c, w in zip(centres, widths, strict=True)
+            ],
+            "blocks": blocks,
+        },
         notes={"grade": grade},
         keep_out=landings,
     )

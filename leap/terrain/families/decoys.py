@@ -35,8 +35,10 @@ def plan(rng: np.random.Generator) -> Plan:
     c0, c1 = uniform(rng, 5.4, 6.0), uniform(rng, 10.0, 10.6)
     w0, w1 = uniform(rng, 1.2, 1.4), uniform(rng, 1.2, 1.4)
     chasms = [(c0 - w0, c0), (c1, c1 + w1)]  # (x start, x end) of the left and right chasms
-    ops: list[Op] = [box(0.5 * (a + b), EXTENT[1] / 2, b - a, EXTENT[1] + 1.0, uniform(rng, *FATAL_FLOOR))
-                     for a, b in chasms]
+    ops: list[Op] = [
+        box(0.5 * (a + b), EXTENT[1] / 2, b - a, EXTENT[1] + 1.0, uniform(rng, *FATAL_FLOOR))
+        for a, b in chasms
+    ]
 
     spans: list[list[Rect]] = []
     pits: list[Rect] = []
@@ -54,8 +56,12 @@ def plan(rng: np.random.Generator) -> Plan:
             if k != ok:
                 near = b if b <= c0 else a  # the end next to the centre platform
                 frac = uniform(rng, 0.3, 0.5)
-                rect = Rect(cx=near + frac * (a + b - 2 * near), cy=y, length=uniform(rng, 0.45, 0.55),
-                            width=width + 0.2)
+                rect = Rect(
+                    cx=near + frac * (a + b - 2 * near),
+                    cy=y,
+                    length=uniform(rng, 0.45, 0.55),
+                    width=width + 0.2,
+                )
                 pits.append(rect)
                 ops.append(pit(rect, floor))
         spans.append(side)
@@ -72,14 +78,23 @@ def plan(rng: np.random.Generator) -> Plan:
             break
 
     return Plan(
-        ops=ops, spawn=spawn, goal=goal,
-        features={"decoy_pits": pits,
-                  "bridges": spans[0] + spans[1],
-                  "clear_bridges": [spans[0][clear[0]], spans[1][clear[1]]],
-                  "goal_side_bridges": spans[goal_side],
-                  "chasms": [Rect(cx=0.5 * (a + b), cy=EXTENT[1] / 2, length=b - a, width=EXTENT[1])
-                             for a, b in chasms]},
+        ops=ops,
+        spawn=spawn,
+        goal=goal,
+        features={
+            "decoy_pits": pits,
+            "bridges": spans[0] + spans[1],
+            "clear_bridges": [spans[0][clear[0]], spans[1][clear[1]]],
+            "goal_side_bridges": spans[goal_side],
+            "chasms": [
+                Rect(cx=0.5 * (a + b), cy=EXTENT[1] / 2, length=b - a, width=EXTENT[1]) for a, b in chasms
+            ],
+        },
         notes={"goal_side": goal_side, "clear": clear},
-        keep_out=[disk_at((x, s.cy), 0.9) for (a, b), side in zip(chasms, spans, strict=True)
-                  for s in side for x in (a - 0.3, b + 0.3)],
+        keep_out=[
+            disk_at((x, s.cy), 0.9)
+            for (a, b), side in zip(chasms, spans, strict=True)
+            for s in side
+            for x in (a - 0.3, b + 0.3)
+        ],
     )

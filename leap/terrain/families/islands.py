@@ -44,8 +44,16 @@ _LANDING = 0.7
 opens onto the field rather than onto a pocket between the ring and the tile border."""
 
 
-def _ring(rng: np.random.Generator, centre: tuple[float, float], inner: float, width: float, floor: float,
-          away: float, min_off: float, count: int) -> tuple[list[Op], list[Rect]]:
+def _ring(
+    rng: np.random.Generator,
+    centre: tuple[float, float],
+    inner: float,
+    width: float,
+    floor: float,
+    away: float,
+    min_off: float,
+    count: int,
+) -> tuple[list[Op], list[Rect]]:
     """A moat ring with up to ``count`` crossings at least ``min_off`` [rad] off direction ``away``.
 
     Crossings run along the grid axes (± 8°): a plank of 0.60–0.70 m keeps a feasible core even
@@ -58,16 +66,25 @@ def _ring(rng: np.random.Generator, centre: tuple[float, float], inner: float, w
     for k in range(4):
         a = k * math.pi / 2 + math.radians(uniform(rng, -8.0, 8.0))
         ex, ey = centre[0] + reach * math.cos(a), centre[1] + reach * math.sin(a)
-        if abs(math.remainder(a - away, 2 * math.pi)) >= min_off and 1.0 < ex < EXTENT[0] - 1.0 \
-                and 1.0 < ey < EXTENT[1] - 1.0:
+        if (
+            abs(math.remainder(a - away, 2 * math.pi)) >= min_off
+            and 1.0 < ex < EXTENT[0] - 1.0
+            and 1.0 < ey < EXTENT[1] - 1.0
+        ):
             options.append(a)
     angles = [options[int(i)] for i in rng.permutation(len(options))[:count]]
     planks: list[Rect] = []
     for a in angles:
         c, s = math.cos(a), math.sin(a)
         r0, r1 = inner - 0.05, inner + width + 0.05
-        op = plank(centre[0] + r0 * c, centre[1] + r0 * s, centre[0] + r1 * c, centre[1] + r1 * s,
-                   uniform(rng, *_PLANK_WIDTH), -uniform(rng, *DECK_DROP))
+        op = plank(
+            centre[0] + r0 * c,
+            centre[1] + r0 * s,
+            centre[0] + r1 * c,
+            centre[1] + r1 * s,
+            uniform(rng, *_PLANK_WIDTH),
+            -uniform(rng, *DECK_DROP),
+        )
         ops.append(op)
         planks.append(op.shape)  # type: ignore[arg-type]
     return ops, planks
@@ -83,10 +100,19 @@ def plan(rng: np.random.Generator) -> Plan:
     gy = uniform(rng, rg + wg + 0.3, EXTENT[1] - rg - wg - 0.3)
     to_goal = math.atan2(gy - sy, gx - sx)
 
-    ops_s, planks_s = _ring(rng, (sx, sy), rs, ws, uniform(rng, *FATAL_FLOOR), to_goal, math.radians(65),
-                            int(rng.integers(1, 3)))
-    ops_g, planks_g = _ring(rng, (gx, gy), rg, wg, uniform(rng, *FATAL_FLOOR), to_goal + math.pi,
-                            math.radians(40), int(rng.integers(1, 3)))
+    ops_s, planks_s = _ring(
+        rng, (sx, sy), rs, ws, uniform(rng, *FATAL_FLOOR), to_goal, math.radians(65), int(rng.integers(1, 3))
+    )
+    ops_g, planks_g = _ring(
+        rng,
+        (gx, gy),
+        rg,
+        wg,
+        uniform(rng, *FATAL_FLOOR),
+        to_goal + math.pi,
+        math.radians(40),
+        int(rng.integers(1, 3)),
+    )
     ops: list[Op] = []
 
     # Elevated platforms between the rings, clear of both rings and of each other. They are drawn
@@ -97,8 +123,13 @@ def plan(rng: np.random.Generator) -> Plan:
     for _ in range(60):
         if len(platforms) == target:
             break
-        rect = Rect(cx=uniform(rng, 4.0, EXTENT[0] - 4.0), cy=uniform(rng, 1.2, EXTENT[1] - 1.2),
-                    length=uniform(rng, 1.0, 2.4), width=uniform(rng, 0.8, 1.8), angle=uniform(rng, 0, math.pi))
+        rect = Rect(
+            cx=uniform(rng, 4.0, EXTENT[0] - 4.0),
+            cy=uniform(rng, 1.2, EXTENT[1] - 1.2),
+            length=uniform(rng, 1.0, 2.4),
+            width=uniform(rng, 0.8, 1.8),
+            angle=uniform(rng, 0, math.pi),
+        )
         z = uniform(rng, 0.5, 0.9)
         run = z / 0.35 if rng.random() < 0.5 else 0.0  # an access ramp of slope ≈ 0.35, or none
         radius = rect_radius(rect) + run
@@ -111,16 +142,30 @@ def plan(rng: np.random.Generator) -> Plan:
             side = rng.choice([-1.0, 1.0])
             nx, ny = -math.sin(rect.angle) * side, math.cos(rect.angle) * side  # outward normal
             d = 0.5 * rect.width + 0.5 * run
-            ops.append(ramp(rect.cx + d * nx, rect.cy + d * ny, run, min(0.9, rect.length), z, 0.0,
-                            angle=math.atan2(ny, nx)))
+            ops.append(
+                ramp(
+                    rect.cx + d * nx,
+                    rect.cy + d * ny,
+                    run,
+                    min(0.9, rect.length),
+                    z,
+                    0.0,
+                    angle=math.atan2(ny, nx),
+                )
+            )
     ops += ops_s + ops_g
 
     return Plan(
-        ops=ops, spawn=(sx, sy), goal=(gx, gy),
-        features={"spawn_crossings": planks_s, "goal_crossings": planks_g,
-                  "spawn_moat": Disk(cx=sx, cy=sy, radius=rs + ws, inner=rs),
-                  "goal_moat": Disk(cx=gx, cy=gy, radius=rg + wg, inner=rg),
-                  "platforms": platforms},
+        ops=ops,
+        spawn=(sx, sy),
+        goal=(gx, gy),
+        features={
+            "spawn_crossings": planks_s,
+            "goal_crossings": planks_g,
+            "spawn_moat": Disk(cx=sx, cy=sy, radius=rs + ws, inner=rs),
+            "goal_moat": Disk(cx=gx, cy=gy, radius=rg + wg, inner=rg),
+            "platforms": platforms,
+        },
         notes={"spawn_crossings": len(planks_s), "goal_crossings": len(planks_g)},
         keep_out=[disk_at((sx, sy), rs + ws + 0.5), disk_at((gx, gy), rg + wg + 0.5)],
     )

@@ -44,8 +44,11 @@ def _maze(rng: np.random.Generator, nx: int, ny: int) -> tuple[np.ndarray, np.nd
     seen[start] = True
     while stack:
         i, j = stack[-1]
-        nbrs = [(a, b) for a, b in ((i - 1, j), (i + 1, j), (i, j - 1), (i, j + 1))
-                if 0 <= a < nx and 0 <= b < ny and not seen[a, b]]
+        nbrs = [
+            (a, b)
+            for a, b in ((i - 1, j), (i + 1, j), (i, j - 1), (i, j + 1))
+            if 0 <= a < nx and 0 <= b < ny and not seen[a, b]
+        ]
         if not nbrs:
             stack.pop()
             continue
@@ -80,15 +83,26 @@ def plan(rng: np.random.Generator) -> Plan:
     ops: list[Op] = []
     for i in range(nx + 1):
         for j in range(ny + 1):
-            ops.append(pillar(x0 + i * pitch + uniform(rng, -0.03, 0.03), y0 + j * pitch + uniform(rng, -0.03, 0.03),
-                              size * uniform(rng, 0.95, 1.05), uniform(rng, 0.6, 1.6)))
+            ops.append(
+                pillar(
+                    x0 + i * pitch + uniform(rng, -0.03, 0.03),
+                    y0 + j * pitch + uniform(rng, -0.03, 0.03),
+                    size * uniform(rng, 0.95, 1.05),
+                    uniform(rng, 0.6, 1.6),
+                )
+            )
     wall_len = pitch - size - 2 * _SLIT
 
     def wall(cx: float, cy: float, along_y: bool) -> None:
         w = size * uniform(rng, 0.8, 1.0)
         length, width = (w, wall_len) if along_y else (wall_len, w)
-        ops.append(Op(shape=Rect(cx=cx, cy=cy, length=length, width=width),
-                      profile=Flat(z=uniform(rng, 0.6, 1.6)), mode="max"))
+        ops.append(
+            Op(
+                shape=Rect(cx=cx, cy=cy, length=length, width=width),
+                profile=Flat(z=uniform(rng, 0.6, 1.6)),
+                mode="max",
+            )
+        )
 
     # Vertical walls (between horizontally adjacent cells), incl. the left/right boundaries.
     for i in range(nx + 1):
@@ -120,19 +134,24 @@ def plan(rng: np.random.Generator) -> Plan:
     degree[-1, exits] += 1
 
     def cell(i: int, j: int) -> Rect:
-        return Rect(cx=x0 + (i + 0.5) * pitch, cy=y0 + (j + 0.5) * pitch, length=pitch - size, width=pitch - size)
+        return Rect(
+            cx=x0 + (i + 0.5) * pitch, cy=y0 + (j + 0.5) * pitch, length=pitch - size, width=pitch - size
+        )
 
     spawn = (uniform(rng, 0.9, x0 - 1.3), uniform(rng, 2.5, EXTENT[1] - 2.5))
     goal = (uniform(rng, x1 + 1.3, EXTENT[0] - 0.9), uniform(rng, 2.5, EXTENT[1] - 2.5))
     return Plan(
-        ops=ops, spawn=spawn, goal=goal,
-        features={"entrances": [Rect(cx=x0, cy=y0 + (j + 0.5) * pitch, length=size, width=pitch - size)
-                                for j in entrances],
-                  "exits": [Rect(cx=x1, cy=y0 + (j + 0.5) * pitch, length=size, width=pitch - size)
-                            for j in exits],
-                  "dead_ends": [cell(i, j) for i in range(nx) for j in range(ny) if degree[i, j] == 1],
-                  "field": Rect(cx=0.5 * (x0 + x1), cy=EXTENT[1] / 2, length=x1 - x0 + size, width=EXTENT[1])},
+        ops=ops,
+        spawn=spawn,
+        goal=goal,
+        features={
+            "entrances": [
+                Rect(cx=x0, cy=y0 + (j + 0.5) * pitch, length=size, width=pitch - size) for j in entrances
+            ],
+            "exits": [Rect(cx=x1, cy=y0 + (j + 0.5) * pitch, length=size, width=pitch - size) for j in exits],
+            "dead_ends": [cell(i, j) for i in range(nx) for j in range(ny) if degree[i, j] == 1],
+            "field": Rect(cx=0.5 * (x0 + x1), cy=EXTENT[1] / 2, length=x1 - x0 + size, width=EXTENT[1]),
+        },
         notes={"pitch": pitch, "cells": [nx, ny], "dead_ends": int((degree == 1).sum())},
         keep_out=[Rect(cx=0.5 * (x0 + x1), cy=EXTENT[1] / 2, length=x1 - x0 + size + 0.2, width=EXTENT[1])],
     )
-

@@ -10,6 +10,7 @@ excluded), wall clock and process CPU time (the dev box is shared, so CPU time i
 from __future__ import annotations
 
 import argparse
+import functools
 import time
 
 import numpy as np
@@ -85,7 +86,7 @@ def bench_raycast(repeats: int, n_env: int) -> None:
             if reference is None:
                 reference = ranges
             assert np.array_equal(np.isinf(ranges), np.isinf(reference))
-            wall, cpu = timed(lambda b=b, s=scene: b.raycast(s, idx, origins, rot, dirs, goals), repeats)
+            wall, cpu = timed(functools.partial(b.raycast, scene, idx, origins, rot, dirs, goals), repeats)
             print(f"  {name:22s} build {build * 1e3:7.1f} ms   raycast wall {wall * 1e3:7.1f} ms"
                   f"   cpu {cpu * 1e3:7.1f} ms   iterations/ray mean {steps.mean():6.1f} p99 "
                   f"{np.percentile(steps, 99):5.0f}   hits {np.isfinite(ranges).mean():.2f}", flush=True)
@@ -117,13 +118,13 @@ def bench_belief(repeats: int, n_env: int, n_points: int) -> None:
         pm = rng.random((n_env, n_points)) < 0.8
         gp, gm = pts[:, :256].copy(), rng.random((n_env, 256)) < 0.05
 
-        def step(state=state):
-            b.belief_update(state, agent_xy=xy, points=pts, point_mask=pm, goal_points=gp, goal_mask=gm)
-
+        step = functools.partial(b.belief_update, state, agent_xy=xy, points=pts, point_mask=pm, goal_points=gp,
+                                 goal_mask=gm)
         wall, cpu = timed(step, repeats)
-        yaw, foot = np.zeros(n_env, np.float32), np.zeros(n_env, np.float32)
+        zeros = np.zeros(n_env, np.float32)
         out = np.empty((n_env, 5, scale.view, scale.view), np.float32)
-        vwall, vcpu = timed(lambda s=state: b.belief_view(s, agent_xy=xy, yaw=yaw, foot_z=foot, out=out), repeats)
+        vwall, vcpu = timed(functools.partial(b.belief_view, state, agent_xy=xy, yaw=zeros, foot_z=zeros, out=out),
+                            repeats)
         print(f"belief r={scale.resolution} {n_env} envs x {n_points} points: update wall {wall * 1e3:.1f} ms "
               f"(cpu {cpu * 1e3:.1f}), view wall {vwall * 1e3:.1f} ms (cpu {vcpu * 1e3:.1f})", flush=True)
 

@@ -146,9 +146,52 @@ def bench(tb, dev) -> None:
     print(f"bench belief 1024 envs x {p} points: update {dt * 1e3:.2f} ms, view {dv * 1e3:.2f} ms")
 
 
+def bench_accel(dev) -> None:
+    """GPU time of one 64-env × 200 × 116 raycast per acceleration configuration (two families)."""
+    from leap.backends.taichi import RaycastAccel, TaichiBackend
+    from leap.terrain.families import generate
+
+    configs = {"none": (), "coarse 8": (8,), "coarse 16": (16,), "mipmap 8,32": (8, 32),
+               "mipmap 4,16,64": (4, 16, 64)}
+    rng = np.random.default_rng(0)
+    dirs = torch.from_numpy(D435.directions()).to(dev)
+    for family in ("pillars", "islands"):
+        tile = generate(family, 0)
+        heights = np.array(tile.heights, np.float32)
+        n = 64
+        ix, iy = rng.integers(20, 620, n), rng.integers(20, 380, n)
+        org = np.stack([(ix + 0.5) * 0.025, (iy + 0.5) * 0.025, heights[iy, ix] + 0.7], 1).astype(np.float32)
+        yaw, pitch = rng.uniform(-np.pi, np.pi, n), rng.uniform(0.0, C.TILT_LIMIT, n)
+        cy, sy, cp, sp = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch)
+        rot = np.zeros((n, 3, 3), np.float32)
+        rot[:, 0] = np.stack([cy * cp, -sy, cy * sp], 1)
+        rot[:, 1] = np.stack([sy * cp, cy, sy * sp], 1)
+        rot[:, 2] = np.stack([-sp, 0 * sp, cp], 1)
+        args = [torch.from_numpy(a).to(dev) for a in (np.zeros(n, np.int32), org, rot)]
+        goals = torch.zeros((n, 4), device=dev)
+        for name, blocks in [*configs.items(), ("DT K=8", None)]:
+            cfg = RaycastAccel(mip_blocks=(), dt_levels=8) if blocks is None else RaycastAccel(mip_blocks=blocks)
+            b = TaichiBackend(accel=cfg)
+            scene = b.scene(torch.from_numpy(heights[None]).to(dev), resolution=tile.resolution)
+            out = (torch.empty((n, dirs.shape[0]), device=dev), torch.empty((n, dirs.shape[0]), dtype=torch.bool,
+                                                                            device=dev))
+            for _ in range(3):
+                b.raycast(scene, *args, dirs, goals, out=out)
+            torch.cuda.synchronize()
+            start, end = torch.cuda.Event(enable_timing=True), torch.cuda.Event(enable_timing=True)
+            start.record()
+            for _ in range(20):
+                b.raycast(scene, *args, dirs, goals, out=out)
+            end.record()
+            torch.cuda.synchronize()
+            print(f"bench-accel {family:8s} {name:16s} {start.elapsed_time(end) / 20:.3f} ms per pass "
+                  f"(hits {float(torch.isfinite(out[0]).float().mean()):.2f})")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--bench", action="store_true")
+    parser.add_argument("--bench-accel", action="store_true")
     args = parser.parse_args()
     if not torch.cuda.is_available():
         print("no CUDA device")
@@ -167,6 +210,8 @@ def main() -> int:
     print("numpy-on-cuda ok")
     if args.bench:
         bench(tb, dev)
+    if args.bench_accel:
+        bench_accel(dev)
     print("ALL CUDA CHECKS PASSED")
     return 0
 

@@ -72,6 +72,12 @@ def test_goal_bit(backend, scene):
     assert _cast(backend, scene, *ray, goal=(0.25, 1.0, 0.5, 0.1))[1]           # origin inside the sphere
 
 
+def test_accel_rejects_non_power_of_two():
+    """Mipmap sides must be powers of two (the walk shifts by their log2); 3 is refused by name."""
+    with pytest.raises(ValueError, match="powers of two"):
+        wr.build_accel(np.zeros((1, 4, 4), np.float32), block=3)
+
+
 def test_accel_maps_are_block_maxima(rng):
     """coarse is the max over (partial) B × B blocks, coarse2 over R × R blocks of it, tile_max over the tile."""
     h = rng.normal(size=(2, 11, 13)).astype(np.float32)
@@ -105,7 +111,7 @@ def test_mipmap_shape_does_not_change_output(rng, quantised):
         h = np.round(h * 4) / 4  # plateaus: many exact ties with the block maxima
     rays = _random_rays(rng, h, 0.1)
     ref = wr.raycast(wr.build_accel(h, block=1, ratio=1), 0.1, *rays, 4.0)
-    for b, r in ((4, 1), (8, 1), (16, 1), (4, 4), (2, 3), (3, 8)):
+    for b, r in ((4, 1), (8, 1), (16, 1), (4, 4), (2, 8), (16, 2)):
         got = wr.raycast(wr.build_accel(h, block=b, ratio=r), 0.1, *rays, 4.0)
         np.testing.assert_array_equal(got[0], ref[0])
         np.testing.assert_array_equal(got[1], ref[1])

@@ -1,0 +1,246 @@
+"""Evaluation of π_loco on CPU MuJoCo (§12): command tracking, falls, success over pits/planks/steps.
+
+``evaluate`` runs the deterministic actor (the Gaussian's mean) in :class:`leap.go2.env.LocoEnv`
+with domain randomisation off (friction 1, nominal mass and motor strength):
+
+1. **Flat tracking.** On flat ground, for each twist command in :data:`TRACK_COMMANDS` (held for
+   ``duration_s``), the mean absolute error of the forward speed |v_x − v| [m/s] and of the yaw rate
+   |ω_z − ψ̇| [rad/s] after a 1 s transient, and the fraction of episodes that fall.
+2. **Terrain courses.** On one patch of each kind (pits, planks, steps) at difficulty 0.5, spawned at
+   the centre facing +x with the command (``speed``, 0): success = the base crosses x = +2.3 m (past
+   the features, ~2.5 m of travel) within ``duration_s`` without a fall.
+
+A fall is the paper's (§12): base tilt > 60° or base–ground contact force > 25 % of the body weight
+(:func:`leap.go2.env.is_fall`). Results go to ``<out>/eval.json``; the gait is drawn to
+``<out>/gait.png`` — rendered frames when an offscreen OpenGL context exists (``MUJOCO_GL=egl``), else a
+matplotlib strip of the simulated base and feet trajectories.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from leap.go2.env import EnvConfig, LocoEnv
+from leap.go2.model import HeightField
+from leap.go2.ppo import Actor
+from leap.go2.terrain import TerrainConfig, single_patch
+from leap.go2.train import POLICY_FORMAT
+
+DEFAULT_POLICY = resources.files("leap.go2") / "data" / "pi_loco.pt"
+"""The policy checked into the package."""
+TRACK_COMMANDS = ((0.0, 0.0), (0.5, 0.0), (1.0, 0.0), (1.5, 0.0), (-0.3, 0.0), (0.5, 1.0), (0.0, 1.5))
+"""Twist commands (v [m/s], ψ̇ [rad/s]) of the flat-tracking test."""
+COURSES = ("pits", "planks", "steps")
+COURSE_DIFFICULTY = 0.5
+COURSE_GOAL_X = 2.3
+"""Success line of the terrain courses [m] (patch centre at x = 0)."""
+TRANSIENT_S = 1.0
+
+
+def load_policy(path: str | os.PathLike | None = None) -> tuple[Actor, dict[str, Any]]:
+    """Load a policy file written by :func:`leap.go2.train.export_policy`.
+
+    Returns:
+        (actor in eval mode, the file's metadata incl. ``record``).
+    """
+    path = Path(path) if path is not None else Path(str(DEFAULT_POLICY))
+    if not path.is_file():
+        raise FileNotFoundError(f"policy file {str(path)!r} does not exist")
+    state = torch.load(path, map_location="cpu", weights_only=False)
+    if not isinstance(state, dict) or state.get("format") != POLICY_FORMAT:
+        raise ValueError(f"{str(path)!r} is not a {POLICY_FORMAT} file")
+    actor = Actor(state["obs_dim"], state["act_dim"], tuple(state["hidden"]))
+    actor.load_state_dict(state["state_dict"])
+    actor.eval()
+    return actor, state
+
+
+def _eval_config(n: int, duration_s: float, seed: int) -> EnvConfig:
+    return EnvConfig(num_envs=n, episode_s=duration_s + 1.0, command_resample_s=1e9, friction_range=(1.0, 1.0),
+                     mass_offset_range=(0.0, 0.0), motor_strength_range=(1.0, 1.0), curriculum=False,
+                     nthread=1, seed=seed, terrain=TerrainConfig(levels=1))
+
+
+def run_episodes(actor: Actor, field: HeightField, command: tuple[float, float], *, episodes: int,
+                 duration_s: float, spawn: tuple[float, float, float] = (0.0, 0.0, 0.0), seed: int = 0,
+                 record_states: bool = False) -> dict[str, Any]:
+    """Roll out ``episodes`` parallel episodes of ``duration_s`` with a fixed command; no resets.
+
+    Returns:
+        ``fell`` (E,) bool (a fall at any time), ``fall_step`` (E,) int (−1: none), ``v_err`` / ``w_err``
+        mean abs tracking errors [m/s], [rad/s] after the transient (until the fall), ``final_xy``
+        (E, 2) [m], and with ``record_states`` the base/feet trajectories of episode 0.
+    """
+    env = LocoEnv(_eval_config(episodes, duration_s, seed), terrain=field, fixed_command=command, spawn=spawn)
+    steps = round(duration_s / env.dt)
+    skip = round(TRANSIENT_S / env.dt)
+    fell = np.zeros(episodes, bool)
+    fall_step = np.full(episodes, -1)
+    alive_pos = env.sim.qpos[:, :2].copy()
+    v_err, w_err, count = np.zeros(episodes), np.zeros(episodes), np.zeros(episodes)
+    traj: dict[str, list[np.ndarray]] = {"base": [], "feet": [], "qpos": [], "contact": []}
+    obs = env.obs
+    with torch.no_grad():
+        for t in range(steps):
+            action = actor(torch.from_numpy(obs)).numpy()
+            obs, _, _, done, info = env.step(action)
+            b = info["base"]
+            new_fall = info["fall"] & ~fell
+            fall_step[new_fall] = t
+            fell |= info["fall"]
+            alive = ~fell & ~done
+            alive_pos[alive] = b["pos"][alive, :2]
+            if t >= skip:
+                v_err += np.abs(b["v_body"][:, 0] - command[0]) * alive
+                w_err += np.abs(b["omega"][:, 2] - command[1]) * alive
+                count += alive
+            if record_states:
+                traj["base"].append(b["pos"][0].copy())
+                traj["feet"].append(info["foot_pos"][0].copy())
+                traj["qpos"].append(env.sim.qpos[0].copy() if not done[0] else traj["qpos"][-1])
+                traj["contact"].append(info["contact"][0].copy())
+    out: dict[str, Any] = {"fell": fell, "fall_step": fall_step, "final_xy": alive_pos,
+                           "v_err": v_err / np.maximum(count, 1), "w_err": w_err / np.maximum(count, 1)}
+    if record_states:
+        out["traj"] = {k: np.array(v) for k, v in traj.items()}
+        out["model"] = env.model
+        out["dt"] = env.dt
+    env.close()
+    return out
+
+
+def flat_field(size: float = 40.0, resolution: float = 0.1) -> HeightField:
+    """A flat heightmap of side ``size`` [m] centred on the origin."""
+    n = round(size / resolution)
+    return HeightField(heights=np.zeros((n, n), np.float32), resolution=resolution, origin=(-size / 2, -size / 2))
+
+
+def draw_gait(result: dict[str, Any], path: Path, *, frames: int = 6) -> str:
+    """Draw the gait of ``result["traj"]``: rendered frames (EGL/OSMesa) or a matplotlib trajectory strip.
+
+    Returns:
+        "rendered" or "trajectory-plot" (which one was drawn).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    traj, dt = result["traj"], result["dt"]
+    n = len(traj["base"])
+    picks = np.linspace(0, n - 1, frames).astype(int)
+    try:
+        import mujoco
+
+        model = result["model"]
+        renderer = mujoco.Renderer(model, 240, 320)
+        data = mujoco.MjData(model)
+        cam = mujoco.MjvCamera()
+        cam.distance, cam.azimuth, cam.elevation = 1.4, 120.0, -20.0
+        images = []
+        for i in picks:
+            data.qpos[:] = traj["qpos"][i]
+            mujoco.mj_forward(model, data)
+            cam.lookat[:] = data.qpos[:3]
+            renderer.update_scene(data, camera=cam)
+            images.append(renderer.render().copy())
+        renderer.close()
+        fig, axes = plt.subplots(1, frames, figsize=(2.6 * frames, 2.4))
+        for ax, img, i in zip(axes, images, picks, strict=True):
+            ax.imshow(img)
+            ax.set_title(f"t = {i * dt:.2f} s", fontsize=8)
+            ax.axis("off")
+        kind = "rendered"
+    except Exception:  # no OpenGL context: plot the simulated states instead
+        fig, axes = plt.subplots(2, 1, figsize=(10, 4), sharex=True)
+        t = np.arange(n) * dt
+        base, feet, contact = traj["base"], traj["feet"], traj["contact"]
+        axes[0].plot(base[:, 0], base[:, 1], "k-", label="base")
+        for k, name in enumerate(("FL", "FR", "RL", "RR")):
+            axes[0].plot(feet[contact[:, k], k, 0], feet[contact[:, k], k, 1], ".", ms=2, label=f"{name} stance")
+        axes[0].set_ylabel("y [m]")
+        axes[0].legend(fontsize=6, ncol=5)
+        for k, name in enumerate(("FL", "FR", "RL", "RR")):
+            axes[1].plot(base[:, 0], feet[:, k, 2], lw=0.8, label=name)
+        axes[1].set_xlabel("x [m]")
+        axes[1].set_ylabel("foot z [m]")
+        del t
+        kind = "trajectory-plot"
+    fig.tight_layout()
+    tmp = path.with_name(path.name + ".tmp.png")
+    fig.savefig(tmp, dpi=90)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return kind
+
+
+def evaluate(policy: str | os.PathLike | None = None, *, episodes: int = 4, duration_s: float = 8.0,
+             out: str | os.PathLike = "out/go2/eval", speed: float = 0.8, seed: int = 0,
+             render: bool = True, commands: tuple[tuple[float, float], ...] = TRACK_COMMANDS,
+             courses: tuple[str, ...] = COURSES) -> dict[str, Any]:
+    """Run the evaluation (see the module docstring) and write ``<out>/eval.json``.
+
+    Args:
+        policy: Policy file (None: the packaged one).
+        episodes: Episodes per command and per course (≥ 1).
+        duration_s: Episode length [s] (> TRANSIENT_S).
+        out: Output directory.
+        speed: Forward command on the courses [m/s].
+        seed: Seed of the spawn noise.
+        render: Draw ``gait.png`` from the v = 1.0 m/s (or first) flat episode.
+        commands: Flat-tracking commands.
+        courses: Terrain kinds of the courses.
+
+    Returns:
+        The JSON-able results.
+    """
+    if episodes < 1:
+        raise ValueError(f"episodes must be ≥ 1, got {episodes}")
+    if not duration_s > TRANSIENT_S:
+        raise ValueError(f"duration_s must be > {TRANSIENT_S} s, got {duration_s}")
+    actor, meta = load_policy(policy)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    flat = flat_field()
+    tracking = []
+    gait_cmd = (1.0, 0.0) if (1.0, 0.0) in commands else commands[0]
+    gait_result = None
+    for cmd in commands:
+        r = run_episodes(actor, flat, cmd, episodes=episodes, duration_s=duration_s, seed=seed,
+                         record_states=render and cmd == gait_cmd)
+        if "traj" in r:
+            gait_result = r
+        tracking.append({"command": list(cmd), "v_err": float(r["v_err"].mean()), "yaw_rate_err": float(r["w_err"].mean()),
+                         "fall_rate": float(r["fell"].mean())})
+    course_results = {}
+    for kind in courses:
+        field = single_patch(kind, COURSE_DIFFICULTY)
+        r = run_episodes(actor, field, (speed, 0.0), episodes=episodes, duration_s=duration_s, seed=seed)
+        success = (r["final_xy"][:, 0] >= COURSE_GOAL_X) & ~r["fell"]
+        course_results[kind] = {"success_rate": float(success.mean()), "fall_rate": float(r["fell"].mean()),
+                                "mean_progress_m": float(r["final_xy"][:, 0].mean())}
+    result: dict[str, Any] = {
+        "policy": str(policy or DEFAULT_POLICY), "training_record": meta.get("record", {}),
+        "episodes": episodes, "duration_s": duration_s, "flat_tracking": tracking,
+        "mean_v_err": float(np.mean([t["v_err"] for t in tracking])),
+        "mean_yaw_rate_err": float(np.mean([t["yaw_rate_err"] for t in tracking])),
+        "flat_fall_rate": float(np.mean([t["fall_rate"] for t in tracking])),
+        "courses": course_results, "course_speed": speed, "course_difficulty": COURSE_DIFFICULTY,
+    }
+    if gait_result is not None:
+        result["gait_image"] = str(out / "gait.png")
+        result["gait_image_kind"] = draw_gait(gait_result, out / "gait.png")
+    tmp = out / "eval.json.tmp"
+    tmp.write_text(json.dumps(result, indent=1))
+    os.replace(tmp, out / "eval.json")
+    return result
+
+
+__all__ = ["draw_gait", "evaluate", "flat_field", "load_policy", "run_episodes"]

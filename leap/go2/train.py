@@ -1,0 +1,189 @@
+"""Training π_loco with PPO, resumable across short runs (atomic checkpoints) (§13).
+
+``train(cfg)`` runs ``cfg.iterations`` PPO iterations (or until ``cfg.time_budget_s``), resuming from
+``<out>/checkpoint.pt`` when it exists: policy, optimiser, learning rate, iteration and sample counters,
+curriculum rows and RNG states. A checkpoint is written atomically (temp file + fsync + rename,
+:func:`leap.learn.checkpoint.save_checkpoint`) every ``save_every`` iterations and at the end, so a run
+killed at any moment loses at most ``save_every`` iterations. Every iteration appends one JSON line
+to ``<out>/train_log.jsonl`` (steps, mean reward, episode reward terms, tracking error, fall rate).
+
+Presets (:func:`preset`): ``smoke`` (4 envs, 1 iteration: CLI test), ``cpu`` (64 envs on the
+2-core box, [256, 128, 64] MLPs), ``gpu`` (4096 envs on mujoco_warp, rsl_rl's [512, 256, 128]).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import torch
+
+from leap.go2.env import ACTOR_OBS_DIM, CRITIC_OBS_DIM, EnvConfig, LocoEnv
+from leap.go2.ppo import PPO, ActorCritic, PPOConfig
+from leap.go2.terrain import TerrainConfig
+from leap.learn.checkpoint import load_checkpoint, save_checkpoint
+
+POLICY_FORMAT = "leap-go2-policy-v1"
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrainConfig:
+    """A training run."""
+
+    env: EnvConfig = field(default_factory=EnvConfig)
+    """Environment settings."""
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    """PPO hyper-parameters."""
+    iterations: int = 1000
+    """Total PPO iterations of the run (counting resumed ones)."""
+    time_budget_s: float = math.inf
+    """Stop (after checkpointing) once this much wall time has passed in this invocation [s]."""
+    out: str = "out/go2/loco"
+    """Run directory: checkpoint.pt, train_log.jsonl, policy.pt."""
+    save_every: int = 10
+    """Checkpoint period [iterations]."""
+    torch_threads: int = 1
+    """torch.set_num_threads (1: on the shared 2-core box a second torch thread made the update 10× slower)."""
+    seed: int = 0
+    """torch seed (the env has its own in ``env.seed``)."""
+
+
+def preset(name: Literal["smoke", "cpu", "gpu"], **overrides: Any) -> TrainConfig:
+    """Named training presets; ``overrides`` replace top-level TrainConfig fields."""
+    if name == "smoke":
+        cfg = TrainConfig(env=EnvConfig(num_envs=4, nthread=1, terrain=TerrainConfig(levels=2, patch=4.0)),
+                          ppo=PPOConfig(steps_per_env=8, actor_hidden=(32, 32), critic_hidden=(32, 32), minibatches=2,
+                                        epochs=1),
+                          iterations=1, save_every=1, out="out/go2/smoke")
+    elif name == "cpu":
+        cfg = TrainConfig(env=EnvConfig(num_envs=64, nthread=2, episode_s=10.0),
+                          ppo=PPOConfig(actor_hidden=(256, 128, 64), critic_hidden=(256, 128, 64)),
+                          iterations=100000, save_every=5, out="out/go2/loco")
+    elif name == "gpu":
+        cfg = TrainConfig(env=EnvConfig(num_envs=4096, device="warp", terrain=TerrainConfig(levels=10)),
+                          ppo=PPOConfig(), iterations=3000, save_every=50, out="out/go2/loco_gpu")
+    else:
+        raise ValueError(f"preset must be 'smoke', 'cpu' or 'gpu', got {name!r}")
+    return dataclasses.replace(cfg, **overrides)
+
+
+def _append_jsonl(path: Path, record: dict[str, Any]) -> None:
+    with open(path, "a") as f:
+        f.write(json.dumps(record) + "\n")
+        f.flush()
+
+
+def export_policy(policy: ActorCritic, path: str | os.PathLike, *, config: TrainConfig,
+                  record: dict[str, Any]) -> Path:
+    """Write the deployable actor (normaliser + MLP, no critic/optimiser) with its training record, atomically."""
+    actor = policy.actor
+    return save_checkpoint(path, {
+        "format": POLICY_FORMAT, "obs_dim": ACTOR_OBS_DIM, "act_dim": 12,
+        "hidden": list(config.ppo.actor_hidden), "action_scale": config.env.action_scale,
+        "state_dict": {k: v.detach().clone() for k, v in actor.state_dict().items()},
+        "record": record,
+    })
+
+
+def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
+    """Run (or resume) training; returns the last iteration's log record."""
+    torch.set_num_threads(cfg.torch_threads)
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    ckpt_path, log_path = out / "checkpoint.pt", out / "train_log.jsonl"
+    env = LocoEnv(cfg.env)
+    policy = ActorCritic(ACTOR_OBS_DIM, CRITIC_OBS_DIM, 12, cfg.ppo)
+    ppo = PPO(policy, cfg.ppo)
+    it, total_steps, wall = 0, 0, 0.0
+    torch.manual_seed(cfg.seed)
+    if ckpt_path.exists():
+        state = load_checkpoint(ckpt_path)
+        policy.load_state_dict(state["policy"])
+        ppo.optimizer.load_state_dict(state["optimizer"])
+        ppo.lr = state["lr"]
+        it, total_steps, wall = state["iteration"], state["total_steps"], state["wall_s"]
+        if len(state["levels"]) == cfg.env.num_envs:
+            env.level[:] = state["levels"]
+        env.rng.bit_generator.state = state["np_rng"]
+        torch.set_rng_state(state["torch_rng"])
+        env.reset_envs(np.arange(cfg.env.num_envs))
+        env.obs, env.critic_obs = env._observe()
+    t_start = time.monotonic()
+    record: dict[str, Any] = {}
+    ep_stats: dict[str, list[float]] = {}
+    obs, cobs = torch.from_numpy(env.obs), torch.from_numpy(env.critic_obs)
+
+    def checkpoint() -> None:
+        save_checkpoint(ckpt_path, {
+            "policy": policy.state_dict(), "optimizer": ppo.optimizer.state_dict(), "lr": ppo.lr,
+            "iteration": it, "total_steps": total_steps, "wall_s": wall + time.monotonic() - t_start,
+            "levels": env.level.copy(), "np_rng": env.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
+            "config": dataclasses.asdict(cfg),
+        })
+
+    while it < cfg.iterations and time.monotonic() - t_start < cfg.time_budget_s:
+        t_iter = time.monotonic()
+        T, N = cfg.ppo.steps_per_env, cfg.env.num_envs
+        buf = {k: [] for k in ("obs", "critic_obs", "actions", "mu", "sigma", "log_prob", "values", "rewards", "dones")}
+        track_v, track_w, falls, dones_n = [], [], 0, 0
+        with torch.no_grad():
+            for _ in range(T):
+                dist = policy.dist(obs)
+                action = dist.sample()
+                value = policy.value(cobs)
+                nobs, ncobs, reward, done, info = env.step(action.numpy())
+                reward_t = torch.from_numpy(reward).float()
+                time_out = torch.from_numpy(info["time_out"] & ~info["fall"]).float()
+                reward_t = reward_t + cfg.ppo.gamma * value * time_out  # bootstrap truncated episodes
+                for k, v in (("obs", obs), ("critic_obs", cobs), ("actions", action), ("mu", dist.mean),
+                             ("sigma", dist.stddev),
+                             ("log_prob", dist.log_prob(action).sum(-1)), ("values", value), ("rewards", reward_t),
+                             ("dones", torch.from_numpy(done).float())):
+                    buf[k].append(v)
+                b = info["base"]
+                cmd = env.command  # after reset the command of reset envs is new; use the pre-step one below
+                track_v.append(np.abs(info["base"]["v_body"][:, 0] - np.where(done, np.nan, cmd[:, 0])))
+                track_w.append(np.abs(b["omega"][:, 2] - np.where(done, np.nan, cmd[:, 1])))
+                falls += int(info["fall"].sum())
+                dones_n += int(done.sum())
+                if "episode" in info:
+                    for k, v in info["episode"].items():
+                        ep_stats.setdefault(k, []).append(v)
+                obs, cobs = torch.from_numpy(nobs), torch.from_numpy(ncobs)
+            last_value = policy.value(cobs)
+        batch = {k: torch.stack(v) for k, v in buf.items()} | {"last_value": last_value}
+        stats = ppo.update(batch)
+        # Normaliser statistics are frozen during a rollout and its update (so the stored μ, σ and
+        # log-probabilities match what the update recomputes: KL starts at exactly 0), then folded in.
+        policy.actor.norm.update(batch["obs"].flatten(0, 1))
+        policy.critic_norm.update(batch["critic_obs"].flatten(0, 1))
+        it += 1
+        total_steps += T * N
+        record = {
+            "iteration": it, "total_steps": total_steps,
+            "wall_s": round(wall + time.monotonic() - t_start, 1),
+            "iter_s": round(time.monotonic() - t_iter, 2),
+            "mean_step_reward": float(batch["rewards"].mean()),
+            "track_err_v": float(np.nanmean(track_v)), "track_err_yaw_rate": float(np.nanmean(track_w)),
+            "falls_per_step": falls / (T * N), "episodes_done": dones_n,
+            "mean_level": float(env.level.mean()),
+            **{k: round(v, 5) for k, v in stats.items()},
+            **{f"ep/{k}": round(float(np.mean(v)), 5) for k, v in ep_stats.items()},
+        }
+        ep_stats = {}
+        if log:
+            _append_jsonl(log_path, record)
+        if it % cfg.save_every == 0:
+            checkpoint()
+    checkpoint()
+    wall = wall + time.monotonic() - t_start
+    export_policy(policy, out / "policy.pt", config=cfg, record=record)
+    env.close()
+    return record

@@ -1,0 +1,318 @@
+"""Figures of the evaluation protocols (SPEC §12; paper Figs. 4–6), written as PNGs.
+
+* :func:`plot_robustness` — Fig. 5: success, fall and timeout rate against spawn distance d;
+* :func:`plot_gaze` — Fig. 6: dwell-time heatmap of the camera direction per row, one traced
+  episode overlaid (the same tile and episode for every row);
+* :func:`plot_rollouts` — Fig. 4: one held-out tile per family with trajectories, spawn, goal,
+  falls;
+* :func:`plot_episode_strip` — frames of one episode: depth image, fine and coarse belief map
+  (μ̂ where observed) and the gaze on the heightmap.
+
+Matplotlib is used through :class:`matplotlib.figure.Figure` with the Agg canvas (no pyplot
+state, no display), and every PNG is written atomically (temporary file + ``os.replace``).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.colors import ListedColormap, PowerNorm
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Circle, Polygon
+
+from leap import constants as C
+
+__all__ = ["plot_episode_strip", "plot_gaze", "plot_robustness", "plot_rollouts", "render_depth", "save_png"]
+
+_RED = ListedColormap(["red"])
+_OBSERVED = 0.1
+"""Belief cells with a decayed point count n_c below this are drawn blank (unobserved): diffusion
+(§8) spreads tiny weights over the whole grid."""
+_COLORS = {"passive": "tab:gray", "sweep": "tab:orange", "active": "tab:blue", "gt": "tab:green"}
+
+
+def _color(name: str, k: int) -> str:
+    base = name.split("-", 1)[1] if name.startswith("planner-") else name
+    return _COLORS.get(base, f"C{k % 10}")
+
+
+def save_png(fig: Figure, path: str | os.PathLike, *, dpi: int = 110) -> Path:
+    """Render ``fig`` with Agg and write it to ``path`` atomically; returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    FigureCanvasAgg(fig)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp.png")
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=dpi, format="png")
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+# -- Fig. 5 ---------------------------------------------------------------------------------------
+def plot_robustness(summary: Mapping[str, Mapping[float, Mapping[str, tuple[float, float]]]],
+                    path: str | os.PathLike) -> Path:
+    """Success / fall / timeout % against spawn distance d, one curve per row (mean ± std band).
+
+    Args:
+        summary: ``{row: {d: {"success"|"fall"|"timeout": (mean %, std %)}}}``
+            (``evaluate.summarize_robustness``).
+        path: PNG destination.
+    """
+    if not summary:
+        raise ValueError("summary must hold at least one row")
+    fig = Figure(figsize=(12, 3.6), layout="constrained")
+    axes = fig.subplots(1, 3, sharex=True)
+    for ax, key in zip(axes, ("success", "fall", "timeout"), strict=True):
+        for k, (name, per_d) in enumerate(summary.items()):
+            ds = sorted(per_d)
+            m = np.array([per_d[d][key][0] for d in ds])
+            s = np.array([per_d[d][key][1] for d in ds])
+            c = _color(name, k)
+            ls = "--" if name.startswith("planner-") else "-"
+            # decreasing widths keep coinciding curves visible (the planner rows share body paths)
+            ax.plot(ds, m, ls, marker="o", ms=3 + 1.5 * (len(summary) - 1 - k), lw=1.2 + 1.2 * (len(summary) - 1 - k),
+                    color=c, label=name, alpha=0.9)
+            ax.fill_between(ds, m - s, m + s, color=c, alpha=0.15, lw=0)
+        ax.set_title(f"{key} rate", fontsize=10)
+        ax.set_xlabel("spawn distance d (fraction of the waypoint chain)")
+        ax.set_ylim(-2, 102)
+        ax.set_xlim(0, 1.05)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("% of episodes")
+    axes[0].legend(fontsize=8, loc="best")
+    fig.suptitle("Robustness to spawn distance (held-out layouts; mean ± std over seeds)", fontsize=11)
+    return save_png(fig, path)
+
+
+# -- Fig. 6 ---------------------------------------------------------------------------------------
+def plot_gaze(densities: Mapping[str, np.ndarray], traces: Mapping[str, Any], path: str | os.PathLike) -> Path:
+    """Dwell-time heatmaps of the camera direction, one panel per row, with a traced episode.
+
+    Args:
+        densities: ``{row: (TILT_BINS, PAN_BINS) array}`` of dwell-time fractions (unit mass) over
+            pan ∈ [−85°, 85°] (columns) and tilt ∈ [−60°, 60°] (rows, bottom = −60°).
+        traces: ``{row: EpisodeTrace}`` (its ``pan``, ``tilt`` per step [rad]) overlaid as a line.
+        path: PNG destination.
+    """
+    if not densities:
+        raise ValueError("densities must hold at least one row")
+    n = len(densities)
+    fig = Figure(figsize=(3.6 * n + 0.4, 4.2), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, n, sharey=True))
+    pan_lim, tilt_lim = math.degrees(C.PAN_LIMIT), math.degrees(C.TILT_LIMIT)
+    for ax, (name, dens) in zip(axes, densities.items(), strict=True):
+        dens = np.asarray(dens, np.float64)
+        # Column 0 is pan = −85°; pan > 0 is left (§6), so the x axis runs from +85° (left) to −85°.
+        # Per-panel square-root colour scale: a locked gaze (one bin) must not wash out a sweep.
+        norm = PowerNorm(gamma=0.5, vmin=0.0, vmax=max(float(dens.max()), 1e-12))
+        im = ax.imshow(dens, origin="lower", extent=(-pan_lim, pan_lim, -tilt_lim, tilt_lim),
+                       cmap="magma", norm=norm, aspect="auto", interpolation="nearest")
+        fig.colorbar(im, ax=ax, location="bottom", shrink=0.8, pad=0.02, label="dwell-time fraction per bin")
+        tr = traces.get(name)
+        if tr is not None and len(tr.pan):
+            p, t = np.degrees(np.asarray(tr.pan)), np.degrees(np.asarray(tr.tilt))
+            ax.plot(p, t, color="cyan", lw=0.9, alpha=0.9)
+            ax.plot(p[:1], t[:1], "o", color="cyan", ms=4)
+            ax.plot(p[-1:], t[-1:], "s", color="cyan", ms=4)
+        ax.axhline(0, color="w", lw=0.4, alpha=0.5)
+        ax.axvline(0, color="w", lw=0.4, alpha=0.5)
+        ax.set_xlim(pan_lim, -pan_lim)
+        ax.set_title(f"{name}  (mass {dens.sum():.2f})", fontsize=9)
+        ax.set_xlabel("pan [deg] (+ = left)")
+    axes[0].set_ylabel("tilt [deg] (− = down)")
+    shared = next((t for t in traces.values() if t is not None), None)
+    where = f"; trace: {shared.family} layout {shared.layout}, episode {shared.episode}" if shared else ""
+    fig.suptitle(f"Gaze dwell time over held-out episodes{where}", fontsize=10)
+    return save_png(fig, path)
+
+
+# -- Fig. 4 ---------------------------------------------------------------------------------------
+def _draw_tile(ax, solved, *, chain: bool = True) -> None:
+    t = solved.tile
+    ex, ey = t.extent
+    h = np.asarray(t.heights)
+    lo, hi = np.percentile(h, [1, 99.5])
+    ax.imshow(h, origin="lower", extent=(0, ex, 0, ey), cmap="gist_earth", vmin=lo - 0.3, vmax=hi + 0.2,
+              interpolation="nearest")
+    infeasible = np.where(np.asarray(solved.feasible), np.nan, 1.0)
+    ax.imshow(infeasible, origin="lower", extent=(0, ex, 0, ey), cmap="Greys", vmin=0, vmax=1.4, alpha=0.55,
+              interpolation="nearest")
+    if chain:
+        p = np.asarray(solved.chain.points)
+        ax.plot(p[:, 0], p[:, 1], color="yellow", lw=1.0, ls=":", alpha=0.9)
+    gx, gy = t.goal_xy
+    ax.add_patch(Circle((gx, gy), C.GOAL_RADIUS, fill=False, ec="lime", lw=1.5))
+    ax.plot([gx], [gy], "*", ms=11, color="lime", mec="k", mew=0.5)
+    ax.set_xlim(0, ex)
+    ax.set_ylim(0, ey)
+    ax.set_aspect("equal")
+
+
+def plot_rollouts(tiles: Mapping[str, Any], traces: Mapping[tuple[str, int], Any], path: str | os.PathLike, *,
+                  title: str = "") -> Path:
+    """One held-out tile per family with the traced episodes' trajectories.
+
+    Args:
+        tiles: ``{family: SolvedTile}`` (the tile every trace of that family ran on).
+        traces: ``{(family, episode): EpisodeTrace}``.
+        path: PNG destination.
+        title: Row name shown in the title.
+    """
+    if not tiles:
+        raise ValueError("tiles must hold at least one family")
+    fams = list(tiles)
+    cols = min(3, len(fams))
+    rows = math.ceil(len(fams) / cols)
+    fig = Figure(figsize=(5.2 * cols, 3.6 * rows + 0.5), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(rows, cols, squeeze=False)).ravel()
+    marks = {"success": ("o", "lime"), "fall": ("X", "red"), "timeout": ("s", "orange")}
+    for ax, fam in zip(axes, fams):
+        st = tiles[fam]
+        _draw_tile(ax, st)
+        mine = sorted((k[1], tr) for k, tr in traces.items() if k[0] == fam)
+        counts = {"success": 0, "fall": 0, "timeout": 0}
+        for e, tr in mine:
+            xy = np.asarray(tr.xy, np.float64).reshape(-1, 2)
+            if tr.end_xy is not None:
+                xy = np.vstack([xy, np.asarray(tr.end_xy)[None]])
+            c = f"C{e % 10}"
+            ax.plot(xy[:, 0], xy[:, 1], color=c, lw=1.2)
+            ax.plot(xy[:1, 0], xy[:1, 1], "^", color="cyan", mec="k", ms=6)
+            m, mc = marks.get(tr.outcome, ("d", "w"))
+            ax.plot(xy[-1:, 0], xy[-1:, 1], m, color=mc, mec="k", ms=7 if tr.outcome == "fall" else 5)
+            counts[tr.outcome] = counts.get(tr.outcome, 0) + 1
+        ax.set_title(f"{fam} · seed {st.tile.seed} · {len(mine)} episodes "
+                     f"({counts['success']} ✓, {counts['fall']} fall, {counts['timeout']} timeout)", fontsize=8)
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+    for ax in axes[len(fams):]:
+        ax.axis("off")
+        handles = [Line2D([], [], marker="^", color="cyan", mec="k", ls="none", label="spawn"),
+                   Line2D([], [], marker="*", color="lime", mec="k", ls="none", ms=10, label="goal (r = 0.5 m)"),
+                   Line2D([], [], marker="o", color="lime", mec="k", ls="none", label="success"),
+                   Line2D([], [], marker="X", color="red", mec="k", ls="none", label="fall"),
+                   Line2D([], [], marker="s", color="orange", mec="k", ls="none", label="timeout"),
+                   Line2D([], [], color="yellow", ls=":", label="waypoint chain (true φ)"),
+                   Line2D([], [], color="grey", lw=6, alpha=0.6, label="infeasible (§3)")]
+        ax.legend(handles=handles, loc="center", frameon=False, fontsize=8)
+        break
+    fig.suptitle(f"Rollouts on held-out layouts — {title}", fontsize=11)
+    return save_png(fig, path)
+
+
+# -- episode strip --------------------------------------------------------------------------------
+def render_depth(solved, camera, body_xyz: np.ndarray, body_rot: np.ndarray, pan: float, tilt: float,
+                 marker_z: float, *, backend: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Exact (noise-free) z-depth image and goal-bit mask of one pose on one tile (§7).
+
+    Args:
+        solved: The SolvedTile.
+        camera: ``leap.camera.Intrinsics`` of the episode's environment.
+        body_xyz: Body centre [m], shape (3,). body_rot: body-to-world rotation, shape (3, 3).
+        pan, tilt: Gimbal angles [rad]. marker_z: goal-marker centre height [m].
+        backend: leap backend name (default ``get_backend()``).
+
+    Returns:
+        ``(zdepth [m] with NaN for misses, goal mask)``, shapes (H, W) float32 / bool.
+    """
+    from leap.learn.env import TilePool
+    from leap.learn.env.camera import CameraRig, camera_pose
+
+    pool = TilePool.from_tiles([solved], backend=backend)
+    rig = CameraRig(camera)
+    origin, rot = camera_pose(torch.as_tensor(body_xyz, dtype=torch.float32)[None],
+                              torch.as_tensor(body_rot, dtype=torch.float32)[None],
+                              torch.tensor([pan], dtype=torch.float32), torch.tensor([tilt], dtype=torch.float32))
+    gx, gy = (float(v) for v in solved.tile.goal_xy)
+    goals = torch.tensor([[gx, gy, float(marker_z), C.GOAL_RADIUS]], dtype=torch.float32)
+    ranges, hit = rig.raycast(pool.backend, pool.scene, torch.zeros(1, dtype=torch.int64), origin, rot, goals)
+    z = (ranges[0] * rig.cos).numpy()
+    z = np.where(np.isfinite(z) & (ranges[0].numpy() > 0), z, np.nan).astype(np.float32)
+    shape = (camera.height, camera.width)
+    return z.reshape(shape), hit[0].numpy().astype(bool).reshape(shape)
+
+
+def plot_episode_strip(trace, run, solved, path: str | os.PathLike, *, frames: int = 5, backend: str | None = None,
+                       title: str = "") -> Path:
+    """Frames of one episode: depth, fine and coarse belief μ̂ (observed cells), gaze on the map.
+
+    Args:
+        trace: ``EpisodeTrace`` recorded with belief maps (``bm_fine``, ``bm_coarse``).
+        run: The ``Run`` (its ``env.camera`` gives the image size).
+        solved: The SolvedTile the episode ran on.
+        path: PNG destination.
+        frames: Number of frames, evenly spaced over the episode (≥ 1).
+        backend: leap backend name for the depth re-render.
+        title: Row name shown in the title.
+    """
+    steps = len(trace.xy)
+    if steps == 0 or not trace.bm_fine:
+        raise ValueError("trace must hold at least one recorded step with belief maps")
+    if int(frames) < 1:
+        raise ValueError(f"frames must be ≥ 1, got {frames}")
+    idx = sorted(set(np.linspace(0, steps - 1, min(int(frames), steps)).round().astype(int).tolist()))
+    a = trace.arrays()
+    fig = Figure(figsize=(2.7 * len(idx), 10.5), layout="constrained")
+    axes = fig.subplots(4, len(idx), squeeze=False)
+    fine_r, coarse_r = C.FINE.resolution, C.COARSE.resolution
+    t = solved.tile
+    for col, k in enumerate(idx):
+        xyz = np.array([a["xy"][k, 0], a["xy"][k, 1], a["z"][k]])
+        depth, goal = render_depth(solved, run.env.camera, xyz, a["rot"][k], float(a["pan"][k]), float(a["tilt"][k]),
+                                   trace.marker_z, backend=backend)
+        ax = axes[0, col]
+        ax.imshow(depth, cmap="viridis_r", vmin=0, vmax=run.env.camera.max_range, interpolation="nearest")
+        if goal.any():
+            ax.imshow(np.where(goal, 1.0, np.nan), cmap=_RED, vmin=0, vmax=1, interpolation="nearest")
+        ax.set_title(f"t = {k * run.env.dt:.1f} s · depth", fontsize=8)
+        ax.set_xticks([])
+        ax.set_yticks([])
+        for row, (maps, r, name) in enumerate(((trace.bm_fine, fine_r, "fine"), (trace.bm_coarse, coarse_r, "coarse")),
+                                              start=1):
+            mu, count = maps[k][0], maps[k][1]
+            ax = axes[row, col]
+            half = 16 * r
+            # view cell (i, j): i along the heading (up), j to the left (drawn left) (§8)
+            # rows i (forward) upwards; columns j at lateral offset (j − 15.5)·r, x axis inverted (left on the left)
+            img = np.where(count >= _OBSERVED, mu, np.nan)
+            ax.imshow(img, origin="lower", extent=(-half, half, -half, half), cmap="coolwarm", vmin=-1.0, vmax=1.0,
+                      interpolation="nearest")
+            ax.plot([0], [0], "k^", ms=4)
+            ax.set_xlim(half, -half)
+            ax.set_title(f"BM {name} μ̂ [m] ({32 * r:.1f} m)", fontsize=8)
+            ax.tick_params(labelsize=6)
+        ax = axes[3, col]
+        _draw_tile(ax, solved, chain=False)
+        xy = a["xy"][: k + 1]
+        ax.plot(xy[:, 0], xy[:, 1], color="w", lw=1)
+        x0, y0, yaw = a["xy"][k, 0], a["xy"][k, 1], float(a["yaw"][k])
+        look = yaw + float(a["pan"][k])
+        half_fov = 0.5 * run.env.camera.hfov
+        reach = 3.0 * max(0.25, math.cos(float(a["tilt"][k])))
+        wedge = [(x0, y0), (x0 + reach * math.cos(look - half_fov), y0 + reach * math.sin(look - half_fov)),
+                 (x0 + reach * math.cos(look + half_fov), y0 + reach * math.sin(look + half_fov))]
+        ax.add_patch(Polygon(wedge, closed=True, fc="cyan", ec="cyan", alpha=0.35))
+        ax.plot([x0], [y0], "o", color="cyan", mec="k", ms=4)
+        span = 4.0
+        ax.set_xlim(max(0, x0 - span), min(t.extent[0], x0 + span))
+        ax.set_ylim(max(0, y0 - span), min(t.extent[1], y0 + span))
+        ax.set_title(f"gaze pan {math.degrees(a['pan'][k]):+.0f}°, tilt {math.degrees(a['tilt'][k]):+.0f}°",
+                     fontsize=8)
+        ax.tick_params(labelsize=6)
+    fig.suptitle(f"{title}: {trace.family} layout {trace.layout}, episode {trace.episode} ({trace.outcome}) — "
+                 f"exact depth (goal hits red), belief maps (unobserved blank, heading up), gaze wedge",
+                 fontsize=9)
+    return save_png(fig, path)

@@ -1,0 +1,110 @@
+"""Tests of the scripted chain-planner baseline (``leap.learn.planner``)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from leap import constants as C
+from leap.learn.env import NavEnv, TilePool, cpu_test_config
+from leap.learn.env.dynamics import squash_actions
+from leap.learn.planner import ChainPlanner, PlannerConfig, inverse_squash
+from leap.camera import Intrinsics
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(old)
+
+
+@pytest.fixture(scope="module")
+def decoys_tile(tmp_path_factory):
+    """One held-out decoys layout solved at 0.1 m in a private cache."""
+    from leap.terrain.cache import load_or_solve
+
+    return load_or_solve("decoys", C.HELDOUT_SEED_OFFSET, resolution=0.1,
+                         cache_dir=tmp_path_factory.mktemp("tiles"))
+
+
+def test_inverse_squash_round_trips_commands():
+    """squash(inverse_squash(c)) == c inside the ranges; out-of-range commands saturate finitely."""
+    c = torch.tensor([[0.6, 0.0, 0.0, 0.0], [1.2, -1.0, 0.45, -0.8], [-0.2, 1.4, -0.89, 0.3]])
+    assert torch.allclose(squash_actions(inverse_squash(c)), c, atol=1e-5)
+    # mid-range: v = 0.6 m/s is the centre of [−0.3, 1.5] → raw 0 (hand-computed)
+    assert inverse_squash(c)[0].abs().max() < 1e-6
+    big = inverse_squash(torch.tensor([[9.0, -9.0, 9.0, -9.0]]))
+    assert torch.isfinite(big).all()
+    assert torch.allclose(big.abs(), torch.full((1, 4), math.atanh(0.999)), atol=1e-4)
+
+
+def test_inverse_squash_rejects_bad_shape():
+    """A command that is not (N, 4) is refused with a message naming it."""
+    with pytest.raises(ValueError, match="command"):
+        inverse_squash(torch.zeros(3))
+
+
+def test_config_validation():
+    """Unknown or oracle gaze modes and non-positive gains are refused."""
+    with pytest.raises(ValueError, match="gaze"):
+        PlannerConfig(gaze="gt")
+    with pytest.raises(ValueError, match="gaze"):
+        PlannerConfig(gaze="stare")
+    with pytest.raises(ValueError, match="lookahead"):
+        PlannerConfig(lookahead=0.0)
+    with pytest.raises(ValueError, match="speed"):
+        PlannerConfig(speed=2.0)
+    assert ChainPlanner(PlannerConfig(gaze="sweep")).name == "planner-sweep"
+
+
+def test_act_before_reset_is_an_error(decoys_tile):
+    """act() without reset() after env.reset() raises instead of steering from stale progress."""
+    env = NavEnv(cpu_test_config(num_envs=2, camera=Intrinsics(width=8, height=6)), [decoys_tile], seed=0)
+    env.reset()
+    with pytest.raises(RuntimeError, match="reset"):
+        ChainPlanner().act(env)
+
+
+def test_planner_reaches_the_goal_from_a_near_spawn(decoys_tile):
+    """From d = 0.2 on a held-out decoys tile, all 3 planner episodes succeed (no fall, no timeout)."""
+    cfg = cpu_test_config(num_envs=3, camera=Intrinsics(width=8, height=6), initial_difficulty=0.2,
+                          curriculum_step=0.0, variant="passive")
+    env = NavEnv(cfg, TilePool.from_tiles([decoys_tile]), seed=1)
+    obs = env.reset()
+    planner = ChainPlanner()
+    planner.reset(env, torch.ones(3, dtype=torch.bool))
+    done = torch.zeros(3, dtype=torch.bool)
+    success = torch.zeros(3, dtype=torch.bool)
+    for _ in range(200):
+        obs, _, _, _, info = env.step(planner.act(env, obs))
+        success |= info["success"] & ~done
+        assert not bool((info["fall"] & ~done).any())
+        done |= info["done"]
+        planner.reset(env, info["done"])
+        if bool(done.all()):
+            break
+    assert bool(success.all())
+
+
+def test_active_gaze_looks_toward_the_path(decoys_tile):
+    """The active heuristic pans toward the look-ahead point: after turning the body away from the
+    path, the pan rate command has the sign of the bearing error; passive sends zero camera rates."""
+    cfg = cpu_test_config(num_envs=1, camera=Intrinsics(width=8, height=6), initial_difficulty=1.0,
+                          curriculum_step=0.0, variant="active")
+    env = NavEnv(cfg, [decoys_tile], seed=0)
+    env.reset()
+    planner = ChainPlanner(PlannerConfig(gaze="active"))
+    planner.reset(env, torch.ones(1, dtype=torch.bool))
+    target = planner._point_at(env, planner.progress + planner.config.look_ahead)
+    bearing = math.atan2(float(target[0, 1] - env.xy[0, 1]), float(target[0, 0] - env.xy[0, 0]))
+    env.yaw = torch.tensor([bearing - 0.5])  # path is 0.5 rad to the left of the heading
+    raw = planner.act(env)
+    pan_rate = squash_actions(raw)[0, 2]
+    assert pan_rate > 0.5  # (0.5 rad − 0)/0.1 s clipped to 0.9 rad/s
+    passive = ChainPlanner(PlannerConfig(gaze="passive"))
+    passive.reset(env, torch.ones(1, dtype=torch.bool))
+    assert torch.equal(squash_actions(passive.act(env))[0, 2:], torch.zeros(2))
