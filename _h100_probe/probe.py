@@ -17,10 +17,16 @@ def chk(res):
     return res[1:] if isinstance(res, tuple) and len(res) > 1 else None
 
 chk(cu.cuInit(0))
-mod, = chk(cu.cuModuleLoadData(open(os.path.join(here, "raycast.cubin"), "rb").read()))
-fn, = chk(cu.cuModuleGetFunction(mod, name.encode()))
-nreg = chk(cu.cuFuncGetAttribute(cu.CUfunction_attribute.CU_FUNC_ATTRIBUTE_NUM_REGS, fn))
-print("registers/thread", nreg, flush=True)
+names = open(os.path.join(here, "names.txt")).read().split()
+variants = [("div", "raycast.cubin", name, False), ("shift", "raycast_shift.cubin", names[0], True),
+            ("shift+fast_math", "raycast_shift_fast.cubin", names[1], True)]
+fns = {}
+for label, path, kname, _ in variants:
+    mod, = chk(cu.cuModuleLoadData(open(os.path.join(here, path), "rb").read()))
+    f, = chk(cu.cuModuleGetFunction(mod, kname.encode()))
+    nreg = chk(cu.cuFuncGetAttribute(cu.CUfunction_attribute.CU_FUNC_ATTRIBUTE_NUM_REGS, f))
+    fns[label] = f
+    print(label, "registers/thread", nreg, flush=True)
 
 class ArrayT(ctypes.Structure):
     _fields_ = [("data", ctypes.c_uint64), ("grad", ctypes.c_uint64), ("shape", ctypes.c_int32 * 4),
@@ -52,7 +58,7 @@ dirs = torch.from_numpy(inp["directions"]).cuda()
 P = dirs.shape[0]
 keep = []
 
-def launch(n, maps, block, ratio, out_r, out_h, stream, tpb=256):
+def launch(fn, n, maps, block, ratio, out_r, out_h, stream, tpb=256):
     hts, c1, c2, tmax = maps
     H, W = heights.shape[1:]
     max_iter = 2 * (H + W + c1.shape[1] + c1.shape[2] + c2.shape[1] + c2.shape[2]) + 16
@@ -73,45 +79,34 @@ tiles = torch.zeros(N, dtype=torch.int32, device="cuda")
 empty = torch.zeros((0, 0), dtype=torch.int32, device="cuda")
 stream = cu.CUstream(torch.cuda.current_stream().cuda_stream)
 
-for block, ratio in [(4, 4), (1, 1), (8, 1), (16, 1), (2, 8), (8, 4), (4, 8), (8, 8), (16, 4), (2, 4)]:
+
+for block, ratio in [(4, 4), (8, 1), (2, 4), (4, 8), (1, 1)]:
     c1 = maxpool(heights, block)
     c2 = maxpool(c1, ratio)
     maps = (torch.from_numpy(heights).cuda(), torch.from_numpy(c1).cuda(), torch.from_numpy(c2).cuda(),
             torch.from_numpy(c2.max(axis=(1, 2))).cuda())
-    r = torch.empty(N, P, device="cuda"); g = torch.empty(N, P, dtype=torch.uint8, device="cuda")
-    launch(64, maps, block, ratio, r[:64], g[:64], stream)
-    torch.cuda.synchronize()
-    got = r[:64].cpu().numpy(); want = ref["ranges"]
-    fin = np.isfinite(want)
-    same_fin = (np.isfinite(got) == fin).mean()
-    err = np.abs(np.where(fin, got, 0) - np.where(fin, want, 0)).max()
-    ghit = (g[:64].cpu().numpy().astype(bool) == ref["hit"]).mean()
-    res = []
-    for n in (64, 1024, 4096):
-        for _ in range(3):
-            launch(n, maps, block, ratio, r, g, stream)
-        e0, e1 = torch.cuda.Event(enable_timing=True), torch.cuda.Event(enable_timing=True)
-        reps = 20
-        e0.record()
-        for _ in range(reps):
-            launch(n, maps, block, ratio, r, g, stream)
-        e1.record(); torch.cuda.synchronize()
-        res.append((n, e0.elapsed_time(e1) / reps))
-        keep.clear()
-    print(f"B={block:2d} R={ratio}: vs CPU: same hit/miss {same_fin:.6f}, max |dt| {err:.2e}, goal agree {ghit:.6f}; "
-          + ", ".join(f"{n} envs {ms:.3f} ms ({n * P / ms / 1e6:.1f} Grays/s)" for n, ms in res), flush=True)
-
-block, ratio = 4, 4
-c1 = maxpool(heights, block); c2 = maxpool(c1, ratio)
-maps = (torch.from_numpy(heights).cuda(), torch.from_numpy(c1).cuda(), torch.from_numpy(c2).cuda(),
-        torch.from_numpy(c2.max(axis=(1, 2))).cuda())
-r = torch.empty(N, P, device="cuda"); g = torch.empty(N, P, dtype=torch.uint8, device="cuda")
-for tpb in (64, 128, 256, 512, 1024):
-    for _ in range(3):
-        launch(N, maps, block, ratio, r, g, stream, tpb)
-    e0, e1 = torch.cuda.Event(enable_timing=True), torch.cuda.Event(enable_timing=True)
-    e0.record()
-    for _ in range(20):
-        launch(N, maps, block, ratio, r, g, stream, tpb)
-    e1.record(); torch.cuda.synchronize(); keep.clear()
-    print(f"threads/block {tpb}: 4096 envs {e0.elapsed_time(e1) / 20:.3f} ms", flush=True)
+    for label, _, _, logs in variants:
+        fn = fns[label]
+        a, b = (block.bit_length() - 1, ratio.bit_length() - 1) if logs else (block, ratio)
+        r = torch.empty(N, P, device="cuda"); g = torch.empty(N, P, dtype=torch.uint8, device="cuda")
+        launch(fn, 64, maps, a, b, r[:64], g[:64], stream)
+        torch.cuda.synchronize()
+        got = r[:64].cpu().numpy(); want = ref["ranges"]
+        fin = np.isfinite(want)
+        same_fin = (np.isfinite(got) == fin).mean()
+        err = np.abs(np.where(fin, got, 0) - np.where(fin, want, 0)).max()
+        ghit = (g[:64].cpu().numpy().astype(bool) == ref["hit"]).mean()
+        res = []
+        for n in (1024, 4096):
+            for _ in range(3):
+                launch(fn, n, maps, a, b, r, g, stream)
+            e0, e1 = torch.cuda.Event(enable_timing=True), torch.cuda.Event(enable_timing=True)
+            reps = 20
+            e0.record()
+            for _ in range(reps):
+                launch(fn, n, maps, a, b, r, g, stream)
+            e1.record(); torch.cuda.synchronize()
+            res.append((n, e0.elapsed_time(e1) / reps))
+            keep.clear()
+        print(f"{label:16s} B={block:2d} R={ratio}: vs CPU same hit/miss {same_fin:.6f}, max |dt| {err:.2e}, "
+              f"goal agree {ghit:.6f}; " + ", ".join(f"{n} envs {ms:.3f} ms" for n, ms in res), flush=True)

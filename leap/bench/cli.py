@@ -244,8 +244,9 @@ def run_belief(cfg: BeliefBench, progress) -> list[dict]:
     pts = np.concatenate([agent[:, None, :] + rng.uniform(-6, 6, (n, p, 2)),
                           rng.uniform(-0.5, 0.5, (n, p, 1))], -1).astype(np.float32)
     pmask = rng.random((n, p)) < 0.9
-    gpts = pts[:, :64].copy()
-    gmask = rng.random((n, 64)) < 0.05
+    q = min(64, p)  # goal-ray hits: a few rays per step
+    gpts = pts[:, :q].copy()
+    gmask = rng.random((n, q)) < 0.05
     yaw = rng.uniform(-math.pi, math.pi, n).astype(np.float32)
     foot = np.zeros(n, np.float32)
     rows = []
@@ -297,25 +298,44 @@ def run_env(cfg: EnvBench, progress) -> list[dict]:
 
 
 # ---------------------------------------------------------------------------------------------
+def _fmt(v) -> str:
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+
+def _table(rows: list[dict], keys: list[str], headers: list[str] | None = None) -> list[str]:
+    headers = headers or keys
+    lines = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
+    lines += ["| " + " | ".join(_fmt(r.get(k, "")) for k in keys) + " |" for r in rows]
+    return lines
+
+
 def _markdown(kind: str, rows: list[dict]) -> str:
+    """A table for people; the JSON keeps every field."""
     if not rows:
         return f"### {kind}\n\n(no rows)\n"
-    keys = list(rows[0])
-    for r in rows[1:]:
-        keys += [k for k in r if k not in keys]
-
-    def fmt(v) -> str:
-        if isinstance(v, float):
-            return f"{v:.4g}"
-        return str(v)
-
-    lines = [f"### {kind}", "", "| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
-    lines += ["| " + " | ".join(fmt(r.get(k, "")) for k in keys) + " |" for r in rows]
+    lines = [f"### {kind}", ""]
     if kind == "raycast":
-        for k in keys:
-            if k.startswith("speedup_"):
-                vals = np.array([r[k] for r in rows])
-                lines.append(f"\n{k}: mean ± std over families = {vals.mean():.2f} ± {vals.std():.2f}")
+        backends = [k[:-3] for k in rows[0] if k.endswith("_ms") and not k.startswith("bvh_")
+                    and not k.endswith("_iqr_ms")]
+        bases = [k[4:-3] for k in rows[0] if k.startswith("bvh_") and k.endswith("_ms") and "_iqr" not in k]
+        keys = ["family", "rays"] + [f"{b}_ms" for b in backends] + [f"bvh_{b}_ms" for b in bases]
+        keys += [f"speedup_{a}_vs_{b}" for a in backends for b in bases]
+        heads = ["family", "rays"] + [f"{b} [ms]" for b in backends] + [f"BVH {b} [ms]" for b in bases]
+        heads += [f"{a} vs BVH {b} [×]" for a in backends for b in bases]
+        if "column_agreement" in rows[0]:
+            keys.append("column_agreement")
+            heads.append("depth agreement with column BVH")
+        lines += _table(rows, keys, heads)
+        lines.append("")
+        for a in backends:
+            for b in bases:
+                vals = np.array([r[f"speedup_{a}_vs_{b}"] for r in rows])
+                lines.append(f"- {a} vs BVH {b}: {vals.mean():.2f} ± {vals.std():.2f}× (mean ± std over families)")
+    else:
+        keys = list(rows[0])
+        for r in rows[1:]:
+            keys += [k for k in r if k not in keys]
+        lines += _table(rows, keys)
     return "\n".join(lines) + "\n"
 
 

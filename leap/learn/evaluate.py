@@ -46,10 +46,26 @@ from leap.learn.env.config import EnvConfig, Variant, cpu_test_config
 from leap.learn.planner import PLANNER_PREFIX, ChainPlanner, PlannerConfig
 
 __all__ = [
-    "Controller", "EvalConfig", "EpisodeTrace", "GazeHistogram", "PinnedNavEnv", "PolicyController", "Run",
-    "ROBUSTNESS_DIFFICULTIES", "VARIANT_ORDER", "check_heldout", "evaluate", "heldout_seeds",
-    "load_heldout_tiles", "load_policy_run", "main", "markdown_table", "planner_runs", "run_episodes",
-    "summarize", "summarize_robustness",
+    "ROBUSTNESS_DIFFICULTIES",
+    "VARIANT_ORDER",
+    "Controller",
+    "EpisodeTrace",
+    "EvalConfig",
+    "GazeHistogram",
+    "PinnedNavEnv",
+    "PolicyController",
+    "Run",
+    "check_heldout",
+    "evaluate",
+    "heldout_seeds",
+    "load_heldout_tiles",
+    "load_policy_run",
+    "main",
+    "markdown_table",
+    "planner_runs",
+    "run_episodes",
+    "summarize",
+    "summarize_robustness",
 ]
 
 VARIANT_ORDER = ("passive", "sweep", "active", "gt")
@@ -234,7 +250,7 @@ def _train_config_from_repr(text: str):
     text = re.sub(r"<\w+\.\w+: ('[^']*')>", r"\1", text)
     scope = {"TrainConfig": TrainConfig, "PolicyConfig": PolicyConfig, "EnvConfig": EnvConfig,
              "Intrinsics": Intrinsics, "inf": math.inf, "nan": math.nan}
-    cfg = eval(text, {"__builtins__": {}}, scope)  # noqa: S307 (own checkpoint, restricted names)
+    cfg = eval(text, {"__builtins__": {}}, scope)
     if not isinstance(cfg, TrainConfig):
         raise ValueError("the checkpoint's 'config' is not a TrainConfig repr")
     return cfg

@@ -179,7 +179,7 @@ def plot_rollouts(tiles: Mapping[str, Any], traces: Mapping[tuple[str, int], Any
     fig = Figure(figsize=(5.2 * cols, 3.6 * rows + 0.5), layout="constrained")
     axes = np.atleast_1d(fig.subplots(rows, cols, squeeze=False)).ravel()
     marks = {"success": ("o", "lime"), "fall": ("X", "red"), "timeout": ("s", "orange")}
-    for ax, fam in zip(axes, fams):
+    for ax, fam in zip(axes[: len(fams)], fams, strict=True):
         st = tiles[fam]
         _draw_tile(ax, st)
         mine = sorted((k[1], tr) for k, tr in traces.items() if k[0] == fam)
@@ -265,8 +265,10 @@ def plot_episode_strip(trace, run, solved, path: str | os.PathLike, *, frames: i
         raise ValueError(f"frames must be ≥ 1, got {frames}")
     idx = sorted(set(np.linspace(0, steps - 1, min(int(frames), steps)).round().astype(int).tolist()))
     a = trace.arrays()
-    fig = Figure(figsize=(2.7 * len(idx), 10.5), layout="constrained")
+    fig = Figure(figsize=(2.7 * len(idx) + 0.4, 10.5))
     axes = fig.subplots(4, len(idx), squeeze=False)
+    # a fixed grid: constrained layout costs seconds for 4 × frames axes and changes nothing here
+    fig.subplots_adjust(left=0.05, right=0.98, bottom=0.03, top=0.93, wspace=0.35, hspace=0.3)
     fine_r, coarse_r = C.FINE.resolution, C.COARSE.resolution
     t = solved.tile
     for col, k in enumerate(idx):

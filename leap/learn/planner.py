@@ -27,7 +27,7 @@ import torch
 from leap import constants as C
 from leap.learn.env.config import Variant
 
-__all__ = ["ChainPlanner", "PlannerConfig", "inverse_squash", "PLANNER_PREFIX"]
+__all__ = ["PLANNER_PREFIX", "ChainPlanner", "PlannerConfig", "inverse_squash"]
 
 PLANNER_PREFIX = "planner-"
 """Every planner row in a table is named ``planner-<gaze>`` (a baseline, never LEAP)."""

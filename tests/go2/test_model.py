@@ -63,13 +63,12 @@ def test_leg_kinematics_match_link_lengths(flat_model):
 
 
 def test_abduction_swings_leg_sideways(flat_model):
-    """A positive hip (abduction) angle about +x moves a straight-down left foot towards +y·… and up."""
+    """A positive hip angle about +x swings a foot below the axis to +y and up: R_x(θ)(0,y,z) = (0, y cosθ − z sinθ, …)."""
     q = np.tile([0.0, 0.0, -0.83776], 4)
     q[0] = 0.3  # FL hip
     d0 = _data_at(flat_model, np.tile([0.0, 0.0, -0.83776], 4))
     d1 = _data_at(flat_model, q)
-    # Rotation about +x by +0.3 rad moves a point below the axis towards −y.
-    assert d1.site("FL_foot").xpos[1] < d0.site("FL_foot").xpos[1]
+    assert d1.site("FL_foot").xpos[1] > d0.site("FL_foot").xpos[1]
     assert d1.site("FL_foot").xpos[2] > d0.site("FL_foot").xpos[2]
     assert np.allclose(d1.site("FR_foot").xpos, d0.site("FR_foot").xpos)
 

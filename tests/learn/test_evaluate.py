@@ -11,9 +11,9 @@ import pytest
 import torch
 
 from leap import constants as C
+from leap.camera import Intrinsics
 from leap.learn import evaluate as ev
 from leap.learn.env import TilePool, cpu_test_config
-from leap.camera import Intrinsics
 
 TINY = dict(families=("decoys", "bridges"), layouts=2, episodes=2, difficulty=0.1, robustness=(0.1, 0.2),
             robustness_layouts=1, robustness_episodes=1, rollout_episodes=2, batch_size=4, backend="numpy")

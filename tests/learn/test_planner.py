@@ -8,10 +8,10 @@ import pytest
 import torch
 
 from leap import constants as C
+from leap.camera import Intrinsics
 from leap.learn.env import NavEnv, TilePool, cpu_test_config
 from leap.learn.env.dynamics import squash_actions
 from leap.learn.planner import ChainPlanner, PlannerConfig, inverse_squash
-from leap.camera import Intrinsics
 
 
 @pytest.fixture(autouse=True)

@@ -166,7 +166,7 @@ def _raycast_kernel(
             tb = (ti.cast(W, ti.f32) - u0) * inv_du
             t0 = ti.max(t0, ti.min(ta, tb))
             t1 = ti.min(t1, ti.max(ta, tb))
-        elif u0 < 0.0 or u0 >= ti.cast(W, ti.f32):
+        elif u0 < 0.0 or u0 > ti.cast(W, ti.f32):  # the closed tile rectangle, as the reference
             t1 = -1.0
         if ti.abs(dv) > 1e-30:
             sy = 1 if dv > 0.0 else -1
@@ -175,7 +175,7 @@ def _raycast_kernel(
             tb = (ti.cast(H, ti.f32) - v0) * inv_dv
             t0 = ti.max(t0, ti.min(ta, tb))
             t1 = ti.min(t1, ti.max(ta, tb))
-        elif v0 < 0.0 or v0 >= ti.cast(H, ti.f32):
+        elif v0 < 0.0 or v0 > ti.cast(H, ti.f32):
             t1 = -1.0
         # Above the tile's highest column there is nothing to hit.
         hm = hmax[tl]

@@ -39,8 +39,10 @@ from leap.terrain.families import bridges, crests, decoys, islands, pillars
 from leap.terrain.families.base import EXTENT, Plan
 from leap.terrain.primitives import (
     Disk,
+    Op,
     PitConfig,
     Shape,
+    ValueNoise,
     cell_centres,
     evaluate,
     inject_pits,
@@ -166,8 +168,33 @@ def _connected(feasible: np.ndarray, a: tuple[float, float], b: tuple[float, flo
     return bool(la) and la == lb
 
 
-def _draw(spec: FamilySpec, seed: int, attempt: int):
-    """One candidate layout: (plan, ops incl. pits, jitter, goal marker offset, flips)."""
+@dataclass(frozen=True, kw_only=True)
+class _Draft:
+    """One candidate instance: the mirrored plan, its random pits, the jitter and the marker offset."""
+
+    plan: Plan
+    pits: list[Op]
+    noise: ValueNoise
+    marker: float
+    flips: tuple[bool, bool]
+
+    @property
+    def ops(self) -> list[Op]:
+        return self.plan.ops + self.pits
+
+    def heights(self, resolution: float) -> np.ndarray:
+        """Heights [m] at ``resolution``, shape (H, W), float32: the layout plus the jitter."""
+        xs, ys = cell_centres(EXTENT, resolution)
+        return (rasterise(self.ops, EXTENT, resolution) + self.noise(xs, ys)).astype(np.float32)
+
+    def height_at(self, xy: tuple[float, float]) -> float:
+        """The layout's ground height [m] at one point (not a cell lookup)."""
+        x, y = np.array([xy[0]]), np.array([xy[1]])
+        return float(evaluate(self.ops, x, y)[0, 0] + self.noise(x, y)[0, 0])
+
+
+def _draft(spec: FamilySpec, seed: int, attempt: int) -> _Draft:
+    """Draw one candidate instance; consumes all of the attempt's randomness."""
     rng = _rng(spec.name, seed, attempt)
     flip_x, flip_y = bool(rng.random() < 0.5), bool(rng.random() < 0.5)
     plan = spec.plan(rng).flipped(flip_x, flip_y)
@@ -183,16 +210,11 @@ def _draw(spec: FamilySpec, seed: int, attempt: int):
     pits = inject_pits(rng, plan_h, blocked, PLAN_RESOLUTION, PITS, keep_out=keep_out)
     noise = value_noise(rng, EXTENT, amplitude=JITTER_AMPLITUDE, cell=JITTER_CELL)
     marker = float(rng.uniform(*GOAL_MARKER_HEIGHT))
-    return plan, plan.ops + pits, pits, noise, marker, (flip_x, flip_y)
+    return _Draft(plan=plan, pits=pits, noise=noise, marker=marker, flips=(flip_x, flip_y))
 
 
 def _disk(xy: tuple[float, float], radius: float) -> Shape:
     return Disk(cx=xy[0], cy=xy[1], radius=radius)
-
-
-def _heights(ops, noise, resolution: float) -> np.ndarray:
-    xs, ys = cell_centres(EXTENT, resolution)
-    return rasterise(ops, EXTENT, resolution) + noise(xs, ys)
 
 
 def generate(family: str, seed: int, *, resolution: float = C.TILE_RESOLUTION) -> Tile:
@@ -217,27 +239,28 @@ def generate(family: str, seed: int, *, resolution: float = C.TILE_RESOLUTION) -
     family, seed, resolution = validate_request(family, seed, resolution)
     spec = FAMILY_SPECS[family]
     for attempt in range(MAX_ATTEMPTS):
-        plan, ops, pits, noise, marker, flips = _draw(spec, seed, attempt)
-        check = _heights(ops, noise, PLAN_RESOLUTION).astype(np.float32)
-        if _connected(
-            cost.feasible_mask(check, resolution=PLAN_RESOLUTION), plan.spawn, plan.goal, PLAN_RESOLUTION
-        ):
+        draft = _draft(spec, seed, attempt)
+        check = draft.heights(PLAN_RESOLUTION)
+        feasible = cost.feasible_mask(check, resolution=PLAN_RESOLUTION)
+        if _connected(feasible, draft.plan.spawn, draft.plan.goal, PLAN_RESOLUTION):
             break
     else:
         raise RuntimeError(f"{family} seed {seed}: no connected layout in {MAX_ATTEMPTS} attempts")
 
-    heights = check if resolution == PLAN_RESOLUTION else _heights(ops, noise, resolution).astype(np.float32)
-    gx, gy = plan.goal
-    ground = float(
-        evaluate(ops, np.array([gx]), np.array([gy]))[0, 0] + noise(np.array([gx]), np.array([gy]))[0, 0]
-    )
-    sx, sy = plan.spawn
+    heights = check if resolution == PLAN_RESOLUTION else draft.heights(resolution)
+    plan = draft.plan
+    (sx, sy), (gx, gy) = plan.spawn, plan.goal
     features = {
         k: ([s.to_json() for s in v] if isinstance(v, list) else v.to_json())
         for k, v in plan.features.items()
     }
-    features["random_pits"] = [op.shape.to_json() for op in pits]
-    features["notes"] = {**plan.notes, "attempt": attempt, "mirrored_x": flips[0], "mirrored_y": flips[1]}
+    features["random_pits"] = [op.shape.to_json() for op in draft.pits]
+    features["notes"] = {
+        **plan.notes,
+        "attempt": attempt,
+        "mirrored_x": draft.flips[0],
+        "mirrored_y": draft.flips[1],
+    }
     return Tile(
         family=family,
         seed=seed,
@@ -246,6 +269,6 @@ def generate(family: str, seed: int, *, resolution: float = C.TILE_RESOLUTION) -
         spawn_xy=(sx, sy),
         spawn_yaw=math.atan2(gy - sy, gx - sx),
         goal_xy=(gx, gy),
-        goal_z=ground + marker,
+        goal_z=draft.height_at(plan.goal) + draft.marker,
         features=features,
     )

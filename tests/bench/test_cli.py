@@ -1,0 +1,47 @@
+"""`leap-bench` runs end to end on CPU at tiny sizes, baselines included."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from leap.bench.cli import main
+
+pytest.importorskip("warp")
+
+TINY = ["--device", "cpu", "--repeats", "1", "--warmup", "0"]
+
+
+def test_raycast_tiny_both_baselines_agree_with_reference(tmp_path, capsys):
+    """The column-mesh BVH baseline returns the reference's depths ray by ray; the table is printed."""
+    out = tmp_path / "r.json"
+    main(["raycast", *TINY, "--backends", "numpy", "--envs", "3", "--width", "10", "--height", "6",
+          "--families", "islands", "--tiles-per-family", "1", "--resolution", "0.1", "--json", str(out)])
+    result = json.loads(out.read_text())
+    (row,) = result["rows"]
+    assert row["rays"] == 3 * 60
+    assert row["bvh_column_ms"] > 0 and row["bvh_heightfield_ms"] > 0
+    assert row["column_agreement"] >= 0.99
+    assert "speedup_numpy_vs_column" in row
+    assert result["machine"]["device"] == "cpu"
+    assert "BVH column [ms]" in capsys.readouterr().out
+
+
+def test_eikonal_and_belief_tiny(tmp_path):
+    """The eikonal and belief sub-benchmarks produce throughput rows."""
+    out = tmp_path / "e.json"
+    main(["eikonal", *TINY, "--backends", "numpy", "--tiles", "2", "--distinct", "1", "--resolution", "0.2",
+          "--json", str(out)])
+    (row,) = json.loads(out.read_text())["rows"]
+    assert row["tiles_per_s"] > 0 and row["residual"] < 1e-5
+    out = tmp_path / "b.json"
+    main(["belief", *TINY, "--backends", "numpy", "--envs", "4", "--points", "50", "--json", str(out)])
+    (row,) = json.loads(out.read_text())["rows"]
+    assert row["env_updates_per_s"] > 0
+
+
+def test_bad_subcommand_exits():
+    """An unknown sub-benchmark is rejected by the CLI."""
+    with pytest.raises(SystemExit):
+        main(["nope"])
