@@ -185,7 +185,9 @@ def run_raycast(cfg: RaycastBench, progress) -> list[dict]:
                 idx = rng.choice(a.size, size=min(cfg.check_rays, a.size), replace=False)
                 a, b = a[idx], b[idx]
                 both_inf = np.isinf(a) & np.isinf(b)
-                close = np.abs(a - b) <= 1e-3 * (1 + np.where(np.isfinite(a), a, 0))
+                fin = np.isfinite(a) & np.isfinite(b)
+                diff = np.abs(np.subtract(a, b, out=np.zeros_like(a), where=fin))
+                close = fin & (diff <= 1e-3 * (1 + np.where(fin, a, 0)))
                 row["column_agreement"] = float(np.mean(both_inf | close))
             progress.update(1)
         for name in cfg.backends:

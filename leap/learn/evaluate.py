@@ -764,17 +764,15 @@ def write_outputs(result: EvalResult, runs: Sequence[Run], out_dir: str | os.Pat
     paths["gaze"] = figures.plot_gaze({n: h.density() for n, h in result.gaze.items()},
                                       {n: t[shared] for n, t in result.traces.items() if shared in t},
                                       out / "gaze.png")
-    res_of = {r.name: r.resolution for r in runs}
-    first = next(iter(result.traces))
-    tiles = result.tiles[res_of[first]]
+    # Fig. 4 and the strip show one row: the learned gaze if present, else the planner's active gaze.
+    shown = next((n for n in ("active", "gt", f"{PLANNER_PREFIX}active") if n in result.traces), next(iter(result.traces)))
+    run = next(r for r in runs if r.name == shown)
+    tiles = result.tiles[run.resolution]
     layout_tiles = {fam: tiles[f * cfg.layouts] for f, fam in enumerate(cfg.families)}
-    paths["rollouts"] = figures.plot_rollouts(layout_tiles, result.traces[first], out / "rollouts.png", title=first)
-    strip_name = next((n for n in ("active", "gt", f"{PLANNER_PREFIX}active") if n in result.traces), first)
-    run = next(r for r in runs if r.name == strip_name)
-    paths["episode"] = figures.plot_episode_strip(result.traces[strip_name][shared], run,
-                                                  result.tiles[run.resolution][0], out / "episode.png",
+    paths["rollouts"] = figures.plot_rollouts(layout_tiles, result.traces[shown], out / "rollouts.png", title=shown)
+    paths["episode"] = figures.plot_episode_strip(result.traces[shown][shared], run, tiles[0], out / "episode.png",
                                                   backend=cfg.backend if cfg.backend is not None else run.backend,
-                                                  title=strip_name)
+                                                  title=shown)
     return paths
 
 

@@ -174,7 +174,13 @@ def train(
         dist_info=info,
         autocast_dtype=autocast_dtype,
     )
+    # Rank 0 builds its environment first (generating and solving tiles on a cache miss); the
+    # other ranks then read the filled cache instead of solving the same tiles concurrently.
+    if not info.is_main:
+        D.barrier(info)
     env = env_factory(cfg, device, cfg.seed + RANK_SEED_OFFSET * info.rank)
+    if info.is_main:
+        D.barrier(info)
     if env.num_envs != cfg.num_envs:
         raise ValueError(
             f"env_factory built {env.num_envs} environments, config asks num_envs={cfg.num_envs}"

@@ -1,0 +1,89 @@
+"""Training resume round trip (atomic checkpoints), the environment's step contract, and the CLI."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from leap.go2.cli import main
+from leap.go2.env import ACTOR_OBS_DIM, CRITIC_OBS_DIM, EnvConfig, LocoEnv
+from leap.go2.evaluate import evaluate, load_policy
+from leap.go2.terrain import TerrainConfig
+from leap.go2.train import preset, train
+from leap.learn.checkpoint import load_checkpoint
+
+TINY_TERRAIN = TerrainConfig(levels=1, patch=4.0, resolution=0.1)
+
+
+def test_env_step_contract():
+    """Observations (N, 66)/(N, 190); bad actions are rejected; a tipped-over robot is a fall and is reset."""
+    env = LocoEnv(EnvConfig(num_envs=2, nthread=0, terrain=TINY_TERRAIN))
+    assert env.obs.shape == (2, ACTOR_OBS_DIM) and env.critic_obs.shape == (2, CRITIC_OBS_DIM)
+    with pytest.raises(ValueError, match="action"):
+        env.step(np.zeros((2, 11)))
+    q = env.sim.qpos.copy()
+    q[1, 3:7] = [0.0, 1.0, 0.0, 0.0]  # upside down
+    env.sim.set_state(np.array([1]), q[1:], np.zeros((1, 18)))
+    obs, cobs, reward, done, info = env.step(np.zeros((2, 12)))
+    assert info["fall"].tolist() == [False, True] and done[1]
+    assert reward[1] < reward[0]
+    assert env.step_count[1] == 0  # reset
+    assert np.isfinite(obs).all() and np.isfinite(cobs).all()
+    env.close()
+
+
+def test_resume_round_trip(tmp_path):
+    """1 iteration + resume to 2 continues the counters and starts from the saved weights."""
+    cfg = dataclasses.replace(preset("smoke"), out=str(tmp_path / "run"))
+    cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, terrain=TINY_TERRAIN))
+    rec1 = train(cfg)
+    ckpt1 = load_checkpoint(tmp_path / "run" / "checkpoint.pt")
+    assert rec1["iteration"] == 1 and ckpt1["iteration"] == 1 and ckpt1["total_steps"] == 4 * 8
+    rec2 = train(dataclasses.replace(cfg, iterations=2))
+    ckpt2 = load_checkpoint(tmp_path / "run" / "checkpoint.pt")
+    assert rec2["iteration"] == 2 and ckpt2["total_steps"] == 2 * 4 * 8
+    lines = (tmp_path / "run" / "train_log.jsonl").read_text().splitlines()
+    assert [json.loads(x)["iteration"] for x in lines] == [1, 2]
+    # the second run's weights moved away from the first checkpoint's (it trained), from that start
+    w1 = ckpt1["policy"]["actor.net.0.weight"]
+    w2 = ckpt2["policy"]["actor.net.0.weight"]
+    assert w1.shape == w2.shape and not torch.equal(w1, w2)
+    assert (w2 - w1).abs().max() < 0.1
+    actor, meta = load_policy(tmp_path / "run" / "policy.pt")
+    assert meta["record"]["iteration"] == 2
+    assert actor(torch.zeros(1, ACTOR_OBS_DIM)).shape == (1, 12)
+
+
+def test_cli_help(capsys):
+    """`leap-go2 --help` lists both subcommands."""
+    with pytest.raises(SystemExit) as e:
+        main(["--help"])
+    assert e.value.code == 0
+    out = capsys.readouterr().out
+    assert "train-loco" in out and "eval-loco" in out
+
+
+def test_cli_tiny_train_and_eval(tmp_path, capsys):
+    """`train-loco --preset smoke` (1 iteration) writes a policy; a tiny evaluation of it writes eval.json."""
+    main(["train-loco", "--preset", "smoke", "--out", str(tmp_path / "run")])
+    assert (tmp_path / "run" / "policy.pt").is_file()
+    rec = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert rec["iteration"] == 1
+    res = evaluate(tmp_path / "run" / "policy.pt", episodes=1, duration_s=1.2, out=tmp_path / "eval",
+                   commands=((0.5, 0.0),), courses=("steps",), render=False)
+    saved = json.loads((tmp_path / "eval" / "eval.json").read_text())
+    assert saved["flat_tracking"][0]["command"] == [0.5, 0.0]
+    assert set(saved["courses"]) == {"steps"} and 0.0 <= res["courses"]["steps"]["success_rate"] <= 1.0
+
+
+def test_eval_cli_smoke(tmp_path, capsys):
+    """`eval-loco --help` works and a missing policy file is a clear error."""
+    with pytest.raises(SystemExit):
+        main(["eval-loco", "--help"])
+    assert "--episodes" in capsys.readouterr().out
+    with pytest.raises(FileNotFoundError, match="policy"):
+        main(["eval-loco", "--policy", str(tmp_path / "nope.pt"), "--out", str(tmp_path)])
