@@ -12,7 +12,7 @@ import dataclasses
 import json
 import math
 import sys
-from typing import Annotated, Literal
+from typing import Literal
 
 import tyro
 

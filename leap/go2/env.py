@@ -24,8 +24,19 @@ from leap import constants as C
 from leap.go2 import rewards as R
 from leap.go2 import scan
 from leap.go2.model import (
-    DECIMATION, PHYSICS_DT, PUBLISHED_TOTAL_MASS, SENSOR_BASE_TOUCH, SENSOR_FOOT_POS, SENSOR_FOOT_TOUCH,
-    SENSOR_FOOT_VEL, SENSOR_THIGH_TOUCH, SENSOR_TORQUE, STAND_POSE, FOOT_RADIUS, HeightField, build_model,
+    DECIMATION,
+    FOOT_RADIUS,
+    PHYSICS_DT,
+    PUBLISHED_TOTAL_MASS,
+    SENSOR_BASE_TOUCH,
+    SENSOR_FOOT_POS,
+    SENSOR_FOOT_TOUCH,
+    SENSOR_FOOT_VEL,
+    SENSOR_THIGH_TOUCH,
+    SENSOR_TORQUE,
+    STAND_POSE,
+    HeightField,
+    build_model,
     stand_height,
 )
 from leap.go2.terrain import KINDS, LocoTerrain, TerrainConfig, make_terrain

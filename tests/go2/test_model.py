@@ -52,14 +52,14 @@ def test_leg_kinematics_match_link_lengths(flat_model):
         sx = 1 if leg[0] == "F" else -1
         sy = 1 if leg[1] == "L" else -1
         hip = np.array([sx * M.HIP_OFFSET[0], sy * M.HIP_OFFSET[1], 0.0])
-        thigh = hip + [0.0, sy * M.THIGH_OFFSET_Y, 0.0]
+        thigh = hip + np.array([0.0, sy * M.THIGH_OFFSET_Y, 0.0])
         # R_y(a) applied to (x, 0, z): (x cos a + z sin a, 0, −x sin a + z cos a)
         a = q_thigh
-        knee = thigh + [-M.THIGH_LENGTH * math.sin(a), 0.0, -M.THIGH_LENGTH * math.cos(a)]
+        knee = thigh + np.array([-M.THIGH_LENGTH * math.sin(a), 0.0, -M.THIGH_LENGTH * math.cos(a)])
         b = q_thigh + q_calf
         x, z = M.FOOT_OFFSET_X, -M.CALF_LENGTH
-        foot = knee + [x * math.cos(b) + z * math.sin(b), 0.0, -x * math.sin(b) + z * math.cos(b)]
-        assert np.allclose(d.site(f"{leg}_foot").xpos, foot + [0, 0, 0.5], atol=1e-9), leg
+        foot = knee + np.array([x * math.cos(b) + z * math.sin(b), 0.0, -x * math.sin(b) + z * math.cos(b)])
+        assert np.allclose(d.site(f"{leg}_foot").xpos, foot + np.array([0, 0, 0.5]), atol=1e-9), leg
 
 
 def test_abduction_swings_leg_sideways(flat_model):

@@ -177,7 +177,7 @@ def test_run_episodes_outcomes_and_cap():
 
 def test_two_runs_give_identical_tables_and_json(tmp_path):
     """Same seeds ⇒ identical table, JSON and outcomes; a different eval seed changes the episodes."""
-    cfg = ev.EvalConfig(**{**TINY, "families": ("decoys",), "episodes": 1, "robustness": (0.2,)})
+    cfg = ev.EvalConfig(**{**TINY, "families": ("decoys",), "layouts": 1, "robustness": (0.2,)})
     runs = ev.planner_runs(["passive", "active"], [0], camera=(8, 6))
     a = ev.evaluate(runs, cfg)
     b = ev.evaluate(runs, cfg)
