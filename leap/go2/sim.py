@@ -76,7 +76,6 @@ class CpuSim:
         mujoco.mj_resetDataKeyframe(model, d, 0)
         mujoco.mj_getState(model, d, self.state[0], self._spec)
         self.state[:] = self.state[0]
-        self._base_friction = model.geom_friction.copy()
         self._base_mass = model.body_mass.copy()
         self._base_gain = model.actuator_gainprm.copy()
         self._base_bias = model.actuator_biasprm.copy()
@@ -109,13 +108,14 @@ class CpuSim:
         """Domain randomisation of environments ``index`` (K,).
 
         Args:
-            friction: Sliding friction of the terrain and the feet, (K,) (MuJoCo takes the max of a pair).
+            friction: Sliding friction of every geom, (K,) (the feet have contact priority, so a foot–terrain
+                contact uses exactly this value).
             mass_offset: Mass added to the trunk [kg], (K,).
             motor_strength: Factor on the servo gains and torque limits, (K,).
         """
         for j, i in enumerate(np.asarray(index, np.intp)):
             m = self.models[i]
-            m.geom_friction[:, 0] = np.minimum(self._base_friction[:, 0], friction[j])
+            m.geom_friction[:, 0] = friction[j]
             m.body_mass[1] = self._base_mass[1] + mass_offset[j]
             m.actuator_gainprm[:, 0] = self._base_gain[:, 0] * motor_strength[j]
             m.actuator_biasprm[:, 1:3] = self._base_bias[:, 1:3] * motor_strength[j]
@@ -192,7 +192,7 @@ class WarpSim:
                    motor_strength: np.ndarray) -> None:
         b, base = self._batched, self._base
         index = np.asarray(index, np.intp)
-        b["geom_friction"][index, :, 0] = np.minimum(base["geom_friction"][None, :, 0], friction[:, None])
+        b["geom_friction"][index, :, 0] = friction[:, None]
         b["body_mass"][index, 1] = base["body_mass"][1] + mass_offset
         b["actuator_gainprm"][index, :, 0] = base["actuator_gainprm"][None, :, 0] * motor_strength[:, None]
         b["actuator_biasprm"][index, :, 1:3] = base["actuator_biasprm"][None, :, 1:3] * motor_strength[:, None, None]

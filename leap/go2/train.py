@@ -187,3 +187,23 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
     export_policy(policy, out / "policy.pt", config=cfg, record=record)
     env.close()
     return record
+
+
+def training_summary(log_path: str | os.PathLike, *, last: int = 50) -> dict[str, Any]:
+    """Summarise a ``train_log.jsonl``: totals, and means over the first and the last ``last`` iterations.
+
+    Returns:
+        ``iterations``, ``total_steps``, ``wall_s`` and, for ``mean_step_reward``, ``track_err_v``,
+        ``track_err_yaw_rate``, ``falls_per_step`` and ``mean_level``, ``first`` and ``last`` means.
+    """
+    lines = [json.loads(x) for x in Path(log_path).read_text().splitlines() if x.strip()]
+    if not lines:
+        raise ValueError(f"{str(log_path)!r} holds no training records")
+    keys = ("mean_step_reward", "track_err_v", "track_err_yaw_rate", "falls_per_step", "mean_level")
+    head, tail = lines[:last], lines[-last:]
+    return {
+        "iterations": lines[-1]["iteration"], "total_steps": lines[-1]["total_steps"], "wall_s": lines[-1]["wall_s"],
+        "first": {k: float(np.mean([r[k] for r in head])) for k in keys},
+        "last": {k: float(np.mean([r[k] for r in tail])) for k in keys},
+        "window": last,
+    }

@@ -176,7 +176,7 @@ def plot_rollouts(tiles: Mapping[str, Any], traces: Mapping[tuple[str, int], Any
     fams = list(tiles)
     cols = min(3, len(fams))
     rows = math.ceil(len(fams) / cols)
-    fig = Figure(figsize=(5.2 * cols, 3.6 * rows + 0.5), layout="constrained")
+    fig = Figure(figsize=(max(6.5, 5.2 * cols), 3.6 * rows + 0.9), layout="constrained")
     axes = np.atleast_1d(fig.subplots(rows, cols, squeeze=False)).ravel()
     marks = {"success": ("o", "lime"), "fall": ("X", "red"), "timeout": ("s", "orange")}
     for ax, fam in zip(axes[: len(fams)], fams, strict=True):
@@ -200,15 +200,14 @@ def plot_rollouts(tiles: Mapping[str, Any], traces: Mapping[tuple[str, int], Any
         ax.set_ylabel("y [m]")
     for ax in axes[len(fams):]:
         ax.axis("off")
-        handles = [Line2D([], [], marker="^", color="cyan", mec="k", ls="none", label="spawn"),
-                   Line2D([], [], marker="*", color="lime", mec="k", ls="none", ms=10, label="goal (r = 0.5 m)"),
-                   Line2D([], [], marker="o", color="lime", mec="k", ls="none", label="success"),
-                   Line2D([], [], marker="X", color="red", mec="k", ls="none", label="fall"),
-                   Line2D([], [], marker="s", color="orange", mec="k", ls="none", label="timeout"),
-                   Line2D([], [], color="yellow", ls=":", label="waypoint chain (true φ)"),
-                   Line2D([], [], color="grey", lw=6, alpha=0.6, label="infeasible (§3)")]
-        ax.legend(handles=handles, loc="center", frameon=False, fontsize=8)
-        break
+    handles = [Line2D([], [], marker="^", color="cyan", mec="k", ls="none", label="spawn"),
+               Line2D([], [], marker="*", color="lime", mec="k", ls="none", ms=10, label="goal (r = 0.5 m)"),
+               Line2D([], [], marker="o", color="lime", mec="k", ls="none", label="success"),
+               Line2D([], [], marker="X", color="red", mec="k", ls="none", label="fall"),
+               Line2D([], [], marker="s", color="orange", mec="k", ls="none", label="timeout"),
+               Line2D([], [], color="yellow", ls=":", label="waypoint chain (true φ)"),
+               Line2D([], [], color="grey", lw=6, alpha=0.6, label="infeasible (§3)")]
+    fig.legend(handles=handles, loc="outside lower center", ncol=3 if cols == 1 else 7, frameon=False, fontsize=8)
     fig.suptitle(f"Rollouts on held-out layouts — {title}", fontsize=11)
     return save_png(fig, path)
 

@@ -26,7 +26,7 @@ class Tile:
         seed: Instance seed (training 0..99, held-out ``HELDOUT_SEED_OFFSET + k``).
         resolution: Cell size r [m].
         heights: Terrain heights [m], shape (H, W), float32, ``h[iy, ix]``; (400, 640) for the
-            16 × 10 m tile at r = 0.025 m (§1). Read-only.
+            16 × 10 m tile at r = 0.025 m (§1). Made read-only in place (not copied).
         spawn_xy: Nominal spawn x0* in the world frame [m].
         spawn_yaw: Heading hint at x0* [rad] (towards the goal; episodes draw ψ0 ~ U[−π, π), §5).
         goal_xy: Goal position on the ground [m].

@@ -87,3 +87,31 @@ def test_eval_cli_smoke(tmp_path, capsys):
     assert "--episodes" in capsys.readouterr().out
     with pytest.raises(FileNotFoundError, match="policy"):
         main(["eval-loco", "--policy", str(tmp_path / "nope.pt"), "--out", str(tmp_path)])
+
+
+def test_training_summary(tmp_path):
+    """Means over the first/last windows of a hand-written two-line log."""
+    from leap.go2.train import training_summary
+
+    rec = {"mean_step_reward": 0.0, "track_err_v": 1.0, "track_err_yaw_rate": 2.0, "falls_per_step": 0.5, "mean_level": 0.0}
+    log = tmp_path / "log.jsonl"
+    log.write_text(json.dumps({**rec, "iteration": 1, "total_steps": 10, "wall_s": 1.0}) + "\n"
+                   + json.dumps({**rec, "track_err_v": 3.0, "iteration": 2, "total_steps": 20, "wall_s": 2.0}) + "\n")
+    s = training_summary(log, last=1)
+    assert s["iterations"] == 2 and s["total_steps"] == 20
+    assert s["first"]["track_err_v"] == 1.0 and s["last"]["track_err_v"] == 3.0
+    s2 = training_summary(log, last=2)
+    assert s2["last"]["track_err_v"] == 2.0
+
+
+def test_packaged_policy_loads_with_record():
+    """The checked-in π_loco loads, maps a 66-d observation to 12 joint offsets, and carries its record."""
+    import importlib.resources as ir
+
+    actor, meta = load_policy()
+    assert meta["obs_dim"] == ACTOR_OBS_DIM and meta["act_dim"] == 12
+    assert actor(torch.zeros(2, ACTOR_OBS_DIM)).shape == (2, 12)
+    assert meta["record"]["total_steps"] > 0
+    summary = json.loads((ir.files("leap.go2") / "data" / "pi_loco_record.json").read_text())
+    assert summary["training"]["total_steps"] == meta["record"]["total_steps"]
+    assert set(summary["evaluation"]["courses"]) == {"pits", "planks", "steps"}

@@ -27,7 +27,9 @@ low on a GPU. At a node of level ≥ 1 it tests the ray's segment through the no
 so if z > the node's max at both ends no cell inside can be hit and the node is skipped with
 one step; otherwise it descends one level at the ray's position. After each step it climbs back
 while the step crossed into a new parent node. A ray that climbs (d_z ≥ 0) above ``tile_max``
-stops at once (the sky half of a level camera costs one iteration). B = R = 4 was chosen by
+stops at once (the sky half of a level camera costs one iteration). B and R are powers of two,
+so node indices move between levels by shifts and masks (no integer division in the loop).
+B = R = 4 was chosen by
 measuring the walk's iterations per ray on camera rays over a 640 × 400 tile
 (``docs/backend-warp.md``); every choice returns bit-identical output.
 """
@@ -394,7 +396,12 @@ def raycast(accel: dict[str, Any], resolution: float, tile: Any, origins: Any, r
         ranges, goal_hit = out
     if n == 0 or p == 0:
         return ranges, goal_hit
-    tile32 = tile.to(dtype=__import__("torch").int32) if is_torch(tile) else np.asarray(tile, np.int32)
+    if is_torch(tile):
+        import torch
+
+        tile32 = tile.to(dtype=torch.int32)  # a no-op for int32 tiles; stays on the device
+    else:
+        tile32 = np.asarray(tile, np.int32)
     h_wp, coarse, coarse2 = accel["heights"], accel["coarse"], accel["coarse2"]
     n_rows, n_cols = h_wp.shape[1], h_wp.shape[2]
     # Each iteration steps one node along x or y at some level, or descends one level; a node is
@@ -402,8 +409,8 @@ def raycast(accel: dict[str, Any], resolution: float, tile: Any, origins: Any, r
     max_iter = 2 * (n_rows + n_cols + coarse.shape[1] + coarse.shape[2] + coarse2.shape[1] + coarse2.shape[2]) + 16
     with rt.stream_scope(origins):
         rt.launch(_raycast_kernel, (n, p), [
-            h_wp, coarse, coarse2, accel["tile_max"], int(accel["block"]).bit_length() - 1,
-            int(accel["ratio"]).bit_length() - 1,
+            h_wp, coarse, coarse2, accel["tile_max"],
+            int(accel["block"]).bit_length() - 1, int(accel["ratio"]).bit_length() - 1,  # log2 B, log2 R
             float(1.0 / resolution), max_iter,
             rt.wrap(_contiguous(tile32), wp.int32, device),
             rt.wrap(_contiguous(origins), wp.float32, device),

@@ -121,6 +121,6 @@ def plan(rng: np.random.Generator) -> Plan:
             "chasm": Rect(cx=0.5 * (xa + xb), cy=EXTENT[1] / 2, length=xb - xa, width=EXTENT[1]),
             "blocks": blocks,
         },
-        notes={"decoy": decoy},
+        notes={"decoy_is_upper_in_canonical_frame": bool(decoy)},
         keep_out=[disk_at((x, s.cy), 1.0) for s in spans for x in (xa - 0.3, xb + 0.3)],
     )

@@ -90,7 +90,7 @@ def plan(rng: np.random.Generator) -> Plan:
                 Rect(cx=0.5 * (a + b), cy=EXTENT[1] / 2, length=b - a, width=EXTENT[1]) for a, b in chasms
             ],
         },
-        notes={"goal_side": goal_side, "clear": clear},
+        notes={"clear_slot_per_side": clear},
         keep_out=[
             disk_at((x, s.cy), 0.9)
             for (a, b), side in zip(chasms, spans, strict=True)
