@@ -243,6 +243,7 @@ class LocoEnv:
         self.params[index] = np.stack([fr, mo, ms], axis=-1)
         self.base_weight[index] = (PUBLISHED_TOTAL_MASS + mo) * GRAVITY
         self.spawn_xy[index] = xy
+        self.liftoff_xy[index] = xy[:, None, :]
         self.step_count[index] = 0
         self.action[index] = 0
         self.prev_action[index] = 0

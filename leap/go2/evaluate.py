@@ -8,7 +8,9 @@ with domain randomisation off (friction 1, nominal mass and motor strength):
    |ω_z − ψ̇| [rad/s] after a 1 s transient, and the fraction of episodes that fall.
 2. **Terrain courses.** On one patch of each kind (pits, planks, steps) at difficulty 0.5, spawned at
    the centre facing +x with the command (``speed``, 0): success = the base crosses x = +2.3 m (past
-   the features, ~2.5 m of travel) within ``duration_s`` without a fall.
+   the features, ~2.5 m of travel) within ``duration_s`` without a fall and — on pits and planks —
+   without dropping into a pit (the base never more than 0.2 m below its start height). The steps
+   course climbs (0.095 m risers, 0.30 m treads).
 
 A fall is the paper's (§12): base tilt > 60° or base–ground contact force > 25 % of the body weight
 (:func:`leap.go2.env.is_fall`). Results go to ``<out>/eval.json``; the gait is drawn to
@@ -42,6 +44,9 @@ COURSE_DIFFICULTY = 0.5
 COURSE_GOAL_X = 2.3
 """Success line of the terrain courses [m] (patch centre at x = 0)."""
 TRANSIENT_S = 1.0
+"""Tracking errors are averaged after this start-up transient [s]."""
+DROP_LIMIT = 0.2
+"""On pits/planks, a base more than this below its start height [m] has dropped into the pit."""
 
 
 def load_policy(path: str | os.PathLike | None = None) -> tuple[Actor, dict[str, Any]]:
@@ -75,8 +80,10 @@ def run_episodes(actor: Actor, field: HeightField, command: tuple[float, float],
 
     Returns:
         ``fell`` (E,) bool (a fall at any time), ``fall_step`` (E,) int (−1: none), ``v_err`` / ``w_err``
-        mean abs tracking errors [m/s], [rad/s] after the transient (until the fall), ``final_xy``
-        (E, 2) [m], and with ``record_states`` the base/feet trajectories of episode 0.
+        mean abs tracking errors of v_x and the body-frame ω_z [m/s], [rad/s] after the transient
+        (until the fall), ``final_xy`` (E, 2) [m] (last position before any fall), ``min_dz`` (E,) the
+        lowest base height relative to the start [m], and with ``record_states`` the base/feet
+        trajectories of episode 0.
     """
     env = LocoEnv(_eval_config(episodes, duration_s, seed), terrain=field, fixed_command=command, spawn=spawn)
     steps = round(duration_s / env.dt)
@@ -85,6 +92,8 @@ def run_episodes(actor: Actor, field: HeightField, command: tuple[float, float],
     fall_step = np.full(episodes, -1)
     alive_pos = env.sim.qpos[:, :2].copy()
     v_err, w_err, count = np.zeros(episodes), np.zeros(episodes), np.zeros(episodes)
+    z0 = env.sim.qpos[:, 2].copy()
+    min_dz = np.zeros(episodes)
     traj: dict[str, list[np.ndarray]] = {"base": [], "feet": [], "qpos": [], "contact": []}
     obs = env.obs
     with torch.no_grad():
@@ -97,6 +106,7 @@ def run_episodes(actor: Actor, field: HeightField, command: tuple[float, float],
             fell |= info["fall"]
             alive = ~fell & ~done
             alive_pos[alive] = b["pos"][alive, :2]
+            min_dz[alive] = np.minimum(min_dz[alive], b["pos"][alive, 2] - z0[alive])
             if t >= skip:
                 v_err += np.abs(b["v_body"][:, 0] - command[0]) * alive
                 w_err += np.abs(b["omega"][:, 2] - command[1]) * alive
@@ -106,7 +116,7 @@ def run_episodes(actor: Actor, field: HeightField, command: tuple[float, float],
                 traj["feet"].append(info["foot_pos"][0].copy())
                 traj["qpos"].append(env.sim.qpos[0].copy() if not done[0] else traj["qpos"][-1])
                 traj["contact"].append(info["contact"][0].copy())
-    out: dict[str, Any] = {"fell": fell, "fall_step": fall_step, "final_xy": alive_pos,
+    out: dict[str, Any] = {"fell": fell, "fall_step": fall_step, "final_xy": alive_pos, "min_dz": min_dz,
                            "v_err": v_err / np.maximum(count, 1), "w_err": w_err / np.maximum(count, 1)}
     if record_states:
         out["traj"] = {k: np.array(v) for k, v in traj.items()}
@@ -224,6 +234,8 @@ def evaluate(policy: str | os.PathLike | None = None, *, episodes: int = 4, dura
         field = single_patch(kind, COURSE_DIFFICULTY)
         r = run_episodes(actor, field, (speed, 0.0), episodes=episodes, duration_s=duration_s, seed=seed)
         success = (r["final_xy"][:, 0] >= COURSE_GOAL_X) & ~r["fell"]
+        if kind in ("pits", "planks"):
+            success &= r["min_dz"] > -DROP_LIMIT
         course_results[kind] = {"success_rate": float(success.mean()), "fall_rate": float(r["fell"].mean()),
                                 "mean_progress_m": float(r["final_xy"][:, 0].mean())}
     result: dict[str, Any] = {

@@ -146,13 +146,16 @@ def make_terrain(config: TerrainConfig | None = None) -> LocoTerrain:
 
 
 def single_patch(kind: str, difficulty: float, *, patch: float = 6.0, resolution: float = 0.05,
-                 jitter: float = 0.0, seed: int = 0) -> HeightField:
+                 jitter: float = 0.0, seed: int = 0, climb: bool = True) -> HeightField:
     """One patch of ``kind`` centred at the world origin (for evaluation).
+
+    Args:
+        climb: For ``steps``: the robot starts at the bottom and climbs outwards (else it descends).
 
     Returns:
         A heightmap of side ``patch`` [m] with its corner at (−patch/2, −patch/2).
     """
-    ops = patch_ops(kind, difficulty, 0.5 * patch, 0.5 * patch, patch, level=1)
+    ops = patch_ops(kind, difficulty, 0.5 * patch, 0.5 * patch, patch, level=0 if climb else 1)
     h = P.rasterise(ops, (patch, patch), resolution)
     if jitter > 0:
         xs, ys = P.cell_centres((patch, patch), resolution)
