@@ -107,14 +107,20 @@ class BeliefBench(Common):
 
 @dataclass(frozen=True, kw_only=True)
 class EnvBench(Common):
-    """Environment steps with random actions (includes depth, belief, reward)."""
+    """Environment steps with random actions (depth, belief, dynamics, reward, resets)."""
 
     envs: int = 4096
     """Environments."""
     steps: int = 20
-    """Steps per timed call."""
-    preset: Literal["paper", "cpu"] = "paper"
-    """Environment preset of ``leap.learn.env.config``."""
+    """Control steps per timed call."""
+    width: int = C.CAMERA_WIDTH
+    """Image width [px]."""
+    height: int = C.CAMERA_HEIGHT
+    """Image height [px]."""
+    families: tuple[str, ...] = C.FAMILIES
+    """One training tile (seed 0) of each family is in the pool."""
+    resolution: float = C.TILE_RESOLUTION
+    """Tile resolution [m]; tiles are solved (or loaded from the cache) with the measured backend."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -278,13 +284,17 @@ def run_belief(cfg: BeliefBench, progress) -> list[dict]:
 def run_env(cfg: EnvBench, progress) -> list[dict]:
     import torch
 
-    from leap.learn.env import make_env_for_benchmark  # raises ImportError until the env exists
+    from leap.camera import Intrinsics
+    from leap.learn.env import NavEnv, TilePool, default_config
+    from leap.terrain.cache import load_or_solve
 
     rows = []
     for name in cfg.backends:
         progress.set_description(f"env {name}")
-        env = make_env_for_benchmark(num_envs=cfg.envs, backend=name, device=cfg.device, preset=cfg.preset,
-                                     seed=cfg.seed)
+        tiles = [load_or_solve(f, 0, resolution=cfg.resolution, backend=name) for f in cfg.families]
+        pool = TilePool.from_tiles(tiles, backend=name, device=cfg.device)
+        env_cfg = default_config(num_envs=cfg.envs, camera=Intrinsics(width=cfg.width, height=cfg.height))
+        env = NavEnv(env_cfg, pool, device=cfg.device, seed=cfg.seed)
         env.reset()
         gen = torch.Generator(device=env.device).manual_seed(cfg.seed)
 
@@ -293,7 +303,8 @@ def run_env(cfg: EnvBench, progress) -> list[dict]:
                 env.step(torch.randn((env.num_envs, env.action_dim), generator=gen, device=env.device))  # noqa: B023
 
         tm = measure(steps, device=cfg.device, warmup=1, repeats=cfg.repeats)
-        rows.append({"backend": name, "envs": cfg.envs, "ms_per_step": tm.median_ms / cfg.steps,
+        rows.append({"backend": name, "envs": cfg.envs, "pixels": cfg.width * cfg.height,
+                     "ms_per_step": tm.median_ms / cfg.steps,
                      "env_steps_per_s": cfg.envs * cfg.steps / tm.median_ms * 1e3})
         progress.update(1)
     return rows

@@ -56,8 +56,13 @@ def eval_loco(policy: str = "", episodes: int = 4, duration_s: float = 8.0, out:
         out: Directory for eval.json and the gait image.
         speed: Forward command on the terrain courses [m/s].
         seed: Seed.
-        render: Draw the gait strip.
+        render: Draw the gait strip (rendered with MUJOCO_GL=egl, which is the default here; a matplotlib
+            trajectory plot when no OpenGL context can be made).
     """
+    import os
+
+    # Offscreen rendering needs an OpenGL platform chosen before MuJoCo is imported: EGL works headless.
+    os.environ.setdefault("MUJOCO_GL", "egl")
     from leap.go2.evaluate import evaluate
 
     result = evaluate(policy or None, episodes=episodes, duration_s=duration_s, out=out, speed=speed,

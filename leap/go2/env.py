@@ -175,7 +175,6 @@ class LocoEnv:
         self.spawn_xy = np.zeros((n, 2))
         self.params = np.zeros((n, 3))  # friction, mass offset, motor strength
         self.episode_sums = {k: np.zeros(n) for k in config.weights.names()}
-        self.log: dict[str, float] = {}
         self._critic_pattern = scan.critic_pattern()
         self.reset_envs(np.arange(n))
         self._sensordata = self.sim.step(np.tile(STAND_POSE, (n, 1)), 1)

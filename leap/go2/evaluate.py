@@ -126,6 +126,29 @@ def run_episodes(actor: Actor, field: HeightField, command: tuple[float, float],
     return out
 
 
+def gait_summary(traj: dict[str, np.ndarray], dt: float) -> dict[str, Any]:
+    """Describe a recorded gait: is it a trot, a shuffle, or standing?
+
+    Args:
+        traj: ``contact`` (T, 4) bool, ``feet`` (T, 4, 3) [m], ``base`` (T, 3) [m] of one episode.
+        dt: Control period [s].
+
+    Returns:
+        ``duty_factor`` per foot (fraction of time in contact), ``touchdowns_per_s`` per foot,
+        ``trot_fraction`` (steps with diagonal pairs in phase and the pairs alternating),
+        ``max_foot_lift_m`` per foot (highest foot centre above its lowest), ``distance_m`` travelled.
+    """
+    c = np.asarray(traj["contact"], bool)
+    feet, base = np.asarray(traj["feet"]), np.asarray(traj["base"])
+    touchdowns = np.sum(c[1:] & ~c[:-1], axis=0)
+    trot = (c[:, 0] == c[:, 3]) & (c[:, 1] == c[:, 2]) & (c[:, 0] != c[:, 1])
+    lift = feet[..., 2].max(axis=0) - feet[..., 2].min(axis=0)
+    return {"duty_factor": c.mean(axis=0).round(3).tolist(),
+            "touchdowns_per_s": (touchdowns / (len(c) * dt)).round(3).tolist(),
+            "trot_fraction": float(trot.mean()), "max_foot_lift_m": lift.round(4).tolist(),
+            "distance_m": float(np.linalg.norm(base[-1, :2] - base[0, :2]))}
+
+
 def flat_field(size: float = 40.0, resolution: float = 0.1) -> HeightField:
     """A flat heightmap of side ``size`` [m] centred on the origin."""
     n = round(size / resolution)
@@ -247,6 +270,7 @@ def evaluate(policy: str | os.PathLike | None = None, *, episodes: int = 4, dura
         "courses": course_results, "course_speed": speed, "course_difficulty": COURSE_DIFFICULTY,
     }
     if gait_result is not None:
+        result["gait"] = {"command": list(gait_cmd), **gait_summary(gait_result["traj"], gait_result["dt"])}
         result["gait_image"] = str(out / "gait.png")
         result["gait_image_kind"] = draw_gait(gait_result, out / "gait.png")
     tmp = out / "eval.json.tmp"
@@ -255,4 +279,4 @@ def evaluate(policy: str | os.PathLike | None = None, *, episodes: int = 4, dura
     return result
 
 
-__all__ = ["draw_gait", "evaluate", "flat_field", "load_policy", "run_episodes"]
+__all__ = ["draw_gait", "evaluate", "flat_field", "gait_summary", "load_policy", "run_episodes"]

@@ -155,8 +155,12 @@ class WarpSim:
 
     def __init__(self, model: Any, num_envs: int) -> None:
         import mujoco
-        import mujoco_warp as mjw
         import warp as wp
+
+        try:
+            import mujoco_warp as mjw
+        except ImportError:  # the copy vendored by mujoco-mjx
+            from mujoco.mjx.third_party import mujoco_warp as mjw
 
         self._mjw, self._wp = mjw, wp
         self.base_model = model
@@ -164,12 +168,17 @@ class WarpSim:
         d = mujoco.MjData(model)
         mujoco.mj_resetDataKeyframe(model, d, 0)
         self.m = mjw.put_model(model)
-        self.d = mjw.put_data(model, d, nworld=num_envs, nconmax=64 * num_envs, njmax=128 * num_envs)
+        try:  # capacity: ≤ 64 contacts per world (total) and 256 constraint rows per world (pyramidal, condim 3: 4 rows a contact)
+            self.d = mjw.put_data(model, d, nworld=num_envs, nconmax=64 * num_envs, njmax=256)
+        except TypeError:  # releases that size buffers themselves
+            self.d = mjw.put_data(model, d, nworld=num_envs)
         self._base = {
             "geom_friction": model.geom_friction.copy(), "body_mass": model.body_mass.copy(),
             "actuator_gainprm": model.actuator_gainprm.copy(), "actuator_biasprm": model.actuator_biasprm.copy(),
             "actuator_forcerange": model.actuator_forcerange.copy(),
         }
+        # mujoco_warp model arrays carry a leading world axis (size 1 after put_model, indexed
+        # world % size): expanding it to N gives every world its own friction, mass and gains.
         self._batched = {k: np.repeat(v[None], num_envs, axis=0) for k, v in self._base.items()}
         for k, v in self._batched.items():
             setattr(self.m, k, wp.array(v, dtype=getattr(self.m, k).dtype))

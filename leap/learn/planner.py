@@ -84,6 +84,11 @@ class PlannerConfig:
     so a chain that folds back near itself never makes the planner jump ahead."""
     look_ahead: float = 1.5
     """Active gaze: look at the chain point this far [m] ahead (its terrain height included)."""
+    caution_radius: float = 0.3
+    """Near infeasible ground — any of 8 points on a circle of this radius [m] around the body
+    centre is infeasible (narrow crossings, edges) — the speed is scaled by ``caution_speed``."""
+    caution_speed: float = 0.5
+    """Speed factor near infeasible ground, in (0, 1]."""
 
     def __post_init__(self) -> None:
         try:
@@ -92,10 +97,13 @@ class PlannerConfig:
             raise ValueError(f"gaze must be one of passive, sweep, active; got {self.gaze!r}") from None
         if self.gaze is Variant.GT:
             raise ValueError("gaze must be one of passive, sweep, active; 'gt' is a learned oracle")
-        for name in ("lookahead", "heading_gain", "speed", "turn_in_place", "search_window", "look_ahead"):
+        for name in ("lookahead", "heading_gain", "speed", "turn_in_place", "search_window", "look_ahead",
+                     "caution_radius", "caution_speed"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be finite and > 0, got {v}")
+        if self.caution_speed > 1.0:
+            raise ValueError(f"caution_speed must be in (0, 1], got {self.caution_speed}")
         if self.speed > C.V_MAX:
             raise ValueError(f"speed must be ≤ {C.V_MAX} m/s, got {self.speed}")
 
@@ -182,11 +190,19 @@ class ChainPlanner:
         err = _wrap(torch.atan2(delta[:, 1], delta[:, 0]) - env.yaw)
         yaw_rate = (cfg.heading_gain * err).clamp(-C.YAW_RATE_MAX, C.YAW_RATE_MAX)
         speed = cfg.speed * (1.0 - err.abs() / cfg.turn_in_place).clamp_min(0.0)
+        speed = torch.where(self._near_infeasible(env), cfg.caution_speed * speed, speed)
         rates = torch.zeros(env.num_envs, 2, dtype=torch.float32, device=env.device)
         if cfg.gaze is Variant.ACTIVE:
             rates = self._look_rates(env)
         command = torch.cat([speed[:, None], yaw_rate[:, None], rates], dim=1)
         return inverse_squash(command)
+
+    def _near_infeasible(self, env) -> torch.Tensor:
+        """Whether any of 8 points at ``caution_radius`` around each agent is infeasible, (N,) bool."""
+        ang = torch.arange(8, dtype=torch.float32, device=env.device) * (math.pi / 4)
+        ring = torch.stack([torch.cos(ang), torch.sin(ang)], dim=1) * self.config.caution_radius  # (8, 2)
+        pts = env.xy[:, None, :] + ring[None]  # (N, 8, 2)
+        return ~env.pool.feasible_at(env.tile, pts).all(dim=1)
 
     def _look_rates(self, env) -> torch.Tensor:
         """Gimbal rates [rad/s], (N, 2), toward the chain point ``look_ahead`` ahead (look where you go)."""

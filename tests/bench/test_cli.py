@@ -45,3 +45,13 @@ def test_bad_subcommand_exits():
     """An unknown sub-benchmark is rejected by the CLI."""
     with pytest.raises(SystemExit):
         main(["nope"])
+
+
+def test_env_tiny(tmp_path, monkeypatch):
+    """The env sub-benchmark steps real solved tiles and reports steps/s."""
+    monkeypatch.setenv("LEAP_CACHE_DIR", str(tmp_path / "cache"))
+    out = tmp_path / "env.json"
+    main(["env", *TINY, "--backends", "numpy", "--envs", "2", "--steps", "2", "--width", "8", "--height", "6",
+          "--families", "decoys", "--resolution", "0.2", "--json", str(out)])
+    (row,) = json.loads(out.read_text())["rows"]
+    assert row["env_steps_per_s"] > 0 and row["envs"] == 2

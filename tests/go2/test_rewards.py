@@ -89,3 +89,20 @@ def test_quat_to_matrix_yaw():
     psi = 0.7
     rot = quat_to_matrix(np.array([[math.cos(psi / 2), 0, 0, math.sin(psi / 2)]]))[0]
     assert np.allclose(rot @ [1, 0, 0], [math.cos(psi), math.sin(psi), 0])
+
+
+def test_gait_summary_of_a_hand_made_trot():
+    """A perfect 2-step trot: duty 0.5 per foot, one touchdown per 2 steps, trot fraction 1."""
+    from leap.go2.evaluate import gait_summary
+
+    a, b = [1, 0, 0, 1], [0, 1, 1, 0]
+    contact = np.array([a, b] * 4, bool)
+    feet = np.zeros((8, 4, 3))
+    feet[:, :, 2] = np.where(contact, 0.02, 0.1)
+    base = np.zeros((8, 3))
+    base[:, 0] = np.arange(8) * 0.1
+    g = gait_summary({"contact": contact, "feet": feet, "base": base}, dt=0.5)
+    assert g["duty_factor"] == [0.5] * 4 and g["trot_fraction"] == 1.0
+    # FL touches down at steps 2, 4, 6 → 3 touchdowns in 4 s; FR at 1, 3, 5, 7 → 4
+    assert g["touchdowns_per_s"] == [0.75, 1.0, 1.0, 0.75]
+    assert np.allclose(g["max_foot_lift_m"], 0.08) and g["distance_m"] == pytest.approx(0.7)

@@ -16,8 +16,9 @@ All tiles iterate in one kernel launch per sweep over (T, H, W), ping-ponging tw
 tile stops on its own: a device-side ``active`` flag per tile is cleared by a small kernel when
 its max |Δφ| (an atomic max per tile) drops below ``tol`` or it reaches the cap; a stopped tile
 only copies its values through. The host reads the number of active tiles every
-``CHECK_EVERY`` sweeps, so there is no per-sweep host synchronisation, yet each tile reports
-exactly the sweep count and residual of the reference's stopping rule.
+``CHECK_EVERY`` sweeps, so there is no per-sweep host synchronisation, yet each tile stops at
+exactly the sweep where the reference's rule (max |Δφ| < tol, or the cap) holds for its
+float32 iterates, and reports that sweep count and residual.
 
 On the CPU a thread relaxes one grid row serially, and a row whose own and adjacent rows had no
 change in the previous sweep is only copied (per-row flags, ping-ponged like the cell flags);
@@ -140,8 +141,9 @@ def _sweep(cost: ti.types.ndarray(dtype=ti.f32, ndim=3), slope: ti.types.ndarray
         # A row none of whose cells' neighbours changed (rows iy−1..iy+1 unchanged) is copied.
         H = src.shape[1]
         for t, iy in ti.ndrange(src.shape[0], H):
-            need = active[t] != 0 and (row_src[t, iy] != 0 or (iy > 0 and row_src[t, iy - 1] != 0)
-                                       or (iy < H - 1 and row_src[t, iy + 1] != 0))
+            # (Clamped row indices: Taichi's `and`/`or` do not short-circuit.)
+            rows_changed = (row_src[t, ti.max(iy - 1, 0)] | row_src[t, iy] | row_src[t, ti.min(iy + 1, H - 1)])
+            need = active[t] != 0 and rows_changed != 0
             any_changed = 0
             if need:
                 for ix in range(src.shape[2]):

@@ -19,6 +19,8 @@ passed by pointer (zero-copy), so a CUDA tensor in gives a CUDA tensor out with 
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 import threading
 from typing import Any
@@ -91,8 +93,10 @@ def ensure_arch(*arrays: Any) -> str:
                     f"pass CPU tensors / NumPy arrays or unset {ARCH_ENV}"
                 )
             try:
-                ti.init(arch=_ARCHS[arch], log_level=ti.WARN, enable_fallback=False, fast_math=False,
-                        offline_cache=True)
+                # ti.init prints "[Taichi] Starting on arch=…" unconditionally: keep it quiet.
+                with contextlib.redirect_stdout(io.StringIO()):
+                    ti.init(arch=_ARCHS[arch], log_level=ti.WARN, enable_fallback=False, fast_math=False,
+                            offline_cache=True)
             except Exception as e:  # Taichi raises RuntimeError-like errors without CUDA
                 if arch == "cuda":
                     raise BackendError(
