@@ -159,19 +159,22 @@ def cpu(variant: Variant = "active", **overrides) -> TrainConfig:
     """A run meant to show learning on a 2-core CPU within about an hour on an easy curriculum.
 
     32 environments with a 40 × 24 px image (the D435 field of view over fewer pixels), two
-    families × 4 seeds solved at r = 0.1 m, initial difficulty 0.1 (spawns near the goal), a
-    narrower Transformer (width 64, MLP ×2), rollout 32, 4 minibatches of 256 samples, 300 k steps
-    (292 iterations of 1024 steps), one torch thread (``--threads 2`` on an idle 2-core box).
+    families × 4 seeds solved at r = 0.1 m, initial difficulty 0.1 (spawns ≈ 2.5 m of φ from the
+    goal), the Taichi backend for raycast and belief (≈ 3× faster than numpy on the CPU), a narrow
+    Transformer (width 32, 4 heads, 3 layers, MLP ×2: the PPO update dominates a CPU iteration and
+    costs ∝ width), rollout 32, 8 minibatches of 128 samples, 400 k steps (390 iterations of 1024
+    steps), one torch thread (``--threads 2`` on an idle 2-core box). Measurements and the reasons:
+    docs/training.md.
     """
     cfg = TrainConfig(
         variant=variant,
         device="cpu",
-        backend="numpy",
+        backend="taichi",
         num_envs=32,
-        total_steps=300_000,
+        total_steps=400_000,
         rollout=32,
-        minibatches=4,
-        policy=PolicyConfig(width=64, heads=4, layers=3, mlp_ratio=2),
+        minibatches=8,
+        policy=PolicyConfig(width=32, heads=4, layers=3, mlp_ratio=2),
         env=EnvConfig(
             num_envs=32, variant=variant, camera=Intrinsics(width=40, height=24), initial_difficulty=0.1
         ),
