@@ -69,7 +69,7 @@ class MeshScene:
 
 
 def build_mesh_scene(heights: np.ndarray, resolution: float, *, kind: str = "column",
-                     device: str = "cpu", gap: float = 2.0) -> MeshScene:
+                     device: str = "cpu", gap: float = 22.0) -> MeshScene:
     """Lay T tiles out in a row (with ``gap`` metres between them) and build one BVH.
 
     Args:
@@ -77,8 +77,8 @@ def build_mesh_scene(heights: np.ndarray, resolution: float, *, kind: str = "col
         resolution: Cell size [m].
         kind: 'column' (exact §1 surface) or 'heightfield' (IsaacLab triangulation).
         device: Warp device ('cpu', 'cuda:0').
-        gap: Spacing between tiles [m], so no ray crosses into a neighbouring tile within range
-            when the cameras stay over their tile (the benchmark's poses do).
+        gap: Spacing between tiles [m]; larger than twice the 10 m range clip, so no ray reaches a
+            neighbouring tile while the cameras stay over their own tile (the benchmark's poses do).
     """
     import warp as wp
 
@@ -87,8 +87,8 @@ def build_mesh_scene(heights: np.ndarray, resolution: float, *, kind: str = "col
     heights = np.asarray(heights)
     if heights.ndim != 3:
         raise ValueError(f"heights must have shape (T, H, W), got {heights.shape}")
-    T, H, W = heights.shape
-    pitch = W * resolution + gap + 20.0  # > max range: a ray cannot reach the neighbour tile
+    T, _, W = heights.shape
+    pitch = W * resolution + gap
     offsets = np.array([[t * pitch, 0.0, 0.0] for t in range(T)], dtype=np.float32)
     make = column_mesh if kind == "column" else heightfield_mesh
     parts = [make(heights[t], resolution, offset=(float(offsets[t, 0]), 0.0)) for t in range(T)]

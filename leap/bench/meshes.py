@@ -41,7 +41,7 @@ def _quads_to_mesh(quads: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _top_quads(h: np.ndarray, r: float) -> np.ndarray:
     """Top quads of every cell, runs of equal height along x merged."""
-    H, W = h.shape
+    H = h.shape[0]
     quads = []
     for iy in range(H):
         row = h[iy]

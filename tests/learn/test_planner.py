@@ -58,6 +58,8 @@ def test_config_validation():
         PlannerConfig(lookahead=0.0)
     with pytest.raises(ValueError, match="speed"):
         PlannerConfig(speed=2.0)
+    with pytest.raises(ValueError, match="caution_speed"):
+        PlannerConfig(caution_speed=1.5)
     assert ChainPlanner(PlannerConfig(gaze="sweep")).name == "planner-sweep"
 
 
