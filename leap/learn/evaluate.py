@@ -16,9 +16,8 @@ Held-out layouts are the tile seeds ``HELDOUT_SEED_OFFSET + k`` (k = 0..layouts�
 Every episode is seeded: a run's environment seed is derived from (eval seed, run seed, chunk), so
 two invocations with the same arguments produce identical outcomes, tables and JSON.
 
-Hooks worked around (docs/evaluation.md, "Environment hooks"): the environment draws each
-episode's tile at random and exposes no end-of-episode position, so :class:`PinnedNavEnv` pins
-one tile per environment row and snapshots the final pose before the in-place reset; the
+Environment hooks: :class:`PinnedNavEnv` pins one tile per environment row (NavEnv's
+``tile_assignment``) and keeps the final pose of finished episodes (``info["final_xy"]``); the
 curriculum is frozen with ``initial_difficulty = d`` and ``curriculum_step = 0``.
 """
 
@@ -123,10 +122,8 @@ def load_heldout_tiles(families: Sequence[str], layouts: int, *, resolution: flo
 class PinnedNavEnv(NavEnv):
     """A :class:`NavEnv` whose environment row i always plays tile ``pinned[i]`` of the pool.
 
-    ``NavEnv`` draws every episode's tile uniformly from the pool and offers no hook to choose it;
-    here every assignment to ``tile`` is replaced by the pinned assignment (the random draw still
-    happens, so the other draws are unchanged). Before each in-place reset the final position and
-    φ of the finishing episodes are kept in :attr:`end_xy` and :attr:`end_phi`.
+    Uses NavEnv's ``tile_assignment``; after every step :attr:`end_xy` and :attr:`end_phi` hold the
+    body position and φ before that step's in-place resets (``info["final_xy"]``, ``["final_phi"]``).
 
     Args:
         cfg, pool, backend, device, seed: As for :class:`NavEnv` (``pool`` must be a TilePool).
@@ -140,24 +137,14 @@ class PinnedNavEnv(NavEnv):
             raise ValueError(f"pinned must have shape ({cfg.num_envs},), got {tuple(pinned.shape)}")
         if bool((pinned < 0).any()) or bool((pinned >= pool.num_tiles).any()):
             raise ValueError(f"pinned tile indices must lie in [0, {pool.num_tiles})")
-        self._pinned = pinned
-        super().__init__(cfg, pool, backend=backend, device=device, seed=seed)
+        super().__init__(cfg, pool, backend=backend, device=device, seed=seed, tile_assignment=pinned)
         self.end_xy = self.xy.clone()
         self.end_phi = self.phi.clone()
 
-    @property
-    def tile(self) -> torch.Tensor:
-        """Tile index per environment, shape (N,), int64 (always the pinned assignment)."""
-        return self._pinned
-
-    @tile.setter
-    def tile(self, value: torch.Tensor) -> None:  # NavEnv assigns a random draw; keep the pin
-        pass
-
-    def _start_episodes(self, mask: torch.Tensor) -> torch.Tensor:
-        self.end_xy = self.xy.clone()
-        self.end_phi = self.phi.clone()
-        return super()._start_episodes(mask)
+    def step(self, actions: torch.Tensor):
+        out = super().step(actions)
+        self.end_xy, self.end_phi = out[4]["final_xy"], out[4]["final_phi"]
+        return out
 
 
 # -- controllers ----------------------------------------------------------------------------------

@@ -55,6 +55,9 @@ class NavEnv:
             ``get_backend()``.
         device: Torch device of every tensor the environment returns.
         seed: Seed of the episode randomisation and sensor-noise generators.
+        tile_assignment: Optional tile index per environment, shape (N,), int, in [0, T): every
+            episode of environment i plays tile ``tile_assignment[i]`` (evaluation protocols);
+            default: each episode draws its tile uniformly from the pool.
 
     Observation dict (per-env shapes in :attr:`observation_shapes`): ``robot`` (N, 33),
     ``privileged`` (N, 110), ``bm_fine`` / ``bm_coarse`` (N, 5, 32, 32) raw belief views
@@ -64,7 +67,8 @@ class NavEnv:
     action_dim = 4
 
     def __init__(self, cfg: EnvConfig, tiles: TilePool | Sequence[Any], *, backend: Backend | str | None = None,
-                 device: str | torch.device = "cpu", seed: int = 0) -> None:
+                 device: str | torch.device = "cpu", seed: int = 0,
+                 tile_assignment: torch.Tensor | None = None) -> None:
         if not isinstance(cfg, EnvConfig):
             raise TypeError(f"cfg must be an EnvConfig, got {type(cfg).__name__}")
         self.cfg = cfg
@@ -81,6 +85,15 @@ class NavEnv:
         self.backend = self.pool.backend
         self.num_envs = int(cfg.num_envs)
         n, dev = self.num_envs, self.device
+        self.tile_assignment = None
+        if tile_assignment is not None:
+            pinned = torch.as_tensor(tile_assignment, device=dev)
+            if pinned.shape != (n,) or pinned.dtype not in (torch.int32, torch.int64):
+                raise ValueError(f"tile_assignment must be an integer tensor of shape ({n},), "
+                                 f"got {pinned.dtype} {tuple(pinned.shape)}")
+            if n and (int(pinned.min()) < 0 or int(pinned.max()) >= self.pool.num_tiles):
+                raise ValueError(f"tile_assignment must lie in [0, {self.pool.num_tiles})")
+            self.tile_assignment = pinned.to(torch.int64)
         self.rig = CameraRig(cfg.camera, device=dev)
         self.curriculum = Curriculum(n, initial=cfg.initial_difficulty, step=cfg.curriculum_step, device=dev)
         self.actuation = Actuation.zeros(n, dev)
@@ -142,7 +155,9 @@ class NavEnv:
             ``info``: ``final_obs`` (the observation before the resets), ``done``, ``success``,
             ``fall``, ``timeout``, ``out_of_tile`` (N,) bool; ``difficulty`` (N,) float32 (the
             finished episode's d_i, before the curriculum update), ``episode_length`` (N,) int64
-            [steps], ``episode_return`` (N,) float32 (undiscounted) — meaningful where ``done``.
+            [steps], ``episode_return`` (N,) float32 (undiscounted), ``final_xy`` (N, 2) [m] and
+            ``final_phi`` (N,) [m], the body position and φ before the resets — meaningful where
+            ``done``.
         """
         check_array("actions", actions, (self.num_envs, self.action_dim), "float32", finite=True)
         if actions.device != self.device:
@@ -185,6 +200,7 @@ class NavEnv:
             "final_obs": obs, "done": done, "success": success, "fall": fall, "timeout": timeout,
             "out_of_tile": body.out_of_tile, "difficulty": self.curriculum.difficulty.clone(),
             "episode_length": self.t.clone(), "episode_return": self.episode_return.clone(),
+            "final_xy": self.xy.clone(), "final_phi": self.phi.clone(),
         }
         if bool(done.any()):
             self.curriculum.update(done, success=success,
@@ -203,7 +219,9 @@ class NavEnv:
         Every random draw is made for all N environments and kept where ``mask`` holds.
         """
         cfg, pool, g, n, dev = self.cfg, self.pool, self._rng, self.num_envs, self.device
-        tile = torch.randint(pool.num_tiles, (n,), generator=g, device=dev)
+        tile = torch.randint(pool.num_tiles, (n,), generator=g, device=dev)  # drawn even when pinned,
+        if self.tile_assignment is not None:  # so pinning leaves every other draw unchanged
+            tile = self.tile_assignment
         yaw = -math.pi + 2 * math.pi * torch.rand(n, generator=g, device=dev)  # ψ0 ~ U[−π, π)
         lo, hi = cfg.goal_height_range
         lift = lo + (hi - lo) * torch.rand(n, generator=g, device=dev)
