@@ -148,3 +148,17 @@ TRAIN_SEEDS: Final = range(0, 100)
 """Seeds of training instances (per family)."""
 HELDOUT_SEED_OFFSET: Final = 1_000_000
 """Held-out evaluation uses seeds HELDOUT_SEED_OFFSET + k, disjoint from TRAIN_SEEDS."""
+
+# §12 Full-body evaluation and §13 locomotion policy (π_loco) ------------------------------------
+LOCO_FALL_TILT: Final = math.radians(60.0)
+"""Go2 fall: base tilted more than 60° from upright (§12) [rad]."""
+LOCO_FALL_CONTACT_FRACTION: Final = 0.25
+"""Go2 fall: base–ground contact force above this fraction of the body weight (§12)."""
+LOCO_CONTROL_HZ: Final = 50.0
+"""π_loco joint-position targets rate (§13) [Hz]."""
+LOCO_CRITIC_SCAN_SHAPE: Final = (17, 8)
+"""Critic height-scan grid (along x, along y), 1.6 m × 0.7 m (§13)."""
+LOCO_CRITIC_SCAN_SPACING: Final = 0.1
+"""Critic height-scan spacing (§13) [m]."""
+LOCO_ACTOR_SCAN_POINTS: Final = 19
+"""Points of the actor's T-shaped height scan (§13)."""

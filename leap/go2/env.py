@@ -43,9 +43,9 @@ from leap.go2.terrain import KINDS, LocoTerrain, TerrainConfig, make_terrain
 
 GRAVITY = 9.81
 """|g| [m/s²] (MuJoCo's default gravity)."""
-FALL_TILT = math.radians(60.0)
+FALL_TILT = C.LOCO_FALL_TILT
 """Fall when the base is tilted more than 60° (§12)."""
-FALL_FORCE_FRACTION = 0.25
+FALL_FORCE_FRACTION = C.LOCO_FALL_CONTACT_FRACTION
 """Fall when the base–ground contact force exceeds 25 % of the body weight (§12)."""
 CONTACT_THRESHOLD = 1.0
 """A foot is in contact when its normal force exceeds this [N]."""

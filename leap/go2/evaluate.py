@@ -193,7 +193,6 @@ def draw_gait(result: dict[str, Any], path: Path, *, frames: int = 6) -> str:
         kind = "rendered"
     except Exception:  # no OpenGL context: plot the simulated states instead
         fig, axes = plt.subplots(2, 1, figsize=(10, 4), sharex=True)
-        t = np.arange(n) * dt
         base, feet, contact = traj["base"], traj["feet"], traj["contact"]
         axes[0].plot(base[:, 0], base[:, 1], "k-", label="base")
         for k, name in enumerate(("FL", "FR", "RL", "RR")):
@@ -204,7 +203,6 @@ def draw_gait(result: dict[str, Any], path: Path, *, frames: int = 6) -> str:
             axes[1].plot(base[:, 0], feet[:, k, 2], lw=0.8, label=name)
         axes[1].set_xlabel("x [m]")
         axes[1].set_ylabel("foot z [m]")
-        del t
         kind = "trajectory-plot"
     fig.tight_layout()
     tmp = path.with_name(path.name + ".tmp.png")

@@ -21,6 +21,8 @@ from typing import Final
 
 import numpy as np
 
+from leap import constants as C
+
 MJCF_PATH: Final = resources.files("leap.go2") / "data" / "go2.xml"
 """The packaged Go2 MJCF (no download at run time)."""
 
@@ -56,7 +58,7 @@ FOOT_RADIUS: Final = 0.022
 
 PHYSICS_DT: Final = 0.005
 """Physics step [s] (mjlab / IsaacLab velocity tasks; also the MJCF's timestep)."""
-DECIMATION: Final = 4
+DECIMATION: Final = round(1.0 / (C.LOCO_CONTROL_HZ * PHYSICS_DT))
 """Physics steps per policy step: 4 × 5 ms = 20 ms, i.e. joint targets at 50 Hz (§13)."""
 
 # Sensor layout of go2.xml (sensordata slices), shape per env:

@@ -20,13 +20,14 @@ from typing import Final
 
 import numpy as np
 
+from leap import constants as C
 from leap.go2.model import HeightField
 
-CRITIC_SHAPE: Final = (17, 8)
+CRITIC_SHAPE: Final = C.LOCO_CRITIC_SCAN_SHAPE
 """Critic grid (nx, ny) (§13)."""
-CRITIC_SPACING: Final = 0.1
+CRITIC_SPACING: Final = C.LOCO_CRITIC_SCAN_SPACING
 """Critic grid spacing [m] (§13)."""
-ACTOR_POINTS: Final = 19
+ACTOR_POINTS: Final = C.LOCO_ACTOR_SCAN_POINTS
 """Points in the actor's T-shape (§13)."""
 BAR_Y: Final = np.round(np.arange(-3, 4) * 0.1, 10)
 """Lateral bar offsets [m], shape (7,)."""

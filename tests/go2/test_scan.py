@@ -12,7 +12,7 @@ from leap.go2.model import HeightField
 def test_critic_grid_geometry():
     """136 points on a 17 × 8 lattice spanning 1.6 m × 0.7 m at 0.1 m, centred on the base."""
     p = scan.critic_pattern()
-    assert p.shape == (136, 2)
+    assert p.shape == (136, 2) and scan.CRITIC_SHAPE == (17, 8)
     xs, ys = np.unique(p[:, 0].round(9)), np.unique(p[:, 1].round(9))
     assert xs.size == 17 and ys.size == 8
     assert np.ptp(xs) == pytest.approx(1.6) and np.ptp(ys) == pytest.approx(0.7)
@@ -23,7 +23,7 @@ def test_critic_grid_geometry():
 def test_actor_t_shape_straight_and_backwards():
     """19 points: bar y ∈ {−0.3…0.3} at x = 0; with ψ̇ = 0 the strip is x = 0.1…1.2 (or −x for v < 0)."""
     p = scan.actor_pattern(np.array([[1.0, 0.0], [-0.3, 0.0]]))
-    assert p.shape == (2, 19, 2)
+    assert p.shape == (2, 19, 2) and scan.ACTOR_POINTS == 19 == len(scan.BAR_Y) + len(scan.STRIP_S)
     assert np.allclose(p[0, :7], np.stack([np.zeros(7), np.arange(-3, 4) * 0.1], -1))
     assert np.allclose(p[0, 7:], np.stack([np.arange(1, 13) * 0.1, np.zeros(12)], -1))
     assert np.allclose(p[1, 7:], np.stack([-np.arange(1, 13) * 0.1, np.zeros(12)], -1))

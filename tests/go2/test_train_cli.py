@@ -115,3 +115,14 @@ def test_packaged_policy_loads_with_record():
     summary = json.loads((ir.files("leap.go2") / "data" / "pi_loco_record.json").read_text())
     assert summary["training"]["total_steps"] == meta["record"]["total_steps"]
     assert set(summary["evaluation"]["courses"]) == {"pits", "planks", "steps"}
+
+
+def test_gait_drawing_falls_back_to_a_trajectory_plot(tmp_path):
+    """Without a renderable model the gait strip is a matplotlib plot of the simulated states."""
+    from leap.go2.evaluate import draw_gait
+
+    t = 10
+    traj = {"base": np.c_[np.arange(t) * 0.05, np.zeros(t), np.full(t, 0.3)], "feet": np.zeros((t, 4, 3)),
+            "contact": np.ones((t, 4), bool), "qpos": np.zeros((t, 19))}
+    assert draw_gait({"traj": traj, "dt": 0.02, "model": None}, tmp_path / "g.png") == "trajectory-plot"
+    assert (tmp_path / "g.png").stat().st_size > 0
