@@ -14,7 +14,7 @@ def _terrain(rng, T=2, H=100, W=160):
     for t in range(T):
         for _ in range(30):
             x, y = rng.integers(0, W - 10), rng.integers(0, H - 10)
-            h[t, y:y + rng.integers(2, 10), x:x + rng.integers(2, 10)] = rng.uniform(-1, 1)
+            h[t, y : y + rng.integers(2, 10), x : x + rng.integers(2, 10)] = rng.uniform(-1, 1)
     return h
 
 
@@ -48,16 +48,18 @@ def test_belief_update(benchmark, backend):
     rng = np.random.default_rng(0)
     n, p = 256, 4096
     agent = rng.uniform(2, 14, (n, 2)).astype(np.float32)
-    pts = np.concatenate([agent[:, None] + rng.uniform(-2, 2, (n, p, 2)), rng.uniform(0, 1, (n, p, 1))],
-                         -1).astype(np.float32)
+    pts = np.concatenate(
+        [agent[:, None] + rng.uniform(-2, 2, (n, p, 2)), rng.uniform(0, 1, (n, p, 1))], -1
+    ).astype(np.float32)
     mask = np.ones((n, p), bool)
     state = backend.belief_init(n, C.FINE)
     backend.belief_reset(state, np.ones(n, bool), agent)
     yaw = np.zeros(n, np.float32)
 
     def step():
-        backend.belief_update(state, agent_xy=agent, points=pts, point_mask=mask, goal_points=pts[:, :8],
-                              goal_mask=mask[:, :8])
+        backend.belief_update(
+            state, agent_xy=agent, points=pts, point_mask=mask, goal_points=pts[:, :8], goal_mask=mask[:, :8]
+        )
         backend.belief_view(state, agent_xy=agent, yaw=yaw, foot_z=yaw)
 
     with finite_checks(False):

@@ -59,6 +59,7 @@ def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Run the CUDA cases of this suite first (stable order otherwise); see the module docstring."""
+
     def is_cuda(item: pytest.Item) -> bool:
         spec = getattr(item, "callspec", None)
         return spec is not None and spec.params.get("device") == "cuda" and "backend_name" in spec.params
@@ -71,8 +72,13 @@ def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo):
     outcome = yield
     report = outcome.get_result()
     if report.failed and "backend_name" in getattr(getattr(item, "callspec", None), "params", {}):
-        report.sections.append(("leap conformance", f"seed {harness.SEED}; replay this test with: "
-                                                    f"{harness.SEED_ENV}={harness.SEED} pytest '{item.nodeid}'"))
+        report.sections.append(
+            (
+                "leap conformance",
+                f"seed {harness.SEED}; replay this test with: "
+                f"{harness.SEED_ENV}={harness.SEED} pytest '{item.nodeid}'",
+            )
+        )
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus, config) -> None:

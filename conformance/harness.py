@@ -98,7 +98,9 @@ def to_numpy(x: Any) -> np.ndarray:
 def check_kind(name: str, x: Any, device: str, *, dtype: str, shape: tuple[int, ...]) -> None:
     """Assert an output is of the input kind (NumPy, or a torch tensor on the same device), dtype and shape."""
     if device == "numpy":
-        assert isinstance(x, np.ndarray), f"{name}: NumPy inputs must give a numpy.ndarray, got {type(x).__name__}"
+        assert isinstance(x, np.ndarray), (
+            f"{name}: NumPy inputs must give a numpy.ndarray, got {type(x).__name__}"
+        )
         got_dtype = x.dtype.name
     else:
         assert is_torch(x), f"{name}: torch inputs must give a torch.Tensor, got {type(x).__name__}"
@@ -131,8 +133,15 @@ def mismatches(op: str, output: str, candidate: Any, reference: Any) -> np.ndarr
     return ~(np.where(np.isfinite(r64), close, same_inf) & ~np.isnan(c64))
 
 
-def assert_matches(op: str, output: str, candidate: Any, reference: Any, *,
-                   ambiguous: np.ndarray | None = None, context: str = "") -> None:
+def assert_matches(
+    op: str,
+    output: str,
+    candidate: Any,
+    reference: Any,
+    *,
+    ambiguous: np.ndarray | None = None,
+    context: str = "",
+) -> None:
     """Fail unless ``candidate`` matches ``reference`` per the ``(op, output)`` tolerance entry.
 
     Args:
@@ -154,8 +163,10 @@ def assert_matches(op: str, output: str, candidate: Any, reference: Any, *,
         return
     c, r = to_numpy(candidate), to_numpy(reference)
     worst = np.argwhere(unexplained if unexplained.any() else excused)[:6]
-    examples = "; ".join(f"{tuple(int(i) for i in idx)}: candidate {c[tuple(idx)]!r} vs reference {r[tuple(idx)]!r}"
-                         for idx in worst)
+    examples = "; ".join(
+        f"{tuple(int(i) for i in idx)}: candidate {c[tuple(idx)]!r} vs reference {r[tuple(idx)]!r}"
+        for idx in worst
+    )
     raise AssertionError(
         f"{op}/{output}{' (' + context + ')' if context else ''}: {int(unexplained.sum())} element(s) out of "
         f"{bad.size} differ from the reference beyond atol={tol.atol:g}, rtol={tol.rtol:g}, and "

@@ -20,8 +20,9 @@ from leap import constants as C
 from leap.terrain import cost as terrain_cost
 
 
-def blocky_heights(rng: np.random.Generator, num_tiles: int, height: int, width: int, *,
-                   jitter: bool = True) -> np.ndarray:
+def blocky_heights(
+    rng: np.random.Generator, num_tiles: int, height: int, width: int, *, jitter: bool = True
+) -> np.ndarray:
     """Random terrain of blocky columns, slopes and pits.
 
     Args:
@@ -45,10 +46,10 @@ def blocky_heights(rng: np.random.Generator, num_tiles: int, height: int, width:
         for _ in range(rng.integers(6, 14)):
             w, d = rng.integers(1, max(2, width // 6), size=2)
             x0, y0 = rng.integers(0, width), rng.integers(0, height)
-            h[y0:y0 + d, x0:x0 + w] = np.round(rng.uniform(0.05, 1.5) / 0.05) * 0.05
+            h[y0 : y0 + d, x0 : x0 + w] = np.round(rng.uniform(0.05, 1.5) / 0.05) * 0.05
         # A ramp: a rectangle whose height rises along x or y.
         x0, y0 = rng.integers(0, width // 2), rng.integers(0, height // 2)
-        x1, y1 = x0 + rng.integers(4, 24), y0 + rng.integers(4, 24)       # ≤ 24 cells: rise ≤ 1.9 m
+        x1, y1 = x0 + rng.integers(4, 24), y0 + rng.integers(4, 24)  # ≤ 24 cells: rise ≤ 1.9 m
         k = rng.uniform(0.02, 0.08)
         ramp = k * ((ix - x0) if rng.random() < 0.5 else (iy - y0))
         box = (ix >= x0) & (ix < x1) & (iy >= y0) & (iy < y1)
@@ -57,7 +58,7 @@ def blocky_heights(rng: np.random.Generator, num_tiles: int, height: int, width:
         for _ in range(rng.integers(1, 4)):
             w, d = rng.integers(1, max(2, width // 8), size=2)
             x0, y0 = rng.integers(0, width), rng.integers(0, height)
-            h[y0:y0 + d, x0:x0 + w] -= rng.uniform(0.5, 2.0)
+            h[y0 : y0 + d, x0 : x0 + w] -= rng.uniform(0.5, 2.0)
         if jitter and t % 2 == 1:
             h += rng.uniform(-0.01, 0.01, size=h.shape)
     return tiles.astype(np.float32)
@@ -85,7 +86,9 @@ def cost_fields(heights: np.ndarray, resolution: float) -> tuple[np.ndarray, np.
     return np.stack(costs).astype(np.float32), np.stack(slopes).astype(np.float32)
 
 
-def goal_discs(rng: np.random.Generator, cost: np.ndarray, resolution: float, radius: float = 0.3) -> np.ndarray:
+def goal_discs(
+    rng: np.random.Generator, cost: np.ndarray, resolution: float, radius: float = 0.3
+) -> np.ndarray:
     """A goal disc of ``radius`` [m] around a random feasible cell of each tile, shape (T, H, W), bool."""
     goal = np.zeros(cost.shape, bool)
     _, h, w = cost.shape
@@ -111,8 +114,15 @@ def rotation(yaw: float, tilt: float, roll: float = 0.0) -> np.ndarray:
     return rz @ ry @ rx
 
 
-def cameras(rng: np.random.Generator, heights: np.ndarray, resolution: float, num_envs: int,
-            *, outside: int = 1, no_goal: int = 1) -> dict[str, np.ndarray]:
+def cameras(
+    rng: np.random.Generator,
+    heights: np.ndarray,
+    resolution: float,
+    num_envs: int,
+    *,
+    outside: int = 1,
+    no_goal: int = 1,
+) -> dict[str, np.ndarray]:
     """Camera poses and goal spheres over random tiles.
 
     Cameras hover 0.35–1.2 m above the terrain under them, yaw uniform, tilt in [−60°, 15°], a few
@@ -149,17 +159,25 @@ def cameras(rng: np.random.Generator, heights: np.ndarray, resolution: float, nu
             xy = rng.uniform(0.05, 0.95, size=2) * size
             z = ground(tile[n], xy) + rng.uniform(0.35, 1.2)
         origins[n] = (*xy, z)
-        rotations[n] = rotation(yaw, rng.uniform(math.radians(-60), math.radians(15)), rng.uniform(-0.08, 0.08))
+        rotations[n] = rotation(
+            yaw, rng.uniform(math.radians(-60), math.radians(15)), rng.uniform(-0.08, 0.08)
+        )
         if rng.random() < 0.5:
-            gxy = xy + rng.uniform(2.0, 6.0) * np.array([math.cos(yaw), math.sin(yaw)]) + rng.normal(0, 0.5, 2)
+            gxy = (
+                xy + rng.uniform(2.0, 6.0) * np.array([math.cos(yaw), math.sin(yaw)]) + rng.normal(0, 0.5, 2)
+            )
         else:
             gxy = rng.uniform(0.0, 1.0, size=2) * size
         gz = ground(tile[n], np.clip(gxy, 0, size - 1e-6)) + rng.uniform(0.5, 2.5)
         goals[n] = (*gxy, gz, C.GOAL_RADIUS if n < num_envs - no_goal else 0.0)
         if np.linalg.norm(goals[n, :3] - origins[n]) < C.GOAL_RADIUS + 0.1:
-            goals[n, 2] += 2.0                                       # keep the origin outside the sphere
-    return {"tile": tile, "origins": origins.astype(np.float32), "rotations": rotations.astype(np.float32),
-            "goals": goals.astype(np.float32)}
+            goals[n, 2] += 2.0  # keep the origin outside the sphere
+    return {
+        "tile": tile,
+        "origins": origins.astype(np.float32),
+        "rotations": rotations.astype(np.float32),
+        "goals": goals.astype(np.float32),
+    }
 
 
 # ------------------------------------------------------------------------------------------------
@@ -183,4 +201,9 @@ def off_boundary(rng: np.random.Generator, xy: np.ndarray, resolution: float) ->
 def terrain_z(xy: np.ndarray) -> np.ndarray:
     """A smooth-plus-steps height field z(x, y) [m] for synthetic belief points, shape xy.shape[:-1]."""
     x, y = xy[..., 0], xy[..., 1]
-    return 0.3 * np.sin(0.7 * x) + 0.2 * np.cos(0.5 * y) + 0.5 * (np.floor(x / 1.3) % 2) - 0.8 * ((x + y) % 7 < 0.6)
+    return (
+        0.3 * np.sin(0.7 * x)
+        + 0.2 * np.cos(0.5 * y)
+        + 0.5 * (np.floor(x / 1.3) % 2)
+        - 0.8 * ((x + y) % 7 < 0.6)
+    )

@@ -19,14 +19,23 @@ N, P, T, H, W = 2, 3, 1, 6, 8
 
 def _raycast_args(backend) -> dict:
     heights = np.zeros((T, H, W), f32)
-    return {"scene": backend.scene(heights, resolution=0.25), "tile": np.zeros(N, np.int32),
-            "origins": np.full((N, 3), 0.5, f32), "rotations": np.tile(np.eye(3, dtype=f32), (N, 1, 1)),
-            "directions": np.tile(np.array([[1.0, 0.0, 0.0]], f32), (P, 1)), "goals": np.zeros((N, 4), f32)}
+    return {
+        "scene": backend.scene(heights, resolution=0.25),
+        "tile": np.zeros(N, np.int32),
+        "origins": np.full((N, 3), 0.5, f32),
+        "rotations": np.tile(np.eye(3, dtype=f32), (N, 1, 1)),
+        "directions": np.tile(np.array([[1.0, 0.0, 0.0]], f32), (P, 1)),
+        "goals": np.zeros((N, 4), f32),
+    }
 
 
 def _eikonal_args() -> dict:
-    return {"cost": np.ones((T, H, W), f32), "slope": np.zeros((T, H, W, 2), f32),
-            "goal_mask": np.eye(H, W, dtype=bool)[None], "resolution": 0.1}
+    return {
+        "cost": np.ones((T, H, W), f32),
+        "slope": np.zeros((T, H, W, 2), f32),
+        "goal_mask": np.eye(H, W, dtype=bool)[None],
+        "resolution": 0.1,
+    }
 
 
 def _state(backend):
@@ -36,9 +45,13 @@ def _state(backend):
 
 
 def _update_args() -> dict:
-    return {"agent_xy": np.zeros((N, 2), f32), "points": np.zeros((N, P, 3), f32),
-            "point_mask": np.ones((N, P), bool), "goal_points": np.zeros((N, 1, 3), f32),
-            "goal_mask": np.ones((N, 1), bool)}
+    return {
+        "agent_xy": np.zeros((N, 2), f32),
+        "points": np.zeros((N, P, 3), f32),
+        "point_mask": np.ones((N, P), bool),
+        "goal_points": np.zeros((N, 1, 3), f32),
+        "goal_mask": np.ones((N, 1), bool),
+    }
 
 
 def _view_args() -> dict:
@@ -114,8 +127,15 @@ def _call(backend, op: str, bad: dict):
         return backend.scene(args.pop("heights"), **args)
     if op == "raycast":
         args = _raycast_args(backend) | bad
-        return backend.raycast(args.pop("scene"), args.pop("tile"), args.pop("origins"), args.pop("rotations"),
-                               args.pop("directions"), args.pop("goals"), **args)
+        return backend.raycast(
+            args.pop("scene"),
+            args.pop("tile"),
+            args.pop("origins"),
+            args.pop("rotations"),
+            args.pop("directions"),
+            args.pop("goals"),
+            **args,
+        )
     if op in ("eikonal_solve", "eikonal"):
         args = _eikonal_args() | bad
         return getattr(backend, op)(args.pop("cost"), args.pop("slope"), args.pop("goal_mask"), **args)
@@ -153,12 +173,16 @@ def test_array_kinds(backend):
 
     xy = torch.zeros((N, 2), dtype=torch.float32)
     if backend.accepts_torch:
-        state = _state(backend)                     # NumPy state, torch agent_xy: mixed
+        state = _state(backend)  # NumPy state, torch agent_xy: mixed
         with pytest.raises(ValueError, match="agent_xy"):
             backend.belief_reset(state, np.ones(N, bool), xy)
         with pytest.raises(ValueError, match="slope"):
-            backend.eikonal_solve(torch.ones((T, H, W)), np.zeros((T, H, W, 2), f32),
-                                  torch.ones((T, H, W), dtype=torch.bool), resolution=0.1)
+            backend.eikonal_solve(
+                torch.ones((T, H, W)),
+                np.zeros((T, H, W, 2), f32),
+                torch.ones((T, H, W), dtype=torch.bool),
+                resolution=0.1,
+            )
     else:
         with pytest.raises(TypeError, match="NumPy"):
             backend.scene(torch.zeros((T, H, W)), resolution=0.25)

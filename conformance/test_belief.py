@@ -43,8 +43,15 @@ def ambiguous_view_cells(agent_xy: np.ndarray, yaw: np.ndarray, scale: C.BeliefS
     return near(u) | near(w)
 
 
-def make_sequence(key: str, scale: C.BeliefScale, *, num_envs: int = 3, steps: int = 6, points: int = 256,
-                  goal_points: int = 12) -> list[dict[str, np.ndarray]]:
+def make_sequence(
+    key: str,
+    scale: C.BeliefScale,
+    *,
+    num_envs: int = 3,
+    steps: int = 6,
+    points: int = 256,
+    goal_points: int = 12,
+) -> list[dict[str, np.ndarray]]:
     """Random steps: per step the reset mask (or None), update arguments, and view arguments."""
     rng = harness.rng_for("belief", key)
     r, L = scale.resolution, scale.grid
@@ -53,33 +60,48 @@ def make_sequence(key: str, scale: C.BeliefScale, *, num_envs: int = 3, steps: i
     goal_xy = pos + rng.uniform(-0.3, 0.3, size=(num_envs, 2)) * L * r
     seq = []
     for k in range(steps):
-        speed = rng.uniform(0.5, 3.0, size=num_envs) * r                 # 0.5–3 cells per step
+        speed = rng.uniform(0.5, 3.0, size=num_envs) * r  # 0.5–3 cells per step
         heading += rng.normal(0, 0.4, size=num_envs)
         pos = pos + speed[:, None] * np.stack([np.cos(heading), np.sin(heading)], -1)
         reset = None
         if k == 3:
-            pos[0] += 5 * L * r                                          # env 0 teleports: grid cleared
+            pos[0] += 5 * L * r  # env 0 teleports: grid cleared
         if k == 4:
-            reset = np.arange(num_envs) == 1                             # env 1 is reset mid-sequence
+            reset = np.arange(num_envs) == 1  # env 1 is reset mid-sequence
         agent = inputs.off_boundary(rng, pos, r)
         # Terrain points in a square 3 cells wider than the grid on each side (some fall outside).
         half = (L / 2 + 3) * r
-        pxy = inputs.off_boundary(rng, agent[:, None, :] + rng.uniform(-half, half, size=(num_envs, points, 2)), r)
+        pxy = inputs.off_boundary(
+            rng, agent[:, None, :] + rng.uniform(-half, half, size=(num_envs, points, 2)), r
+        )
         pz = inputs.terrain_z(pxy.astype(np.float64)) + rng.normal(0, 0.02, size=(num_envs, points))
         pts = np.concatenate([pxy, pz[..., None]], -1).astype(np.float32)
         mask = rng.random((num_envs, points)) < 0.85
-        pts[~mask & (rng.random((num_envs, points)) < 0.5)] = np.inf       # misses: masked and non-finite
-        pts[:, 0, 2] = np.inf                                             # a real-but-broken hit: dropped
+        pts[~mask & (rng.random((num_envs, points)) < 0.5)] = np.inf  # misses: masked and non-finite
+        pts[:, 0, 2] = np.inf  # a real-but-broken hit: dropped
         mask[:, 0] = True
-        gxy = inputs.off_boundary(rng, goal_xy[:, None, :] + rng.normal(0, 0.3, size=(num_envs, goal_points, 2)), r)
+        gxy = inputs.off_boundary(
+            rng, goal_xy[:, None, :] + rng.normal(0, 0.3, size=(num_envs, goal_points, 2)), r
+        )
         gz = np.full((num_envs, goal_points, 1), 1.5, np.float32)
         gmask = rng.random((num_envs, goal_points)) < 0.7
-        gmask[2] = False                                                 # env 2 never sees the goal
+        gmask[2] = False  # env 2 never sees the goal
         yaw = rng.uniform(-math.pi, math.pi, size=num_envs).astype(np.float32)
-        foot = (inputs.terrain_z(agent.astype(np.float64)) + rng.normal(0, 0.05, size=num_envs)).astype(np.float32)
-        seq.append({"reset": reset, "agent_xy": agent, "points": pts, "point_mask": mask,
-                    "goal_points": np.concatenate([gxy, gz], -1).astype(np.float32), "goal_mask": gmask,
-                    "yaw": yaw, "foot_z": foot})
+        foot = (inputs.terrain_z(agent.astype(np.float64)) + rng.normal(0, 0.05, size=num_envs)).astype(
+            np.float32
+        )
+        seq.append(
+            {
+                "reset": reset,
+                "agent_xy": agent,
+                "points": pts,
+                "point_mask": mask,
+                "goal_points": np.concatenate([gxy, gz], -1).astype(np.float32),
+                "goal_mask": gmask,
+                "yaw": yaw,
+                "foot_z": foot,
+            }
+        )
     return seq
 
 
@@ -96,8 +118,14 @@ def run_sequence(backend, device, scale, seq):
         dev = {k: to_device(v, device) for k, v in st.items() if v is not None}
         if st["reset"] is not None:
             backend.belief_reset(state, dev["reset"], dev["agent_xy"])
-        backend.belief_update(state, agent_xy=dev["agent_xy"], points=dev["points"], point_mask=dev["point_mask"],
-                              goal_points=dev["goal_points"], goal_mask=dev["goal_mask"])
+        backend.belief_update(
+            state,
+            agent_xy=dev["agent_xy"],
+            points=dev["points"],
+            point_mask=dev["point_mask"],
+            goal_points=dev["goal_points"],
+            goal_mask=dev["goal_mask"],
+        )
         check_kind("state.stats", state.stats, device, dtype="float32", shape=(n, 5, scale.grid, scale.grid))
         check_kind("state.origin", state.origin, device, dtype="int32", shape=(n, 2))
         view = backend.belief_view(state, agent_xy=dev["agent_xy"], yaw=dev["yaw"], foot_z=dev["foot_z"])
@@ -139,11 +167,31 @@ def test_exact_ties_on_cell_boundaries(backend, device, reference):
     f = np.float32
     seq = []
     for k, agent in enumerate([(0.25, 0.25), (0.75, -0.25), (1.75, 0.75)]):
-        pts = np.array([[[0.0, 0.0, 1.0], [0.5, 0.25, 2.0], [-0.5, 1.0, -1.0], [1.0, 1.5, 0.5],
-                         [2.0 + 0.125 * k, -0.5, 0.25], [-1.5, -1.75, 3.0]]], f)
-        seq.append({"reset": None, "agent_xy": np.array([agent], f), "points": pts,
-                    "point_mask": np.ones((1, 6), bool), "goal_points": np.array([[[0.5, 0.5, 1.0]]], f),
-                    "goal_mask": np.ones((1, 1), bool), "yaw": np.zeros(1, f), "foot_z": np.array([0.125 * k], f)})
+        pts = np.array(
+            [
+                [
+                    [0.0, 0.0, 1.0],
+                    [0.5, 0.25, 2.0],
+                    [-0.5, 1.0, -1.0],
+                    [1.0, 1.5, 0.5],
+                    [2.0 + 0.125 * k, -0.5, 0.25],
+                    [-1.5, -1.75, 3.0],
+                ]
+            ],
+            f,
+        )
+        seq.append(
+            {
+                "reset": None,
+                "agent_xy": np.array([agent], f),
+                "points": pts,
+                "point_mask": np.ones((1, 6), bool),
+                "goal_points": np.array([[[0.5, 0.5, 1.0]]], f),
+                "goal_mask": np.ones((1, 1), bool),
+                "yaw": np.zeros(1, f),
+                "foot_z": np.array([0.125 * k], f),
+            }
+        )
     ref = run_sequence(reference, "numpy", DYADIC, seq)
     cand = run_sequence(backend, device, DYADIC, seq)
     for k, ((cs, co, cv), (rs, ro, rv)) in enumerate(zip(cand, ref, strict=True)):
@@ -161,12 +209,21 @@ def test_empty_inputs(backend, device, reference, num_envs, points, goals):
     f = np.float32
     agent = inputs.off_boundary(rng, rng.uniform(-3, 3, size=(num_envs, 2)), C.FINE.resolution)
     pts = np.concatenate([agent[:, None, :] + f(10.0), np.zeros((num_envs, 1, 1), f) + f(0.5)], -1)
-    pts = np.broadcast_to(pts, (num_envs, points, 3)).astype(f)         # all 10 m away: outside the grid
+    pts = np.broadcast_to(pts, (num_envs, points, 3)).astype(f)  # all 10 m away: outside the grid
     mask = np.zeros((num_envs, points), bool)
-    mask[:, : points // 2] = True                                         # half masked out, half outside
-    seq = [{"reset": None, "agent_xy": agent, "points": pts, "point_mask": mask,
-            "goal_points": np.zeros((num_envs, goals, 3), f), "goal_mask": np.zeros((num_envs, goals), bool),
-            "yaw": np.zeros(num_envs, f), "foot_z": np.zeros(num_envs, f)}] * 2
+    mask[:, : points // 2] = True  # half masked out, half outside
+    seq = [
+        {
+            "reset": None,
+            "agent_xy": agent,
+            "points": pts,
+            "point_mask": mask,
+            "goal_points": np.zeros((num_envs, goals, 3), f),
+            "goal_mask": np.zeros((num_envs, goals), bool),
+            "yaw": np.zeros(num_envs, f),
+            "foot_z": np.zeros(num_envs, f),
+        }
+    ] * 2
     ref = run_sequence(reference, "numpy", C.FINE, seq)
     cand = run_sequence(backend, device, C.FINE, seq)
     compare_steps(cand, ref, seq, C.FINE, f"empty inputs N={num_envs} P={points} Q={goals}")
@@ -183,8 +240,14 @@ def test_view_out_buffer(backend, device, reference):
     state = backend.belief_init(n, C.FINE, like=like)
     d = {k: to_device(v, device) for k, v in st.items() if v is not None}
     backend.belief_reset(state, to_device(np.ones(n, bool), device), d["agent_xy"])
-    backend.belief_update(state, agent_xy=d["agent_xy"], points=d["points"], point_mask=d["point_mask"],
-                          goal_points=d["goal_points"], goal_mask=d["goal_mask"])
+    backend.belief_update(
+        state,
+        agent_xy=d["agent_xy"],
+        points=d["points"],
+        point_mask=d["point_mask"],
+        goal_points=d["goal_points"],
+        goal_mask=d["goal_mask"],
+    )
     plain = to_numpy(backend.belief_view(state, agent_xy=d["agent_xy"], yaw=d["yaw"], foot_z=d["foot_z"]))
     buf = to_device(np.full((n, 5, 32, 32), np.nan, np.float32), device)
     got = backend.belief_view(state, agent_xy=d["agent_xy"], yaw=d["yaw"], foot_z=d["foot_z"], out=buf)

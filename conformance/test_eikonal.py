@@ -19,14 +19,24 @@ RES = 0.1
 
 def solve(backend, device, cost, slope, goal, *, resolution=RES, samples=C.EIKONAL_SAMPLES, **kw):
     """eikonal_solve on ``device`` inputs; checks the output kinds; returns (phi, sweeps, residual) in NumPy."""
-    res = backend.eikonal_solve(to_device(cost, device), to_device(slope, device), to_device(goal, device),
-                                resolution=resolution, samples=samples, **kw)
+    res = backend.eikonal_solve(
+        to_device(cost, device),
+        to_device(slope, device),
+        to_device(goal, device),
+        resolution=resolution,
+        samples=samples,
+        **kw,
+    )
     check_kind("phi", res.phi, device, dtype="float32", shape=cost.shape)
     t = cost.shape[0]
-    assert isinstance(res.sweeps, np.ndarray) and res.sweeps.dtype == np.int64 and res.sweeps.shape == (t,), \
+    assert isinstance(res.sweeps, np.ndarray) and res.sweeps.dtype == np.int64 and res.sweeps.shape == (t,), (
         f"sweeps must be a host int64 array of shape ({t},), got {type(res.sweeps).__name__} {getattr(res.sweeps, 'dtype', '')}"
-    assert isinstance(res.residual, np.ndarray) and res.residual.dtype == np.float64 and res.residual.shape == (t,), \
-        f"residual must be a host float64 array of shape ({t},)"
+    )
+    assert (
+        isinstance(res.residual, np.ndarray)
+        and res.residual.dtype == np.float64
+        and res.residual.shape == (t,)
+    ), f"residual must be a host float64 array of shape ({t},)"
     return to_numpy(res.phi), res.sweeps, res.residual
 
 
@@ -50,7 +60,9 @@ def test_random_tiles(backend, device, reference):
     assert np.isfinite(ref.phi).mean() > 0.3, "the random tiles should be mostly reachable"
     compare(phi, ref.phi, context="random tiles")
     converged = ref.residual < C.EIKONAL_TOL
-    assert (residual[converged] < C.EIKONAL_TOL).all(), f"the candidate did not converge where the reference did: {residual}"
+    assert (residual[converged] < C.EIKONAL_TOL).all(), (
+        f"the candidate did not converge where the reference did: {residual}"
+    )
     assert (sweeps >= 1).all()
 
 
@@ -61,14 +73,14 @@ def _small_tiles() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     cost = rng.uniform(1.0, 3.0, size=(t, h, w)).astype(np.float32)
     slope = rng.normal(0.0, 0.5, size=(t, h, w, 2)).astype(np.float32)
     goal = np.zeros((t, h, w), bool)
-    cost[0] = np.inf                                   # 0: every cell infeasible; a goal cell stays 0
+    cost[0] = np.inf  # 0: every cell infeasible; a goal cell stays 0
     goal[0, 5, 7] = True
     # 1: no goal at all → φ = +inf everywhere
-    goal[2, 0, :] = True                               # 2: the whole bottom border row and one corner
+    goal[2, 0, :] = True  # 2: the whole bottom border row and one corner
     goal[2, h - 1, w - 1] = True
-    cost[3, :, 10] = np.inf                            # 3: a wall splits the tile; the goal on one side
+    cost[3, :, 10] = np.inf  # 3: a wall splits the tile; the goal on one side
     goal[3, 8, 3] = True
-    cost[3, 4:7, 15:18] = np.inf                       # and a ring-shaped obstacle with an enclosed cell
+    cost[3, 4:7, 15:18] = np.inf  # and a ring-shaped obstacle with an enclosed cell
     cost[3, 5, 16] = 1.0
     return cost, slope, goal
 
@@ -86,8 +98,14 @@ def test_edge_tiles(backend, device, reference, samples):
 
 def test_tiny_shapes(backend, device, reference):
     """A 1 × 1 goal tile and a 1 × 7 corridor at 0.5 m (isotropic): φ = 0 and the corridor distances."""
-    one = solve(backend, device, np.ones((1, 1, 1), np.float32), np.zeros((1, 1, 1, 2), np.float32),
-                np.ones((1, 1, 1), bool), resolution=0.5)[0]
+    one = solve(
+        backend,
+        device,
+        np.ones((1, 1, 1), np.float32),
+        np.zeros((1, 1, 1, 2), np.float32),
+        np.ones((1, 1, 1), bool),
+        resolution=0.5,
+    )[0]
     np.testing.assert_array_equal(one, np.zeros((1, 1, 1), np.float32))
     cost = np.ones((1, 1, 7), np.float32)
     goal = np.zeros((1, 1, 7), bool)

@@ -87,17 +87,30 @@ def ambiguous_rays(reference, heights, resolution, cam, directions, max_range, c
     t_scale = np.where(np.isfinite(t_ref), t_ref, np.where(np.isfinite(t_cand), t_cand, max_range))
     delta = grazing.atol + grazing.rtol * (np.abs(o).max(axis=1) + t_scale)
     units = [np.zeros(3), *(s * e for e in np.eye(3) for s in (1, -1))]
-    variants = np.stack([np.broadcast_to(u, o.shape) for u in units] + [d, -d], axis=1)      # (M, 9, 3)
+    variants = np.stack([np.broadcast_to(u, o.shape) for u in units] + [d, -d], axis=1)  # (M, 9, 3)
     m, k = variants.shape[:2]
     origins = (o[:, None, :] + delta[:, None, None] * variants).reshape(m * k, 3)
     frames = np.repeat(np.stack([_frame(v) for v in d]), k, axis=0)
-    sub = {"tile": np.repeat(cam["tile"][n], k), "origins": origins.astype(np.float32),
-           "rotations": frames.astype(np.float32), "goals": np.repeat(cam["goals"][n], k, axis=0)}
+    sub = {
+        "tile": np.repeat(cam["tile"][n], k),
+        "origins": origins.astype(np.float32),
+        "rotations": frames.astype(np.float32),
+        "goals": np.repeat(cam["goals"][n], k, axis=0),
+    }
     scene = reference.scene(heights, resolution=resolution)
-    vr, vg = reference.raycast(scene, sub["tile"], sub["origins"], sub["rotations"],
-                               np.array([[1.0, 0.0, 0.0]], np.float32), sub["goals"], max_range=max_range)
+    vr, vg = reference.raycast(
+        scene,
+        sub["tile"],
+        sub["origins"],
+        sub["rotations"],
+        np.array([[1.0, 0.0, 0.0]], np.float32),
+        sub["goals"],
+        max_range=max_range,
+    )
     vr, vg = vr.reshape(m, k), vg.reshape(m, k)
-    range_ok = (~mismatches("raycast", "ranges", np.repeat(t_cand[:, None], k, 1).astype(np.float32), vr)).any(1)
+    range_ok = (
+        ~mismatches("raycast", "ranges", np.repeat(t_cand[:, None], k, 1).astype(np.float32), vr)
+    ).any(1)
     tol_r = tolerance("raycast", "ranges")
     t_s = _sphere_entry(o, d, cam["goals"][n].astype(np.float64))
     with np.errstate(invalid="ignore"):
@@ -107,8 +120,19 @@ def ambiguous_rays(reference, heights, resolution, cam, directions, max_range, c
     return result
 
 
-def compare(reference, heights, resolution, cam, directions, cand, ref, *, max_range=MAX_RANGE,
-            output_suffix="", context=""):
+def compare(
+    reference,
+    heights,
+    resolution,
+    cam,
+    directions,
+    cand,
+    ref,
+    *,
+    max_range=MAX_RANGE,
+    output_suffix="",
+    context="",
+):
     amb = ambiguous_rays(reference, heights, resolution, cam, directions, max_range, cand, ref)
     assert_matches("raycast", "ranges" + output_suffix, cand[0], ref[0], ambiguous=amb, context=context)
     assert_matches("raycast", "goal_hit" + output_suffix, cand[1], ref[1], ambiguous=amb, context=context)
@@ -134,9 +158,18 @@ def test_random_scenes(backend, device, reference, case):
     """Random blocky tiles, cameras (one outside the tile) and goal spheres: ranges and goal bits match."""
     heights, cam = harness.cached(("raycast-inputs", case), lambda: _random_case(case))
     dirs = SMALL_CAMERA.directions()
-    ref = harness.cached(("raycast-ref", case), lambda: reference.raycast(
-        reference.scene(heights, resolution=RES), cam["tile"], cam["origins"], cam["rotations"], dirs,
-        cam["goals"], max_range=MAX_RANGE))
+    ref = harness.cached(
+        ("raycast-ref", case),
+        lambda: reference.raycast(
+            reference.scene(heights, resolution=RES),
+            cam["tile"],
+            cam["origins"],
+            cam["rotations"],
+            dirs,
+            cam["goals"],
+            max_range=MAX_RANGE,
+        ),
+    )
     cand = cast(backend, device, heights, RES, cam, dirs)
     assert np.isfinite(ref[0]).any() and ref[1].any(), "the random scene should produce hits and goal hits"
     compare(reference, heights, RES, cam, dirs, cand, ref, context=f"case {case}")
@@ -146,8 +179,15 @@ def test_short_max_range_and_out(backend, device, reference):
     """A 1.5 m range clip, written into preallocated out= buffers, matches the reference."""
     heights, cam = harness.cached(("raycast-inputs", "a"), lambda: _random_case("a"))
     dirs = SMALL_CAMERA.directions()
-    ref = reference.raycast(reference.scene(heights, resolution=RES), cam["tile"], cam["origins"],
-                            cam["rotations"], dirs, cam["goals"], max_range=1.5)
+    ref = reference.raycast(
+        reference.scene(heights, resolution=RES),
+        cam["tile"],
+        cam["origins"],
+        cam["rotations"],
+        dirs,
+        cam["goals"],
+        max_range=1.5,
+    )
     shape = (len(cam["tile"]), len(dirs))
     out = (np.full(shape, np.nan, np.float32), np.zeros(shape, bool))
     cand = cast(backend, device, heights, RES, cam, dirs, max_range=1.5, out=out)
@@ -165,49 +205,62 @@ R_EDGE = 0.25
 def _edge_tile() -> np.ndarray:
     """A 10 × 8-cell tile (2.5 × 2 m): ground 0, a 1 m column block, a 0.5 m wall, a −1 m pit."""
     h = np.zeros((1, 8, 10), np.float32)
-    h[0, 2:4, 4:6] = 1.0        # column block, x ∈ [1, 1.5], y ∈ [0.5, 1]
-    h[0, :, 8] = 0.5            # wall along y at x ∈ [2, 2.25]
-    h[0, 6, 1:3] = -1.0         # pit at y ∈ [1.5, 1.75], x ∈ [0.25, 0.75]
+    h[0, 2:4, 4:6] = 1.0  # column block, x ∈ [1, 1.5], y ∈ [0.5, 1]
+    h[0, :, 8] = 0.5  # wall along y at x ∈ [2, 2.25]
+    h[0, 6, 1:3] = -1.0  # pit at y ∈ [1.5, 1.75], x ∈ [0.25, 0.75]
     return h
 
 
 # Exact rotations (columns: where the camera's x, y, z axes point in the world).
-_YAW = {0: [[1, 0, 0], [0, 1, 0], [0, 0, 1]], 90: [[0, -1, 0], [1, 0, 0], [0, 0, 1]],
-        180: [[-1, 0, 0], [0, -1, 0], [0, 0, 1]], 270: [[0, 1, 0], [-1, 0, 0], [0, 0, 1]]}
-_DOWN = [[0, 0, 1], [0, 1, 0], [-1, 0, 0]]           # camera x → world −z
-_UP = [[0, 0, -1], [0, 1, 0], [1, 0, 0]]             # camera x → world +z
+_YAW = {
+    0: [[1, 0, 0], [0, 1, 0], [0, 0, 1]],
+    90: [[0, -1, 0], [1, 0, 0], [0, 0, 1]],
+    180: [[-1, 0, 0], [0, -1, 0], [0, 0, 1]],
+    270: [[0, 1, 0], [-1, 0, 0], [0, 0, 1]],
+}
+_DOWN = [[0, 0, 1], [0, 1, 0], [-1, 0, 0]]  # camera x → world −z
+_UP = [[0, 0, -1], [0, 1, 0], [1, 0, 0]]  # camera x → world +z
 
 # (origin, rotation, expected range): horizontal, vertical, inside and outside cases, by hand.
 _STRICT_RAYS = [
-    ((0.375, 0.625, 0.375), _YAW[0], 1.0 - 0.375),       # +x into the column block's wall at x = 1
-    ((1.875, 0.625, 0.375), _YAW[180], 1.875 - 1.5),     # −x into the block's far wall at x = 1.5
-    ((1.125, 0.125, 0.625), _YAW[90], 0.5 - 0.125),      # +y into the block at y = 0.5
-    ((1.125, 1.875, 0.625), _YAW[270], 1.875 - 1.0),     # −y into the block at y = 1
-    ((0.375, 1.125, 0.375), _YAW[0], 2.0 - 0.375),       # +x over the ground into the wall at x = 2
-    ((0.375, 1.125, 0.625), _YAW[0], math.inf),          # +x above the wall (0.5 m): off the tile
-    ((1.125, 0.625, 3.0), _DOWN, 2.0),                   # straight down onto the block's top
-    ((0.375, 1.625, 3.0), _DOWN, 4.0),                   # straight down into the pit
-    ((0.125, 0.125, 3.0), _UP, math.inf),                # straight up: nothing
-    ((1.125, 0.625, 0.5), _YAW[0], 0.0),                 # origin inside a column
-    ((1.125, 0.625, 1.0), _UP, 0.0),                     # origin exactly on a top: S is closed (§1)
-    ((-1.0, 1.125, 0.25), _YAW[0], 3.0),                 # outside the tile, looking in: wall at x = 2
-    ((-1.0, 1.125, 0.25), _YAW[180], math.inf),          # outside the tile, looking away
-    ((1.125, -0.5, 0.375), _YAW[90], 1.0),               # outside (y < 0), looking in: block at y = 0.5
-    ((3.0, 1.125, 0.375), _YAW[180], 3.0 - 2.25),        # beyond x = W·r, looking in: the wall's back
+    ((0.375, 0.625, 0.375), _YAW[0], 1.0 - 0.375),  # +x into the column block's wall at x = 1
+    ((1.875, 0.625, 0.375), _YAW[180], 1.875 - 1.5),  # −x into the block's far wall at x = 1.5
+    ((1.125, 0.125, 0.625), _YAW[90], 0.5 - 0.125),  # +y into the block at y = 0.5
+    ((1.125, 1.875, 0.625), _YAW[270], 1.875 - 1.0),  # −y into the block at y = 1
+    ((0.375, 1.125, 0.375), _YAW[0], 2.0 - 0.375),  # +x over the ground into the wall at x = 2
+    ((0.375, 1.125, 0.625), _YAW[0], math.inf),  # +x above the wall (0.5 m): off the tile
+    ((1.125, 0.625, 3.0), _DOWN, 2.0),  # straight down onto the block's top
+    ((0.375, 1.625, 3.0), _DOWN, 4.0),  # straight down into the pit
+    ((0.125, 0.125, 3.0), _UP, math.inf),  # straight up: nothing
+    ((1.125, 0.625, 0.5), _YAW[0], 0.0),  # origin inside a column
+    ((1.125, 0.625, 1.0), _UP, 0.0),  # origin exactly on a top: S is closed (§1)
+    ((-1.0, 1.125, 0.25), _YAW[0], 3.0),  # outside the tile, looking in: wall at x = 2
+    ((-1.0, 1.125, 0.25), _YAW[180], math.inf),  # outside the tile, looking away
+    ((1.125, -0.5, 0.375), _YAW[90], 1.0),  # outside (y < 0), looking in: block at y = 0.5
+    ((3.0, 1.125, 0.375), _YAW[180], 3.0 - 2.25),  # beyond x = W·r, looking in: the wall's back
 ]
 
 
 def test_axis_parallel_vertical_inside_outside(backend, device, reference):
     """Axis-parallel, vertical, inside-a-column and outside-the-tile rays: exact, and equal to the hand values."""
     heights = _edge_tile()
-    cam = {"tile": np.zeros(len(_STRICT_RAYS), np.int32),
-           "origins": np.array([o for o, _, _ in _STRICT_RAYS], np.float32),
-           "rotations": np.array([rot for _, rot, _ in _STRICT_RAYS], np.float32),
-           "goals": np.zeros((len(_STRICT_RAYS), 4), np.float32)}
+    cam = {
+        "tile": np.zeros(len(_STRICT_RAYS), np.int32),
+        "origins": np.array([o for o, _, _ in _STRICT_RAYS], np.float32),
+        "rotations": np.array([rot for _, rot, _ in _STRICT_RAYS], np.float32),
+        "goals": np.zeros((len(_STRICT_RAYS), 4), np.float32),
+    }
     dirs = np.array([[1.0, 0.0, 0.0]], np.float32)
     expected = np.array([[t] for _, _, t in _STRICT_RAYS], np.float32)
-    ref = reference.raycast(reference.scene(heights, resolution=R_EDGE), cam["tile"], cam["origins"],
-                            cam["rotations"], dirs, cam["goals"], max_range=MAX_RANGE)
+    ref = reference.raycast(
+        reference.scene(heights, resolution=R_EDGE),
+        cam["tile"],
+        cam["origins"],
+        cam["rotations"],
+        dirs,
+        cam["goals"],
+        max_range=MAX_RANGE,
+    )
     np.testing.assert_array_equal(ref[0], expected, err_msg="the reference disagrees with the hand values")
     cand = cast(backend, device, heights, R_EDGE, cam, dirs)
     assert_matches("raycast", "ranges", cand[0], expected, context="hand-made rays")
@@ -219,19 +272,29 @@ def test_rays_along_cell_edges(backend, device, reference):
     heights = _edge_tile()
     s = 1 / math.sqrt(2)
     cases = [  # (origin, world direction)
-        ((1.0, 0.125, 0.5), (0.0, 1.0, 0.0)),            # along x = 1, the block's west face
-        ((0.25, 0.5, 0.5), (1.0, 0.0, 0.0)),             # along y = 0.5, the block's south face
-        ((0.5, 0.0, 0.5), (s, s, 0.0)),                  # diagonal through grid corners into the block corner
-        ((1.0, 0.5, 2.0), (0.0, 0.0, -1.0)),             # straight down onto the block's corner
-        ((0.25, 0.625, 1.0), (1.0, 0.0, 0.0)),           # level with the block's top, skimming it
-        ((2.0, 0.125, 1.0), (0.0, 0.0, -1.0)),           # down the wall's face
+        ((1.0, 0.125, 0.5), (0.0, 1.0, 0.0)),  # along x = 1, the block's west face
+        ((0.25, 0.5, 0.5), (1.0, 0.0, 0.0)),  # along y = 0.5, the block's south face
+        ((0.5, 0.0, 0.5), (s, s, 0.0)),  # diagonal through grid corners into the block corner
+        ((1.0, 0.5, 2.0), (0.0, 0.0, -1.0)),  # straight down onto the block's corner
+        ((0.25, 0.625, 1.0), (1.0, 0.0, 0.0)),  # level with the block's top, skimming it
+        ((2.0, 0.125, 1.0), (0.0, 0.0, -1.0)),  # down the wall's face
     ]
-    cam = {"tile": np.zeros(len(cases), np.int32), "origins": np.array([o for o, _ in cases], np.float32),
-           "rotations": np.array([_frame(np.array(d)) for _, d in cases], np.float32),
-           "goals": np.zeros((len(cases), 4), np.float32)}
+    cam = {
+        "tile": np.zeros(len(cases), np.int32),
+        "origins": np.array([o for o, _ in cases], np.float32),
+        "rotations": np.array([_frame(np.array(d)) for _, d in cases], np.float32),
+        "goals": np.zeros((len(cases), 4), np.float32),
+    }
     dirs = np.array([[1.0, 0.0, 0.0]], np.float32)
-    ref = reference.raycast(reference.scene(heights, resolution=R_EDGE), cam["tile"], cam["origins"],
-                            cam["rotations"], dirs, cam["goals"], max_range=MAX_RANGE)
+    ref = reference.raycast(
+        reference.scene(heights, resolution=R_EDGE),
+        cam["tile"],
+        cam["origins"],
+        cam["rotations"],
+        dirs,
+        cam["goals"],
+        max_range=MAX_RANGE,
+    )
     cand = cast(backend, device, heights, R_EDGE, cam, dirs)
     compare(reference, heights, R_EDGE, cam, dirs, cand, ref, output_suffix="_on_edges", context="edge rays")
 
@@ -239,27 +302,42 @@ def test_rays_along_cell_edges(backend, device, reference):
 def test_goal_sphere_in_front_behind_and_none(backend, device, reference):
     """The goal bit: set in front of the terrain, not behind it, not behind the camera, beyond range, or at radius 0."""
     heights = _edge_tile()
-    o = (0.375, 1.125, 0.375)                         # looking +x at the wall at x = 2 (t = 1.625)
+    o = (0.375, 1.125, 0.375)  # looking +x at the wall at x = 2 (t = 1.625)
     goals = [
-        ((1.125, 1.125, 0.375, 0.5), True),           # in front of the wall
-        ((3.5, 1.125, 0.375, 0.5), False),            # behind the wall
-        ((-1.0, 1.125, 0.375, 0.5), False),           # behind the camera
-        ((1.125, 1.125, 0.375, 0.0), False),          # radius 0: no sphere
+        ((1.125, 1.125, 0.375, 0.5), True),  # in front of the wall
+        ((3.5, 1.125, 0.375, 0.5), False),  # behind the wall
+        ((-1.0, 1.125, 0.375, 0.5), False),  # behind the camera
+        ((1.125, 1.125, 0.375, 0.0), False),  # radius 0: no sphere
     ]
-    cam = {"tile": np.zeros(len(goals), np.int32), "origins": np.array([o] * len(goals), np.float32),
-           "rotations": np.array([_YAW[0]] * len(goals), np.float32),
-           "goals": np.array([g for g, _ in goals], np.float32)}
-    dirs = Intrinsics(width=5, height=3).directions()          # ray 7 is exactly the optical axis
-    ref = reference.raycast(reference.scene(heights, resolution=R_EDGE), cam["tile"], cam["origins"],
-                            cam["rotations"], dirs, cam["goals"], max_range=MAX_RANGE)
+    cam = {
+        "tile": np.zeros(len(goals), np.int32),
+        "origins": np.array([o] * len(goals), np.float32),
+        "rotations": np.array([_YAW[0]] * len(goals), np.float32),
+        "goals": np.array([g for g, _ in goals], np.float32),
+    }
+    dirs = Intrinsics(width=5, height=3).directions()  # ray 7 is exactly the optical axis
+    ref = reference.raycast(
+        reference.scene(heights, resolution=R_EDGE),
+        cam["tile"],
+        cam["origins"],
+        cam["rotations"],
+        dirs,
+        cam["goals"],
+        max_range=MAX_RANGE,
+    )
     np.testing.assert_array_equal(ref[1][:, 7], [want for _, want in goals])
     cand = cast(backend, device, heights, R_EDGE, cam, dirs)
     assert_matches("raycast", "ranges", cand[0], ref[0], context="goal cases")
     assert_matches("raycast", "goal_hit", cand[1], ref[1], context="goal cases")
     # Beyond the range clip the sphere is not seen, even with no terrain in the way.
-    cam_up = {**cam, "origins": np.array([(0.375, 1.125, 3.0)], np.float32), "tile": np.zeros(1, np.int32),
-              "rotations": np.array([_YAW[0]], np.float32), "goals": np.array([(1.875, 1.125, 3.0, 0.5)], np.float32)}
-    for max_range, want in ((0.5, False), (0.9, False), (1.1, True)):      # the sphere is entered at t = 1
+    cam_up = {
+        **cam,
+        "origins": np.array([(0.375, 1.125, 3.0)], np.float32),
+        "tile": np.zeros(1, np.int32),
+        "rotations": np.array([_YAW[0]], np.float32),
+        "goals": np.array([(1.875, 1.125, 3.0, 0.5)], np.float32),
+    }
+    for max_range, want in ((0.5, False), (0.9, False), (1.1, True)):  # the sphere is entered at t = 1
         cand = cast(backend, device, heights, R_EDGE, cam_up, dirs, max_range=max_range)
         assert bool(cand[1][0, 7]) == want, f"goal bit at max_range {max_range}: expected {want}"
 
@@ -268,7 +346,11 @@ def test_goal_sphere_in_front_behind_and_none(backend, device, reference):
 def test_empty_batches(backend, device, n, p):
     """N = 0 environments or P = 0 rays are valid and give empty (N, P) outputs."""
     heights = _edge_tile()
-    cam = {"tile": np.zeros(n, np.int32), "origins": np.zeros((n, 3), np.float32),
-           "rotations": np.tile(np.eye(3, dtype=np.float32), (n, 1, 1)), "goals": np.zeros((n, 4), np.float32)}
+    cam = {
+        "tile": np.zeros(n, np.int32),
+        "origins": np.zeros((n, 3), np.float32),
+        "rotations": np.tile(np.eye(3, dtype=np.float32), (n, 1, 1)),
+        "goals": np.zeros((n, 4), np.float32),
+    }
     dirs = np.tile(np.array([[1.0, 0.0, 0.0]], np.float32), (p, 1))
     cast(backend, device, heights, R_EDGE, cam, dirs)

@@ -210,8 +210,13 @@ class Backend(abc.ABC):
         if not isinstance(scene, Scene) or scene.backend != self.name:
             got = getattr(scene, "backend", type(scene).__name__)
             raise TypeError(f"scene must be a Scene built by the {self.name!r} backend, got {got!r}")
-        arrays = {"tile": tile, "origins": origins, "rotations": rotations, "directions": directions,
-                  "goals": goals}
+        arrays = {
+            "tile": tile,
+            "origins": origins,
+            "rotations": rotations,
+            "directions": directions,
+            "goals": goals,
+        }
         self._check_kind({"scene.heights": scene.heights, **arrays})
         dims: dict[str, int] = {}
         check_array("tile", tile, ("N",), _INDEX, dims=dims)
@@ -222,7 +227,9 @@ class Backend(abc.ABC):
         max_range = check_positive("max_range", max_range)
         n, p = dims["N"], dims["P"]
         if n and value_checks_enabled() and (int(tile.min()) < 0 or int(tile.max()) >= scene.num_tiles):
-            raise ValueError(f"tile must lie in [0, {scene.num_tiles}), got [{int(tile.min())}, {int(tile.max())}]")
+            raise ValueError(
+                f"tile must lie in [0, {scene.num_tiles}), got [{int(tile.min())}, {int(tile.max())}]"
+            )
         if n and value_checks_enabled() and float(goals[:, 3].min()) < 0:
             raise ValueError("goals[:, 3] (sphere radius) must be ≥ 0")
         if p and value_checks_enabled():
@@ -273,25 +280,43 @@ class Backend(abc.ABC):
         check_array("goal_mask", goal_mask, ("T", "H", "W"), "bool", dims=dims)
         if value_checks_enabled() and (cost.numel() if is_torch(cost) else cost.size):
             if float(cost.min()) < 1.0:
-                raise ValueError(f"cost must be ≥ 1 (a(x) = 1 + clearance term) or +inf, got min {float(cost.min())}")
+                raise ValueError(
+                    f"cost must be ≥ 1 (a(x) = 1 + clearance term) or +inf, got min {float(cost.min())}"
+                )
         resolution = check_positive("resolution", resolution)
         if int(samples) < 2:
             raise ValueError(f"samples must be an integer ≥ 2, got {samples}")
         tol = check_positive("tol", tol)
         if max_sweeps is not None and int(max_sweeps) < 1:
             raise ValueError(f"max_sweeps must be ≥ 1 or None, got {max_sweeps}")
-        return self._eikonal(cost, slope, goal_mask, resolution, int(samples), tol,
-                             None if max_sweeps is None else int(max_sweeps))
+        return self._eikonal(
+            cost,
+            slope,
+            goal_mask,
+            resolution,
+            int(samples),
+            tol,
+            None if max_sweeps is None else int(max_sweeps),
+        )
 
-    def eikonal(self, cost: Array, slope: Array, goal_mask: Array, *, resolution: float,
-                samples: int = C.EIKONAL_SAMPLES, tol: float = C.EIKONAL_TOL,
-                max_sweeps: int | None = None) -> Array:
+    def eikonal(
+        self,
+        cost: Array,
+        slope: Array,
+        goal_mask: Array,
+        *,
+        resolution: float,
+        samples: int = C.EIKONAL_SAMPLES,
+        tol: float = C.EIKONAL_TOL,
+        max_sweeps: int | None = None,
+    ) -> Array:
         """Cost-to-go φ, shape (T, H, W), float32, +inf where unreachable (§4).
 
         Same arguments as :meth:`eikonal_solve`, which also reports sweeps and residuals.
         """
-        return self.eikonal_solve(cost, slope, goal_mask, resolution=resolution, samples=samples,
-                                  tol=tol, max_sweeps=max_sweeps).phi
+        return self.eikonal_solve(
+            cost, slope, goal_mask, resolution=resolution, samples=samples, tol=tol, max_sweeps=max_sweeps
+        ).phi
 
     # -- belief --------------------------------------------------------------------------------
     def belief_init(self, num_envs: int, scale: C.BeliefScale, *, like: Array | None = None) -> BeliefState:
@@ -362,8 +387,13 @@ class Backend(abc.ABC):
                 shape (N, Q, 3), float32.
             goal_mask: Which goal points are real, shape (N, Q), bool.
         """
-        arrays = {"agent_xy": agent_xy, "points": points, "point_mask": point_mask,
-                  "goal_points": goal_points, "goal_mask": goal_mask}
+        arrays = {
+            "agent_xy": agent_xy,
+            "points": points,
+            "point_mask": point_mask,
+            "goal_points": goal_points,
+            "goal_mask": goal_mask,
+        }
         dims = self._check_state(state, arrays)
         check_array("agent_xy", agent_xy, ("N", 2), _FLOAT, dims=dims, finite=True)
         check_array("points", points, ("N", "P", 3), _FLOAT, dims=dims, no_nan=True)
@@ -432,23 +462,48 @@ class Backend(abc.ABC):
     def _scene(self, heights: Array, resolution: float) -> Scene: ...
 
     @abc.abstractmethod
-    def _raycast(self, scene: Scene, tile: Array, origins: Array, rotations: Array, directions: Array,
-                 goals: Array, max_range: float, out: tuple[Array, Array] | None) -> tuple[Array, Array]: ...
+    def _raycast(
+        self,
+        scene: Scene,
+        tile: Array,
+        origins: Array,
+        rotations: Array,
+        directions: Array,
+        goals: Array,
+        max_range: float,
+        out: tuple[Array, Array] | None,
+    ) -> tuple[Array, Array]: ...
 
     @abc.abstractmethod
-    def _eikonal(self, cost: Array, slope: Array, goal_mask: Array, resolution: float, samples: int,
-                 tol: float, max_sweeps: int | None) -> EikonalResult: ...
+    def _eikonal(
+        self,
+        cost: Array,
+        slope: Array,
+        goal_mask: Array,
+        resolution: float,
+        samples: int,
+        tol: float,
+        max_sweeps: int | None,
+    ) -> EikonalResult: ...
 
     @abc.abstractmethod
     def _belief_reset(self, state: BeliefState, mask: Array, agent_xy: Array) -> None: ...
 
     @abc.abstractmethod
-    def _belief_update(self, state: BeliefState, agent_xy: Array, points: Array, point_mask: Array,
-                       goal_points: Array, goal_mask: Array) -> None: ...
+    def _belief_update(
+        self,
+        state: BeliefState,
+        agent_xy: Array,
+        points: Array,
+        point_mask: Array,
+        goal_points: Array,
+        goal_mask: Array,
+    ) -> None: ...
 
     @abc.abstractmethod
-    def _belief_view(self, state: BeliefState, agent_xy: Array, yaw: Array, foot_z: Array,
-                     out: Array | None) -> Array: ...
+    def _belief_view(
+        self, state: BeliefState, agent_xy: Array, yaw: Array, foot_z: Array, out: Array | None
+    ) -> Array: ...
 
 
 # ------------------------------------------------------------------------------------------------
@@ -521,7 +576,9 @@ def get_backend(name: str | None = None) -> Backend:
             return _INSTANCES[name]
         _load_entry_points()
         if name not in _REGISTRY:
-            raise BackendError(f"unknown backend {name!r}; registered backends: {', '.join(sorted(_REGISTRY))}")
+            raise BackendError(
+                f"unknown backend {name!r}; registered backends: {', '.join(sorted(_REGISTRY))}"
+            )
         module_name, _, attr = _REGISTRY[name].partition(":")
         try:
             cls = getattr(importlib.import_module(module_name), attr)

@@ -68,8 +68,9 @@ class MeshScene:
     device: str
 
 
-def build_mesh_scene(heights: np.ndarray, resolution: float, *, kind: str = "column",
-                     device: str = "cpu", gap: float = 22.0) -> MeshScene:
+def build_mesh_scene(
+    heights: np.ndarray, resolution: float, *, kind: str = "column", device: str = "cpu", gap: float = 22.0
+) -> MeshScene:
     """Lay T tiles out in a row (with ``gap`` metres between them) and build one BVH.
 
     Args:
@@ -93,10 +94,17 @@ def build_mesh_scene(heights: np.ndarray, resolution: float, *, kind: str = "col
     make = column_mesh if kind == "column" else heightfield_mesh
     parts = [make(heights[t], resolution, offset=(float(offsets[t, 0]), 0.0)) for t in range(T)]
     verts, tris = concat_meshes(parts)
-    mesh = wp.Mesh(points=wp.array(verts, dtype=wp.vec3, device=device),
-                   indices=wp.array(tris.ravel(), dtype=wp.int32, device=device))
-    return MeshScene(mesh=mesh, offsets=wp.array(offsets, dtype=wp.vec3, device=device),
-                     num_triangles=len(tris), kind=kind, device=device)
+    mesh = wp.Mesh(
+        points=wp.array(verts, dtype=wp.vec3, device=device),
+        indices=wp.array(tris.ravel(), dtype=wp.int32, device=device),
+    )
+    return MeshScene(
+        mesh=mesh,
+        offsets=wp.array(offsets, dtype=wp.vec3, device=device),
+        num_triangles=len(tris),
+        kind=kind,
+        device=device,
+    )
 
 
 def bvh_raycast(scene: MeshScene, tile, origins, rotations, directions, *, max_range: float, out=None):
@@ -115,20 +123,33 @@ def bvh_raycast(scene: MeshScene, tile, origins, rotations, directions, *, max_r
         tile = tile.to(torch.int32)
         if out is None:
             out = torch.empty((n, p), dtype=torch.float32, device=origins.device)
-        arrays = [wp.from_torch(x.contiguous(), dtype=dt) for x, dt in
-                  ((tile, wp.int32), (origins, wp.vec3), (rotations, wp.mat33), (directions, wp.vec3))]
+        arrays = [
+            wp.from_torch(x.contiguous(), dtype=dt)
+            for x, dt in ((tile, wp.int32), (origins, wp.vec3), (rotations, wp.mat33), (directions, wp.vec3))
+        ]
         out_wp = wp.from_torch(out)
         stream = wp.stream_from_torch(origins.device) if origins.is_cuda else None
     else:
         if out is None:
             out = np.empty((n, p), np.float32)
-        arrays = [wp.array(np.ascontiguousarray(x), dtype=dt, device=scene.device) for x, dt in
-                  ((tile.astype(np.int32), wp.int32), (origins, wp.vec3), (rotations, wp.mat33),
-                   (directions, wp.vec3))]
+        arrays = [
+            wp.array(np.ascontiguousarray(x), dtype=dt, device=scene.device)
+            for x, dt in (
+                (tile.astype(np.int32), wp.int32),
+                (origins, wp.vec3),
+                (rotations, wp.mat33),
+                (directions, wp.vec3),
+            )
+        ]
         out_wp = wp.empty((n, p), dtype=float, device=scene.device)
         stream = None
-    wp.launch(_kernel(), dim=(n, p), inputs=[scene.mesh.id, scene.offsets, *arrays, float(max_range), out_wp],
-              device=scene.device, stream=stream)
+    wp.launch(
+        _kernel(),
+        dim=(n, p),
+        inputs=[scene.mesh.id, scene.offsets, *arrays, float(max_range), out_wp],
+        device=scene.device,
+        stream=stream,
+    )
     if not is_torch:
         out[...] = out_wp.numpy()
     return out

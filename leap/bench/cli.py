@@ -17,6 +17,7 @@ device name and library versions.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -160,14 +161,21 @@ def run_raycast(cfg: RaycastBench, progress) -> list[dict]:
         for name in cfg.backends:
             progress.set_description(f"raycast {family} {name}")
             be = get_backend(name)
-            h_in, t_in, o_in, r_in, d_in, g_in = _backend_inputs(be, cfg.device, heights, tile, origins, rot,
-                                                                 dirs, goals)
+            h_in, t_in, o_in, r_in, d_in, g_in = _backend_inputs(
+                be, cfg.device, heights, tile, origins, rot, dirs, goals
+            )
             scene = be.scene(h_in, resolution=cfg.resolution)
             out = be.raycast(scene, t_in, o_in, r_in, d_in, g_in, max_range=C.CAMERA_MAX_RANGE)
             with finite_checks(False):
-                tm = measure(lambda: be.raycast(scene, t_in, o_in, r_in, d_in, g_in,  # noqa: B023
-                                                max_range=C.CAMERA_MAX_RANGE, out=out),  # noqa: B023
-                             device=cfg.device, warmup=cfg.warmup, repeats=cfg.repeats)
+                call = functools.partial(
+                    be.raycast, scene, t_in, o_in, r_in, d_in, g_in, max_range=C.CAMERA_MAX_RANGE, out=out
+                )
+                tm = measure(
+                    call,
+                    device=cfg.device,
+                    warmup=cfg.warmup,
+                    repeats=cfg.repeats,
+                )
             row[f"{name}_ms"] = tm.median_ms
             row[f"{name}_iqr_ms"] = tm.spread_ms
             row[f"{name}_grays_per_s"] = rays / tm.median_ms / 1e6
@@ -179,9 +187,15 @@ def run_raycast(cfg: RaycastBench, progress) -> list[dict]:
             ms = baseline.build_mesh_scene(heights, cfg.resolution, kind=kind, device=wp_device)
             t_in, o_in, r_in, d_in = _torch_inputs(cfg.device, tile, origins, rot, dirs)
             out = baseline.bvh_raycast(ms, t_in, o_in, r_in, d_in, max_range=C.CAMERA_MAX_RANGE)
-            tm = measure(lambda: baseline.bvh_raycast(ms, t_in, o_in, r_in, d_in,  # noqa: B023
-                                                      max_range=C.CAMERA_MAX_RANGE, out=out),  # noqa: B023
-                         device=cfg.device, warmup=cfg.warmup, repeats=cfg.repeats)
+            call = functools.partial(
+                baseline.bvh_raycast, ms, t_in, o_in, r_in, d_in, max_range=C.CAMERA_MAX_RANGE, out=out
+            )
+            tm = measure(
+                call,
+                device=cfg.device,
+                warmup=cfg.warmup,
+                repeats=cfg.repeats,
+            )
             row[f"bvh_{kind}_ms"] = tm.median_ms
             row[f"bvh_{kind}_iqr_ms"] = tm.spread_ms
             row[f"bvh_{kind}_triangles"] = ms.num_triangles
@@ -235,11 +249,34 @@ def run_eikonal(cfg: EikonalBench, progress) -> list[dict]:
 
         with finite_checks(False):
             tm = measure(solve, device=cfg.device, warmup=min(cfg.warmup, 1), repeats=cfg.repeats)
-        rows.append({"backend": name, "tiles": cfg.tiles, "H": cost.shape[1], "W": cost.shape[2],
-                     "ms": tm.median_ms, "iqr_ms": tm.spread_ms, "tiles_per_s": cfg.tiles / tm.median_ms * 1e3,
-                     **info})
+        rows.append(
+            {
+                "backend": name,
+                "tiles": cfg.tiles,
+                "H": cost.shape[1],
+                "W": cost.shape[2],
+                "ms": tm.median_ms,
+                "iqr_ms": tm.spread_ms,
+                "tiles_per_s": cfg.tiles / tm.median_ms * 1e3,
+                **info,
+            }
+        )
         progress.update(1)
     return rows
+
+
+def _belief_step(be, states, agent_xy, points, point_mask, goal_points, goal_mask, yaw, foot_z) -> None:
+    """One control step of both belief scales: update, then view."""
+    for s in states:
+        be.belief_update(
+            s,
+            agent_xy=agent_xy,
+            points=points,
+            point_mask=point_mask,
+            goal_points=goal_points,
+            goal_mask=goal_mask,
+        )
+        be.belief_view(s, agent_xy=agent_xy, yaw=yaw, foot_z=foot_z)
 
 
 def run_belief(cfg: BeliefBench, progress) -> list[dict]:
@@ -249,8 +286,9 @@ def run_belief(cfg: BeliefBench, progress) -> list[dict]:
     rng = np.random.default_rng(cfg.seed)
     n, p = cfg.envs, cfg.points
     agent = rng.uniform(2, 14, (n, 2)).astype(np.float32)
-    pts = np.concatenate([agent[:, None, :] + rng.uniform(-6, 6, (n, p, 2)),
-                          rng.uniform(-0.5, 0.5, (n, p, 1))], -1).astype(np.float32)
+    pts = np.concatenate(
+        [agent[:, None, :] + rng.uniform(-6, 6, (n, p, 2)), rng.uniform(-0.5, 0.5, (n, p, 1))], -1
+    ).astype(np.float32)
     pmask = rng.random((n, p)) < 0.9
     q = min(64, p)  # goal-ray hits: a few rays per step
     gpts = pts[:, :q].copy()
@@ -267,18 +305,29 @@ def run_belief(cfg: BeliefBench, progress) -> list[dict]:
         for s in states:
             be.belief_reset(s, m_in[:, 0] | True, a_in)
 
-        def step():
-            for s in states:  # noqa: B023
-                be.belief_update(s, agent_xy=a_in, points=p_in, point_mask=m_in,  # noqa: B023
-                                 goal_points=g_in, goal_mask=gm_in)  # noqa: B023
-                be.belief_view(s, agent_xy=a_in, yaw=y_in, foot_z=f_in)  # noqa: B023
-
+        step = functools.partial(_belief_step, be, states, a_in, p_in, m_in, g_in, gm_in, y_in, f_in)
         with finite_checks(False):
             tm = measure(step, device=cfg.device, warmup=cfg.warmup, repeats=cfg.repeats)
-        rows.append({"backend": name, "envs": n, "points": p, "ms": tm.median_ms, "iqr_ms": tm.spread_ms,
-                     "env_updates_per_s": n / tm.median_ms * 1e3})
+        rows.append(
+            {
+                "backend": name,
+                "envs": n,
+                "points": p,
+                "ms": tm.median_ms,
+                "iqr_ms": tm.spread_ms,
+                "env_updates_per_s": n / tm.median_ms * 1e3,
+            }
+        )
         progress.update(1)
     return rows
+
+
+def _env_steps(env, gen, count: int) -> None:
+    """``count`` environment steps with standard-normal raw actions."""
+    import torch
+
+    for _ in range(count):
+        env.step(torch.randn((env.num_envs, env.action_dim), generator=gen, device=env.device))
 
 
 def run_env(cfg: EnvBench, progress) -> list[dict]:
@@ -298,14 +347,17 @@ def run_env(cfg: EnvBench, progress) -> list[dict]:
         env.reset()
         gen = torch.Generator(device=env.device).manual_seed(cfg.seed)
 
-        def steps():
-            for _ in range(cfg.steps):
-                env.step(torch.randn((env.num_envs, env.action_dim), generator=gen, device=env.device))  # noqa: B023
-
+        steps = functools.partial(_env_steps, env, gen, cfg.steps)
         tm = measure(steps, device=cfg.device, warmup=1, repeats=cfg.repeats)
-        rows.append({"backend": name, "envs": cfg.envs, "pixels": cfg.width * cfg.height,
-                     "ms_per_step": tm.median_ms / cfg.steps,
-                     "env_steps_per_s": cfg.envs * cfg.steps / tm.median_ms * 1e3})
+        rows.append(
+            {
+                "backend": name,
+                "envs": cfg.envs,
+                "pixels": cfg.width * cfg.height,
+                "ms_per_step": tm.median_ms / cfg.steps,
+                "env_steps_per_s": cfg.envs * cfg.steps / tm.median_ms * 1e3,
+            }
+        )
         progress.update(1)
     return rows
 
@@ -328,8 +380,11 @@ def _markdown(kind: str, rows: list[dict]) -> str:
         return f"### {kind}\n\n(no rows)\n"
     lines = [f"### {kind}", ""]
     if kind == "raycast":
-        backends = [k[:-3] for k in rows[0] if k.endswith("_ms") and not k.startswith("bvh_")
-                    and not k.endswith("_iqr_ms")]
+        backends = [
+            k[:-3]
+            for k in rows[0]
+            if k.endswith("_ms") and not k.startswith("bvh_") and not k.endswith("_iqr_ms")
+        ]
         bases = [k[4:-3] for k in rows[0] if k.startswith("bvh_") and k.endswith("_ms") and "_iqr" not in k]
         keys = ["family", "rays"] + [f"{b}_ms" for b in backends] + [f"bvh_{b}_ms" for b in bases]
         keys += [f"speedup_{a}_vs_{b}" for a in backends for b in bases]
@@ -343,7 +398,9 @@ def _markdown(kind: str, rows: list[dict]) -> str:
         for a in backends:
             for b in bases:
                 vals = np.array([r[f"speedup_{a}_vs_{b}"] for r in rows])
-                lines.append(f"- {a} vs BVH {b}: {vals.mean():.2f} ± {vals.std():.2f}× (mean ± std over families)")
+                lines.append(
+                    f"- {a} vs BVH {b}: {vals.mean():.2f} ± {vals.std():.2f}× (mean ± std over families)"
+                )
     else:
         keys = list(rows[0])
         for r in rows[1:]:
@@ -375,9 +432,12 @@ def run(kind: str, cfg: Common) -> dict:
 
     with tqdm(total=_cases(kind, cfg), file=sys.stderr, leave=False) as progress:
         rows = _RUNNERS[kind](cfg, progress)
-    result = {"benchmark": kind, "config": {k: (str(v) if isinstance(v, Path) else v)
-                                            for k, v in dataclasses.asdict(cfg).items()},
-              "machine": machine_info(cfg.device), "rows": rows}
+    result = {
+        "benchmark": kind,
+        "config": {k: (str(v) if isinstance(v, Path) else v) for k, v in dataclasses.asdict(cfg).items()},
+        "machine": machine_info(cfg.device),
+        "rows": rows,
+    }
     md = _markdown(kind, rows)
     print(f"machine: {json.dumps(result['machine'])}")
     print(md)

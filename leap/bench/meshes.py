@@ -98,8 +98,13 @@ def _wall_quads(hp: np.ndarray, r: float, axis: int) -> np.ndarray:
     return out[:, :, [1, 0, 2]]
 
 
-def column_mesh(heights: np.ndarray, resolution: float, *, offset: tuple[float, float] = (0.0, 0.0),
-                floor_margin: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+def column_mesh(
+    heights: np.ndarray,
+    resolution: float,
+    *,
+    offset: tuple[float, float] = (0.0, 0.0),
+    floor_margin: float = 1.0,
+) -> tuple[np.ndarray, np.ndarray]:
     """The exact column solid's surface (§1) as a triangle mesh.
 
     Args:
@@ -116,15 +121,17 @@ def column_mesh(heights: np.ndarray, resolution: float, *, offset: tuple[float, 
         raise ValueError(f"heights must have shape (H, W), got {h.shape}")
     floor = float(h.min()) - floor_margin
     hp = np.pad(h, 1, constant_values=floor)
-    quads = np.concatenate([_top_quads(h, resolution), _wall_quads(hp, resolution, 1),
-                            _wall_quads(hp, resolution, 0)], axis=0)
+    quads = np.concatenate(
+        [_top_quads(h, resolution), _wall_quads(hp, resolution, 1), _wall_quads(hp, resolution, 0)], axis=0
+    )
     quads[..., 0] += offset[0]
     quads[..., 1] += offset[1]
     return _quads_to_mesh(quads)
 
 
-def heightfield_mesh(heights: np.ndarray, resolution: float, *,
-                     offset: tuple[float, float] = (0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
+def heightfield_mesh(
+    heights: np.ndarray, resolution: float, *, offset: tuple[float, float] = (0.0, 0.0)
+) -> tuple[np.ndarray, np.ndarray]:
     """IsaacLab-style piecewise-linear triangulation: a vertex per cell centre, 2 triangles per quad.
 
     Args:

@@ -14,17 +14,20 @@ import numpy as np
 from leap import constants as C
 
 
-def family_heights(family: str, num_tiles: int, *, resolution: float = C.TILE_RESOLUTION,
-                   seed_offset: int = 0) -> np.ndarray:
+def family_heights(
+    family: str, num_tiles: int, *, resolution: float = C.TILE_RESOLUTION, seed_offset: int = 0
+) -> np.ndarray:
     """Heights of ``num_tiles`` instances of ``family`` (seeds seed_offset + 0..T−1), shape (T, H, W)."""
     from leap.terrain.families import generate
 
-    return np.stack([generate(family, seed_offset + k, resolution=resolution).heights
-                     for k in range(num_tiles)]).astype(np.float32)
+    return np.stack(
+        [generate(family, seed_offset + k, resolution=resolution).heights for k in range(num_tiles)]
+    ).astype(np.float32)
 
 
-def camera_poses(heights: np.ndarray, resolution: float, num_envs: int, *,
-                 rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def camera_poses(
+    heights: np.ndarray, resolution: float, num_envs: int, *, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Random camera poses over the tiles.
 
     Returns:

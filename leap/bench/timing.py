@@ -58,13 +58,18 @@ def measure(fn: Callable[[], object], *, device: str, warmup: int = 3, repeats: 
         synchronize(device)
         samples.append((time.perf_counter() - t0) * 1e3)
     q = statistics.quantiles(samples, n=4) if len(samples) > 1 else [samples[0]] * 3
-    return Timing(median_ms=statistics.median(samples), p25_ms=q[0], p75_ms=q[2], min_ms=min(samples),
-                  repeats=repeats)
+    return Timing(
+        median_ms=statistics.median(samples), p25_ms=q[0], p75_ms=q[2], min_ms=min(samples), repeats=repeats
+    )
 
 
 def machine_info(device: str) -> dict[str, str]:
     """Device name, CPU, and versions of the libraries a result depends on."""
-    info = {"device": device, "cpu": platform.processor() or platform.machine(), "python": platform.python_version()}
+    info = {
+        "device": device,
+        "cpu": platform.processor() or platform.machine(),
+        "python": platform.python_version(),
+    }
     try:
         import os
 

@@ -17,9 +17,14 @@ from typing import Literal
 import tyro
 
 
-def train_loco(preset: Literal["smoke", "cpu", "gpu"] = "cpu", iterations: int | None = None,
-               time_budget_s: float = math.inf, out: str | None = None, num_envs: int | None = None,
-               seed: int = 0) -> None:
+def train_loco(
+    preset: Literal["smoke", "cpu", "gpu"] = "cpu",
+    iterations: int | None = None,
+    time_budget_s: float = math.inf,
+    out: str | None = None,
+    num_envs: int | None = None,
+    seed: int = 0,
+) -> None:
     """Train π_loco with PPO; resumes from <out>/checkpoint.pt if present.
 
     Args:
@@ -45,8 +50,15 @@ def train_loco(preset: Literal["smoke", "cpu", "gpu"] = "cpu", iterations: int |
     print(json.dumps(record))
 
 
-def eval_loco(policy: str = "", episodes: int = 4, duration_s: float = 8.0, out: str = "out/go2/eval",
-              speed: float = 0.8, seed: int = 0, render: bool = True) -> None:
+def eval_loco(
+    policy: str = "",
+    episodes: int = 4,
+    duration_s: float = 8.0,
+    out: str = "out/go2/eval",
+    speed: float = 0.8,
+    seed: int = 0,
+    render: bool = True,
+) -> None:
     """Evaluate π_loco on CPU MuJoCo: tracking error, falls (§12), success over pits/planks/steps.
 
     Args:
@@ -65,8 +77,15 @@ def eval_loco(policy: str = "", episodes: int = 4, duration_s: float = 8.0, out:
     os.environ.setdefault("MUJOCO_GL", "egl")
     from leap.go2.evaluate import evaluate
 
-    result = evaluate(policy or None, episodes=episodes, duration_s=duration_s, out=out, speed=speed,
-                      seed=seed, render=render)
+    result = evaluate(
+        policy or None,
+        episodes=episodes,
+        duration_s=duration_s,
+        out=out,
+        speed=speed,
+        seed=seed,
+        render=render,
+    )
     print(json.dumps(result, indent=1))
 
 

@@ -106,11 +106,14 @@ class EnvConfig:
 def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
     """Rotation matrices (world ← body) of unit quaternions (w, x, y, z), (N, 4) → (N, 3, 3)."""
     w, x, y, z = (quat[:, i] for i in range(4))
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], axis=1)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        axis=1,
+    )
 
 
 def is_fall(gravity_body: np.ndarray, base_force: np.ndarray, weight: np.ndarray | float) -> np.ndarray:
@@ -137,8 +140,14 @@ class LocoEnv:
         fixed_command: If given, (v, ψ̇) held for every env (evaluation); else sampled.
     """
 
-    def __init__(self, config: EnvConfig, *, terrain: LocoTerrain | HeightField | None = None,
-                 fixed_command: tuple[float, float] | None = None, spawn: tuple[float, float, float] | None = None) -> None:
+    def __init__(
+        self,
+        config: EnvConfig,
+        *,
+        terrain: LocoTerrain | HeightField | None = None,
+        fixed_command: tuple[float, float] | None = None,
+        spawn: tuple[float, float, float] | None = None,
+    ) -> None:
         self.cfg = config
         self.rng = np.random.default_rng(config.seed)
         if terrain is None:
@@ -149,9 +158,11 @@ class LocoEnv:
         self.nominal_height = stand_height()
         if config.device == "cpu":
             from leap.go2.sim import CpuSim
+
             self.sim: Any = CpuSim(self.model, config.num_envs, nthread=config.nthread)
         else:
             from leap.go2.sim import WarpSim
+
             self.sim = WarpSim(self.model, config.num_envs)
         self.dt = PHYSICS_DT * DECIMATION
         self.max_steps = round(config.episode_s / self.dt)
@@ -220,7 +231,9 @@ class LocoEnv:
             xy = xy + self.rng.uniform(-0.2, 0.2, (k, 2))
             yaw = self.rng.uniform(-np.pi, np.pi, k)
             planks = self.kind[index] == KINDS.index("planks")
-            yaw[planks] = self.rng.integers(0, 4, planks.sum()) * 0.5 * np.pi + self.rng.uniform(-0.2, 0.2, planks.sum())
+            yaw[planks] = self.rng.integers(0, 4, planks.sum()) * 0.5 * np.pi + self.rng.uniform(
+                -0.2, 0.2, planks.sum()
+            )
             xy[planks] = self.loco_terrain.patch_centre(self.level[index], self.kind[index])[planks]
         else:
             xy, yaw = np.zeros((k, 2)), np.zeros(k)
@@ -261,24 +274,42 @@ class LocoEnv:
         v_body = np.einsum("nji,nj->ni", rot, qvel[:, 0:3])
         gravity = -rot[:, 2, :]  # R^T (0, 0, −1): third row of R, negated
         yaw = np.arctan2(rot[:, 1, 0], rot[:, 0, 0])
-        return {"pos": qpos[:, 0:3].copy(), "rot": rot, "v_body": v_body, "v_world": qvel[:, 0:3].copy(),
-                "omega": qvel[:, 3:6].copy(), "gravity": gravity, "yaw": yaw,
-                "q": qpos[:, 7:19].copy(), "qd": qvel[:, 6:18].copy()}
+        return {
+            "pos": qpos[:, 0:3].copy(),
+            "rot": rot,
+            "v_body": v_body,
+            "v_world": qvel[:, 0:3].copy(),
+            "omega": qvel[:, 3:6].copy(),
+            "gravity": gravity,
+            "yaw": yaw,
+            "q": qpos[:, 7:19].copy(),
+            "qd": qvel[:, 6:18].copy(),
+        }
 
     def _observe(self) -> tuple[np.ndarray, np.ndarray]:
         b = self.base_frame()
-        proprio = np.concatenate([b["v_body"], b["omega"], b["gravity"], b["q"] - STAND_POSE, b["qd"],
-                                  self.action, self.command], axis=1)
-        actor_scan = scan.height_scan(self.field, b["pos"], b["yaw"], scan.actor_pattern(self.command),
-                                      nominal_height=self.nominal_height)
-        critic_scan = scan.height_scan(self.field, b["pos"], b["yaw"], self._critic_pattern,
-                                       nominal_height=self.nominal_height)
+        proprio = np.concatenate(
+            [b["v_body"], b["omega"], b["gravity"], b["q"] - STAND_POSE, b["qd"], self.action, self.command],
+            axis=1,
+        )
+        actor_scan = scan.height_scan(
+            self.field,
+            b["pos"],
+            b["yaw"],
+            scan.actor_pattern(self.command),
+            nominal_height=self.nominal_height,
+        )
+        critic_scan = scan.height_scan(
+            self.field, b["pos"], b["yaw"], self._critic_pattern, nominal_height=self.nominal_height
+        )
         actor = np.concatenate([proprio, actor_scan], axis=1).astype(np.float32)
         critic = np.concatenate([proprio, critic_scan, self.params, self.contact], axis=1).astype(np.float32)
         return actor, critic
 
     # -- step ---------------------------------------------------------------------------------------
-    def step(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+    def step(
+        self, action: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Apply joint-position actions for one 20 ms control step.
 
         Args:
@@ -313,7 +344,9 @@ class LocoEnv:
         self.liftoff_xy[liftoff] = foot_pos[liftoff][:, :2]
         self.air_time += self.dt * ~contact
         air_done = self.air_time.copy()
-        heading = np.stack([np.cos(b["yaw"]), np.sin(b["yaw"])], axis=-1) * np.where(self.command[:, :1] < 0, -1.0, 1.0)
+        heading = np.stack([np.cos(b["yaw"]), np.sin(b["yaw"])], axis=-1) * np.where(
+            self.command[:, :1] < 0, -1.0, 1.0
+        )
         stride_len = np.einsum("nkc,nc->nk", foot_pos[:, :, :2] - self.liftoff_xy, heading)
         self.air_time[contact] = 0.0
         self.contact = contact
@@ -322,8 +355,13 @@ class LocoEnv:
         w = self.cfg.weights
         yaw_rate = (b["rot"] @ b["omega"][:, :, None])[:, 2, 0]  # world z component
         c, s = np.cos(b["yaw"]), np.sin(b["yaw"])
-        v_yaw = np.stack([c * b["v_world"][:, 0] + s * b["v_world"][:, 1],
-                          -s * b["v_world"][:, 0] + c * b["v_world"][:, 1]], axis=-1)
+        v_yaw = np.stack(
+            [
+                c * b["v_world"][:, 0] + s * b["v_world"][:, 1],
+                -s * b["v_world"][:, 0] + c * b["v_world"][:, 1],
+            ],
+            axis=-1,
+        )
         terms = {
             "track_lin_vel": R.track_lin_vel(v_yaw, self.command),
             "track_ang_vel": R.track_ang_vel(yaw_rate, self.command),
@@ -351,12 +389,22 @@ class LocoEnv:
         self.episode_sums["termination"] += w.termination * fall
         ext = self.field.extent
         ox, oy = self.field.origin
-        outside = ((b["pos"][:, 0] < ox + 0.5) | (b["pos"][:, 0] > ox + ext[0] - 0.5)
-                   | (b["pos"][:, 1] < oy + 0.5) | (b["pos"][:, 1] > oy + ext[1] - 0.5))
+        outside = (
+            (b["pos"][:, 0] < ox + 0.5)
+            | (b["pos"][:, 0] > ox + ext[0] - 0.5)
+            | (b["pos"][:, 1] < oy + 0.5)
+            | (b["pos"][:, 1] > oy + ext[1] - 0.5)
+        )
         time_out = (self.step_count >= self.max_steps) | (outside & ~fall)
         done = fall | time_out
-        info: dict[str, Any] = {"time_out": time_out, "fall": fall, "contact": contact, "terms": terms,
-                                "base": b, "foot_pos": foot_pos}
+        info: dict[str, Any] = {
+            "time_out": time_out,
+            "fall": fall,
+            "contact": contact,
+            "terms": terms,
+            "base": b,
+            "foot_pos": foot_pos,
+        }
         if done.any():
             idx = np.flatnonzero(done)
             info["episode"] = {k: float(v[idx].mean()) for k, v in self.episode_sums.items()}

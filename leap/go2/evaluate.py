@@ -68,14 +68,31 @@ def load_policy(path: str | os.PathLike | None = None) -> tuple[Actor, dict[str,
 
 
 def _eval_config(n: int, duration_s: float, seed: int) -> EnvConfig:
-    return EnvConfig(num_envs=n, episode_s=duration_s + 1.0, command_resample_s=1e9, friction_range=(1.0, 1.0),
-                     mass_offset_range=(0.0, 0.0), motor_strength_range=(1.0, 1.0), curriculum=False,
-                     nthread=1, seed=seed, terrain=TerrainConfig(levels=1))
+    return EnvConfig(
+        num_envs=n,
+        episode_s=duration_s + 1.0,
+        command_resample_s=1e9,
+        friction_range=(1.0, 1.0),
+        mass_offset_range=(0.0, 0.0),
+        motor_strength_range=(1.0, 1.0),
+        curriculum=False,
+        nthread=1,
+        seed=seed,
+        terrain=TerrainConfig(levels=1),
+    )
 
 
-def run_episodes(actor: Actor, field: HeightField, command: tuple[float, float], *, episodes: int,
-                 duration_s: float, spawn: tuple[float, float, float] = (0.0, 0.0, 0.0), seed: int = 0,
-                 record_states: bool = False) -> dict[str, Any]:
+def run_episodes(
+    actor: Actor,
+    field: HeightField,
+    command: tuple[float, float],
+    *,
+    episodes: int,
+    duration_s: float,
+    spawn: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    seed: int = 0,
+    record_states: bool = False,
+) -> dict[str, Any]:
     """Roll out ``episodes`` parallel episodes of ``duration_s`` with a fixed command; no resets.
 
     Returns:
@@ -116,8 +133,14 @@ def run_episodes(actor: Actor, field: HeightField, command: tuple[float, float],
                 traj["feet"].append(info["foot_pos"][0].copy())
                 traj["qpos"].append(env.sim.qpos[0].copy() if not done[0] else traj["qpos"][-1])
                 traj["contact"].append(info["contact"][0].copy())
-    out: dict[str, Any] = {"fell": fell, "fall_step": fall_step, "final_xy": alive_pos, "min_dz": min_dz,
-                           "v_err": v_err / np.maximum(count, 1), "w_err": w_err / np.maximum(count, 1)}
+    out: dict[str, Any] = {
+        "fell": fell,
+        "fall_step": fall_step,
+        "final_xy": alive_pos,
+        "min_dz": min_dz,
+        "v_err": v_err / np.maximum(count, 1),
+        "w_err": w_err / np.maximum(count, 1),
+    }
     if record_states:
         out["traj"] = {k: np.array(v) for k, v in traj.items()}
         out["model"] = env.model
@@ -143,16 +166,21 @@ def gait_summary(traj: dict[str, np.ndarray], dt: float) -> dict[str, Any]:
     touchdowns = np.sum(c[1:] & ~c[:-1], axis=0)
     trot = (c[:, 0] == c[:, 3]) & (c[:, 1] == c[:, 2]) & (c[:, 0] != c[:, 1])
     lift = feet[..., 2].max(axis=0) - feet[..., 2].min(axis=0)
-    return {"duty_factor": c.mean(axis=0).round(3).tolist(),
-            "touchdowns_per_s": (touchdowns / (len(c) * dt)).round(3).tolist(),
-            "trot_fraction": float(trot.mean()), "max_foot_lift_m": lift.round(4).tolist(),
-            "distance_m": float(np.linalg.norm(base[-1, :2] - base[0, :2]))}
+    return {
+        "duty_factor": c.mean(axis=0).round(3).tolist(),
+        "touchdowns_per_s": (touchdowns / (len(c) * dt)).round(3).tolist(),
+        "trot_fraction": float(trot.mean()),
+        "max_foot_lift_m": lift.round(4).tolist(),
+        "distance_m": float(np.linalg.norm(base[-1, :2] - base[0, :2])),
+    }
 
 
 def flat_field(size: float = 40.0, resolution: float = 0.1) -> HeightField:
     """A flat heightmap of side ``size`` [m] centred on the origin."""
     n = round(size / resolution)
-    return HeightField(heights=np.zeros((n, n), np.float32), resolution=resolution, origin=(-size / 2, -size / 2))
+    return HeightField(
+        heights=np.zeros((n, n), np.float32), resolution=resolution, origin=(-size / 2, -size / 2)
+    )
 
 
 def draw_gait(result: dict[str, Any], path: Path, *, frames: int = 6) -> str:
@@ -196,7 +224,9 @@ def draw_gait(result: dict[str, Any], path: Path, *, frames: int = 6) -> str:
         base, feet, contact = traj["base"], traj["feet"], traj["contact"]
         axes[0].plot(base[:, 0], base[:, 1], "k-", label="base")
         for k, name in enumerate(("FL", "FR", "RL", "RR")):
-            axes[0].plot(feet[contact[:, k], k, 0], feet[contact[:, k], k, 1], ".", ms=2, label=f"{name} stance")
+            axes[0].plot(
+                feet[contact[:, k], k, 0], feet[contact[:, k], k, 1], ".", ms=2, label=f"{name} stance"
+            )
         axes[0].set_ylabel("y [m]")
         axes[0].legend(fontsize=6, ncol=5)
         for k, name in enumerate(("FL", "FR", "RL", "RR")):
@@ -212,10 +242,18 @@ def draw_gait(result: dict[str, Any], path: Path, *, frames: int = 6) -> str:
     return kind
 
 
-def evaluate(policy: str | os.PathLike | None = None, *, episodes: int = 4, duration_s: float = 8.0,
-             out: str | os.PathLike = "out/go2/eval", speed: float = 0.8, seed: int = 0,
-             render: bool = True, commands: tuple[tuple[float, float], ...] = TRACK_COMMANDS,
-             courses: tuple[str, ...] = COURSES) -> dict[str, Any]:
+def evaluate(
+    policy: str | os.PathLike | None = None,
+    *,
+    episodes: int = 4,
+    duration_s: float = 8.0,
+    out: str | os.PathLike = "out/go2/eval",
+    speed: float = 0.8,
+    seed: int = 0,
+    render: bool = True,
+    commands: tuple[tuple[float, float], ...] = TRACK_COMMANDS,
+    courses: tuple[str, ...] = COURSES,
+) -> dict[str, Any]:
     """Run the evaluation (see the module docstring) and write ``<out>/eval.json``.
 
     Args:
@@ -244,12 +282,25 @@ def evaluate(policy: str | os.PathLike | None = None, *, episodes: int = 4, dura
     gait_cmd = (1.0, 0.0) if (1.0, 0.0) in commands else commands[0]
     gait_result = None
     for cmd in commands:
-        r = run_episodes(actor, flat, cmd, episodes=episodes, duration_s=duration_s, seed=seed,
-                         record_states=render and cmd == gait_cmd)
+        r = run_episodes(
+            actor,
+            flat,
+            cmd,
+            episodes=episodes,
+            duration_s=duration_s,
+            seed=seed,
+            record_states=render and cmd == gait_cmd,
+        )
         if "traj" in r:
             gait_result = r
-        tracking.append({"command": list(cmd), "v_err": float(r["v_err"].mean()), "yaw_rate_err": float(r["w_err"].mean()),
-                         "fall_rate": float(r["fell"].mean())})
+        tracking.append(
+            {
+                "command": list(cmd),
+                "v_err": float(r["v_err"].mean()),
+                "yaw_rate_err": float(r["w_err"].mean()),
+                "fall_rate": float(r["fell"].mean()),
+            }
+        )
     course_results = {}
     for kind in courses:
         field = single_patch(kind, COURSE_DIFFICULTY)
@@ -257,15 +308,23 @@ def evaluate(policy: str | os.PathLike | None = None, *, episodes: int = 4, dura
         success = (r["final_xy"][:, 0] >= COURSE_GOAL_X) & ~r["fell"]
         if kind in ("pits", "planks"):
             success &= r["min_dz"] > -DROP_LIMIT
-        course_results[kind] = {"success_rate": float(success.mean()), "fall_rate": float(r["fell"].mean()),
-                                "mean_progress_m": float(r["final_xy"][:, 0].mean())}
+        course_results[kind] = {
+            "success_rate": float(success.mean()),
+            "fall_rate": float(r["fell"].mean()),
+            "mean_progress_m": float(r["final_xy"][:, 0].mean()),
+        }
     result: dict[str, Any] = {
-        "policy": str(policy or DEFAULT_POLICY), "training_record": meta.get("record", {}),
-        "episodes": episodes, "duration_s": duration_s, "flat_tracking": tracking,
+        "policy": str(policy or DEFAULT_POLICY),
+        "training_record": meta.get("record", {}),
+        "episodes": episodes,
+        "duration_s": duration_s,
+        "flat_tracking": tracking,
         "mean_v_err": float(np.mean([t["v_err"] for t in tracking])),
         "mean_yaw_rate_err": float(np.mean([t["yaw_rate_err"] for t in tracking])),
         "flat_fall_rate": float(np.mean([t["fall_rate"] for t in tracking])),
-        "courses": course_results, "course_speed": speed, "course_difficulty": COURSE_DIFFICULTY,
+        "courses": course_results,
+        "course_speed": speed,
+        "course_difficulty": COURSE_DIFFICULTY,
     }
     if gait_result is not None:
         result["gait"] = {"command": list(gait_cmd), **gait_summary(gait_result["traj"], gait_result["dt"])}

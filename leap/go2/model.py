@@ -135,9 +135,16 @@ def build_model(terrain: HeightField | None = None, *, hfield_base: float = 1.0)
     spec = mujoco.MjSpec.from_string(MJCF_PATH.read_text())
     world = spec.worldbody
     if terrain is None:
-        world.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05],
-                       contype=1, conaffinity=2, condim=3, friction=[1.0, 0.005, 0.0001],
-                       rgba=[0.55, 0.6, 0.55, 1])
+        world.add_geom(
+            name="floor",
+            type=mujoco.mjtGeom.mjGEOM_PLANE,
+            size=[0, 0, 0.05],
+            contype=1,
+            conaffinity=2,
+            condim=3,
+            friction=[1.0, 0.005, 0.0001],
+            rgba=[0.55, 0.6, 0.55, 1],
+        )
         return spec.compile()
     if not hfield_base > 0:
         raise ValueError(f"hfield_base must be > 0 m, got {hfield_base}")
@@ -148,13 +155,26 @@ def build_model(terrain: HeightField | None = None, *, hfield_base: float = 1.0)
     span = max(hi - lo, 1e-6)
     # Vertices at cell centres: x from ox + r/2 to ox + (W − ½)·r → half-extent (W − 1)·r/2.
     size = [0.5 * (ncol - 1) * r, 0.5 * (nrow - 1) * r, span, hfield_base]
-    spec.add_hfield(name="terrain", size=size, nrow=nrow, ncol=ncol,
-                    userdata=((h - lo) / span).astype(np.float32).ravel().tolist())
+    spec.add_hfield(
+        name="terrain",
+        size=size,
+        nrow=nrow,
+        ncol=ncol,
+        userdata=((h - lo) / span).astype(np.float32).ravel().tolist(),
+    )
     cx = terrain.origin[0] + 0.5 * ncol * r
     cy = terrain.origin[1] + 0.5 * nrow * r
-    world.add_geom(name="terrain", type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname="terrain",
-                   pos=[cx, cy, lo], contype=1, conaffinity=2, condim=3, friction=[1.0, 0.005, 0.0001],
-                   rgba=[0.55, 0.6, 0.55, 1])
+    world.add_geom(
+        name="terrain",
+        type=mujoco.mjtGeom.mjGEOM_HFIELD,
+        hfieldname="terrain",
+        pos=[cx, cy, lo],
+        contype=1,
+        conaffinity=2,
+        condim=3,
+        friction=[1.0, 0.005, 0.0001],
+        rgba=[0.55, 0.6, 0.55, 1],
+    )
     return spec.compile()
 
 

@@ -78,8 +78,11 @@ class Normalizer(nn.Module):
         total = self.count + b
         delta = mean - self.mean
         self.mean += delta * (b / total).float()
-        self.var = (self.var * (self.count / total).float() + var * (b / total).float()
-                    + delta**2 * (self.count * b / total**2).float())
+        self.var = (
+            self.var * (self.count / total).float()
+            + var * (b / total).float()
+            + delta**2 * (self.count * b / total**2).float()
+        )
         self.count = total
 
     def forward(self, x: Tensor) -> Tensor:
@@ -116,8 +119,9 @@ class ActorCritic(nn.Module):
         return self.critic(self.critic_norm(critic_obs)).squeeze(-1)
 
 
-def gae(rewards: Tensor, values: Tensor, dones: Tensor, last_value: Tensor, gamma: float, lam: float
-        ) -> tuple[Tensor, Tensor]:
+def gae(
+    rewards: Tensor, values: Tensor, dones: Tensor, last_value: Tensor, gamma: float, lam: float
+) -> tuple[Tensor, Tensor]:
     """Generalised advantage estimation.
 
     Args:
@@ -151,8 +155,12 @@ class PPO:
         # normalised inputs the KL target pins the actor's lr near 1e−5, which starved the critic when
         # both shared it — measured on the 2-core box, docs/go2.md.)
         actor_params = [*policy.actor.parameters(), policy.log_std]
-        self.optimizer = torch.optim.Adam([{"params": actor_params, "lr": self.lr},
-                                           {"params": list(policy.critic.parameters()), "lr": cfg.lr}])
+        self.optimizer = torch.optim.Adam(
+            [
+                {"params": actor_params, "lr": self.lr},
+                {"params": list(policy.critic.parameters()), "lr": cfg.lr},
+            ]
+        )
 
     def update(self, batch: dict[str, Tensor]) -> dict[str, float]:
         """One PPO update on a rollout.
@@ -166,8 +174,13 @@ class PPO:
             Mean losses and diagnostics.
         """
         cfg = self.cfg
-        adv, ret = gae(batch["rewards"], batch["values"], batch["dones"], batch["last_value"], cfg.gamma, cfg.lam)
-        flat = {k: batch[k].flatten(0, 1) for k in ("obs", "critic_obs", "actions", "log_prob", "values", "mu", "sigma")}
+        adv, ret = gae(
+            batch["rewards"], batch["values"], batch["dones"], batch["last_value"], cfg.gamma, cfg.lam
+        )
+        flat = {
+            k: batch[k].flatten(0, 1)
+            for k in ("obs", "critic_obs", "actions", "log_prob", "values", "mu", "sigma")
+        }
         adv, ret = adv.flatten(), ret.flatten()
         adv = (adv - adv.mean()) / (adv.std() + 1e-8)
         total = adv.shape[0]
@@ -177,7 +190,7 @@ class PPO:
         for _ in range(cfg.epochs):
             perm = torch.randperm(total)
             for start in range(0, total, mb):
-                i = perm[start:start + mb]
+                i = perm[start : start + mb]
                 dist = self.policy.dist(flat["obs"][i])
                 logp = dist.log_prob(flat["actions"][i]).sum(-1)
                 logratio = logp - flat["log_prob"][i]
@@ -186,7 +199,11 @@ class PPO:
                     # Analytic KL(old ‖ new) of diagonal Gaussians (rsl_rl):
                     # Σ log(σ_n/σ_o) + (σ_o² + (μ_o − μ_n)²) / (2 σ_n²) − ½, averaged over the batch.
                     mu_o, sd_o, mu_n, sd_n = flat["mu"][i], flat["sigma"][i], dist.mean, dist.stddev
-                    kl = (torch.log(sd_n / sd_o) + (sd_o**2 + (mu_o - mu_n) ** 2) / (2 * sd_n**2) - 0.5).sum(-1).mean()
+                    kl = (
+                        (torch.log(sd_n / sd_o) + (sd_o**2 + (mu_o - mu_n) ** 2) / (2 * sd_n**2) - 0.5)
+                        .sum(-1)
+                        .mean()
+                    )
                     if cfg.desired_kl > 0:
                         if kl > 2 * cfg.desired_kl:
                             self.lr = max(1e-5, self.lr / 1.5)
@@ -207,7 +224,15 @@ class PPO:
                 loss.backward()
                 nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.max_grad_norm)
                 self.optimizer.step()
-                for k, val in (("policy_loss", policy_loss), ("value_loss", value_loss), ("entropy", entropy), ("kl", kl)):
+                for k, val in (
+                    ("policy_loss", policy_loss),
+                    ("value_loss", value_loss),
+                    ("entropy", entropy),
+                    ("kl", kl),
+                ):
                     stats[k] += float(val.detach())
                 count += 1
-        return {k: v / count for k, v in stats.items()} | {"lr": self.lr, "action_std": float(self.policy.log_std.detach().exp().mean())}
+        return {k: v / count for k, v in stats.items()} | {
+            "lr": self.lr,
+            "action_std": float(self.policy.log_std.detach().exp().mean()),
+        }

@@ -118,8 +118,9 @@ def moving(command: np.ndarray, threshold: float = 0.1) -> np.ndarray:
     return ((np.abs(command[:, 0]) > threshold) | (np.abs(command[:, 1]) > threshold)).astype(np.float64)
 
 
-def feet_air_time(first_contact: np.ndarray, air_time: np.ndarray, command: np.ndarray,
-                  target: float = AIR_TIME_TARGET) -> np.ndarray:
+def feet_air_time(
+    first_contact: np.ndarray, air_time: np.ndarray, command: np.ndarray, target: float = AIR_TIME_TARGET
+) -> np.ndarray:
     """Σ over feet touching down this step of (t_air − target) [s], zero without a motion command.
 
     Args:
@@ -130,7 +131,9 @@ def feet_air_time(first_contact: np.ndarray, air_time: np.ndarray, command: np.n
     return np.sum((air_time - target) * first_contact, axis=1) * moving(command)
 
 
-def foot_clearance(foot_height: np.ndarray, foot_speed_xy: np.ndarray, target: float = CLEARANCE_TARGET) -> np.ndarray:
+def foot_clearance(
+    foot_height: np.ndarray, foot_speed_xy: np.ndarray, target: float = CLEARANCE_TARGET
+) -> np.ndarray:
     """Σ (foot height above terrain − target)² · |v_foot,xy| (mjlab): swing feet should lift to ``target``.
 
     Args:
@@ -140,8 +143,9 @@ def foot_clearance(foot_height: np.ndarray, foot_speed_xy: np.ndarray, target: f
     return np.sum((foot_height - target) ** 2 * foot_speed_xy, axis=1)
 
 
-def stride(first_contact: np.ndarray, stride_length: np.ndarray, command: np.ndarray,
-           period: float = STRIDE_TIME) -> np.ndarray:
+def stride(
+    first_contact: np.ndarray, stride_length: np.ndarray, command: np.ndarray, period: float = STRIDE_TIME
+) -> np.ndarray:
     """Σ over touchdowns of min(stride / target, 1), target = |v_cmd|·period/2, while moving.
 
     Args:

@@ -102,8 +102,9 @@ def scan_points(base_xy: np.ndarray, yaw: np.ndarray, pattern: np.ndarray) -> np
     return np.stack([base_xy[:, None, 0] + c * px - s * py, base_xy[:, None, 1] + s * px + c * py], axis=-1)
 
 
-def height_scan(field: HeightField, base_pos: np.ndarray, yaw: np.ndarray, pattern: np.ndarray, *,
-                nominal_height: float) -> np.ndarray:
+def height_scan(
+    field: HeightField, base_pos: np.ndarray, yaw: np.ndarray, pattern: np.ndarray, *, nominal_height: float
+) -> np.ndarray:
     """Scan values at yaw-aligned pattern points: ``clip(h(p) − (z_base − nominal_height), ±1)``.
 
     Args:

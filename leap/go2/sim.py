@@ -61,7 +61,9 @@ class CpuSim:
         if nthread < 0:
             raise ValueError(f"nthread must be ≥ 0, got {nthread}")
         if model.nsensordata != N_SENSORDATA:
-            raise ValueError(f"model must be the leap Go2 ({N_SENSORDATA} sensor values), got {model.nsensordata}")
+            raise ValueError(
+                f"model must be the leap Go2 ({N_SENSORDATA} sensor values), got {model.nsensordata}"
+            )
         self.base_model = model
         self.models = [copy.copy(model) for _ in range(num_envs)]
         self.num_envs = num_envs
@@ -89,22 +91,23 @@ class CpuSim:
     @property
     def qpos(self) -> np.ndarray:
         """Current generalised positions, (N, 19), float64 (a view into the state)."""
-        return self.state[:, self._qpos_at:self._qpos_at + self.base_model.nq]
+        return self.state[:, self._qpos_at : self._qpos_at + self.base_model.nq]
 
     @property
     def qvel(self) -> np.ndarray:
         """Current generalised velocities, (N, 18), float64 (a view into the state)."""
-        return self.state[:, self._qvel_at:self._qvel_at + self.base_model.nv]
+        return self.state[:, self._qvel_at : self._qvel_at + self.base_model.nv]
 
     def set_state(self, index: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
         """Overwrite the states of environments ``index`` (K,) with qpos (K, 19), qvel (K, 18); time → 0."""
         index = np.asarray(index, np.intp)
         self.state[index] = 0.0
-        self.state[index, self._qpos_at:self._qpos_at + self.base_model.nq] = qpos
-        self.state[index, self._qvel_at:self._qvel_at + self.base_model.nv] = qvel
+        self.state[index, self._qpos_at : self._qpos_at + self.base_model.nq] = qpos
+        self.state[index, self._qvel_at : self._qvel_at + self.base_model.nv] = qvel
 
-    def set_params(self, index: np.ndarray, *, friction: np.ndarray, mass_offset: np.ndarray,
-                   motor_strength: np.ndarray) -> None:
+    def set_params(
+        self, index: np.ndarray, *, friction: np.ndarray, mass_offset: np.ndarray, motor_strength: np.ndarray
+    ) -> None:
         """Domain randomisation of environments ``index`` (K,).
 
         Args:
@@ -129,10 +132,13 @@ class CpuSim:
         """
         ctrl = np.asarray(ctrl, np.float64)
         if ctrl.shape != (self.num_envs, self.base_model.nu):
-            raise ValueError(f"ctrl must have shape ({self.num_envs}, {self.base_model.nu}), got {ctrl.shape}")
+            raise ValueError(
+                f"ctrl must have shape ({self.num_envs}, {self.base_model.nu}), got {ctrl.shape}"
+            )
         control = np.repeat(ctrl[:, None, :], nstep, axis=1)
-        state, sensordata = self._rollout.rollout(self.models, self._datas, self.state, control,
-                                                  nstep=nstep, skip_checks=False)
+        state, sensordata = self._rollout.rollout(
+            self.models, self._datas, self.state, control, nstep=nstep, skip_checks=False
+        )
         self.state = np.ascontiguousarray(state[:, -1])
         return sensordata
 
@@ -173,8 +179,10 @@ class WarpSim:
         except TypeError:  # releases that size buffers themselves
             self.d = mjw.put_data(model, d, nworld=num_envs)
         self._base = {
-            "geom_friction": model.geom_friction.copy(), "body_mass": model.body_mass.copy(),
-            "actuator_gainprm": model.actuator_gainprm.copy(), "actuator_biasprm": model.actuator_biasprm.copy(),
+            "geom_friction": model.geom_friction.copy(),
+            "body_mass": model.body_mass.copy(),
+            "actuator_gainprm": model.actuator_gainprm.copy(),
+            "actuator_biasprm": model.actuator_biasprm.copy(),
             "actuator_forcerange": model.actuator_forcerange.copy(),
         }
         # mujoco_warp model arrays carry a leading world axis (size 1 after put_model, indexed
@@ -197,14 +205,17 @@ class WarpSim:
         self.d.qpos.assign(q)
         self.d.qvel.assign(v)
 
-    def set_params(self, index: np.ndarray, *, friction: np.ndarray, mass_offset: np.ndarray,
-                   motor_strength: np.ndarray) -> None:
+    def set_params(
+        self, index: np.ndarray, *, friction: np.ndarray, mass_offset: np.ndarray, motor_strength: np.ndarray
+    ) -> None:
         b, base = self._batched, self._base
         index = np.asarray(index, np.intp)
         b["geom_friction"][index, :, 0] = friction[:, None]
         b["body_mass"][index, 1] = base["body_mass"][1] + mass_offset
         b["actuator_gainprm"][index, :, 0] = base["actuator_gainprm"][None, :, 0] * motor_strength[:, None]
-        b["actuator_biasprm"][index, :, 1:3] = base["actuator_biasprm"][None, :, 1:3] * motor_strength[:, None, None]
+        b["actuator_biasprm"][index, :, 1:3] = (
+            base["actuator_biasprm"][None, :, 1:3] * motor_strength[:, None, None]
+        )
         b["actuator_forcerange"][index] = base["actuator_forcerange"][None] * motor_strength[:, None, None]
         for k, v in b.items():
             getattr(self.m, k).assign(v)

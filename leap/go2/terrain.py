@@ -76,11 +76,17 @@ def _ring(cx: float, cy: float, outer: float, inner: float, z: float) -> list[P.
     """Square ring (outer side ``outer``, inner side ``inner``) of height z [m], as four boxes."""
     w = 0.5 * (outer - inner)
     off = 0.5 * (outer + inner) / 2
-    return [P.box(cx, cy + off, outer, w, z), P.box(cx, cy - off, outer, w, z),
-            P.box(cx + off, cy, w, inner, z), P.box(cx - off, cy, w, inner, z)]
+    return [
+        P.box(cx, cy + off, outer, w, z),
+        P.box(cx, cy - off, outer, w, z),
+        P.box(cx + off, cy, w, inner, z),
+        P.box(cx - off, cy, w, inner, z),
+    ]
 
 
-def patch_ops(kind: str, difficulty: float, cx: float, cy: float, patch: float, *, level: int = 0) -> list[P.Op]:
+def patch_ops(
+    kind: str, difficulty: float, cx: float, cy: float, patch: float, *, level: int = 0
+) -> list[P.Op]:
     """Drawing ops of one patch centred at (cx, cy) [m] (see the module docstring for the kinds).
 
     Args:
@@ -111,7 +117,9 @@ def patch_ops(kind: str, difficulty: float, cx: float, cy: float, patch: float, 
         ops.append(P.box(cx, cy, plat, plat, 0.0))
         reach = 0.5 * (patch - 0.6)
         for ang in (0.0, 0.5 * np.pi, np.pi, 1.5 * np.pi):
-            ops.append(P.plank(cx, cy, cx + reach * np.cos(ang), cy + reach * np.sin(ang), width, 0.0, overlap=0.1))
+            ops.append(
+                P.plank(cx, cy, cx + reach * np.cos(ang), cy + reach * np.sin(ang), width, 0.0, overlap=0.1)
+            )
     elif kind == "steps":
         rise = 0.03 + 0.13 * difficulty
         sign = 1.0 if level % 2 else -1.0
@@ -136,8 +144,9 @@ def make_terrain(config: TerrainConfig | None = None) -> LocoTerrain:
     for level in range(cfg.levels):
         difficulty = level / max(cfg.levels - 1, 1)
         for k, kind in enumerate(KINDS):
-            ops += patch_ops(kind, difficulty, (k + 0.5) * cfg.patch, (level + 0.5) * cfg.patch, cfg.patch,
-                             level=level)
+            ops += patch_ops(
+                kind, difficulty, (k + 0.5) * cfg.patch, (level + 0.5) * cfg.patch, cfg.patch, level=level
+            )
     h = P.rasterise(ops, extent, cfg.resolution)
     if cfg.jitter > 0:
         xs, ys = P.cell_centres(extent, cfg.resolution)
@@ -145,8 +154,16 @@ def make_terrain(config: TerrainConfig | None = None) -> LocoTerrain:
     return LocoTerrain(field=HeightField(heights=h.astype(np.float32), resolution=cfg.resolution), config=cfg)
 
 
-def single_patch(kind: str, difficulty: float, *, patch: float = 6.0, resolution: float = 0.05,
-                 jitter: float = 0.0, seed: int = 0, climb: bool = True) -> HeightField:
+def single_patch(
+    kind: str,
+    difficulty: float,
+    *,
+    patch: float = 6.0,
+    resolution: float = 0.05,
+    jitter: float = 0.0,
+    seed: int = 0,
+    climb: bool = True,
+) -> HeightField:
     """One patch of ``kind`` centred at the world origin (for evaluation).
 
     Args:
@@ -160,4 +177,6 @@ def single_patch(kind: str, difficulty: float, *, patch: float = 6.0, resolution
     if jitter > 0:
         xs, ys = P.cell_centres((patch, patch), resolution)
         h = h + P.value_noise(np.random.default_rng(seed), (patch, patch), amplitude=jitter, cell=0.5)(xs, ys)
-    return HeightField(heights=h.astype(np.float32), resolution=resolution, origin=(-0.5 * patch, -0.5 * patch))
+    return HeightField(
+        heights=h.astype(np.float32), resolution=resolution, origin=(-0.5 * patch, -0.5 * patch)
+    )

@@ -58,17 +58,31 @@ class TrainConfig:
 def preset(name: Literal["smoke", "cpu", "gpu"], **overrides: Any) -> TrainConfig:
     """Named training presets; ``overrides`` replace top-level TrainConfig fields."""
     if name == "smoke":
-        cfg = TrainConfig(env=EnvConfig(num_envs=4, nthread=1, terrain=TerrainConfig(levels=2, patch=4.0)),
-                          ppo=PPOConfig(steps_per_env=8, actor_hidden=(32, 32), critic_hidden=(32, 32), minibatches=2,
-                                        epochs=1),
-                          iterations=1, save_every=1, out="out/go2/smoke")
+        cfg = TrainConfig(
+            env=EnvConfig(num_envs=4, nthread=1, terrain=TerrainConfig(levels=2, patch=4.0)),
+            ppo=PPOConfig(
+                steps_per_env=8, actor_hidden=(32, 32), critic_hidden=(32, 32), minibatches=2, epochs=1
+            ),
+            iterations=1,
+            save_every=1,
+            out="out/go2/smoke",
+        )
     elif name == "cpu":
-        cfg = TrainConfig(env=EnvConfig(num_envs=64, nthread=2, episode_s=10.0),
-                          ppo=PPOConfig(actor_hidden=(256, 128, 64), critic_hidden=(256, 128, 64)),
-                          iterations=100000, save_every=5, out="out/go2/loco")
+        cfg = TrainConfig(
+            env=EnvConfig(num_envs=64, nthread=2, episode_s=10.0),
+            ppo=PPOConfig(actor_hidden=(256, 128, 64), critic_hidden=(256, 128, 64)),
+            iterations=100000,
+            save_every=5,
+            out="out/go2/loco",
+        )
     elif name == "gpu":
-        cfg = TrainConfig(env=EnvConfig(num_envs=4096, device="warp", terrain=TerrainConfig(levels=10)),
-                          ppo=PPOConfig(), iterations=3000, save_every=50, out="out/go2/loco_gpu")
+        cfg = TrainConfig(
+            env=EnvConfig(num_envs=4096, device="warp", terrain=TerrainConfig(levels=10)),
+            ppo=PPOConfig(),
+            iterations=3000,
+            save_every=50,
+            out="out/go2/loco_gpu",
+        )
     else:
         raise ValueError(f"preset must be 'smoke', 'cpu' or 'gpu', got {name!r}")
     return dataclasses.replace(cfg, **overrides)
@@ -80,16 +94,23 @@ def _append_jsonl(path: Path, record: dict[str, Any]) -> None:
         f.flush()
 
 
-def export_policy(policy: ActorCritic, path: str | os.PathLike, *, config: TrainConfig,
-                  record: dict[str, Any]) -> Path:
+def export_policy(
+    policy: ActorCritic, path: str | os.PathLike, *, config: TrainConfig, record: dict[str, Any]
+) -> Path:
     """Write the deployable actor (normaliser + MLP, no critic/optimiser) with its training record, atomically."""
     actor = policy.actor
-    return save_checkpoint(path, {
-        "format": POLICY_FORMAT, "obs_dim": ACTOR_OBS_DIM, "act_dim": 12,
-        "hidden": list(config.ppo.actor_hidden), "action_scale": config.env.action_scale,
-        "state_dict": {k: v.detach().clone() for k, v in actor.state_dict().items()},
-        "record": record,
-    })
+    return save_checkpoint(
+        path,
+        {
+            "format": POLICY_FORMAT,
+            "obs_dim": ACTOR_OBS_DIM,
+            "act_dim": 12,
+            "hidden": list(config.ppo.actor_hidden),
+            "action_scale": config.env.action_scale,
+            "state_dict": {k: v.detach().clone() for k, v in actor.state_dict().items()},
+            "record": record,
+        },
+    )
 
 
 def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
@@ -121,17 +142,29 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
     obs, cobs = torch.from_numpy(env.obs), torch.from_numpy(env.critic_obs)
 
     def checkpoint() -> None:
-        save_checkpoint(ckpt_path, {
-            "policy": policy.state_dict(), "optimizer": ppo.optimizer.state_dict(), "lr": ppo.lr,
-            "iteration": it, "total_steps": total_steps, "wall_s": wall + time.monotonic() - t_start,
-            "levels": env.level.copy(), "np_rng": env.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
-            "config": dataclasses.asdict(cfg),
-        })
+        save_checkpoint(
+            ckpt_path,
+            {
+                "policy": policy.state_dict(),
+                "optimizer": ppo.optimizer.state_dict(),
+                "lr": ppo.lr,
+                "iteration": it,
+                "total_steps": total_steps,
+                "wall_s": wall + time.monotonic() - t_start,
+                "levels": env.level.copy(),
+                "np_rng": env.rng.bit_generator.state,
+                "torch_rng": torch.get_rng_state(),
+                "config": dataclasses.asdict(cfg),
+            },
+        )
 
     while it < cfg.iterations and time.monotonic() - t_start < cfg.time_budget_s:
         t_iter = time.monotonic()
         T, N = cfg.ppo.steps_per_env, cfg.env.num_envs
-        buf = {k: [] for k in ("obs", "critic_obs", "actions", "mu", "sigma", "log_prob", "values", "rewards", "dones")}
+        buf = {
+            k: []
+            for k in ("obs", "critic_obs", "actions", "mu", "sigma", "log_prob", "values", "rewards", "dones")
+        }
         track_v, track_w, falls, dones_n = [], [], 0, 0
         with torch.no_grad():
             for _ in range(T):
@@ -142,10 +175,17 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
                 reward_t = torch.from_numpy(reward).float()
                 time_out = torch.from_numpy(info["time_out"] & ~info["fall"]).float()
                 reward_t = reward_t + cfg.ppo.gamma * value * time_out  # bootstrap truncated episodes
-                for k, v in (("obs", obs), ("critic_obs", cobs), ("actions", action), ("mu", dist.mean),
-                             ("sigma", dist.stddev),
-                             ("log_prob", dist.log_prob(action).sum(-1)), ("values", value), ("rewards", reward_t),
-                             ("dones", torch.from_numpy(done).float())):
+                for k, v in (
+                    ("obs", obs),
+                    ("critic_obs", cobs),
+                    ("actions", action),
+                    ("mu", dist.mean),
+                    ("sigma", dist.stddev),
+                    ("log_prob", dist.log_prob(action).sum(-1)),
+                    ("values", value),
+                    ("rewards", reward_t),
+                    ("dones", torch.from_numpy(done).float()),
+                ):
                     buf[k].append(v)
                 b = info["base"]
                 cmd = env.command  # after reset the command of reset envs is new; use the pre-step one below
@@ -167,12 +207,15 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
         it += 1
         total_steps += T * N
         record = {
-            "iteration": it, "total_steps": total_steps,
+            "iteration": it,
+            "total_steps": total_steps,
             "wall_s": round(wall + time.monotonic() - t_start, 1),
             "iter_s": round(time.monotonic() - t_iter, 2),
             "mean_step_reward": float(batch["rewards"].mean()),
-            "track_err_v": float(np.nanmean(track_v)), "track_err_yaw_rate": float(np.nanmean(track_w)),
-            "falls_per_step": falls / (T * N), "episodes_done": dones_n,
+            "track_err_v": float(np.nanmean(track_v)),
+            "track_err_yaw_rate": float(np.nanmean(track_w)),
+            "falls_per_step": falls / (T * N),
+            "episodes_done": dones_n,
             "mean_level": float(env.level.mean()),
             **{k: round(v, 5) for k, v in stats.items()},
             **{f"ep/{k}": round(float(np.mean(v)), 5) for k, v in ep_stats.items()},
@@ -202,7 +245,9 @@ def training_summary(log_path: str | os.PathLike, *, last: int = 50) -> dict[str
     keys = ("mean_step_reward", "track_err_v", "track_err_yaw_rate", "falls_per_step", "mean_level")
     head, tail = lines[:last], lines[-last:]
     return {
-        "iterations": lines[-1]["iteration"], "total_steps": lines[-1]["total_steps"], "wall_s": lines[-1]["wall_s"],
+        "iterations": lines[-1]["iteration"],
+        "total_steps": lines[-1]["total_steps"],
+        "wall_s": lines[-1]["wall_s"],
         "first": {k: float(np.mean([r[k] for r in head])) for k in keys},
         "last": {k: float(np.mean([r[k] for r in tail])) for k in keys},
         "window": last,

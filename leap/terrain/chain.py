@@ -157,8 +157,9 @@ def _centre(cell: tuple[int, int], resolution: float) -> np.ndarray:
 class _Tracer:
     """Bookkeeping for :func:`trace_chain` on one tile."""
 
-    def __init__(self, phi: np.ndarray, cost: np.ndarray, slope: np.ndarray, resolution: float,
-                 samples: int) -> None:
+    def __init__(
+        self, phi: np.ndarray, cost: np.ndarray, slope: np.ndarray, resolution: float, samples: int
+    ) -> None:
         self.phi, self.cost, self.slope = phi, cost, slope
         self.r, self.samples = resolution, samples
         self.h, self.w = phi.shape
@@ -179,14 +180,24 @@ class _Tracer:
         from ``x`` to the nearest goal cell centre.
         """
         goal = self.goal_centres[np.argmin(np.linalg.norm(self.goal_centres - x, axis=1))]
-        s = best_step(self.phi, self.cost, self.slope, np.array([cell]), resolution=self.r,
-                      samples=self.samples, prefer=(goal - x)[None])
+        s = best_step(
+            self.phi,
+            self.cost,
+            self.slope,
+            np.array([cell]),
+            resolution=self.r,
+            samples=self.samples,
+            prefer=(goal - x)[None],
+        )
         if not np.isfinite(s.value[0]):
             return np.zeros(2), None
         k, t = int(s.k[0]), float(s.t[0])
         options = [(k, 1.0 - t), ((k + 1) % 8, t)]
-        nbrs = [(cell[0] + int(NEIGHBOURS[i, 0]), cell[1] + int(NEIGHBOURS[i, 1]))
-                for i, weight in options if weight > 0.0]
+        nbrs = [
+            (cell[0] + int(NEIGHBOURS[i, 0]), cell[1] + int(NEIGHBOURS[i, 1]))
+            for i, weight in options
+            if weight > 0.0
+        ]
         return s.step[0], min(nbrs, key=self.phi_at)
 
     def plan(self, start: np.ndarray, target: np.ndarray, step: float) -> list[np.ndarray]:
@@ -227,8 +238,12 @@ class _Tracer:
             if b > a or (b == a and (strict or self.entries[cell] >= _MAX_LEVEL_ENTRIES)):
                 return False
         eps = _POINT_CLEARANCE
-        return all(math.isfinite(self.phi_at(_cell_of(p + np.array([dx, dy]), self.r)))
-                   for p in pts for dx in (-eps, eps) for dy in (-eps, eps))
+        return all(
+            math.isfinite(self.phi_at(_cell_of(p + np.array([dx, dy]), self.r)))
+            for p in pts
+            for dx in (-eps, eps)
+            for dy in (-eps, eps)
+        )
 
     def accept(self, start: np.ndarray, pts: list[np.ndarray]) -> None:
         """Count the entries into the cells of an accepted move."""
@@ -240,9 +255,17 @@ def _f32(xy: np.ndarray) -> np.ndarray:
     return np.asarray(xy, np.float32).astype(np.float64)
 
 
-def trace_chain(phi: np.ndarray, cost: np.ndarray, slope: np.ndarray, *, resolution: float, start_xy,
-                step: float = C.CHAIN_STEP, samples: int = C.EIKONAL_SAMPLES,
-                max_points: int | None = None) -> Chain:
+def trace_chain(
+    phi: np.ndarray,
+    cost: np.ndarray,
+    slope: np.ndarray,
+    *,
+    resolution: float,
+    start_xy,
+    step: float = C.CHAIN_STEP,
+    samples: int = C.EIKONAL_SAMPLES,
+    max_points: int | None = None,
+) -> Chain:
     """Trace the waypoint chain by descent on φ from ``start_xy`` to the goal (§5).
 
     Args:
@@ -301,8 +324,10 @@ def trace_chain(phi: np.ndarray, cost: np.ndarray, slope: np.ndarray, *, resolut
     if not len(tracer.goal_centres):
         raise ValueError("phi has no goal cell (phi == 0)")
     if not math.isfinite(tracer.phi_at(cell)):
-        raise ValueError(f"phi(start_xy) is +inf: start_xy {tuple(x.tolist())} (cell {cell}) is infeasible "
-                         "or not connected to the goal")
+        raise ValueError(
+            f"phi(start_xy) is +inf: start_xy {tuple(x.tolist())} (cell {cell}) is infeasible "
+            "or not connected to the goal"
+        )
     if max_points is None:
         per_cell = (_MAX_LEVEL_ENTRIES + 1) * (4 + 4 * math.ceil(2 * math.sqrt(2) * r / step))
         max_points = int(np.isfinite(phi).sum()) * per_cell + 2
@@ -319,8 +344,10 @@ def trace_chain(phi: np.ndarray, cost: np.ndarray, slope: np.ndarray, *, resolut
     while tracer.phi_at(cell) > 0.0:
         p_star, better = tracer.step_at(cell, x)
         if better is None or not tracer.phi_at(better) < tracer.phi_at(cell):
-            raise RuntimeError(f"no descent step at cell {cell} (phi = {tracer.phi_at(cell)}): "
-                               "phi is not a converged solution of the update")
+            raise RuntimeError(
+                f"no descent step at cell {cell} (phi = {tracer.phi_at(cell)}): "
+                "phi is not a converged solution of the update"
+            )
         length = float(np.linalg.norm(p_star))
         drift = tracer.plan(x, x + min(step_eff, length) / length * p_star, step_eff)
         vertex = tracer.plan(x, _centre(better, r), step_eff)

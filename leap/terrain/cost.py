@@ -85,7 +85,7 @@ def disk_offsets(radius: float, resolution: float) -> np.ndarray:
     """
     rad = _check_nonneg("radius", radius) / _check_positive("resolution", resolution)
     n = math.floor(rad * (1 + _DISK_RTOL))
-    j, i = np.mgrid[-n:n + 1, -n:n + 1]
+    j, i = np.mgrid[-n : n + 1, -n : n + 1]
     return (i * i + j * j) <= rad * rad * (1 + 2 * _DISK_RTOL)
 
 
@@ -110,8 +110,9 @@ def untraversable(heights: np.ndarray, *, dh_max: float = C.DH_MAX) -> np.ndarra
     return (hmax - hmin) > h.dtype.type(dh_max)
 
 
-def feasible_mask(heights: np.ndarray, *, resolution: float, dh_max: float = C.DH_MAX,
-                  radius: float = C.FOOTPRINT_RADIUS) -> np.ndarray:
+def feasible_mask(
+    heights: np.ndarray, *, resolution: float, dh_max: float = C.DH_MAX, radius: float = C.FOOTPRINT_RADIUS
+) -> np.ndarray:
     """Cells the body centre may occupy: not within the footprint radius of untraversable (§3).
 
     Args:
@@ -130,7 +131,7 @@ def feasible_mask(heights: np.ndarray, *, resolution: float, dh_max: float = C.D
     # Cells outside the tile are untraversable: pad with True by the disk radius, dilate, crop.
     padded = np.pad(blocked, n + 1, constant_values=True)
     dilated = ndimage.binary_dilation(padded, structure=disk)
-    return ~dilated[n + 1:-(n + 1), n + 1:-(n + 1)]
+    return ~dilated[n + 1 : -(n + 1), n + 1 : -(n + 1)]
 
 
 def clearance(feasible: np.ndarray, *, resolution: float) -> np.ndarray:
@@ -172,8 +173,15 @@ def _gradient_axis(h: np.ndarray, ok: np.ndarray, axis: int, r: float) -> np.nda
     )
 
 
-def cost_fields(heights: np.ndarray, feasible: np.ndarray, *, resolution: float, w_h: float = C.W_H,
-                w_c: float = C.W_C, delta: float = C.CLEARANCE_CUTOFF) -> tuple[np.ndarray, np.ndarray]:
+def cost_fields(
+    heights: np.ndarray,
+    feasible: np.ndarray,
+    *,
+    resolution: float,
+    w_h: float = C.W_H,
+    w_c: float = C.W_C,
+    delta: float = C.CLEARANCE_CUTOFF,
+) -> tuple[np.ndarray, np.ndarray]:
     """The isotropic cost a(x) and the slope vector s(x) of c(x, d) = a(x) + (s(x)·d)² (§4).
 
     Args:
@@ -228,8 +236,7 @@ def goal_mask_for(shape: tuple[int, int], goal_xy, *, resolution: float) -> np.n
         raise ValueError(f"goal_xy must be a finite (x, y) pair [m], got {goal_xy!r}")
     ix, iy = math.floor(xy[0] / r), math.floor(xy[1] / r)
     if not (0 <= ix < w and 0 <= iy < h):
-        raise ValueError(
-            f"goal_xy {tuple(xy.tolist())} lies outside the tile [0, {w * r}) × [0, {h * r}) m")
+        raise ValueError(f"goal_xy {tuple(xy.tolist())} lies outside the tile [0, {w * r}) × [0, {h * r}) m")
     mask = np.zeros((h, w), bool)
     mask[iy, ix] = True
     return mask

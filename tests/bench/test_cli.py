@@ -16,8 +16,28 @@ TINY = ["--device", "cpu", "--repeats", "1", "--warmup", "0"]
 def test_raycast_tiny_both_baselines_agree_with_reference(tmp_path, capsys):
     """The column-mesh BVH baseline returns the reference's depths ray by ray; the table is printed."""
     out = tmp_path / "r.json"
-    main(["raycast", *TINY, "--backends", "numpy", "--envs", "3", "--width", "10", "--height", "6",
-          "--families", "islands", "--tiles-per-family", "1", "--resolution", "0.1", "--json", str(out)])
+    main(
+        [
+            "raycast",
+            *TINY,
+            "--backends",
+            "numpy",
+            "--envs",
+            "3",
+            "--width",
+            "10",
+            "--height",
+            "6",
+            "--families",
+            "islands",
+            "--tiles-per-family",
+            "1",
+            "--resolution",
+            "0.1",
+            "--json",
+            str(out),
+        ]
+    )
     result = json.loads(out.read_text())
     (row,) = result["rows"]
     assert row["rays"] == 3 * 60
@@ -31,8 +51,22 @@ def test_raycast_tiny_both_baselines_agree_with_reference(tmp_path, capsys):
 def test_eikonal_and_belief_tiny(tmp_path):
     """The eikonal and belief sub-benchmarks produce throughput rows."""
     out = tmp_path / "e.json"
-    main(["eikonal", *TINY, "--backends", "numpy", "--tiles", "2", "--distinct", "1", "--resolution", "0.2",
-          "--json", str(out)])
+    main(
+        [
+            "eikonal",
+            *TINY,
+            "--backends",
+            "numpy",
+            "--tiles",
+            "2",
+            "--distinct",
+            "1",
+            "--resolution",
+            "0.2",
+            "--json",
+            str(out),
+        ]
+    )
     (row,) = json.loads(out.read_text())["rows"]
     assert row["tiles_per_s"] > 0 and row["residual"] < 1e-5
     out = tmp_path / "b.json"
@@ -51,7 +85,27 @@ def test_env_tiny(tmp_path, monkeypatch):
     """The env sub-benchmark steps real solved tiles and reports steps/s."""
     monkeypatch.setenv("LEAP_CACHE_DIR", str(tmp_path / "cache"))
     out = tmp_path / "env.json"
-    main(["env", *TINY, "--backends", "numpy", "--envs", "2", "--steps", "2", "--width", "8", "--height", "6",
-          "--families", "decoys", "--resolution", "0.2", "--json", str(out)])
+    main(
+        [
+            "env",
+            *TINY,
+            "--backends",
+            "numpy",
+            "--envs",
+            "2",
+            "--steps",
+            "2",
+            "--width",
+            "8",
+            "--height",
+            "6",
+            "--families",
+            "decoys",
+            "--resolution",
+            "0.2",
+            "--json",
+            str(out),
+        ]
+    )
     (row,) = json.loads(out.read_text())["rows"]
     assert row["env_steps_per_s"] > 0 and row["envs"] == 2

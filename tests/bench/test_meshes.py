@@ -16,8 +16,9 @@ def _bvh(heights, r, origins, dirs, kind="column"):
     scene = build_mesh_scene(heights[None], r, kind=kind)
     n = len(origins)
     rot = np.tile(np.eye(3, dtype=np.float32), (n, 1, 1))
-    return bvh_raycast(scene, np.zeros(n, np.int64), origins.astype(np.float32), rot,
-                       dirs.astype(np.float32), max_range=50.0)
+    return bvh_raycast(
+        scene, np.zeros(n, np.int64), origins.astype(np.float32), rot, dirs.astype(np.float32), max_range=50.0
+    )
 
 
 def test_column_mesh_vertical_rays_hit_every_top(rng):

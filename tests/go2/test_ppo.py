@@ -40,10 +40,18 @@ def test_update_runs_and_first_kl_is_zero():
     with torch.no_grad():
         dist = pol.dist(obs.flatten(0, 1))
         act = dist.sample()
-        batch = {"obs": obs, "critic_obs": cobs, "actions": act.view(T, N, 2), "mu": dist.mean.view(T, N, 2),
-                 "sigma": dist.stddev.view(T, N, 2), "log_prob": dist.log_prob(act).sum(-1).view(T, N),
-                 "values": pol.value(cobs.flatten(0, 1)).view(T, N), "rewards": torch.randn(T, N),
-                 "dones": torch.zeros(T, N), "last_value": torch.zeros(N)}
+        batch = {
+            "obs": obs,
+            "critic_obs": cobs,
+            "actions": act.view(T, N, 2),
+            "mu": dist.mean.view(T, N, 2),
+            "sigma": dist.stddev.view(T, N, 2),
+            "log_prob": dist.log_prob(act).sum(-1).view(T, N),
+            "values": pol.value(cobs.flatten(0, 1)).view(T, N),
+            "rewards": torch.randn(T, N),
+            "dones": torch.zeros(T, N),
+            "last_value": torch.zeros(N),
+        }
     stats = PPO(pol, cfg).update(batch)
     assert abs(stats["kl"]) < 1e-7
     assert all(torch.isfinite(torch.tensor(v)) for v in stats.values())

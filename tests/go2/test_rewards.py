@@ -39,7 +39,9 @@ def test_air_time_and_stride_at_touchdown():
     strides = np.array([[0.1, 9.0, 9.0, 0.5], [0.3, 0.3, 0.3, 0.3]])
     # target = 1.0 · 0.5 / 2 = 0.25 m: 0.1/0.25 + min(0.5/0.25, 1)
     assert np.allclose(R.stride(first, strides, cmd), [0.4 + 1.0, 0.0])
-    back = R.stride(np.array([[True, False, False, False]]), np.array([[-0.1, 0, 0, 0]]), np.array([[1.0, 0.0]]))
+    back = R.stride(
+        np.array([[True, False, False, False]]), np.array([[-0.1, 0, 0, 0]]), np.array([[1.0, 0.0]])
+    )
     assert back[0] == pytest.approx(-0.4)
 
 

@@ -66,9 +66,13 @@ def test_height_scan_values_on_a_step_ahead():
     assert np.allclose(strip[:4], 0.0) and np.allclose(strip[4:], 0.2)  # 2.5 m lies in the raised cell
     assert np.allclose(v[1], 0.0)
     # standing 0.1 m higher than nominal reads the ground 0.1 m lower; values are clipped at ±1 m
-    v2 = scan.height_scan(field, base[:1] + np.array([0, 0, 0.1]), np.zeros(1), pattern[:1], nominal_height=0.3)
+    v2 = scan.height_scan(
+        field, base[:1] + np.array([0, 0, 0.1]), np.zeros(1), pattern[:1], nominal_height=0.3
+    )
     assert np.allclose(v2[0, :7], -0.1)
-    v3 = scan.height_scan(field, base[:1] + np.array([0, 0, 5.0]), np.zeros(1), pattern[:1], nominal_height=0.3)
+    v3 = scan.height_scan(
+        field, base[:1] + np.array([0, 0, 5.0]), np.zeros(1), pattern[:1], nominal_height=0.3
+    )
     assert np.allclose(v3, -1.0)
 
 
@@ -79,5 +83,10 @@ def test_scan_validation():
     with pytest.raises(ValueError, match="yaw"):
         scan.scan_points(np.zeros((2, 2)), np.zeros(3), scan.critic_pattern())
     with pytest.raises(ValueError, match="base_pos"):
-        scan.height_scan(HeightField(heights=np.zeros((3, 3)), resolution=0.1), np.zeros((1, 2)), np.zeros(1),
-                         scan.critic_pattern(), nominal_height=0.3)
+        scan.height_scan(
+            HeightField(heights=np.zeros((3, 3)), resolution=0.1),
+            np.zeros((1, 2)),
+            np.zeros(1),
+            scan.critic_pattern(),
+            nominal_height=0.3,
+        )

@@ -44,7 +44,9 @@ def test_stands_for_two_seconds_under_rollout(flat_model):
 def test_set_params_writes_per_env_models(flat_model):
     """Friction, trunk mass and motor strength change only the addressed environment's model."""
     sim = CpuSim(flat_model, 2, nthread=0)
-    sim.set_params(np.array([1]), friction=np.array([0.5]), mass_offset=np.array([2.0]), motor_strength=np.array([0.9]))
+    sim.set_params(
+        np.array([1]), friction=np.array([0.5]), mass_offset=np.array([2.0]), motor_strength=np.array([0.9])
+    )
     m0, m1 = sim.models
     assert m1.body_mass[1] == pytest.approx(flat_model.body_mass[1] + 2.0)
     assert m0.body_mass[1] == pytest.approx(flat_model.body_mass[1])

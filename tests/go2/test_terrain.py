@@ -19,10 +19,15 @@ def _ray_height(m, d, x, y, top=5.0):
 
 def test_hfield_matches_heightmap_at_cell_centres():
     """mj_ray straight down at cell centres hits h[iy, ix] (a hand-made 4 × 5 map with an offset origin)."""
-    h = np.array([[0.0, 0.1, 0.2, 0.0, -0.3],
-                  [0.0, 0.0, 0.5, 0.0, 0.0],
-                  [0.25, 0.0, 0.0, 0.0, 0.4],
-                  [0.0, -0.1, 0.0, 0.3, 0.0]], np.float32)
+    h = np.array(
+        [
+            [0.0, 0.1, 0.2, 0.0, -0.3],
+            [0.0, 0.0, 0.5, 0.0, 0.0],
+            [0.25, 0.0, 0.0, 0.0, 0.4],
+            [0.0, -0.1, 0.0, 0.3, 0.0],
+        ],
+        np.float32,
+    )
     field = HeightField(heights=h, resolution=0.5, origin=(1.0, -2.0))
     m = build_model(field)
     d = mujoco.MjData(m)
@@ -35,7 +40,9 @@ def test_hfield_matches_heightmap_at_cell_centres():
     x_mid, y = 1.0 + 2.0 * 0.5, -2.0 + 1.5 * 0.5  # halfway between (ix 1, iy 1) = 0 and (ix 2, iy 1) = 0.5
     assert _ray_height(m, d, x_mid, y) == pytest.approx(0.25, abs=1e-5)
     # height_at is the column model: the whole cell has its height.
-    assert field.height_at(np.array([1.0 + 2 * 0.5 + 0.01]), np.array([-2.0 + 0.5 + 0.49]))[0] == pytest.approx(0.5)
+    assert field.height_at(np.array([1.0 + 2 * 0.5 + 0.01]), np.array([-2.0 + 0.5 + 0.49]))[
+        0
+    ] == pytest.approx(0.5)
 
 
 def test_robot_stands_on_training_map_at_heightmap_height():
@@ -58,9 +65,11 @@ def test_training_map_layout_and_features():
     t = make_terrain(cfg)
     assert t.field.heights.shape == (180, 240)  # (3·6/0.1, 4·6/0.1)
     h = t.field.heights
+
     def patch(level, kind):
         k = KINDS.index(kind)
-        return h[level * 60:(level + 1) * 60, k * 60:(k + 1) * 60]
+        return h[level * 60 : (level + 1) * 60, k * 60 : (k + 1) * 60]
+
     assert np.all(patch(0, "flat") == 0.0)
     assert patch(2, "pits").min() == pytest.approx(-0.4)
     assert patch(2, "planks").min() == pytest.approx(-0.4)

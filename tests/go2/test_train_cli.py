@@ -73,8 +73,15 @@ def test_cli_tiny_train_and_eval(tmp_path, capsys):
     assert (tmp_path / "run" / "policy.pt").is_file()
     rec = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert rec["iteration"] == 1
-    res = evaluate(tmp_path / "run" / "policy.pt", episodes=1, duration_s=1.2, out=tmp_path / "eval",
-                   commands=((0.5, 0.0),), courses=("steps",), render=False)
+    res = evaluate(
+        tmp_path / "run" / "policy.pt",
+        episodes=1,
+        duration_s=1.2,
+        out=tmp_path / "eval",
+        commands=((0.5, 0.0),),
+        courses=("steps",),
+        render=False,
+    )
     saved = json.loads((tmp_path / "eval" / "eval.json").read_text())
     assert saved["flat_tracking"][0]["command"] == [0.5, 0.0]
     assert set(saved["courses"]) == {"steps"} and 0.0 <= res["courses"]["steps"]["success_rate"] <= 1.0
@@ -93,10 +100,20 @@ def test_training_summary(tmp_path):
     """Means over the first/last windows of a hand-written two-line log."""
     from leap.go2.train import training_summary
 
-    rec = {"mean_step_reward": 0.0, "track_err_v": 1.0, "track_err_yaw_rate": 2.0, "falls_per_step": 0.5, "mean_level": 0.0}
+    rec = {
+        "mean_step_reward": 0.0,
+        "track_err_v": 1.0,
+        "track_err_yaw_rate": 2.0,
+        "falls_per_step": 0.5,
+        "mean_level": 0.0,
+    }
     log = tmp_path / "log.jsonl"
-    log.write_text(json.dumps({**rec, "iteration": 1, "total_steps": 10, "wall_s": 1.0}) + "\n"
-                   + json.dumps({**rec, "track_err_v": 3.0, "iteration": 2, "total_steps": 20, "wall_s": 2.0}) + "\n")
+    log.write_text(
+        json.dumps({**rec, "iteration": 1, "total_steps": 10, "wall_s": 1.0})
+        + "\n"
+        + json.dumps({**rec, "track_err_v": 3.0, "iteration": 2, "total_steps": 20, "wall_s": 2.0})
+        + "\n"
+    )
     s = training_summary(log, last=1)
     assert s["iterations"] == 2 and s["total_steps"] == 20
     assert s["first"]["track_err_v"] == 1.0 and s["last"]["track_err_v"] == 3.0
@@ -122,7 +139,11 @@ def test_gait_drawing_falls_back_to_a_trajectory_plot(tmp_path):
     from leap.go2.evaluate import draw_gait
 
     t = 10
-    traj = {"base": np.c_[np.arange(t) * 0.05, np.zeros(t), np.full(t, 0.3)], "feet": np.zeros((t, 4, 3)),
-            "contact": np.ones((t, 4), bool), "qpos": np.zeros((t, 19))}
+    traj = {
+        "base": np.c_[np.arange(t) * 0.05, np.zeros(t), np.full(t, 0.3)],
+        "feet": np.zeros((t, 4, 3)),
+        "contact": np.ones((t, 4), bool),
+        "qpos": np.zeros((t, 19)),
+    }
     assert draw_gait({"traj": traj, "dt": 0.02, "model": None}, tmp_path / "g.png") == "trajectory-plot"
     assert (tmp_path / "g.png").stat().st_size > 0

@@ -114,7 +114,7 @@ def test_steps_never_exceed_the_chain_step(r):
     size = 2.5 if r < 0.1 else 5.0  # 160 × 100 cells at 0.025 m
     h, w = round(size / r), round(1.6 * size / r)
     cost, slope = flat(h, w)
-    cost[round(0.2 * size / r):, round(0.8 * size / r):round(0.86 * size / r)] = np.inf
+    cost[round(0.2 * size / r) :, round(0.8 * size / r) : round(0.86 * size / r)] = np.inf
     goal_xy = (1.4 * size, 0.4 * size)
     phi = solve_tile(cost, slope, goal_mask_for((h, w), goal_xy, resolution=r), r)
     chain = Ch.trace_chain(phi, cost, slope, resolution=r, start_xy=(0.1 * size, 0.9 * size))

@@ -61,7 +61,7 @@ def gap_tile(gap_cells: int) -> np.ndarray:
     """r = 0.025 m: a 1 m high wall across rows 28..31 with an opening of ``gap_cells`` columns."""
     h = np.zeros((60, 80), np.float32)
     h[28:32, :] = 1.0
-    h[28:32, 20:20 + gap_cells] = 0.0
+    h[28:32, 20 : 20 + gap_cells] = 0.0
     return h
 
 

@@ -100,7 +100,7 @@ def _scroll(grid: np.ndarray, shift: np.ndarray) -> np.ndarray:
     # Destination rows [y0, y1) read source rows [y0 + dy, y1 + dy); likewise columns.
     y0, y1 = max(0, -dy), min(L, L - dy)
     x0, x1 = max(0, -dx), min(L, L - dx)
-    out[:, y0:y1, x0:x1] = grid[:, y0 + dy:y1 + dy, x0 + dx:x1 + dx]
+    out[:, y0:y1, x0:x1] = grid[:, y0 + dy : y1 + dy, x0 + dx : x1 + dx]
     return out
 
 
@@ -111,11 +111,18 @@ def _laplacian_zero_flux(x: np.ndarray) -> np.ndarray:
     replaced by the cell itself (so it contributes 0): the fluxes cancel in pairs and Σ Δ₄x = 0.
     """
     padded = np.pad(x, [(0, 0)] * (x.ndim - 2) + [(1, 1), (1, 1)], mode="edge")
-    return (padded[..., :-2, 1:-1] + padded[..., 2:, 1:-1]
-            + padded[..., 1:-1, :-2] + padded[..., 1:-1, 2:] - 4.0 * x)
+    return (
+        padded[..., :-2, 1:-1]
+        + padded[..., 2:, 1:-1]
+        + padded[..., 1:-1, :-2]
+        + padded[..., 1:-1, 2:]
+        - 4.0 * x
+    )
 
 
-def _stored_cells(xy: np.ndarray, origin: np.ndarray, scale: C.BeliefScale) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _stored_cells(
+    xy: np.ndarray, origin: np.ndarray, scale: C.BeliefScale
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Stored cells (ix, iy) of world points, and which of them are finite and inside the grid.
 
     Args:
@@ -134,8 +141,14 @@ def _stored_cells(xy: np.ndarray, origin: np.ndarray, scale: C.BeliefScale) -> t
     return cell[:, 0], cell[:, 1], inside
 
 
-def update(state: BeliefState, agent_xy: np.ndarray, points: np.ndarray, point_mask: np.ndarray,
-           goal_points: np.ndarray, goal_mask: np.ndarray) -> None:
+def update(
+    state: BeliefState,
+    agent_xy: np.ndarray,
+    points: np.ndarray,
+    point_mask: np.ndarray,
+    goal_points: np.ndarray,
+    goal_mask: np.ndarray,
+) -> None:
     """One control step of every environment's grid, in place, in the order of §8.
 
     Args:
@@ -150,7 +163,7 @@ def update(state: BeliefState, agent_xy: np.ndarray, points: np.ndarray, point_m
     scale = state.scale
     new_origin = _centred_origin(agent_xy, scale)
     for n in range(state.num_envs):
-        grid = state.stats[n].astype(np.float64)                       # (5, L, L)
+        grid = state.stats[n].astype(np.float64)  # (5, L, L)
 
         # 1. scroll so that the agent's cell is stored cell L // 2.
         grid = _scroll(grid, new_origin[n] - state.origin[n])
@@ -160,11 +173,11 @@ def update(state: BeliefState, agent_xy: np.ndarray, points: np.ndarray, point_m
         grid *= scale.decay
 
         # 3. one diffusion step on n, S1, S2: X ← X + λ·Δ₄X (zero flux).
-        grid[N:S2 + 1] += scale.diffusion * _laplacian_zero_flux(grid[N:S2 + 1])
+        grid[N : S2 + 1] += scale.diffusion * _laplacian_zero_flux(grid[N : S2 + 1])
 
         # 4. scatter this step's terrain points into the cells containing their xy.
-        pts = np.asarray(points[n][point_mask[n]], np.float64)          # (P', 3)
-        pts = pts[np.isfinite(pts).all(axis=-1)]                         # a non-finite point is no hit
+        pts = np.asarray(points[n][point_mask[n]], np.float64)  # (P', 3)
+        pts = pts[np.isfinite(pts).all(axis=-1)]  # a non-finite point is no hit
         ix, iy, inside = _stored_cells(pts[:, :2], origin, scale)
         z = pts[inside, 2]
         np.add.at(grid[N], (iy[inside], ix[inside]), 1.0)
@@ -203,8 +216,8 @@ def view_cell_centres(agent_xy: np.ndarray, yaw: np.ndarray, scale: C.BeliefScal
         Centres [m], shape (N, V, V, 2), float64, indexed ``[n, i, j, (x, y)]``.
     """
     v, r = scale.view, scale.resolution
-    offset = (np.arange(v, dtype=np.float64) - (v - 1) / 2) * r       # (V,)
-    a, b = offset[:, None], offset[None, :]                            # along heading (i), to the left (j)
+    offset = (np.arange(v, dtype=np.float64) - (v - 1) / 2) * r  # (V,)
+    a, b = offset[:, None], offset[None, :]  # along heading (i), to the left (j)
     c = np.cos(np.asarray(yaw, np.float64))[:, None, None]
     s = np.sin(np.asarray(yaw, np.float64))[:, None, None]
     agent = np.asarray(agent_xy, np.float64)
@@ -262,13 +275,13 @@ def view(state: BeliefState, agent_xy: np.ndarray, yaw: np.ndarray, foot_z: np.n
     """
     scale = state.scale
     nenv, v, L = state.num_envs, scale.view, scale.grid
-    centres = view_cell_centres(agent_xy, yaw, scale)                  # (N, V, V, 2)
+    centres = view_cell_centres(agent_xy, yaw, scale)  # (N, V, V, 2)
     cell = world_cell(centres, scale.resolution) - np.asarray(state.origin, np.int64)[:, None, None, :]
-    inside = ((cell >= 0) & (cell < L)).all(axis=-1)                    # (N, V, V)
+    inside = ((cell >= 0) & (cell < L)).all(axis=-1)  # (N, V, V)
     ix = np.where(inside, cell[..., 0], 0)
     iy = np.where(inside, cell[..., 1], 0)
     env = np.arange(nenv)[:, None, None]
-    sampled = np.asarray(state.stats, np.float64)[env, :, iy, ix]       # (N, V, V, 5)
+    sampled = np.asarray(state.stats, np.float64)[env, :, iy, ix]  # (N, V, V, 5)
     sampled = np.where(inside[..., None], sampled, 0.0)
-    sampled = np.moveaxis(sampled, -1, 1)                               # (N, 5, V, V)
+    sampled = np.moveaxis(sampled, -1, 1)  # (N, 5, V, V)
     return exposure(sampled, foot_z).astype(np.float32).reshape(nenv, 5, v, v)

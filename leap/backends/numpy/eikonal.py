@@ -122,8 +122,10 @@ def _running_costs(cost: np.ndarray, slope: np.ndarray, st: Stencil) -> np.ndarr
     """
     d = st.direction  # (8, K, 2)
     # s·d for every step: (8, K, T, H, W)
-    s_dot_d = (d[..., 0, None, None, None] * slope[None, None, ..., 0]
-               + d[..., 1, None, None, None] * slope[None, None, ..., 1])
+    s_dot_d = (
+        d[..., 0, None, None, None] * slope[None, None, ..., 0]
+        + d[..., 1, None, None, None] * slope[None, None, ..., 1]
+    )
     # |p| · c(x, d) with c = a + (s·d)²
     return st.length[..., None, None, None] * (cost[None, None] + s_dot_d**2)
 
@@ -151,7 +153,7 @@ def _sweep(phi: np.ndarray, run_cost: np.ndarray, st: Stencil, goal: np.ndarray)
     _, h, w = phi.shape
     padded = _pad(phi)
     # neighbour[k][:, iy, ix] = φ at (ix, iy) + e_k
-    neighbour = [padded[:, 1 + dy:1 + dy + h, 1 + dx:1 + dx + w] for dx, dy in NEIGHBOURS]
+    neighbour = [padded[:, 1 + dy : 1 + dy + h, 1 + dx : 1 + dx + w] for dx, dy in NEIGHBOURS]
     t = st.t[:, None, None, None]  # (K, 1, 1, 1), broadcast over (T, H, W)
     new = phi.copy()
     for k in range(8):
@@ -195,12 +197,13 @@ def _touching(changed: np.ndarray) -> np.ndarray:
     padded = np.pad(changed, ((0, 0), (1, 1), (1, 1)))
     out = changed.copy()
     for dx, dy in NEIGHBOURS:
-        out |= padded[:, 1 + dy:1 + dy + h, 1 + dx:1 + dx + w]
+        out |= padded[:, 1 + dy : 1 + dy + h, 1 + dx : 1 + dx + w]
     return out
 
 
-def _solve_chunk(cost: np.ndarray, slope: np.ndarray, goal: np.ndarray, st: Stencil, tol: float,
-                 max_sweeps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _solve_chunk(
+    cost: np.ndarray, slope: np.ndarray, goal: np.ndarray, st: Stencil, tol: float, max_sweeps: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Jacobi iteration for a chunk of tiles; each tile stops on its own (see :func:`solve`).
 
     Acceleration that keeps every iterate bit-identical to full Jacobi sweeps: a cell none of
@@ -235,9 +238,16 @@ def _solve_chunk(cost: np.ndarray, slope: np.ndarray, goal: np.ndarray, st: Sten
     return phi, sweeps, residual
 
 
-def solve(cost: np.ndarray, slope: np.ndarray, goal_mask: np.ndarray, *, resolution: float,
-          samples: int = C.EIKONAL_SAMPLES, tol: float = C.EIKONAL_TOL,
-          max_sweeps: int | None = None) -> EikonalResult:
+def solve(
+    cost: np.ndarray,
+    slope: np.ndarray,
+    goal_mask: np.ndarray,
+    *,
+    resolution: float,
+    samples: int = C.EIKONAL_SAMPLES,
+    tol: float = C.EIKONAL_TOL,
+    max_sweeps: int | None = None,
+) -> EikonalResult:
     """Cost-to-go φ by Jacobi iteration of the 8-neighbour triangle update (§4).
 
     Arguments are assumed valid (``leap.api.Backend.eikonal_solve`` validates them).
@@ -277,7 +287,9 @@ def solve(cost: np.ndarray, slope: np.ndarray, goal_mask: np.ndarray, *, resolut
         warnings.warn(
             f"eikonal: {unconverged.size} tile(s) hit max_sweeps={cap} before max |Δφ| < tol={tol} "
             f"(tiles {unconverged[:8].tolist()}, residuals {residual[unconverged[:8]].tolist()})",
-            RuntimeWarning, stacklevel=2)
+            RuntimeWarning,
+            stacklevel=2,
+        )
     out = np.where(phi >= 0.5 * C.EIKONAL_SENTINEL, np.inf, phi).astype(np.float32)
     return EikonalResult(phi=out, sweeps=sweeps, residual=residual)
 
@@ -300,9 +312,17 @@ class Step(NamedTuple):
     step: np.ndarray
 
 
-def best_step(phi: np.ndarray, cost: np.ndarray, slope: np.ndarray, cells: np.ndarray, *,
-              resolution: float, samples: int = C.EIKONAL_SAMPLES, prefer: np.ndarray | None = None,
-              tie_rtol: float = 1e-6) -> Step:
+def best_step(
+    phi: np.ndarray,
+    cost: np.ndarray,
+    slope: np.ndarray,
+    cells: np.ndarray,
+    *,
+    resolution: float,
+    samples: int = C.EIKONAL_SAMPLES,
+    prefer: np.ndarray | None = None,
+    tie_rtol: float = 1e-6,
+) -> Step:
     """The minimising (k, t) of the triangle update at the given cells of one tile (§5).
 
     This is the optimal travel direction argmin_d [c(x, d) + ∇φ·d] as the scheme discretises it
@@ -358,12 +378,16 @@ def best_step(phi: np.ndarray, cost: np.ndarray, slope: np.ndarray, cells: np.nd
         tied = candidate <= value + tie_rtol * np.maximum(1.0, value)
         steps = st.step.reshape(8 * samples, 2)
         # cos of the angle between each step and the preferred direction; −inf where not tied
-        align = (steps @ prefer.T) / (st.length.reshape(-1, 1) * np.maximum(np.linalg.norm(prefer, axis=1), 1e-300))
+        align = (steps @ prefer.T) / (
+            st.length.reshape(-1, 1) * np.maximum(np.linalg.norm(prefer, axis=1), 1e-300)
+        )
         best = np.argmax(np.where(tied, align, -np.inf), axis=0)
     value = candidate[best, np.arange(n)]
     k, j = np.divmod(best, samples)
     reachable = value < 0.5 * C.EIKONAL_SENTINEL
-    return Step(value=np.where(reachable, value, np.inf),
-                k=np.where(reachable, k, -1),
-                t=np.where(reachable, st.t[j], 0.0),
-                step=np.where(reachable[:, None], st.step[k, j], 0.0))
+    return Step(
+        value=np.where(reachable, value, np.inf),
+        k=np.where(reachable, k, -1),
+        t=np.where(reachable, st.t[j], 0.0),
+        step=np.where(reachable[:, None], st.step[k, j], 0.0),
+    )

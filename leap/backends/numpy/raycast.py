@@ -198,8 +198,16 @@ def _clip_axis(o: np.ndarray, d: np.ndarray, cells: int, r: float) -> tuple[np.n
     return t_lo, t_hi
 
 
-def _reenter(i: np.ndarray, current: np.ndarray, t: np.ndarray, o: np.ndarray, d: np.ndarray, r: float,
-             *, crossed_if_equal: bool) -> np.ndarray:
+def _reenter(
+    i: np.ndarray,
+    current: np.ndarray,
+    t: np.ndarray,
+    o: np.ndarray,
+    d: np.ndarray,
+    r: float,
+    *,
+    crossed_if_equal: bool,
+) -> np.ndarray:
     """Cell index along one axis that the plain walk occupies just after parameter t.
 
     ``i`` is a first guess (floor of the position, possibly one off from rounding); ``current``
@@ -262,8 +270,12 @@ def terrain_ranges(
     ray = {
         "id": live,
         "tile": ray_tile[live],
-        "ox": ox[live], "oy": oy[live], "oz": oz[live],
-        "dx": dx[live], "dy": dy[live], "dz": dz[live],
+        "ox": ox[live],
+        "oy": oy[live],
+        "oz": oz[live],
+        "dx": dx[live],
+        "dy": dy[live],
+        "dz": dz[live],
         "t_exit": t_exit[live],
         "t0": t_enter[live],  # parameter where the ray enters the current cell
     }
@@ -289,7 +301,11 @@ def _outside(ix: np.ndarray, iy: np.ndarray, n_rows: int, n_cols: int) -> np.nda
 
 
 def _step(
-    ray: dict[str, np.ndarray], h_flat: np.ndarray, n_rows: int, n_cols: int, r: float,
+    ray: dict[str, np.ndarray],
+    h_flat: np.ndarray,
+    n_rows: int,
+    n_cols: int,
+    r: float,
     coarse: tuple[np.ndarray, int] | None,
 ) -> tuple[dict[str, np.ndarray], tuple[np.ndarray, np.ndarray]]:
     """One DDA step of every live ray: skip its block, or test its cell and move to the next.

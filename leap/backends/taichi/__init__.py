@@ -41,20 +41,27 @@ class TaichiBackend(Backend):
     def _scene(self, heights, resolution) -> Scene:
         runtime.ensure_arch(heights)
         heights = runtime.contiguous(heights)
-        return Scene(heights=heights, resolution=resolution, backend=self.name,
-                     accel=raycast.build_accel(heights, self.accel))
+        return Scene(
+            heights=heights,
+            resolution=resolution,
+            backend=self.name,
+            accel=raycast.build_accel(heights, self.accel),
+        )
 
     def _raycast(self, scene, tile, origins, rotations, directions, goals, max_range, out):
         return raycast.raycast(scene, tile, origins, rotations, directions, goals, max_range, out)
 
     def _eikonal(self, cost, slope, goal_mask, resolution, samples, tol, max_sweeps) -> EikonalResult:
-        return eikonal.solve(cost, slope, goal_mask, resolution=resolution, samples=samples, tol=tol,
-                             max_sweeps=max_sweeps)
+        return eikonal.solve(
+            cost, slope, goal_mask, resolution=resolution, samples=samples, tol=tol, max_sweeps=max_sweeps
+        )
 
     def _belief_reset(self, state: BeliefState, mask, agent_xy) -> None:
         belief.reset(state, mask, agent_xy)
 
-    def _belief_update(self, state: BeliefState, agent_xy, points, point_mask, goal_points, goal_mask) -> None:
+    def _belief_update(
+        self, state: BeliefState, agent_xy, points, point_mask, goal_points, goal_mask
+    ) -> None:
         belief.update(state, agent_xy, points, point_mask, goal_points, goal_mask)
 
     def _belief_view(self, state: BeliefState, agent_xy, yaw, foot_z, out):

@@ -48,9 +48,14 @@ def _world_cell(x: ti.f32, res: ti.f64) -> ti.f64:
 
 
 @ti.kernel
-def _reset(stats: ti.types.ndarray(dtype=ti.f32, ndim=4), origin: ti.types.ndarray(dtype=ti.i32, ndim=2),
-           mask: ti.types.ndarray(dtype=ti.u8, ndim=1), agent_xy: ti.types.ndarray(dtype=ti.f32, ndim=2),
-           res: ti.f64, half: ti.i32):
+def _reset(
+    stats: ti.types.ndarray(dtype=ti.f32, ndim=4),
+    origin: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    mask: ti.types.ndarray(dtype=ti.u8, ndim=1),
+    agent_xy: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    res: ti.f64,
+    half: ti.i32,
+):
     for n, c, iy in ti.ndrange(stats.shape[0], stats.shape[1], stats.shape[2]):
         if mask[n] != 0:
             for ix in range(stats.shape[3]):
@@ -62,8 +67,9 @@ def _reset(stats: ti.types.ndarray(dtype=ti.f32, ndim=4), origin: ti.types.ndarr
 
 
 @ti.func
-def _scrolled(stats: ti.template(), n: ti.i32, c: ti.i32, jy: ti.i32, jx: ti.i32, sy: ti.i32, sx: ti.i32,
-              decay: ti.f64) -> ti.f64:
+def _scrolled(
+    stats: ti.template(), n: ti.i32, c: ti.i32, jy: ti.i32, jx: ti.i32, sy: ti.i32, sx: ti.i32, decay: ti.f64
+) -> ti.f64:
     """Decayed old value landing in stored cell (jy, jx) after a scroll by (sx, sy); 0 if scrolled in."""
     L = stats.shape[3]
     v = ti.cast(0.0, ti.f64)
@@ -75,10 +81,17 @@ def _scrolled(stats: ti.template(), n: ti.i32, c: ti.i32, jy: ti.i32, jx: ti.i32
 
 
 @ti.kernel
-def _advance(stats: ti.types.ndarray(dtype=ti.f32, ndim=4), origin: ti.types.ndarray(dtype=ti.i32, ndim=2),
-             agent_xy: ti.types.ndarray(dtype=ti.f32, ndim=2), work: ti.types.ndarray(dtype=ti.f64, ndim=4),
-             shift: ti.types.ndarray(dtype=ti.i32, ndim=2), res: ti.f64, half: ti.i32, decay: ti.f64,
-             diffusion: ti.f64):
+def _advance(
+    stats: ti.types.ndarray(dtype=ti.f32, ndim=4),
+    origin: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    agent_xy: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    work: ti.types.ndarray(dtype=ti.f64, ndim=4),
+    shift: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    res: ti.f64,
+    half: ti.i32,
+    decay: ti.f64,
+    diffusion: ti.f64,
+):
     L = stats.shape[3]
     # Scroll by new_origin − origin, new_origin = floor(agent_xy / r) − L // 2 (once per environment).
     for n in range(stats.shape[0]):
@@ -125,8 +138,16 @@ def _stored_cell(px: ti.f32, py: ti.f32, ox: ti.i32, oy: ti.i32, res: ti.f64, L:
 
 
 @ti.func
-def _add_point(work: ti.template(), points: ti.template(), point_mask: ti.template(), origin: ti.template(),
-               n: ti.i32, p: ti.i32, res: ti.f64, L: ti.i32):
+def _add_point(
+    work: ti.template(),
+    points: ti.template(),
+    point_mask: ti.template(),
+    origin: ti.template(),
+    n: ti.i32,
+    p: ti.i32,
+    res: ti.f64,
+    L: ti.i32,
+):
     """4. n += 1, S1 += z, S2 += z² in the stored cell of terrain point p (z in float64)."""
     if point_mask[n, p] != 0 and ti.abs(points[n, p, 2]) < ti.math.inf:
         cell = _stored_cell(points[n, p, 0], points[n, p, 1], origin[n, 0], origin[n, 1], res, L)
@@ -138,8 +159,16 @@ def _add_point(work: ti.template(), points: ti.template(), point_mask: ti.templa
 
 
 @ti.func
-def _add_goal(work: ti.template(), goal_points: ti.template(), goal_mask: ti.template(), origin: ti.template(),
-              n: ti.i32, q: ti.i32, res: ti.f64, L: ti.i32):
+def _add_goal(
+    work: ti.template(),
+    goal_points: ti.template(),
+    goal_mask: ti.template(),
+    origin: ti.template(),
+    n: ti.i32,
+    q: ti.i32,
+    res: ti.f64,
+    L: ti.i32,
+):
     """5. G += 1 in the stored cell of goal hit q."""
     if goal_mask[n, q] != 0:
         cell = _stored_cell(goal_points[n, q, 0], goal_points[n, q, 1], origin[n, 0], origin[n, 1], res, L)
@@ -148,11 +177,18 @@ def _add_goal(work: ti.template(), goal_points: ti.template(), goal_mask: ti.tem
 
 
 @ti.kernel
-def _scatter(stats: ti.types.ndarray(dtype=ti.f32, ndim=4), origin: ti.types.ndarray(dtype=ti.i32, ndim=2),
-             agent_xy: ti.types.ndarray(dtype=ti.f32, ndim=2), work: ti.types.ndarray(dtype=ti.f64, ndim=4),
-             points: ti.types.ndarray(dtype=ti.f32, ndim=3), point_mask: ti.types.ndarray(dtype=ti.u8, ndim=2),
-             goal_points: ti.types.ndarray(dtype=ti.f32, ndim=3),
-             goal_mask: ti.types.ndarray(dtype=ti.u8, ndim=2), res: ti.f64, per_env: ti.template()):
+def _scatter(
+    stats: ti.types.ndarray(dtype=ti.f32, ndim=4),
+    origin: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    agent_xy: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    work: ti.types.ndarray(dtype=ti.f64, ndim=4),
+    points: ti.types.ndarray(dtype=ti.f32, ndim=3),
+    point_mask: ti.types.ndarray(dtype=ti.u8, ndim=2),
+    goal_points: ti.types.ndarray(dtype=ti.f32, ndim=3),
+    goal_mask: ti.types.ndarray(dtype=ti.u8, ndim=2),
+    res: ti.f64,
+    per_env: ti.template(),
+):
     N = stats.shape[0]
     L = stats.shape[3]
     # 4. terrain points: n += 1, S1 += z, S2 += z² (z in float64, as the reference).
@@ -182,10 +218,17 @@ def _scatter(stats: ti.types.ndarray(dtype=ti.f32, ndim=4), origin: ti.types.nda
 
 
 @ti.kernel
-def _view(stats: ti.types.ndarray(dtype=ti.f32, ndim=4), origin: ti.types.ndarray(dtype=ti.i32, ndim=2),
-          agent_xy: ti.types.ndarray(dtype=ti.f32, ndim=2), yaw: ti.types.ndarray(dtype=ti.f32, ndim=1),
-          foot_z: ti.types.ndarray(dtype=ti.f32, ndim=1), out: ti.types.ndarray(dtype=ti.f32, ndim=4),
-          res: ti.f64, prior_weight: ti.f64, prior_sigma: ti.f64):
+def _view(
+    stats: ti.types.ndarray(dtype=ti.f32, ndim=4),
+    origin: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    agent_xy: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    yaw: ti.types.ndarray(dtype=ti.f32, ndim=1),
+    foot_z: ti.types.ndarray(dtype=ti.f32, ndim=1),
+    out: ti.types.ndarray(dtype=ti.f32, ndim=4),
+    res: ti.f64,
+    prior_weight: ti.f64,
+    prior_sigma: ti.f64,
+):
     L = stats.shape[3]
     V = out.shape[2]
     centre = (ti.cast(V, ti.f64) - 1.0) / 2.0
@@ -217,8 +260,9 @@ def _view(stats: ti.types.ndarray(dtype=ti.f32, ndim=4), origin: ti.types.ndarra
         s1_rel = s1 - cnt * zt
         s2_rel = s2 - 2.0 * zt * s1 + cnt * zt * zt
         mu_hat = s1_rel / (prior_weight + cnt)
-        var = ti.max(0.0, (prior_weight * prior_sigma * prior_sigma + s2_rel) / (prior_weight + cnt)
-                     - mu_hat * mu_hat)
+        var = ti.max(
+            0.0, (prior_weight * prior_sigma * prior_sigma + s2_rel) / (prior_weight + cnt) - mu_hat * mu_hat
+        )
         out[n, 0, i, j] = ti.cast(mu_hat, ti.f32)
         out[n, 1, i, j] = ti.cast(ti.sqrt(var), ti.f32)
         out[n, 2, i, j] = ti.cast(cnt, ti.f32)
@@ -247,8 +291,10 @@ def _work_grid(stats: Any) -> tuple[Any, Any]:
 
 def _check_writable(state: BeliefState) -> None:
     if not (rt.is_contiguous(state.stats) and rt.is_contiguous(state.origin)):
-        raise ValueError("state.stats and state.origin must be C-contiguous for the taichi backend "
-                         "(it updates them in place)")
+        raise ValueError(
+            "state.stats and state.origin must be C-contiguous for the taichi backend "
+            "(it updates them in place)"
+        )
 
 
 def reset(state: BeliefState, mask: Any, agent_xy: Any) -> None:
@@ -262,12 +308,19 @@ def reset(state: BeliefState, mask: Any, agent_xy: Any) -> None:
     rt.ensure_arch(state.stats, mask, agent_xy)
     _check_writable(state)
     if state.num_envs:
-        _reset(state.stats, state.origin, rt.as_u8(mask), rt.contiguous(agent_xy),
-               float(state.scale.resolution), state.scale.grid // 2)
+        _reset(
+            state.stats,
+            state.origin,
+            rt.as_u8(mask),
+            rt.contiguous(agent_xy),
+            float(state.scale.resolution),
+            state.scale.grid // 2,
+        )
 
 
-def update(state: BeliefState, agent_xy: Any, points: Any, point_mask: Any, goal_points: Any,
-           goal_mask: Any) -> None:
+def update(
+    state: BeliefState, agent_xy: Any, points: Any, point_mask: Any, goal_points: Any, goal_mask: Any
+) -> None:
     """One control step of every environment's grid, in place, in the order of §8.
 
     Args:
@@ -285,11 +338,29 @@ def update(state: BeliefState, agent_xy: Any, points: Any, point_mask: Any, goal
         return
     agent_xy = rt.contiguous(agent_xy)
     work, shift = _work_grid(state.stats)
-    _advance(state.stats, state.origin, agent_xy, work, shift, float(scale.resolution), scale.grid // 2,
-             float(scale.decay), float(scale.diffusion))
-    _scatter(state.stats, state.origin, agent_xy, work, rt.contiguous(points), rt.as_u8(point_mask),
-             rt.contiguous(goal_points), rt.as_u8(goal_mask), float(scale.resolution),
-             rt.current_arch() == "cpu")
+    _advance(
+        state.stats,
+        state.origin,
+        agent_xy,
+        work,
+        shift,
+        float(scale.resolution),
+        scale.grid // 2,
+        float(scale.decay),
+        float(scale.diffusion),
+    )
+    _scatter(
+        state.stats,
+        state.origin,
+        agent_xy,
+        work,
+        rt.contiguous(points),
+        rt.as_u8(point_mask),
+        rt.contiguous(goal_points),
+        rt.as_u8(goal_mask),
+        float(scale.resolution),
+        rt.current_arch() == "cpu",
+    )
 
 
 def view(state: BeliefState, agent_xy: Any, yaw: Any, foot_z: Any, out: Any | None) -> Any:
@@ -310,9 +381,17 @@ def view(state: BeliefState, agent_xy: Any, yaw: Any, foot_z: Any, out: Any | No
     shape = (state.num_envs, 5, v, v)
     target = out if out is not None and rt.is_contiguous(out) else rt.empty(state.stats, shape, "float32")
     if state.num_envs:
-        _view(rt.contiguous(state.stats), rt.contiguous(state.origin), rt.contiguous(agent_xy),
-              rt.contiguous(yaw), rt.contiguous(foot_z), target, float(state.scale.resolution),
-              float(C.BELIEF_PRIOR_WEIGHT), float(C.BELIEF_PRIOR_SIGMA))
+        _view(
+            rt.contiguous(state.stats),
+            rt.contiguous(state.origin),
+            rt.contiguous(agent_xy),
+            rt.contiguous(yaw),
+            rt.contiguous(foot_z),
+            target,
+            float(state.scale.resolution),
+            float(C.BELIEF_PRIOR_WEIGHT),
+            float(C.BELIEF_PRIOR_SIGMA),
+        )
     if out is not None and target is not out:
         rt.copy_into(out, target)
         return out

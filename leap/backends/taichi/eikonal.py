@@ -53,10 +53,16 @@ _OFFSETS = tuple((int(dx), int(dy)) for dx, dy in NEIGHBOURS)
 
 
 @ti.kernel
-def _init(goal: ti.types.ndarray(dtype=ti.u8, ndim=3), phi: ti.types.ndarray(dtype=ti.f32, ndim=3),
-          changed: ti.types.ndarray(dtype=ti.u8, ndim=3), active: ti.types.ndarray(dtype=ti.i32, ndim=1),
-          res: ti.types.ndarray(dtype=ti.f32, ndim=1), sweeps: ti.types.ndarray(dtype=ti.i32, ndim=1),
-          row: ti.types.ndarray(dtype=ti.u8, ndim=2), sentinel: ti.f32):
+def _init(
+    goal: ti.types.ndarray(dtype=ti.u8, ndim=3),
+    phi: ti.types.ndarray(dtype=ti.f32, ndim=3),
+    changed: ti.types.ndarray(dtype=ti.u8, ndim=3),
+    active: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    res: ti.types.ndarray(dtype=ti.f32, ndim=1),
+    sweeps: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    row: ti.types.ndarray(dtype=ti.u8, ndim=2),
+    sentinel: ti.f32,
+):
     for t, iy in ti.ndrange(phi.shape[0], phi.shape[1]):
         any_goal = ti.u8(0)
         for ix in range(phi.shape[2]):
@@ -72,10 +78,24 @@ def _init(goal: ti.types.ndarray(dtype=ti.u8, ndim=3), phi: ti.types.ndarray(dty
 
 
 @ti.func
-def _relax(cost: ti.template(), slope: ti.template(), goal: ti.template(), src: ti.template(), dst: ti.template(),
-           changed_src: ti.template(), changed_dst: ti.template(), active: ti.template(), res: ti.template(),
-           length: ti.template(), direction: ti.template(), tvals: ti.template(), sentinel: ti.f32,
-           t: ti.i32, iy: ti.i32, ix: ti.i32) -> ti.i32:
+def _relax(
+    cost: ti.template(),
+    slope: ti.template(),
+    goal: ti.template(),
+    src: ti.template(),
+    dst: ti.template(),
+    changed_src: ti.template(),
+    changed_dst: ti.template(),
+    active: ti.template(),
+    res: ti.template(),
+    length: ti.template(),
+    direction: ti.template(),
+    tvals: ti.template(),
+    sentinel: ti.f32,
+    t: ti.i32,
+    iy: ti.i32,
+    ix: ti.i32,
+) -> ti.i32:
     """One Jacobi update of cell (t, iy, ix): dst = min(src, candidates); flags, residual; 1 if changed."""
     H = src.shape[1]
     W = src.shape[2]
@@ -126,29 +146,53 @@ def _relax(cost: ti.template(), slope: ti.template(), goal: ti.template(), src: 
 
 
 @ti.kernel
-def _sweep(cost: ti.types.ndarray(dtype=ti.f32, ndim=3), slope: ti.types.ndarray(dtype=ti.f32, ndim=4),
-           goal: ti.types.ndarray(dtype=ti.u8, ndim=3),
-           src: ti.types.ndarray(dtype=ti.f32, ndim=3), dst: ti.types.ndarray(dtype=ti.f32, ndim=3),
-           changed_src: ti.types.ndarray(dtype=ti.u8, ndim=3),
-           changed_dst: ti.types.ndarray(dtype=ti.u8, ndim=3),
-           active: ti.types.ndarray(dtype=ti.i32, ndim=1), res: ti.types.ndarray(dtype=ti.f32, ndim=1),
-           length: ti.types.ndarray(dtype=ti.f32, ndim=2), direction: ti.types.ndarray(dtype=ti.f32, ndim=3),
-           tvals: ti.types.ndarray(dtype=ti.f32, ndim=1), sentinel: ti.f32,
-           row_src: ti.types.ndarray(dtype=ti.u8, ndim=2), row_dst: ti.types.ndarray(dtype=ti.u8, ndim=2),
-           by_rows: ti.template()):
+def _sweep(
+    cost: ti.types.ndarray(dtype=ti.f32, ndim=3),
+    slope: ti.types.ndarray(dtype=ti.f32, ndim=4),
+    goal: ti.types.ndarray(dtype=ti.u8, ndim=3),
+    src: ti.types.ndarray(dtype=ti.f32, ndim=3),
+    dst: ti.types.ndarray(dtype=ti.f32, ndim=3),
+    changed_src: ti.types.ndarray(dtype=ti.u8, ndim=3),
+    changed_dst: ti.types.ndarray(dtype=ti.u8, ndim=3),
+    active: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    res: ti.types.ndarray(dtype=ti.f32, ndim=1),
+    length: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    direction: ti.types.ndarray(dtype=ti.f32, ndim=3),
+    tvals: ti.types.ndarray(dtype=ti.f32, ndim=1),
+    sentinel: ti.f32,
+    row_src: ti.types.ndarray(dtype=ti.u8, ndim=2),
+    row_dst: ti.types.ndarray(dtype=ti.u8, ndim=2),
+    by_rows: ti.template(),
+):
     if ti.static(by_rows):
         # CPU: a thread per row, the row walked serially (cheap index arithmetic, sequential access).
         # A row none of whose cells' neighbours changed (rows iy−1..iy+1 unchanged) is copied.
         H = src.shape[1]
         for t, iy in ti.ndrange(src.shape[0], H):
             # (Clamped row indices: Taichi's `and`/`or` do not short-circuit.)
-            rows_changed = (row_src[t, ti.max(iy - 1, 0)] | row_src[t, iy] | row_src[t, ti.min(iy + 1, H - 1)])
+            rows_changed = row_src[t, ti.max(iy - 1, 0)] | row_src[t, iy] | row_src[t, ti.min(iy + 1, H - 1)]
             need = active[t] != 0 and rows_changed != 0
             any_changed = 0
             if need:
                 for ix in range(src.shape[2]):
-                    any_changed |= _relax(cost, slope, goal, src, dst, changed_src, changed_dst, active, res, length,
-                                          direction, tvals, sentinel, t, iy, ix)
+                    any_changed |= _relax(
+                        cost,
+                        slope,
+                        goal,
+                        src,
+                        dst,
+                        changed_src,
+                        changed_dst,
+                        active,
+                        res,
+                        length,
+                        direction,
+                        tvals,
+                        sentinel,
+                        t,
+                        iy,
+                        ix,
+                    )
             else:
                 for ix in range(src.shape[2]):
                     dst[t, iy, ix] = src[t, iy, ix]
@@ -157,14 +201,35 @@ def _sweep(cost: ti.types.ndarray(dtype=ti.f32, ndim=3), slope: ti.types.ndarray
     else:
         # GPU: a thread per cell (row flags unused).
         for t, iy, ix in ti.ndrange(src.shape[0], src.shape[1], src.shape[2]):
-            _relax(cost, slope, goal, src, dst, changed_src, changed_dst, active, res, length, direction,
-                   tvals, sentinel, t, iy, ix)
+            _relax(
+                cost,
+                slope,
+                goal,
+                src,
+                dst,
+                changed_src,
+                changed_dst,
+                active,
+                res,
+                length,
+                direction,
+                tvals,
+                sentinel,
+                t,
+                iy,
+                ix,
+            )
 
 
 @ti.kernel
-def _finish_sweep(active: ti.types.ndarray(dtype=ti.i32, ndim=1), res: ti.types.ndarray(dtype=ti.f32, ndim=1),
-                  sweeps: ti.types.ndarray(dtype=ti.i32, ndim=1),
-                  residual: ti.types.ndarray(dtype=ti.f32, ndim=1), tol: ti.f32, cap: ti.i32):
+def _finish_sweep(
+    active: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    res: ti.types.ndarray(dtype=ti.f32, ndim=1),
+    sweeps: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    residual: ti.types.ndarray(dtype=ti.f32, ndim=1),
+    tol: ti.f32,
+    cap: ti.i32,
+):
     for t in range(active.shape[0]):
         if active[t] != 0:
             sweeps[t] += 1
@@ -183,15 +248,24 @@ def _count_active(active: ti.types.ndarray(dtype=ti.i32, ndim=1)) -> ti.i32:
 
 
 @ti.kernel
-def _expose(phi: ti.types.ndarray(dtype=ti.f32, ndim=3), out: ti.types.ndarray(dtype=ti.f32, ndim=3),
-            sentinel: ti.f32):
+def _expose(
+    phi: ti.types.ndarray(dtype=ti.f32, ndim=3), out: ti.types.ndarray(dtype=ti.f32, ndim=3), sentinel: ti.f32
+):
     for t, iy, ix in ti.ndrange(phi.shape[0], phi.shape[1], phi.shape[2]):
         v = phi[t, iy, ix]
         out[t, iy, ix] = ti.math.inf if v >= 0.5 * sentinel else v
 
 
-def solve(cost: Any, slope: Any, goal_mask: Any, *, resolution: float, samples: int, tol: float,
-          max_sweeps: int | None) -> EikonalResult:
+def solve(
+    cost: Any,
+    slope: Any,
+    goal_mask: Any,
+    *,
+    resolution: float,
+    samples: int,
+    tol: float,
+    max_sweeps: int | None,
+) -> EikonalResult:
     """φ for a batch of tiles on the inputs' device (arguments validated by ``leap.api``).
 
     Args:
@@ -231,8 +305,24 @@ def solve(cost: Any, slope: Any, goal_mask: Any, *, resolution: float, samples: 
     by_rows = rt.current_arch() == "cpu"
     _init(goal, phi[0], changed[0], active, res, sweeps, rows[0], sentinel)
     for s in range(cap):
-        _sweep(cost, slope, goal, phi[0], phi[1], changed[0], changed[1], active, res,
-               length, direction, tvals, sentinel, rows[0], rows[1], by_rows)
+        _sweep(
+            cost,
+            slope,
+            goal,
+            phi[0],
+            phi[1],
+            changed[0],
+            changed[1],
+            active,
+            res,
+            length,
+            direction,
+            tvals,
+            sentinel,
+            rows[0],
+            rows[1],
+            by_rows,
+        )
         _finish_sweep(active, res, sweeps, residual, float(tol), cap)
         phi.reverse()
         changed.reverse()
@@ -249,5 +339,7 @@ def solve(cost: Any, slope: Any, goal_mask: Any, *, resolution: float, samples: 
         warnings.warn(
             f"eikonal (taichi): {unconverged.size} tile(s) hit max_sweeps={cap} before max |Δφ| < tol={tol} "
             f"(tiles {unconverged[:8].tolist()}, residuals {residual_h[unconverged[:8]].tolist()})",
-            RuntimeWarning, stacklevel=3)
+            RuntimeWarning,
+            stacklevel=3,
+        )
     return EikonalResult(phi=out, sweeps=sweeps_h, residual=residual_h)

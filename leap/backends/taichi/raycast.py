@@ -252,19 +252,27 @@ def _raycast_kernel(
                                     # Sinks to z_k inside the free square: resume the DDA there.
                                     if tz > t:
                                         t = tz
-                                        ix = _floor_clamped(u0 + du * t, ti.max(x_lo, 0), ti.min(ix + d, W) - 1)
-                                        iy = _floor_clamped(v0 + dv * t, ti.max(y_lo, 0), ti.min(iy + d, H) - 1)
+                                        ix = _floor_clamped(
+                                            u0 + du * t, ti.max(x_lo, 0), ti.min(ix + d, W) - 1
+                                        )
+                                        iy = _floor_clamped(
+                                            v0 + dv * t, ti.max(y_lo, 0), ti.min(iy + d, H) - 1
+                                        )
                                 elif te < ti.min(tex, tey):
                                     done = True
                                 else:
                                     leapt = True
                                     if tex < tey:  # ties step y first, as the reference walk
                                         ix_new = ix + d if sx > 0 else x_lo - 1
-                                        iy = _floor_clamped(v0 + dv * te, ti.max(y_lo, 0), ti.min(iy + d, H) - 1)
+                                        iy = _floor_clamped(
+                                            v0 + dv * te, ti.max(y_lo, 0), ti.min(iy + d, H) - 1
+                                        )
                                         ix = ix_new
                                     else:
                                         iy_new = iy + d if sy > 0 else y_lo - 1
-                                        ix = _floor_clamped(u0 + du * te, ti.max(x_lo, 0), ti.min(ix + d, W) - 1)
+                                        ix = _floor_clamped(
+                                            u0 + du * te, ti.max(x_lo, 0), ti.min(ix + d, W) - 1
+                                        )
                                         iy = iy_new
                                     t = ti.max(t, te)
                 if done:
@@ -322,8 +330,18 @@ def _dummy_steps(like: Any) -> Any:
     return rt.empty(like, (1, 1), "int32")
 
 
-def raycast(scene: Any, tile: Any, origins: Any, rotations: Any, directions: Any, goals: Any,
-            max_range: float, out: tuple[Any, Any] | None, *, steps: Any | None = None) -> tuple[Any, Any]:
+def raycast(
+    scene: Any,
+    tile: Any,
+    origins: Any,
+    rotations: Any,
+    directions: Any,
+    goals: Any,
+    max_range: float,
+    out: tuple[Any, Any] | None,
+    *,
+    steps: Any | None = None,
+) -> tuple[Any, Any]:
     """Launch the raycast kernel over all (environment, ray) pairs (arguments validated by the API).
 
     Args:
@@ -351,12 +369,25 @@ def raycast(scene: Any, tile: Any, origins: Any, rotations: Any, directions: Any
         ranges, hit = rt.empty(origins, (n, p), "float32"), rt.empty(origins, (n, p), "bool")
     if n and p:
         _raycast_kernel(
-            scene.heights, acc["hmax"], acc["mip"], acc["block_shift"], acc["levels"], acc["dt"],
-            rt.as_int32(tile), rt.contiguous(origins), rt.contiguous(rotations),
-            rt.contiguous(directions), rt.contiguous(goals),
-            float(1.0 / scene.resolution), float(max_range), ranges, rt.as_u8(hit),
+            scene.heights,
+            acc["hmax"],
+            acc["mip"],
+            acc["block_shift"],
+            acc["levels"],
+            acc["dt"],
+            rt.as_int32(tile),
+            rt.contiguous(origins),
+            rt.contiguous(rotations),
+            rt.contiguous(directions),
+            rt.contiguous(goals),
+            float(1.0 / scene.resolution),
+            float(max_range),
+            ranges,
+            rt.as_u8(hit),
             steps if steps is not None else _dummy_steps(origins),
-            acc["num_mip"], acc["use_dt"], steps is not None,
+            acc["num_mip"],
+            acc["use_dt"],
+            steps is not None,
         )
     if out is not None and (ranges is not out[0]):
         rt.copy_into(out[0], ranges)

@@ -95,8 +95,13 @@ def ensure_arch(*arrays: Any) -> str:
             try:
                 # ti.init prints "[Taichi] Starting on arch=…" unconditionally: keep it quiet.
                 with contextlib.redirect_stdout(io.StringIO()):
-                    ti.init(arch=_ARCHS[arch], log_level=ti.WARN, enable_fallback=False, fast_math=False,
-                            offline_cache=True)
+                    ti.init(
+                        arch=_ARCHS[arch],
+                        log_level=ti.WARN,
+                        enable_fallback=False,
+                        fast_math=False,
+                        offline_cache=True,
+                    )
             except Exception as e:  # Taichi raises RuntimeError-like errors without CUDA
                 if arch == "cuda":
                     raise BackendError(
@@ -136,8 +141,15 @@ def _reset_for_tests() -> None:
 # ------------------------------------------------------------------------------------------------
 # Array plumbing (NumPy or torch, same kind and device as a reference array)
 # ------------------------------------------------------------------------------------------------
-_NP_DTYPES = {"float32": np.float32, "float64": np.float64, "int32": np.int32, "int16": np.int16,
-              "int64": np.int64, "uint8": np.uint8, "bool": np.bool_}
+_NP_DTYPES = {
+    "float32": np.float32,
+    "float64": np.float64,
+    "int32": np.int32,
+    "int16": np.int16,
+    "int64": np.int64,
+    "uint8": np.uint8,
+    "bool": np.bool_,
+}
 
 
 def empty(like: Any, shape: tuple[int, ...], dtype: str) -> Any:

@@ -48,9 +48,14 @@ def _world_cell(x: float, resolution: wp.float64) -> int:
 
 
 @wp.kernel
-def _reset_kernel(mask: wp.array(dtype=wp.uint8), agent_xy: wp.array2d(dtype=wp.float32),
-                  resolution: wp.float64, half: int, stats: wp.array4d(dtype=wp.float32),
-                  origin: wp.array2d(dtype=wp.int32)):
+def _reset_kernel(
+    mask: wp.array(dtype=wp.uint8),
+    agent_xy: wp.array2d(dtype=wp.float32),
+    resolution: wp.float64,
+    half: int,
+    stats: wp.array4d(dtype=wp.float32),
+    origin: wp.array2d(dtype=wp.int32),
+):
     """Zero the grid of every masked env and centre it: origin = floor(agent_xy / r) − L // 2."""
     n, c, iy, ix = wp.tid()
     if mask[n] == wp.uint8(0):
@@ -66,10 +71,19 @@ def reset(state: BeliefState, mask: Any, agent_xy: Any) -> None:
     device = rt.device_of(state.stats)
     n, L = state.num_envs, state.scale.grid
     with rt.stream_scope(state.stats):
-        rt.launch(_reset_kernel, (n, 5, L, L), [
-            rt.wrap(_contiguous(mask), wp.uint8, device), rt.wrap(_contiguous(agent_xy), wp.float32, device),
-            wp.float64(state.scale.resolution), L // 2,
-            rt.wrap(state.stats, wp.float32, device), rt.wrap(state.origin, wp.int32, device)], device)
+        rt.launch(
+            _reset_kernel,
+            (n, 5, L, L),
+            [
+                rt.wrap(_contiguous(mask), wp.uint8, device),
+                rt.wrap(_contiguous(agent_xy), wp.float32, device),
+                wp.float64(state.scale.resolution),
+                L // 2,
+                rt.wrap(state.stats, wp.float32, device),
+                rt.wrap(state.origin, wp.int32, device),
+            ],
+            device,
+        )
 
 
 @wp.func
@@ -84,9 +98,16 @@ def _shifted(old: wp.array4d(dtype=wp.float32), n: int, c: int, iy: int, ix: int
 
 
 @wp.kernel
-def _scroll_decay_diffuse(old: wp.array4d(dtype=wp.float32), origin: wp.array2d(dtype=wp.int32),
-                          agent_xy: wp.array2d(dtype=wp.float32), resolution: wp.float64, half: int,
-                          decay: float, diffusion: float, stats: wp.array4d(dtype=wp.float32)):
+def _scroll_decay_diffuse(
+    old: wp.array4d(dtype=wp.float32),
+    origin: wp.array2d(dtype=wp.int32),
+    agent_xy: wp.array2d(dtype=wp.float32),
+    resolution: wp.float64,
+    half: int,
+    decay: float,
+    diffusion: float,
+    stats: wp.array4d(dtype=wp.float32),
+):
     """stats = α·(X + λ·Δ₄X) on n, S1, S2 and α·X on G, V, X the grid scrolled to the new origin."""
     n, c, iy, ix = wp.tid()
     L = old.shape[2]
@@ -123,9 +144,14 @@ def _stored_cell(x: float, y: float, ox: int, oy: int, resolution: wp.float64, L
 
 
 @wp.kernel
-def _scatter_points(points: wp.array3d(dtype=wp.float32), mask: wp.array2d(dtype=wp.uint8),
-                    agent_xy: wp.array2d(dtype=wp.float32), resolution: wp.float64, half: int,
-                    stats: wp.array4d(dtype=wp.float32)):
+def _scatter_points(
+    points: wp.array3d(dtype=wp.float32),
+    mask: wp.array2d(dtype=wp.uint8),
+    agent_xy: wp.array2d(dtype=wp.float32),
+    resolution: wp.float64,
+    half: int,
+    stats: wp.array4d(dtype=wp.float32),
+):
     """4. n += 1, S1 += z, S2 += z² in the stored cell of each real terrain point."""
     n, p = wp.tid()
     if mask[n, p] == wp.uint8(0):
@@ -143,9 +169,14 @@ def _scatter_points(points: wp.array3d(dtype=wp.float32), mask: wp.array2d(dtype
 
 
 @wp.kernel
-def _scatter_goals(goal_points: wp.array3d(dtype=wp.float32), mask: wp.array2d(dtype=wp.uint8),
-                   agent_xy: wp.array2d(dtype=wp.float32), resolution: wp.float64, half: int,
-                   stats: wp.array4d(dtype=wp.float32)):
+def _scatter_goals(
+    goal_points: wp.array3d(dtype=wp.float32),
+    mask: wp.array2d(dtype=wp.uint8),
+    agent_xy: wp.array2d(dtype=wp.float32),
+    resolution: wp.float64,
+    half: int,
+    stats: wp.array4d(dtype=wp.float32),
+):
     """5. G += 1 in the stored cell of each real goal-ray hit."""
     n, q = wp.tid()
     if mask[n, q] == wp.uint8(0):
@@ -160,8 +191,13 @@ def _scatter_goals(goal_points: wp.array3d(dtype=wp.float32), mask: wp.array2d(d
 
 
 @wp.kernel
-def _finish(agent_xy: wp.array2d(dtype=wp.float32), resolution: wp.float64, half: int,
-            stats: wp.array4d(dtype=wp.float32), origin: wp.array2d(dtype=wp.int32)):
+def _finish(
+    agent_xy: wp.array2d(dtype=wp.float32),
+    resolution: wp.float64,
+    half: int,
+    stats: wp.array4d(dtype=wp.float32),
+    origin: wp.array2d(dtype=wp.int32),
+):
     """6. V += 1 in the agent's cell (the centre cell L // 2), and store the new origin."""
     n = wp.tid()
     stats[n, 4, half, half] = stats[n, 4, half, half] + 1.0
@@ -169,8 +205,9 @@ def _finish(agent_xy: wp.array2d(dtype=wp.float32), resolution: wp.float64, half
     origin[n, 1] = _world_cell(agent_xy[n, 1], resolution) - half
 
 
-def update(state: BeliefState, agent_xy: Any, points: Any, point_mask: Any, goal_points: Any,
-           goal_mask: Any) -> None:
+def update(
+    state: BeliefState, agent_xy: Any, points: Any, point_mask: Any, goal_points: Any, goal_mask: Any
+) -> None:
     """One control step of every environment's grids, in place, in the order of §8.
 
     Arguments are assumed valid (``leap.api.Backend.belief_update`` checks them); shapes:
@@ -189,24 +226,57 @@ def update(state: BeliefState, agent_xy: Any, points: Any, point_mask: Any, goal
         xy = rt.wrap(_contiguous(agent_xy), wp.float32, device)
         # The old grids, read by the fused kernel while it writes the new ones (allocated like the
         # state, so torch's caching allocator / graph pool serves CUDA tensors).
-        old = rt.wrap(rt.empty_like_kind(state.stats, tuple(state.stats.shape), np.float32), wp.float32, device)
+        old = rt.wrap(
+            rt.empty_like_kind(state.stats, tuple(state.stats.shape), np.float32), wp.float32, device
+        )
         wp.copy(old, stats)
-        rt.launch(_scroll_decay_diffuse, (n, 5, L, L),
-                  [old, origin, xy, res, half, float(scale.decay), float(scale.diffusion), stats], device)
-        rt.launch(_scatter_points, (n, int(points.shape[1])), [
-            rt.wrap(_contiguous(points), wp.float32, device), rt.wrap(_contiguous(point_mask), wp.uint8, device),
-            xy, res, half, stats], device)
-        rt.launch(_scatter_goals, (n, int(goal_points.shape[1])), [
-            rt.wrap(_contiguous(goal_points), wp.float32, device),
-            rt.wrap(_contiguous(goal_mask), wp.uint8, device), xy, res, half, stats], device)
+        rt.launch(
+            _scroll_decay_diffuse,
+            (n, 5, L, L),
+            [old, origin, xy, res, half, float(scale.decay), float(scale.diffusion), stats],
+            device,
+        )
+        rt.launch(
+            _scatter_points,
+            (n, int(points.shape[1])),
+            [
+                rt.wrap(_contiguous(points), wp.float32, device),
+                rt.wrap(_contiguous(point_mask), wp.uint8, device),
+                xy,
+                res,
+                half,
+                stats,
+            ],
+            device,
+        )
+        rt.launch(
+            _scatter_goals,
+            (n, int(goal_points.shape[1])),
+            [
+                rt.wrap(_contiguous(goal_points), wp.float32, device),
+                rt.wrap(_contiguous(goal_mask), wp.uint8, device),
+                xy,
+                res,
+                half,
+                stats,
+            ],
+            device,
+        )
         rt.launch(_finish, n, [xy, res, half, stats, origin], device)
 
 
 @wp.kernel
-def _view_kernel(stats: wp.array4d(dtype=wp.float32), origin: wp.array2d(dtype=wp.int32),
-                 agent_xy: wp.array2d(dtype=wp.float32), yaw: wp.array(dtype=wp.float32),
-                 foot_z: wp.array(dtype=wp.float32), resolution: wp.float64, prior_weight: wp.float64,
-                 prior_sigma: wp.float64, out: wp.array4d(dtype=wp.float32)):
+def _view_kernel(
+    stats: wp.array4d(dtype=wp.float32),
+    origin: wp.array2d(dtype=wp.int32),
+    agent_xy: wp.array2d(dtype=wp.float32),
+    yaw: wp.array(dtype=wp.float32),
+    foot_z: wp.array(dtype=wp.float32),
+    resolution: wp.float64,
+    prior_weight: wp.float64,
+    prior_sigma: wp.float64,
+    out: wp.array4d(dtype=wp.float32),
+):
     """View cell (i, j) of env n: sample its stored cell and expose (μ̂, σ̂, n, G, V)."""
     n, i, j = wp.tid()
     L = stats.shape[2]
@@ -261,10 +331,20 @@ def view(state: BeliefState, agent_xy: Any, yaw: Any, foot_z: Any, out: Any | No
     if out is None:
         out = rt.empty_like_kind(state.stats, (n, 5, v, v), np.float32)
     with rt.stream_scope(state.stats):
-        rt.launch(_view_kernel, (n, v, v), [
-            rt.wrap(state.stats, wp.float32, device), rt.wrap(state.origin, wp.int32, device),
-            rt.wrap(_contiguous(agent_xy), wp.float32, device), rt.wrap(_contiguous(yaw), wp.float32, device),
-            rt.wrap(_contiguous(foot_z), wp.float32, device), wp.float64(scale.resolution),
-            wp.float64(C.BELIEF_PRIOR_WEIGHT), wp.float64(C.BELIEF_PRIOR_SIGMA),
-            rt.wrap(out, wp.float32, device)], device)
+        rt.launch(
+            _view_kernel,
+            (n, v, v),
+            [
+                rt.wrap(state.stats, wp.float32, device),
+                rt.wrap(state.origin, wp.int32, device),
+                rt.wrap(_contiguous(agent_xy), wp.float32, device),
+                rt.wrap(_contiguous(yaw), wp.float32, device),
+                rt.wrap(_contiguous(foot_z), wp.float32, device),
+                wp.float64(scale.resolution),
+                wp.float64(C.BELIEF_PRIOR_WEIGHT),
+                wp.float64(C.BELIEF_PRIOR_SIGMA),
+                rt.wrap(out, wp.float32, device),
+            ],
+            device,
+        )
     return out

@@ -48,8 +48,9 @@ CHECK_EVERY: Final = 8
 """Sweeps between host reads of the per-tile convergence flags (each read synchronises)."""
 
 # The 8 neighbour offsets e_k = (dx, dy) [cells] in angular order, e_8 = e_0 closing the fan.
-_FAN: Final = np.array([(1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1), (1, 0)],
-                       np.int32)
+_FAN: Final = np.array(
+    [(1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1), (1, 0)], np.int32
+)
 
 
 def default_max_sweeps(height: int, width: int) -> int:
@@ -68,13 +69,19 @@ def _step_table(resolution: float, samples: int) -> np.ndarray:
     e1 = _FAN[1:, None, :].astype(np.float64)
     p = resolution * ((1.0 - t)[None, :, None] * e0 + t[None, :, None] * e1)  # (8, K, 2)
     norm = np.linalg.norm(p, axis=-1)
-    return np.concatenate([p, norm[..., None], np.broadcast_to(t, (8, samples))[..., None]],
-                          axis=-1).astype(np.float32)
+    return np.concatenate([p, norm[..., None], np.broadcast_to(t, (8, samples))[..., None]], axis=-1).astype(
+        np.float32
+    )
 
 
 @wp.kernel
-def _init_kernel(cost: wp.array3d(dtype=wp.float32), goal: wp.array3d(dtype=wp.uint8), sentinel: float,
-                 phi: wp.array3d(dtype=wp.float32), changed: wp.array3d(dtype=wp.uint8)):
+def _init_kernel(
+    cost: wp.array3d(dtype=wp.float32),
+    goal: wp.array3d(dtype=wp.uint8),
+    sentinel: float,
+    phi: wp.array3d(dtype=wp.float32),
+    changed: wp.array3d(dtype=wp.uint8),
+):
     """φ = 0 on goal cells (even infeasible ones, as the reference), the sentinel elsewhere.
 
     The goal cells count as changed (sentinel → 0), so the first sweep recomputes their
@@ -157,9 +164,14 @@ def _sweep_kernel(
 
 
 @wp.kernel
-def _finish_sweep_kernel(residual: wp.array(dtype=wp.float32), tol: float, max_sweeps: int,
-                         active: wp.array(dtype=wp.int32), sweeps: wp.array(dtype=wp.int32),
-                         last_residual: wp.array(dtype=wp.float32)):
+def _finish_sweep_kernel(
+    residual: wp.array(dtype=wp.float32),
+    tol: float,
+    max_sweeps: int,
+    active: wp.array(dtype=wp.int32),
+    sweeps: wp.array(dtype=wp.int32),
+    last_residual: wp.array(dtype=wp.float32),
+):
     """Count the sweep of each active tile; freeze it when max |Δφ| < tol or at the cap."""
     t = wp.tid()
     if active[t] != 0:
@@ -181,8 +193,16 @@ def _expose_kernel(phi: wp.array3d(dtype=wp.float32), sentinel: float, out: wp.a
     out[t, iy, ix] = v
 
 
-def solve(cost: Any, slope: Any, goal_mask: Any, *, resolution: float, samples: int = C.EIKONAL_SAMPLES,
-          tol: float = C.EIKONAL_TOL, max_sweeps: int | None = None) -> EikonalResult:
+def solve(
+    cost: Any,
+    slope: Any,
+    goal_mask: Any,
+    *,
+    resolution: float,
+    samples: int = C.EIKONAL_SAMPLES,
+    tol: float = C.EIKONAL_TOL,
+    max_sweeps: int | None = None,
+) -> EikonalResult:
     """Cost-to-go φ of every tile, iterated on the inputs' device until converged (§4).
 
     Arguments are assumed valid (``leap.api.Backend.eikonal_solve`` checks them).
@@ -228,11 +248,32 @@ def solve(cost: Any, slope: Any, goal_mask: Any, *, resolution: float, samples: 
         rt.launch(_init_kernel, shape, [cost_wp, goal_wp, sentinel, phi[0], changed[0]], device)
         cur = 0
         for sweep in range(1, cap + 1):
-            rt.launch(_sweep_kernel, shape, [
-                phi[cur], changed[cur], cost_wp, slope_wp, goal_wp, fan, steps, int(samples), sentinel,
-                active, phi[1 - cur], changed[1 - cur], residual], device)
-            rt.launch(_finish_sweep_kernel, n_tiles,
-                      [residual, float(tol), cap, active, sweeps, last_residual], device)
+            rt.launch(
+                _sweep_kernel,
+                shape,
+                [
+                    phi[cur],
+                    changed[cur],
+                    cost_wp,
+                    slope_wp,
+                    goal_wp,
+                    fan,
+                    steps,
+                    int(samples),
+                    sentinel,
+                    active,
+                    phi[1 - cur],
+                    changed[1 - cur],
+                    residual,
+                ],
+                device,
+            )
+            rt.launch(
+                _finish_sweep_kernel,
+                n_tiles,
+                [residual, float(tol), cap, active, sweeps, last_residual],
+                device,
+            )
             cur = 1 - cur
             if sweep % CHECK_EVERY == 0 and not rt.to_host(active).any():
                 break
@@ -244,5 +285,7 @@ def solve(cost: Any, slope: Any, goal_mask: Any, *, resolution: float, samples: 
         warnings.warn(
             f"eikonal: {unconverged.size} tile(s) hit max_sweeps={cap} before max |Δφ| < tol={tol} "
             f"(tiles {unconverged[:8].tolist()}, residuals {residual_host[unconverged[:8]].tolist()})",
-            RuntimeWarning, stacklevel=3)
+            RuntimeWarning,
+            stacklevel=3,
+        )
     return EikonalResult(phi_user, sweeps_host, residual_host)

@@ -62,8 +62,9 @@ _TINY = wp.constant(1.0e-30)
 # Acceleration maps
 # ------------------------------------------------------------------------------------------------
 @wp.kernel
-def _coarse_max_kernel(heights: wp.array3d(dtype=wp.float32), block: int,
-                       coarse: wp.array3d(dtype=wp.float32)):
+def _coarse_max_kernel(
+    heights: wp.array3d(dtype=wp.float32), block: int, coarse: wp.array3d(dtype=wp.float32)
+):
     """coarse[t, by, bx] = max of heights[t] over the (possibly partial) block (by, bx)."""
     t, by, bx = wp.tid()
     n_rows = heights.shape[1]
@@ -104,8 +105,10 @@ def build_accel(heights: Any, *, block: int = COARSE_BLOCK, ratio: int = GROUP_R
     """
     block, ratio = int(block), int(ratio)
     if block < 1 or ratio < 1 or block & (block - 1) or ratio & (ratio - 1):
-        raise ValueError(f"block and ratio must be powers of two ≥ 1 (the walk shifts by their log2), "
-                         f"got block={block}, ratio={ratio}")
+        raise ValueError(
+            f"block and ratio must be powers of two ≥ 1 (the walk shifts by their log2), "
+            f"got block={block}, ratio={ratio}"
+        )
     device = rt.device_of(heights)
     if is_torch(heights):
         heights = heights.contiguous()
@@ -124,8 +127,14 @@ def build_accel(heights: Any, *, block: int = COARSE_BLOCK, ratio: int = GROUP_R
         rt.launch(_tile_max_kernel, t, [coarse2, tile_max], device)
     # h_wp views `heights` without a copy (and keeps a reference to it): changing the scene's heights
     # in place afterwards would leave the maps stale — build a new scene instead.
-    return {"heights": h_wp, "coarse": coarse, "coarse2": coarse2, "tile_max": tile_max,
-            "block": block, "ratio": ratio}
+    return {
+        "heights": h_wp,
+        "coarse": coarse,
+        "coarse2": coarse2,
+        "tile_max": tile_max,
+        "block": block,
+        "ratio": ratio,
+    }
 
 
 # ------------------------------------------------------------------------------------------------
@@ -363,9 +372,19 @@ def _contiguous(x: Any) -> Any:
     return x.contiguous() if is_torch(x) else np.ascontiguousarray(x)
 
 
-def raycast(accel: dict[str, Any], resolution: float, tile: Any, origins: Any, rotations: Any,
-            directions: Any, goals: Any, max_range: float,
-            out: tuple[Any, Any] | None = None, *, iterations: wp.array | None = None) -> tuple[Any, Any]:
+def raycast(
+    accel: dict[str, Any],
+    resolution: float,
+    tile: Any,
+    origins: Any,
+    rotations: Any,
+    directions: Any,
+    goals: Any,
+    max_range: float,
+    out: tuple[Any, Any] | None = None,
+    *,
+    iterations: wp.array | None = None,
+) -> tuple[Any, Any]:
     """Ranges to S and goal bits for every (environment, ray) pair, in one launch (§7).
 
     Arguments are assumed valid (``leap.api.Backend.raycast`` checks them).
@@ -406,20 +425,32 @@ def raycast(accel: dict[str, Any], resolution: float, tile: Any, origins: Any, r
     n_rows, n_cols = h_wp.shape[1], h_wp.shape[2]
     # Each iteration steps one node along x or y at some level, or descends one level; a node is
     # entered at most once per level, and each entry costs at most one descent.
-    max_iter = 2 * (n_rows + n_cols + coarse.shape[1] + coarse.shape[2] + coarse2.shape[1] + coarse2.shape[2]) + 16
+    max_iter = (
+        2 * (n_rows + n_cols + coarse.shape[1] + coarse.shape[2] + coarse2.shape[1] + coarse2.shape[2]) + 16
+    )
     with rt.stream_scope(origins):
-        rt.launch(_raycast_kernel, (n, p), [
-            h_wp, coarse, coarse2, accel["tile_max"],
-            int(accel["block"]).bit_length() - 1, int(accel["ratio"]).bit_length() - 1,  # log2 B, log2 R
-            float(1.0 / resolution), max_iter,
-            rt.wrap(_contiguous(tile32), wp.int32, device),
-            rt.wrap(_contiguous(origins), wp.float32, device),
-            rt.wrap(_contiguous(rotations), wp.float32, device),
-            rt.wrap(_contiguous(directions), wp.float32, device),
-            rt.wrap(_contiguous(goals), wp.float32, device),
-            float(max_range),
-            rt.wrap(ranges, wp.float32, device),
-            rt.wrap(goal_hit, wp.uint8, device),
-            _no_counts(device) if iterations is None else iterations,
-        ], device)
+        rt.launch(
+            _raycast_kernel,
+            (n, p),
+            [
+                h_wp,
+                coarse,
+                coarse2,
+                accel["tile_max"],
+                int(accel["block"]).bit_length() - 1,
+                int(accel["ratio"]).bit_length() - 1,  # log2 B, log2 R
+                float(1.0 / resolution),
+                max_iter,
+                rt.wrap(_contiguous(tile32), wp.int32, device),
+                rt.wrap(_contiguous(origins), wp.float32, device),
+                rt.wrap(_contiguous(rotations), wp.float32, device),
+                rt.wrap(_contiguous(directions), wp.float32, device),
+                rt.wrap(_contiguous(goals), wp.float32, device),
+                float(max_range),
+                rt.wrap(ranges, wp.float32, device),
+                rt.wrap(goal_hit, wp.uint8, device),
+                _no_counts(device) if iterations is None else iterations,
+            ],
+            device,
+        )
     return ranges, goal_hit

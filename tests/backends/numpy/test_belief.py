@@ -34,9 +34,16 @@ def step(backend, state, agent_xy, points=None, point_mask=None, goal_points=Non
     n = state.num_envs
     points = np.zeros((n, 0, 3), np.float32) if points is None else f32(points)
     point_mask = np.ones(points.shape[:2], bool) if point_mask is None else np.asarray(point_mask, bool)
-    goals = no_goals(n) if goal_points is None else {
-        "goal_points": f32(goal_points),
-        "goal_mask": np.ones(f32(goal_points).shape[:2], bool) if goal_mask is None else np.asarray(goal_mask, bool)}
+    goals = (
+        no_goals(n)
+        if goal_points is None
+        else {
+            "goal_points": f32(goal_points),
+            "goal_mask": np.ones(f32(goal_points).shape[:2], bool)
+            if goal_mask is None
+            else np.asarray(goal_mask, bool),
+        }
+    )
     backend.belief_update(state, agent_xy=f32(agent_xy), points=points, point_mask=point_mask, **goals)
 
 
@@ -61,7 +68,7 @@ def test_reset_centres_the_agent_cell():
 
 def test_two_steps_by_hand(backend):
     """Two full updates (scroll by one cell, decay, diffusion, scatter, goal, visit) match a hand derivation."""
-    state = fresh(backend, TINY, [[0.25, 0.25]])            # agent cell (0, 0) → origin (−4, −4)
+    state = fresh(backend, TINY, [[0.25, 0.25]])  # agent cell (0, 0) → origin (−4, −4)
     # Step 1: p1 in world cell (0, 0) = stored (ix 4, iy 4); p2 in world cell (2, 0) = stored (6, 4).
     step(backend, state, [[0.25, 0.25]], points=[[[0.3, 0.2, 1.0], [1.2, 0.1, 2.0]]])
     st = state.stats[0]
@@ -74,25 +81,34 @@ def test_two_steps_by_hand(backend):
     # λ = 0.1 keeps 1 − 4λ = 0.6 of each isolated cell and gives 0.1 to each of its 4 neighbours;
     # stored (4, 4) neighbours both. Then p3 lands in world cell (1, 0) = stored (4, 4), p4 is masked,
     # p5 is outside the grid, the goal hit lands in world cell (2, 0) = stored (5, 4), the visit in (4, 4).
-    step(backend, state, [[0.75, 0.25]],
-         points=[[[0.9, 0.4, 3.0], [0.9, 0.4, 50.0], [10.0, 0.2, 5.0]]], point_mask=[[True, False, True]],
-         goal_points=[[[1.4, 0.3, 0.7]]])
+    step(
+        backend,
+        state,
+        [[0.75, 0.25]],
+        points=[[[0.9, 0.4, 3.0], [0.9, 0.4, 50.0], [10.0, 0.2, 5.0]]],
+        point_mask=[[True, False, True]],
+        goal_points=[[[1.4, 0.3, 0.7]]],
+    )
     np.testing.assert_array_equal(state.origin, [[-3, -4]])
     n, s1, s2, g, v = state.stats[0].astype(np.float64)
     expect_n = np.zeros((8, 8))
     expect_n[4, 3] = expect_n[4, 5] = 0.6 * 0.5
-    expect_n[4, 4] = 0.1 * 0.5 + 0.1 * 0.5 + 1.0                 # both diffusion shares + p3
+    expect_n[4, 4] = 0.1 * 0.5 + 0.1 * 0.5 + 1.0  # both diffusion shares + p3
     for iy, ix in [(3, 3), (5, 3), (4, 2), (3, 5), (5, 5), (4, 6)]:
         expect_n[iy, ix] = 0.1 * 0.5
     np.testing.assert_allclose(n, expect_n, atol=1e-7)
-    np.testing.assert_allclose([s1[4, 3], s1[4, 5], s1[4, 4]], [0.6 * 0.5, 0.6 * 1.0, 0.1 * 0.5 + 0.1 * 1.0 + 3.0], atol=1e-6)
-    np.testing.assert_allclose([s2[4, 3], s2[4, 5], s2[4, 4]], [0.6 * 0.5, 0.6 * 2.0, 0.1 * 0.5 + 0.1 * 2.0 + 9.0], atol=1e-6)
-    np.testing.assert_allclose(s1[3, 5], 0.1 * 1.0, atol=1e-7)          # p2's share above it
+    np.testing.assert_allclose(
+        [s1[4, 3], s1[4, 5], s1[4, 4]], [0.6 * 0.5, 0.6 * 1.0, 0.1 * 0.5 + 0.1 * 1.0 + 3.0], atol=1e-6
+    )
+    np.testing.assert_allclose(
+        [s2[4, 3], s2[4, 5], s2[4, 4]], [0.6 * 0.5, 0.6 * 2.0, 0.1 * 0.5 + 0.1 * 2.0 + 9.0], atol=1e-6
+    )
+    np.testing.assert_allclose(s1[3, 5], 0.1 * 1.0, atol=1e-7)  # p2's share above it
     expect_g = np.zeros((8, 8))
     expect_g[4, 5] = 1.0
     np.testing.assert_array_equal(g, expect_g)
     expect_v = np.zeros((8, 8))
-    expect_v[4, 3], expect_v[4, 4] = 0.5, 1.0                       # G and V are decayed, never diffused
+    expect_v[4, 3], expect_v[4, 4] = 0.5, 1.0  # G and V are decayed, never diffused
     np.testing.assert_array_equal(v, expect_v)
 
     # The view at yaw 0 with the agent at its cell centre puts view-cell centres exactly on cell
@@ -107,9 +123,11 @@ def test_two_steps_by_hand(backend):
         (2, 1): (0.3, 0.6, 1.2, 1.0, 0.0),
         (0, 1): (0.3, 0.3, 0.3, 0.0, 0.5),
     }.items():
-        mu = (1.0 * zt + c1) / (1.0 + cn)                            # §8 with κ0 = 1, σ0 = 1
+        mu = (1.0 * zt + c1) / (1.0 + cn)  # §8 with κ0 = 1, σ0 = 1
         var = (1.0 * (zt**2 + 1.0) + c2) / (1.0 + cn) - mu**2
-        np.testing.assert_allclose(out[0, :, i, j], [mu - zt, math.sqrt(var), cn, cg, cv], rtol=2e-6, atol=1e-6)
+        np.testing.assert_allclose(
+            out[0, :, i, j], [mu - zt, math.sqrt(var), cn, cg, cv], rtol=2e-6, atol=1e-6
+        )
     # Column j = 3 is world y cell 2 = stored iy 6, which nothing reached: the prior exactly.
     np.testing.assert_array_equal(out[0, :, :, 3], np.array([[0, 1, 0, 0, 0]] * 4, np.float32).T)
 
@@ -117,8 +135,9 @@ def test_two_steps_by_hand(backend):
 def test_unobserved_view_is_exactly_the_prior(backend):
     """A fresh grid reads exactly (0, 1, 0, 0, 0) everywhere, whatever the foot level and yaw."""
     state = fresh(backend, C.FINE, [[3.14, -2.7], [100.0, 40.0]])
-    out = backend.belief_view(state, agent_xy=f32([[3.14, -2.7], [100.0, 40.0]]), yaw=f32([0.3, -2.0]),
-                              foot_z=f32([2.345, -7.1]))
+    out = backend.belief_view(
+        state, agent_xy=f32([[3.14, -2.7], [100.0, 40.0]]), yaw=f32([0.3, -2.0]), foot_z=f32([2.345, -7.1])
+    )
     expect = np.broadcast_to(np.array([0, 1, 0, 0, 0], np.float32)[None, :, None, None], (2, 5, 32, 32))
     np.testing.assert_array_equal(out, expect)
 
@@ -132,7 +151,7 @@ def test_scroll_keeps_cells_attached_to_the_world(backend):
     pts = np.stack([(cx + 0.5) * 0.5, (cy + 0.5) * 0.5, 10.0 * cx + cy], -1).reshape(1, -1, 3)
     step(backend, state, [[0.25, 0.25]], points=pts)
     s1_world = {(x, y): 10.0 * x + y for x in range(-4, 4) for y in range(-4, 4)}
-    step(backend, state, [[1.3, -0.7]])                     # world cell (2, −2): shift (+2, −2)
+    step(backend, state, [[1.3, -0.7]])  # world cell (2, −2): shift (+2, −2)
     ox, oy = state.origin[0]
     assert (ox, oy) == (2 - 4, -2 - 4)
     for iy in range(8):
@@ -154,14 +173,14 @@ def test_decay_multiplies_every_statistic(backend):
     before = state.stats.copy()
     step(backend, state, [[0.05, 0.05]])
     expect = before * 0.93
-    expect[0, 4, 24, 24] += 1.0                             # this step's visit
+    expect[0, 4, 24, 24] += 1.0  # this step's visit
     np.testing.assert_allclose(state.stats, expect, rtol=1e-6)
 
 
 def test_diffusion_conserves_mass_with_zero_flux(backend):
     """One diffusion step conserves Σn, ΣS1, ΣS2 even for a cell in the grid's corner (zero flux)."""
     scale = C.BeliefScale(resolution=1.0, decay=1.0, diffusion=0.25, grid=8, view=4)
-    state = fresh(backend, scale, [[0.5, 0.5]])             # stored (0, 0) is world cell (−4, −4)
+    state = fresh(backend, scale, [[0.5, 0.5]])  # stored (0, 0) is world cell (−4, −4)
     step(backend, state, [[0.5, 0.5]], points=[[[-3.5, -3.5, 2.0], [2.5, 0.5, -1.0]]])
     totals = state.stats[0, :3].sum(axis=(1, 2))
     step(backend, state, [[0.5, 0.5]])
@@ -172,16 +191,27 @@ def test_diffusion_conserves_mass_with_zero_flux(backend):
 
 def test_points_outside_the_grid_masked_or_nonfinite_are_dropped(backend):
     """Only masked-in, finite points inside the L × L grid count; goal points likewise."""
-    state = fresh(backend, C.FINE, [[0.05, 0.05]])          # grid covers world cells −24..23
-    pts = [[[-2.35, 0.05, 1.0],      # world cell −24: first stored column → kept
-            [2.35, 0.05, 1.0],       # world cell 23: last stored column → kept
-            [2.45, 0.05, 1.0],       # world cell 24: outside
-            [-2.45, 0.05, 1.0],      # world cell −25: outside
-            [0.05, 0.05, 1.0],       # masked out
-            [np.inf, 0.05, 1.0],     # a miss marked as a hit: non-finite, dropped
-            [0.05, 0.05, np.inf]]]
-    step(backend, state, [[0.05, 0.05]], points=pts, point_mask=[[True, True, True, True, False, True, True]],
-         goal_points=[[[0.05, 2.45, 0.0], [0.05, 2.35, 0.0]]], goal_mask=[[True, True]])
+    state = fresh(backend, C.FINE, [[0.05, 0.05]])  # grid covers world cells −24..23
+    pts = [
+        [
+            [-2.35, 0.05, 1.0],  # world cell −24: first stored column → kept
+            [2.35, 0.05, 1.0],  # world cell 23: last stored column → kept
+            [2.45, 0.05, 1.0],  # world cell 24: outside
+            [-2.45, 0.05, 1.0],  # world cell −25: outside
+            [0.05, 0.05, 1.0],  # masked out
+            [np.inf, 0.05, 1.0],  # a miss marked as a hit: non-finite, dropped
+            [0.05, 0.05, np.inf],
+        ]
+    ]
+    step(
+        backend,
+        state,
+        [[0.05, 0.05]],
+        points=pts,
+        point_mask=[[True, True, True, True, False, True, True]],
+        goal_points=[[[0.05, 2.45, 0.0], [0.05, 2.35, 0.0]]],
+        goal_mask=[[True, True]],
+    )
     n, g = state.stats[0, 0], state.stats[0, 3]
     assert n.sum() == 2 and n[24, 0] == 1 and n[24, 47] == 1
     assert g.sum() == 1 and g[47, 24] == 1
@@ -191,10 +221,15 @@ def test_points_outside_the_grid_masked_or_nonfinite_are_dropped(backend):
 def test_goal_hits_and_visits_count_per_step(backend):
     """Each goal point adds 1 to G of its cell; each update adds exactly 1 visit in the agent's cell."""
     state = fresh(backend, C.FINE, [[0.05, 0.05]])
-    step(backend, state, [[0.05, 0.05]], goal_points=[[[1.05, 0.05, 0.5], [1.07, 0.02, 0.9], [0.0, -1.0, 0.2]]],
-         goal_mask=[[True, True, False]])
+    step(
+        backend,
+        state,
+        [[0.05, 0.05]],
+        goal_points=[[[1.05, 0.05, 0.5], [1.07, 0.02, 0.9], [0.0, -1.0, 0.2]]],
+        goal_mask=[[True, True, False]],
+    )
     assert state.stats[0, 3, 24, 34] == 2 and state.stats[0, 3].sum() == 2
-    step(backend, state, [[0.15, 0.05]])                    # one cell along +x: old visit scrolls to ix 23
+    step(backend, state, [[0.15, 0.05]])  # one cell along +x: old visit scrolls to ix 23
     v = state.stats[0, 4]
     np.testing.assert_allclose([v[24, 23], v[24, 24], v.sum()], [0.93, 1.0, 1.93], rtol=1e-6)
 
@@ -202,7 +237,7 @@ def test_goal_hits_and_visits_count_per_step(backend):
 def test_view_rotation(backend):
     """A point 1 m to the agent's left at yaw 0 is 1 m ahead at yaw π/2 (heading +y): view (16, 26) → (26, 15)."""
     state = fresh(backend, C.FINE, [[0.52, 0.53]])
-    step(backend, state, [[0.52, 0.53]], points=[[[0.52, 1.55, 0.3]]])       # world cell (5, 15)
+    step(backend, state, [[0.52, 0.53]], points=[[[0.52, 1.55, 0.3]]])  # world cell (5, 15)
     kw = {"agent_xy": f32([[0.52, 0.53]]), "foot_z": f32([0.0])}
     # yaw 0: i ↦ x = 0.52 + (i − 15.5)·0.1 ∈ [0.5, 0.6) at i = 16; j ↦ y = 0.53 + (j − 15.5)·0.1 ∈ [1.5, 1.6) at j = 26.
     at0 = backend.belief_view(state, yaw=f32([0.0]), **kw)[0, 2]
@@ -248,8 +283,13 @@ def test_zero_environments(backend):
     state = backend.belief_init(0, C.COARSE)
     e2 = np.zeros((0, 2), np.float32)
     backend.belief_reset(state, np.zeros(0, bool), e2)
-    backend.belief_update(state, agent_xy=e2, points=np.zeros((0, 5, 3), np.float32),
-                          point_mask=np.zeros((0, 5), bool), **no_goals(0))
+    backend.belief_update(
+        state,
+        agent_xy=e2,
+        points=np.zeros((0, 5, 3), np.float32),
+        point_mask=np.zeros((0, 5), bool),
+        **no_goals(0),
+    )
     out = backend.belief_view(state, agent_xy=e2, yaw=np.zeros(0, np.float32), foot_z=np.zeros(0, np.float32))
     assert out.shape == (0, 5, 32, 32) and out.dtype == np.float32
 
@@ -273,7 +313,9 @@ def test_exposure_matches_the_spec_formula():
     n, s1, s2 = stats[:, 0], stats[:, 1], stats[:, 2]
     mu = (zt + s1) / (1 + n)
     var = (zt**2 + 1 + s2) / (1 + n) - mu**2
-    np.testing.assert_allclose(got, np.stack([mu - zt, np.sqrt(var), n, stats[:, 3], stats[:, 4]], 1), rtol=1e-12)
+    np.testing.assert_allclose(
+        got, np.stack([mu - zt, np.sqrt(var), n, stats[:, 3], stats[:, 4]], 1), rtol=1e-12
+    )
 
 
 # ------------------------------------------------------------------------------------------------
@@ -281,12 +323,19 @@ def test_exposure_matches_the_spec_formula():
     ("op", "bad", "match"),
     [
         ("reset", {"mask": np.ones(2, np.int32)}, "mask must have dtype bool"),
-        ("reset", {"agent_xy": np.zeros((3, 2), np.float32)}, r"agent_xy must have shape \(N, 2\) with N = 2"),
+        (
+            "reset",
+            {"agent_xy": np.zeros((3, 2), np.float32)},
+            r"agent_xy must have shape \(N, 2\) with N = 2",
+        ),
         ("update", {"points": np.zeros((2, 4, 2), np.float32)}, r"points must have shape \(N, P, 3\)"),
         ("update", {"point_mask": np.ones((2, 5), bool)}, r"point_mask must have shape \(N, P\) with P = 4"),
         ("update", {"agent_xy": np.zeros((2, 2), np.float64)}, "agent_xy must have dtype float32"),
-        ("update", {"goal_points": np.full((2, 1, 3), np.nan, np.float32), "goal_mask": np.ones((2, 1), bool)},
-         "goal_points must be free of NaN"),
+        (
+            "update",
+            {"goal_points": np.full((2, 1, 3), np.nan, np.float32), "goal_mask": np.ones((2, 1), bool)},
+            "goal_points must be free of NaN",
+        ),
         ("update", {"goal_mask": [[True]] * 2}, "goal_mask must be a numpy.ndarray"),
         ("view", {"yaw": np.zeros((2, 1), np.float32)}, r"yaw must have shape \(N,\)"),
         ("view", {"foot_z": np.array([0, np.inf], np.float32)}, "foot_z must be finite"),
@@ -299,8 +348,12 @@ def test_bad_inputs_raise_naming_the_argument(backend, op, bad, match):
     xy = np.zeros((2, 2), np.float32)
     args = {
         "reset": {"mask": np.ones(2, bool), "agent_xy": xy},
-        "update": {"agent_xy": xy, "points": np.zeros((2, 4, 3), np.float32), "point_mask": np.ones((2, 4), bool),
-                   **no_goals(2)},
+        "update": {
+            "agent_xy": xy,
+            "points": np.zeros((2, 4, 3), np.float32),
+            "point_mask": np.ones((2, 4), bool),
+            **no_goals(2),
+        },
         "view": {"agent_xy": xy, "yaw": np.zeros(2, np.float32), "foot_z": np.zeros(2, np.float32)},
     }[op] | bad
     with pytest.raises((TypeError, ValueError), match=match):

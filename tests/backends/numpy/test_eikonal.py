@@ -28,8 +28,13 @@ def solve(cost, goal, *, resolution, slope=None, **kw):
     cost = np.asarray(cost, np.float32)
     if slope is None:
         slope = np.zeros((*cost.shape, 2), np.float32)
-    res = E.solve(cost[None], np.asarray(slope, np.float32)[None], np.asarray(goal, bool)[None],
-                  resolution=resolution, **kw)
+    res = E.solve(
+        cost[None],
+        np.asarray(slope, np.float32)[None],
+        np.asarray(goal, bool)[None],
+        resolution=resolution,
+        **kw,
+    )
     return res.phi[0].astype(np.float64), int(res.sweeps[0]), float(res.residual[0])
 
 
@@ -68,9 +73,7 @@ def test_golden_3x3_corner_goal_k9():
     #   the other triangles give ≥ 1 + √2 = 2.414214. So φ(2, 1) = φ(1, 2) = 2.325141·r.
     # (2, 2): diagonal through (1, 1): 2√2·r (exact Euclidean; the mixed candidates are larger).
     f_half = math.sqrt(1.25) + SQRT2 / 2 + 0.5
-    expected = r * np.array([[0.0, 1.0, 2.0],
-                             [1.0, SQRT2, f_half],
-                             [2.0, f_half, 2 * SQRT2]])
+    expected = r * np.array([[0.0, 1.0, 2.0], [1.0, SQRT2, f_half], [2.0, f_half, 2 * SQRT2]])
     np.testing.assert_allclose(phi, expected, rtol=1e-6)
     assert abs(f_half - 2.325141) < 1e-6
     # Sweep 1 reaches the goal's neighbours, sweep 2 the far cells (final values), sweep 3 changes nothing.
@@ -293,7 +296,7 @@ def test_default_cap_and_tiles_stop_independently():
     goal[0, 0, 0] = goal[1, 0, 17] = goal[2, 3, 15] = True
     batch = E.solve(cost, slope, goal, resolution=0.1)
     for t in range(3):
-        alone = E.solve(cost[t:t + 1], slope[t:t + 1], goal[t:t + 1], resolution=0.1)
+        alone = E.solve(cost[t : t + 1], slope[t : t + 1], goal[t : t + 1], resolution=0.1)
         np.testing.assert_array_equal(batch.phi[t], alone.phi[0])
         assert batch.sweeps[t] == alone.sweeps[0]
     assert len(set(batch.sweeps.tolist())) == 3
@@ -380,7 +383,11 @@ def test_api_round_trip(backend):
         (lambda a: a["cost"].__setitem__((0, 0, 0), 0.5), ValueError, "cost must be ≥ 1"),
         (lambda a: a.update(slope=a["slope"][..., :1]), ValueError, "slope must have shape"),
         (lambda a: a["slope"].__setitem__((0, 0, 0, 0), np.inf), ValueError, "slope must be finite"),
-        (lambda a: a.update(goal_mask=a["goal_mask"].astype(np.float32)), TypeError, "goal_mask must have dtype bool"),
+        (
+            lambda a: a.update(goal_mask=a["goal_mask"].astype(np.float32)),
+            TypeError,
+            "goal_mask must have dtype bool",
+        ),
         (lambda a: a.update(goal_mask=a["goal_mask"][:, :4]), ValueError, "goal_mask must have shape"),
         (lambda a: a.update(resolution=0.0), ValueError, "resolution"),
         (lambda a: a.update(samples=1), ValueError, "samples"),
@@ -390,8 +397,12 @@ def test_api_round_trip(backend):
 )
 def test_api_rejects_bad_arguments(backend, change, error, match):
     """Bad shapes, dtypes, NaN/inf, cost < 1 and bad scalars raise errors naming the argument."""
-    args = {"cost": np.ones((1, 5, 6), np.float32), "slope": np.zeros((1, 5, 6, 2), np.float32),
-            "goal_mask": np.zeros((1, 5, 6), bool), "resolution": 0.1}
+    args = {
+        "cost": np.ones((1, 5, 6), np.float32),
+        "slope": np.zeros((1, 5, 6, 2), np.float32),
+        "goal_mask": np.zeros((1, 5, 6), bool),
+        "resolution": 0.1,
+    }
     change(args)
     with pytest.raises(error, match=match):
         backend.eikonal_solve(args.pop("cost"), args.pop("slope"), args.pop("goal_mask"), **args)

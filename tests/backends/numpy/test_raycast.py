@@ -50,8 +50,9 @@ def _unit(v) -> np.ndarray:
     return v / np.linalg.norm(v, axis=-1, keepdims=True)
 
 
-def _cast(backend, scene, origin, direction, *, goal=(0.0, 0.0, 0.0, 0.0), max_range=10.0, tile=0,
-          rotation=None):
+def _cast(
+    backend, scene, origin, direction, *, goal=(0.0, 0.0, 0.0, 0.0), max_range=10.0, tile=0, rotation=None
+):
     """One ray of one environment: returns (range, goal_hit) as Python scalars."""
     rot = np.eye(3) if rotation is None else rotation
     ranges, hit = backend.raycast(
@@ -108,10 +109,25 @@ def _cast(backend, scene, origin, direction, *, goal=(0.0, 0.0, 0.0, 0.0), max_r
         # the column ix = 5 (x = 2.75), below its top: the border wall at t = 1.
         ((2.75, 3.0, 0.5), (0, -1, 0), 1.0),
     ],
-    ids=["wall", "top", "ground-before-column", "miss-up", "origin-in-column", "origin-on-top",
-         "origin-on-ground", "outside-border-wall", "outside-far-column-face", "outside-far-border",
-         "outside-corner-entry", "outside-never-enters", "vertical-ground", "vertical-top", "vertical-up",
-         "vertical-outside", "outside-y-border-wall"],
+    ids=[
+        "wall",
+        "top",
+        "ground-before-column",
+        "miss-up",
+        "origin-in-column",
+        "origin-on-top",
+        "origin-on-ground",
+        "outside-border-wall",
+        "outside-far-column-face",
+        "outside-far-border",
+        "outside-corner-entry",
+        "outside-never-enters",
+        "vertical-ground",
+        "vertical-top",
+        "vertical-up",
+        "vertical-outside",
+        "outside-y-border-wall",
+    ],
 )
 def test_golden_single_ray(backend, golden_scene, origin, direction, expected):
     """A single ray's range equals the hand-computed wall / top / border / vertical / miss value."""
@@ -136,8 +152,10 @@ def test_tile_and_rotation_select_the_world_ray(backend, golden_scene):
     # Camera-frame +x turned to world +y from (2.75, −1, 0.5): enters the tile at y = 0 (t = 1)
     # straight into the column ix = 5 (tile 0), or over the −5 pit of tile 1 (miss).
     assert _cast(backend, golden_scene, (2.75, -1.0, 0.5), (1, 0, 0), rotation=_yaw(math.pi / 2))[0] == 1.0
-    assert _cast(backend, golden_scene, (2.75, -1.0, 0.5), (1, 0, 0), rotation=_yaw(math.pi / 2),
-                 tile=1)[0] == math.inf
+    assert (
+        _cast(backend, golden_scene, (2.75, -1.0, 0.5), (1, 0, 0), rotation=_yaw(math.pi / 2), tile=1)[0]
+        == math.inf
+    )
     # Tile 1 below its surface: −5.5 is inside the pit floor's solid → 0.
     assert _cast(backend, golden_scene, (1.0, 1.0, -5.5), (1, 0, 0), tile=1)[0] == 0.0
 
@@ -165,8 +183,18 @@ def test_tile_and_rotation_select_the_world_ray(backend, golden_scene):
         # Origin inside terrain and sphere: range 0 and the tie goes to the terrain.
         ((2.75, 1.0, 0.5, 0.5), (2.75, 1.0, 0.5), (1, 0, 0), False, 10.0),
     ],
-    ids=["in-front", "behind-wall", "origin-inside", "radius-0", "behind-origin", "within-range",
-         "beyond-range", "range-between", "near-miss", "tie-goes-to-terrain"],
+    ids=[
+        "in-front",
+        "behind-wall",
+        "origin-inside",
+        "radius-0",
+        "behind-origin",
+        "within-range",
+        "beyond-range",
+        "range-between",
+        "near-miss",
+        "tie-goes-to-terrain",
+    ],
 )
 def test_goal_sphere_golden(backend, golden_scene, goal, origin, direction, expected_hit, max_range):
     """The goal bit follows t_s ≤ max_range and t_s < terrain range; ranges ignore the sphere."""
@@ -188,16 +216,28 @@ def test_batch_matches_single_rays(backend, golden_scene, rng):
     assert ranges.shape == hit.shape == (n, p)
     for i in range(n):
         for j in range(p):
-            t, g = _cast(backend, golden_scene, origins[i], directions[j], goal=goals[i],
-                         tile=int(tile[i]), rotation=rotations[i].astype(np.float64))
+            t, g = _cast(
+                backend,
+                golden_scene,
+                origins[i],
+                directions[j],
+                goal=goals[i],
+                tile=int(tile[i]),
+                rotation=rotations[i].astype(np.float64),
+            )
             np.testing.assert_allclose(ranges[i, j], t, rtol=1e-6)
             assert hit[i, j] == g
 
 
 def test_out_buffers_are_filled(backend, golden_scene):
     """``out=`` receives the same ranges and bits as the allocating call."""
-    args = (np.zeros(1, np.int64), np.array([[0.25, 1.0, 0.5]], np.float32), np.eye(3, dtype=np.float32)[None],
-            np.array([[1, 0, 0], [0, 0, 1]], np.float32), np.array([[1.5, 1.0, 0.5, 0.5]], np.float32))
+    args = (
+        np.zeros(1, np.int64),
+        np.array([[0.25, 1.0, 0.5]], np.float32),
+        np.eye(3, dtype=np.float32)[None],
+        np.array([[1, 0, 0], [0, 0, 1]], np.float32),
+        np.array([[1.5, 1.0, 0.5, 0.5]], np.float32),
+    )
     out = (np.full((1, 2), -1, np.float32), np.zeros((1, 2), bool))
     got = backend.raycast(golden_scene, *args, out=out)
     assert got[0] is out[0] and got[1] is out[1]
@@ -212,7 +252,9 @@ _BIG = 100.0
 """Depth of a column box's bottom below the lowest terrain in the oracle [m] (stands for −∞)."""
 
 
-def _oracle_ranges(heights: np.ndarray, r: float, o: np.ndarray, d: np.ndarray, max_range: float) -> np.ndarray:
+def _oracle_ranges(
+    heights: np.ndarray, r: float, o: np.ndarray, d: np.ndarray, max_range: float
+) -> np.ndarray:
     """First hit of each ray on the union of column boxes [ix r,(ix+1) r]×[iy r,(iy+1) r]×[−big, h].
 
     Slab test of every ray against every box, float64; heights (H, W), o and d (M, 3).
@@ -268,7 +310,12 @@ def _column_edges(heights: np.ndarray, r: float) -> tuple[np.ndarray, np.ndarray
             for x, y in ((x0, y0), (x1, y0), (x0, y1), (x1, y1)):
                 starts.append((x, y, bottom))
                 ends.append((x, y, h))
-            for a, b in (((x0, y0), (x1, y0)), ((x0, y1), (x1, y1)), ((x0, y0), (x0, y1)), ((x1, y0), (x1, y1))):
+            for a, b in (
+                ((x0, y0), (x1, y0)),
+                ((x0, y1), (x1, y1)),
+                ((x0, y0), (x0, y1)),
+                ((x1, y0), (x1, y1)),
+            ):
                 starts.append((*a, h))
                 ends.append((*b, h))
     return np.array(starts), np.array(ends)
@@ -332,11 +379,19 @@ def test_random_terrains_match_brute_force_oracle(backend, rng):
         rotations = np.stack([np.linalg.qr(rng.normal(size=(3, 3)))[0] for _ in range(n_env)])
         rotations *= np.sign(np.linalg.det(rotations))[:, None, None]  # proper rotations
         _, directions = _random_rays(rng, n_dir, scene.extent)
-        ranges, _ = backend.raycast(scene, tile, origins, rotations.astype(np.float32), directions,
-                                    np.zeros((n_env, 4), np.float32), max_range=max_range)
+        ranges, _ = backend.raycast(
+            scene,
+            tile,
+            origins,
+            rotations.astype(np.float32),
+            directions,
+            np.zeros((n_env, 4), np.float32),
+            max_range=max_range,
+        )
         o = np.repeat(origins.astype(np.float64), n_dir, 0)
-        d = np.einsum("nij,pj->npi", rotations.astype(np.float32).astype(np.float64),
-                      directions.astype(np.float64)).reshape(-1, 3)
+        d = np.einsum(
+            "nij,pj->npi", rotations.astype(np.float32).astype(np.float64), directions.astype(np.float64)
+        ).reshape(-1, 3)
         t = ranges.reshape(-1)
         for k in range(2):
             sel = np.repeat(tile == k, n_dir)
@@ -360,14 +415,27 @@ def test_oracle_grazing_criterion_flags_edge_rays(backend, rng):
     scene = backend.scene(heights[None], resolution=r)
     corners_ix = rng.integers(1, 12, 40)
     corners_iy = rng.integers(1, 9, 40)
-    targets = np.stack([corners_ix * r, corners_iy * r,
-                        np.maximum.reduce([heights[corners_iy - a, corners_ix - b] for a in (0, 1) for b in (0, 1)])
-                        .astype(np.float64)], -1)
+    targets = np.stack(
+        [
+            corners_ix * r,
+            corners_iy * r,
+            np.maximum.reduce(
+                [heights[corners_iy - a, corners_ix - b] for a in (0, 1) for b in (0, 1)]
+            ).astype(np.float64),
+        ],
+        -1,
+    )
     origins = np.array([1.2, 0.9, 4.0]) + rng.normal(scale=0.3, size=(40, 3))
     d = _unit(targets - origins).astype(np.float32)
-    ranges, _ = backend.raycast(scene, np.zeros(40, np.int64), origins.astype(np.float32),
-                                np.broadcast_to(np.eye(3, dtype=np.float32), (40, 3, 3)).copy(),
-                                d, np.zeros((40, 4), np.float32), max_range=max_range)
+    ranges, _ = backend.raycast(
+        scene,
+        np.zeros(40, np.int64),
+        origins.astype(np.float32),
+        np.broadcast_to(np.eye(3, dtype=np.float32), (40, 3, 3)).copy(),
+        d,
+        np.zeros((40, 4), np.float32),
+        max_range=max_range,
+    )
     # Each env casts every direction; keep the ray of its own target (the diagonal).
     t = np.diagonal(ranges).copy()
     o64, d64 = origins.astype(np.float32).astype(np.float64), d.astype(np.float64)
@@ -387,13 +455,15 @@ def test_random_goal_bits_match_oracle(backend, rng):
     scene = backend.scene(heights, resolution=r)
     origins, _ = _random_rays(rng, n_env, scene.extent)
     _, directions = _random_rays(rng, n_dir, scene.extent)
-    goals = np.concatenate([rng.uniform([0, 0, 0], [2.4, 1.8, 2.0], (n_env, 3)),
-                            rng.choice([0.0, 0.3, 0.5, 1.0], (n_env, 1))], 1).astype(np.float32)
+    goals = np.concatenate(
+        [rng.uniform([0, 0, 0], [2.4, 1.8, 2.0], (n_env, 3)), rng.choice([0.0, 0.3, 0.5, 1.0], (n_env, 1))], 1
+    ).astype(np.float32)
     eye = np.broadcast_to(np.eye(3, dtype=np.float32), (n_env, 3, 3)).copy()
     tile = np.zeros(n_env, np.int64)
     ranges, hit = backend.raycast(scene, tile, origins, eye, directions, goals, max_range=max_range)
-    ranges_no_goal, _ = backend.raycast(scene, tile, origins, eye, directions, np.zeros_like(goals),
-                                        max_range=max_range)
+    ranges_no_goal, _ = backend.raycast(
+        scene, tile, origins, eye, directions, np.zeros_like(goals), max_range=max_range
+    )
     np.testing.assert_array_equal(ranges, ranges_no_goal)
 
     o = np.repeat(origins.astype(np.float64), n_dir, 0)
@@ -403,13 +473,17 @@ def test_random_goal_bits_match_oracle(backend, rng):
     oc = o - g[:, :3]
     qa, qb, qc = (d * d).sum(1), 2 * (d * oc).sum(1), (oc * oc).sum(1) - g[:, 3] ** 2
     disc = qb * qb - 4 * qa * qc
-    roots = np.stack([(-qb - np.sqrt(np.maximum(disc, 0))) / (2 * qa), (-qb + np.sqrt(np.maximum(disc, 0))) / (2 * qa)])
+    roots = np.stack(
+        [(-qb - np.sqrt(np.maximum(disc, 0))) / (2 * qa), (-qb + np.sqrt(np.maximum(disc, 0))) / (2 * qa)]
+    )
     t_s = np.where(qc <= 0, 0.0, np.where((disc >= 0) & (roots[0] >= 0), roots[0], np.inf))
     t_s = np.where(g[:, 3] > 0, t_s, np.inf)
     t = ranges.reshape(-1).astype(np.float64)
     expected = (t_s <= max_range) & (t_s < t)
     with np.errstate(invalid="ignore"):  # inf − inf
-        ambiguous = (np.abs(t_s - t) < 1e-6 * (1 + t_s)) | (np.abs(t_s - max_range) < 1e-6) | (np.abs(disc) < 1e-9)
+        ambiguous = (
+            (np.abs(t_s - t) < 1e-6 * (1 + t_s)) | (np.abs(t_s - max_range) < 1e-6) | (np.abs(disc) < 1e-9)
+        )
     ambiguous &= g[:, 3] > 0
     assert (hit.reshape(-1) == expected)[~ambiguous].all()
     assert ambiguous.mean() < 0.01
@@ -443,8 +517,17 @@ def test_coarse_accel_does_not_change_output(rng, block):
     origins[:, 2] += 1.0  # well above most blocks, so many are skipped
     _, directions = _random_rays(rng, n_dir, extent)
     goals = np.concatenate([rng.uniform(0, 2, (n_env, 3)), np.full((n_env, 1), 0.5)], 1).astype(np.float32)
-    args = (heights, accel, r, rng.integers(0, 2, n_env), origins,
-            np.broadcast_to(np.eye(3, dtype=np.float32), (n_env, 3, 3)), directions, goals, 5.0)
+    args = (
+        heights,
+        accel,
+        r,
+        rng.integers(0, 2, n_env),
+        origins,
+        np.broadcast_to(np.eye(3, dtype=np.float32), (n_env, 3, 3)),
+        directions,
+        goals,
+        5.0,
+    )
     fast = rc.raycast(*args, use_accel=True)
     plain = rc.raycast(*args, use_accel=False)
     np.testing.assert_array_equal(fast[0], plain[0])
@@ -466,12 +549,22 @@ def test_coarse_accel_identical_on_tie_rays(rng, block):
     # On the far borders x = W·r, y = H·r (closed tile), and outside at a distance that makes the
     # diagonal directions enter the tile through grid corners.
     origins[:4, :2] = [[2.0, 0.5], [0.75, 1.5], [-0.3, 0.8], [2.3, 1.4]]
-    ints = np.array([(a, b, c) for a in range(-2, 3) for b in range(-2, 3) for c in (-1, 0, 1)
-                     if (a, b, c) != (0, 0, 0)], np.float64)
+    ints = np.array(
+        [(a, b, c) for a in range(-2, 3) for b in range(-2, 3) for c in (-1, 0, 1) if (a, b, c) != (0, 0, 0)],
+        np.float64,
+    )
     directions = _unit(ints).astype(np.float32)
-    args = (heights, accel, r, rng.integers(0, 2, n_env), origins,
-            np.broadcast_to(np.eye(3, dtype=np.float32), (n_env, 3, 3)), directions,
-            np.zeros((n_env, 4), np.float32), 2.0)
+    args = (
+        heights,
+        accel,
+        r,
+        rng.integers(0, 2, n_env),
+        origins,
+        np.broadcast_to(np.eye(3, dtype=np.float32), (n_env, 3, 3)),
+        directions,
+        np.zeros((n_env, 4), np.float32),
+        2.0,
+    )
     fast, plain = rc.raycast(*args, use_accel=True), rc.raycast(*args, use_accel=False)
     np.testing.assert_array_equal(fast[0], plain[0])
 
@@ -482,8 +575,15 @@ def test_coarse_accel_is_used(rng):
     h = np.zeros((1, 16, 16), np.float32)
     h[0, :, 8:12] = 1.0  # a wall inside block (bx = 1) for B = 8
     accel = rc.build_accel(h, 0.1, block=8)
-    rays = (0.1, np.zeros(1, np.int64), np.array([[0.05, 0.8, 0.5]], np.float32), np.eye(3, dtype=np.float32)[None],
-            np.array([[1, 0, 0]], np.float32), np.zeros((1, 4), np.float32), 10.0)
+    rays = (
+        0.1,
+        np.zeros(1, np.int64),
+        np.array([[0.05, 0.8, 0.5]], np.float32),
+        np.eye(3, dtype=np.float32)[None],
+        np.array([[1, 0, 0]], np.float32),
+        np.zeros((1, 4), np.float32),
+        10.0,
+    )
     wrong = {**accel, "coarse_max": np.zeros_like(accel["coarse_max"])}
     assert rc.raycast(h, accel, *rays)[0][0, 0] == pytest.approx(0.75)
     assert rc.raycast(h, accel, *rays, use_accel=False)[0][0, 0] == pytest.approx(0.75)
@@ -494,9 +594,13 @@ def test_coarse_accel_is_used(rng):
 # Validation at the API (leap.api.Backend.raycast)
 # ------------------------------------------------------------------------------------------------
 def _good_args():
-    return dict(tile=np.zeros(2, np.int64), origins=np.zeros((2, 3), np.float32),
-                rotations=np.broadcast_to(np.eye(3, dtype=np.float32), (2, 3, 3)).copy(),
-                directions=np.array([[1, 0, 0], [0, 0, -1]], np.float32), goals=np.zeros((2, 4), np.float32))
+    return dict(
+        tile=np.zeros(2, np.int64),
+        origins=np.zeros((2, 3), np.float32),
+        rotations=np.broadcast_to(np.eye(3, dtype=np.float32), (2, 3, 3)).copy(),
+        directions=np.array([[1, 0, 0], [0, 0, -1]], np.float32),
+        goals=np.zeros((2, 4), np.float32),
+    )
 
 
 @pytest.mark.parametrize(
@@ -544,8 +648,15 @@ def test_level_d435_over_flat_ground(backend):
     origin = np.array([[12.0, 12.0, ground + 0.4]], np.float32)
     rotation = _yaw(0.7)[None].astype(np.float32)  # level: yaw only
     dirs = D435.directions()
-    ranges, hit = backend.raycast(scene, np.zeros(1, np.int64), origin, rotation, dirs,
-                                  np.zeros((1, 4), np.float32), max_range=D435.max_range)
+    ranges, hit = backend.raycast(
+        scene,
+        np.zeros(1, np.int64),
+        origin,
+        rotation,
+        dirs,
+        np.zeros((1, 4), np.float32),
+        max_range=D435.max_range,
+    )
     image = ranges.reshape(D435.height, D435.width)
     assert not hit.any()
     # Rows 0..57 look at or above the horizon (camera-frame d_z ≥ 0): nothing within range.
@@ -558,5 +669,5 @@ def test_level_d435_over_flat_ground(backend):
     np.testing.assert_allclose(ranges[0], expected, rtol=1e-5)
     zdepth = ranges[0] * D435.zdepth_factor()
     finite = np.isfinite(expected)
-    assert finite[D435.width * (D435.height - 1):].all()  # the bottom row sees the ground
+    assert finite[D435.width * (D435.height - 1) :].all()  # the bottom row sees the ground
     np.testing.assert_allclose(zdepth[finite], 0.4 * d[finite, 0] / -d[finite, 2], rtol=1e-5)

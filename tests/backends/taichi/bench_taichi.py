@@ -60,8 +60,9 @@ def cameras(rng: np.random.Generator, heights: np.ndarray, n: int, r: float):
     rot[:, 0] = np.stack([cy * cp, -sy, cy * sp], 1)
     rot[:, 1] = np.stack([sy * cp, cy, sy * sp], 1)
     rot[:, 2] = np.stack([-sp, 0 * sp, cp], 1)
-    goals = np.concatenate([origins[:, :2] + rng.uniform(-3, 3, (n, 2)), origins[:, 2:] + 0.5,
-                            np.full((n, 1), C.GOAL_RADIUS)], 1).astype(np.float32)
+    goals = np.concatenate(
+        [origins[:, :2] + rng.uniform(-3, 3, (n, 2)), origins[:, 2:] + 0.5, np.full((n, 1), C.GOAL_RADIUS)], 1
+    ).astype(np.float32)
     return origins, rot.astype(np.float32), goals
 
 
@@ -82,14 +83,19 @@ def bench_raycast(repeats: int, n_env: int) -> None:
             build = time.perf_counter() - t0
             ranges = b.raycast(scene, idx, origins, rot, dirs, goals)[0]
             steps = np.zeros(ranges.shape, np.int32)
-            taichi_raycast.raycast(scene, idx, origins, rot, dirs, goals, C.CAMERA_MAX_RANGE, None, steps=steps)
+            taichi_raycast.raycast(
+                scene, idx, origins, rot, dirs, goals, C.CAMERA_MAX_RANGE, None, steps=steps
+            )
             if reference is None:
                 reference = ranges
             assert np.array_equal(np.isinf(ranges), np.isinf(reference))
             wall, cpu = timed(functools.partial(b.raycast, scene, idx, origins, rot, dirs, goals), repeats)
-            print(f"  {name:22s} build {build * 1e3:7.1f} ms   raycast wall {wall * 1e3:7.1f} ms"
-                  f"   cpu {cpu * 1e3:7.1f} ms   iterations/ray mean {steps.mean():6.1f} p99 "
-                  f"{np.percentile(steps, 99):5.0f}   hits {np.isfinite(ranges).mean():.2f}", flush=True)
+            print(
+                f"  {name:22s} build {build * 1e3:7.1f} ms   raycast wall {wall * 1e3:7.1f} ms"
+                f"   cpu {cpu * 1e3:7.1f} ms   iterations/ray mean {steps.mean():6.1f} p99 "
+                f"{np.percentile(steps, 99):5.0f}   hits {np.isfinite(ranges).mean():.2f}",
+                flush=True,
+            )
 
 
 def bench_eikonal(repeats: int) -> None:
@@ -102,8 +108,11 @@ def bench_eikonal(repeats: int) -> None:
         args = (cost[None], slope[None], goal[None])
         res = b.eikonal_solve(*args, resolution=r)
         wall, cpu = timed(lambda a=args, r=r: b.eikonal_solve(*a, resolution=r), repeats if r > 0.05 else 1)
-        print(f"eikonal {family} {cost.shape[1]}x{cost.shape[0]}: {int(res.sweeps[0])} sweeps, residual "
-              f"{float(res.residual[0]):.1e}; wall {wall:.3f} s, cpu {cpu:.3f} s", flush=True)
+        print(
+            f"eikonal {family} {cost.shape[1]}x{cost.shape[0]}: {int(res.sweeps[0])} sweeps, residual "
+            f"{float(res.residual[0]):.1e}; wall {wall:.3f} s, cpu {cpu:.3f} s",
+            flush=True,
+        )
 
 
 def bench_belief(repeats: int, n_env: int, n_points: int) -> None:
@@ -113,20 +122,30 @@ def bench_belief(repeats: int, n_env: int, n_points: int) -> None:
         state = b.belief_init(n_env, scale)
         xy = rng.uniform(2, 14, (n_env, 2)).astype(np.float32)
         b.belief_reset(state, np.ones(n_env, bool), xy)
-        pts = np.concatenate([xy[:, None] + rng.normal(0, 1.0, (n_env, n_points, 2)),
-                              rng.normal(0, 0.2, (n_env, n_points, 1))], -1).astype(np.float32)
+        pts = np.concatenate(
+            [
+                xy[:, None] + rng.normal(0, 1.0, (n_env, n_points, 2)),
+                rng.normal(0, 0.2, (n_env, n_points, 1)),
+            ],
+            -1,
+        ).astype(np.float32)
         pm = rng.random((n_env, n_points)) < 0.8
         gp, gm = pts[:, :256].copy(), rng.random((n_env, 256)) < 0.05
 
-        step = functools.partial(b.belief_update, state, agent_xy=xy, points=pts, point_mask=pm, goal_points=gp,
-                                 goal_mask=gm)
+        step = functools.partial(
+            b.belief_update, state, agent_xy=xy, points=pts, point_mask=pm, goal_points=gp, goal_mask=gm
+        )
         wall, cpu = timed(step, repeats)
         zeros = np.zeros(n_env, np.float32)
         out = np.empty((n_env, 5, scale.view, scale.view), np.float32)
-        vwall, vcpu = timed(functools.partial(b.belief_view, state, agent_xy=xy, yaw=zeros, foot_z=zeros, out=out),
-                            repeats)
-        print(f"belief r={scale.resolution} {n_env} envs x {n_points} points: update wall {wall * 1e3:.1f} ms "
-              f"(cpu {cpu * 1e3:.1f}), view wall {vwall * 1e3:.1f} ms (cpu {vcpu * 1e3:.1f})", flush=True)
+        vwall, vcpu = timed(
+            functools.partial(b.belief_view, state, agent_xy=xy, yaw=zeros, foot_z=zeros, out=out), repeats
+        )
+        print(
+            f"belief r={scale.resolution} {n_env} envs x {n_points} points: update wall {wall * 1e3:.1f} ms "
+            f"(cpu {cpu * 1e3:.1f}), view wall {vwall * 1e3:.1f} ms (cpu {vcpu * 1e3:.1f})",
+            flush=True,
+        )
 
 
 def main() -> None:

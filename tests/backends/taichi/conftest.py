@@ -28,8 +28,17 @@ def cast(tb):
     return lambda *args, **kw: _cast_one(tb, *args, **kw)
 
 
-def _cast_one(backend, heights, origin, direction, *, resolution=1.0, goal=(0.0, 0.0, 0.0, 0.0), max_range=10.0,
-             accel=None):
+def _cast_one(
+    backend,
+    heights,
+    origin,
+    direction,
+    *,
+    resolution=1.0,
+    goal=(0.0, 0.0, 0.0, 0.0),
+    max_range=10.0,
+    accel=None,
+):
     """Range and goal bit of one ray (identity camera rotation) on one tile."""
     h = np.asarray(heights, np.float32)[None]
     if accel is not None:
@@ -39,7 +48,13 @@ def _cast_one(backend, heights, origin, direction, *, resolution=1.0, goal=(0.0,
     scene = backend.scene(h, resolution=resolution)
     d = np.asarray(direction, np.float64)
     d = (d / np.linalg.norm(d)).astype(np.float32)[None]
-    ranges, hit = backend.raycast(scene, np.zeros(1, np.int32), np.asarray([origin], np.float32),
-                                  np.eye(3, dtype=np.float32)[None], d, np.asarray([goal], np.float32),
-                                  max_range=max_range)
+    ranges, hit = backend.raycast(
+        scene,
+        np.zeros(1, np.int32),
+        np.asarray([origin], np.float32),
+        np.eye(3, dtype=np.float32)[None],
+        d,
+        np.asarray([goal], np.float32),
+        max_range=max_range,
+    )
     return float(ranges[0, 0]), bool(hit[0, 0])

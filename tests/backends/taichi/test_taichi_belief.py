@@ -19,9 +19,14 @@ def _state(tb, xy):
 def _update(tb, state, xy, points=None):
     n = len(xy)
     pts = np.zeros((n, 0, 3), np.float32) if points is None else np.asarray(points, np.float32)
-    tb.belief_update(state, agent_xy=np.asarray(xy, np.float32), points=pts,
-                     point_mask=np.ones(pts.shape[:2], bool), goal_points=np.zeros((n, 0, 3), np.float32),
-                     goal_mask=np.zeros((n, 0), bool))
+    tb.belief_update(
+        state,
+        agent_xy=np.asarray(xy, np.float32),
+        points=pts,
+        point_mask=np.ones(pts.shape[:2], bool),
+        goal_points=np.zeros((n, 0, 3), np.float32),
+        goal_mask=np.zeros((n, 0), bool),
+    )
 
 
 def test_reset_centres_and_clears_only_masked(tb):
@@ -92,8 +97,13 @@ def test_matches_reference_bit_for_bit(tb, nb, rng):
             b.belief_reset(s, np.ones(n, bool), xy)
         for _ in range(3):
             xy = (xy + rng.normal(0, 4 * scale.resolution, (n, 2))).astype(np.float32)
-            pts = np.concatenate([xy[:, None] + rng.normal(0, 12 * scale.resolution, (n, p, 2)),
-                                  rng.normal(0.3, 0.4, (n, p, 1))], -1).astype(np.float32)
+            pts = np.concatenate(
+                [
+                    xy[:, None] + rng.normal(0, 12 * scale.resolution, (n, p, 2)),
+                    rng.normal(0.3, 0.4, (n, p, 1)),
+                ],
+                -1,
+            ).astype(np.float32)
             pm = rng.random((n, p)) < 0.8
             pts[~pm] = np.inf
             gp = pts[:, :q].copy()
@@ -105,5 +115,7 @@ def test_matches_reference_bit_for_bit(tb, nb, rng):
             assert np.array_equal(states[0].stats, states[1].stats)
         yaw = rng.uniform(-np.pi, np.pi, n).astype(np.float32)
         foot = rng.normal(0, 0.3, n).astype(np.float32)
-        views = [b.belief_view(s, agent_xy=xy, yaw=yaw, foot_z=foot) for b, s in zip((nb, tb), states, strict=True)]
+        views = [
+            b.belief_view(s, agent_xy=xy, yaw=yaw, foot_z=foot) for b, s in zip((nb, tb), states, strict=True)
+        ]
         assert np.array_equal(views[0], views[1])

@@ -14,25 +14,30 @@ WALL = np.zeros((4, 6), np.float32)
 WALL[:, 4] = 2.0
 S2 = math.sqrt(2.0)
 
-ACCELS = [RaycastAccel(mip_blocks=()), RaycastAccel(mip_blocks=(2,)), RaycastAccel(mip_blocks=(2, 4)),
-          RaycastAccel(mip_blocks=(), dt_levels=3), RaycastAccel(mip_blocks=(2,), dt_levels=2)]
+ACCELS = [
+    RaycastAccel(mip_blocks=()),
+    RaycastAccel(mip_blocks=(2,)),
+    RaycastAccel(mip_blocks=(2, 4)),
+    RaycastAccel(mip_blocks=(), dt_levels=3),
+    RaycastAccel(mip_blocks=(2,), dt_levels=2),
+]
 
 
 @pytest.mark.parametrize("accel", ACCELS, ids=str)
 @pytest.mark.parametrize(
     ("origin", "direction", "expected"),
     [
-        ((1.5, 1.5, 3.0), (0, 0, -1), 3.0),             # straight down onto the ground
-        ((0.5, 1.5, 1.0), (1, 0, 0), 3.5),              # horizontal into the wall face x = 4
-        ((4.5, 1.5, 1.0), (1, 0, 0), 0.0),              # origin inside the wall column
-        ((1.5, 1.5, 0.0), (1, 0, 0), 0.0),              # origin exactly on the ground (z = h is in S)
-        ((-2.0, 1.5, 1.0), (1, 0, 0), 6.0),             # enters the tile from outside, then the wall
-        ((-2.0, 1.5, -0.5), (1, 0, 0), 2.0),            # below the border column top: the border wall
-        ((0.5, 1.5, 2.0), (1, 0, -1), 2.0 * S2),        # descends onto the ground top at x = 2.5
-        ((2.5, 1.5, 4.0), (1, 0, -1), 2.0 * S2),        # clears the wall face, lands on its top
-        ((0.5, 1.5, 3.0), (1, 0, 0), math.inf),         # passes over the wall and leaves the tile
-        ((1.5, 1.5, 1.0), (0, 0, 1), math.inf),         # straight up
-        ((0.5, 1.5, 1.0), (-1, 0, 0), math.inf),        # leaves the tile over low ground
+        ((1.5, 1.5, 3.0), (0, 0, -1), 3.0),  # straight down onto the ground
+        ((0.5, 1.5, 1.0), (1, 0, 0), 3.5),  # horizontal into the wall face x = 4
+        ((4.5, 1.5, 1.0), (1, 0, 0), 0.0),  # origin inside the wall column
+        ((1.5, 1.5, 0.0), (1, 0, 0), 0.0),  # origin exactly on the ground (z = h is in S)
+        ((-2.0, 1.5, 1.0), (1, 0, 0), 6.0),  # enters the tile from outside, then the wall
+        ((-2.0, 1.5, -0.5), (1, 0, 0), 2.0),  # below the border column top: the border wall
+        ((0.5, 1.5, 2.0), (1, 0, -1), 2.0 * S2),  # descends onto the ground top at x = 2.5
+        ((2.5, 1.5, 4.0), (1, 0, -1), 2.0 * S2),  # clears the wall face, lands on its top
+        ((0.5, 1.5, 3.0), (1, 0, 0), math.inf),  # passes over the wall and leaves the tile
+        ((1.5, 1.5, 1.0), (0, 0, 1), math.inf),  # straight up
+        ((0.5, 1.5, 1.0), (-1, 0, 0), math.inf),  # leaves the tile over low ground
     ],
 )
 def test_hand_computed_ranges(cast, origin, direction, expected, accel):
@@ -54,12 +59,12 @@ def test_max_range_clips(cast):
 @pytest.mark.parametrize(
     ("goal", "max_range", "expected"),
     [
-        ((2.5, 1.5, 1.0, 0.5), 10.0, True),    # sphere between origin and wall (entry t = 1.5 < 3.5)
-        ((6.5, 1.5, 1.0, 0.5), 10.0, False),   # behind the wall: the terrain comes first
-        ((2.5, 1.5, 1.0, 0.0), 10.0, False),   # radius 0: no sphere
-        ((2.5, 1.5, 1.0, 0.5), 1.0, False),    # entry at 1.5 m beyond max_range 1 m
-        ((0.5, 1.5, 1.2, 0.5), 10.0, True),    # origin inside the sphere: entry at t = 0
-        ((2.5, 2.5, 1.0, 0.5), 10.0, False),   # 1 m to the side of the ray: missed
+        ((2.5, 1.5, 1.0, 0.5), 10.0, True),  # sphere between origin and wall (entry t = 1.5 < 3.5)
+        ((6.5, 1.5, 1.0, 0.5), 10.0, False),  # behind the wall: the terrain comes first
+        ((2.5, 1.5, 1.0, 0.0), 10.0, False),  # radius 0: no sphere
+        ((2.5, 1.5, 1.0, 0.5), 1.0, False),  # entry at 1.5 m beyond max_range 1 m
+        ((0.5, 1.5, 1.2, 0.5), 10.0, True),  # origin inside the sphere: entry at t = 0
+        ((2.5, 2.5, 1.0, 0.5), 10.0, False),  # 1 m to the side of the ray: missed
     ],
 )
 def test_goal_bit(cast, goal, max_range, expected):
@@ -73,8 +78,14 @@ def test_rotation_applies_to_camera_directions(tb):
     h[0, 5, :] = 2.0  # wall along the far y edge, y ∈ [5, 6]
     scene = tb.scene(h, resolution=1.0)
     yaw90 = np.array([[[0, -1, 0], [1, 0, 0], [0, 0, 1]]], np.float32)
-    ranges, _ = tb.raycast(scene, np.zeros(1, np.int64), np.array([[2.5, 1.5, 1.0]], np.float32), yaw90,
-                           np.array([[1, 0, 0]], np.float32), np.zeros((1, 4), np.float32))
+    ranges, _ = tb.raycast(
+        scene,
+        np.zeros(1, np.int64),
+        np.array([[2.5, 1.5, 1.0]], np.float32),
+        yaw90,
+        np.array([[1, 0, 0]], np.float32),
+        np.zeros((1, 4), np.float32),
+    )
     assert ranges[0, 0] == pytest.approx(3.5)
 
 
@@ -103,10 +114,12 @@ def test_batched_tiles_match_reference(tb, nb, rng):
 def test_acceleration_does_not_change_output(rng):
     """Every acceleration configuration returns the plain DDA's ranges (conservative maps, §7)."""
     h = rng.uniform(0.0, 0.3, (2, 24, 40)).astype(np.float32)
-    h[:, 3:9, 10:14] = 2.0   # a tall block
+    h[:, 3:9, 10:14] = 2.0  # a tall block
     h[1, 15:20, 20:38] = -1.0  # a pit
     n, p = 4, 400
-    origins = np.stack([rng.uniform(0, 4, n), rng.uniform(0, 2.4, n), rng.uniform(0.5, 2.5, n)], 1).astype(np.float32)
+    origins = np.stack([rng.uniform(0, 4, n), rng.uniform(0, 2.4, n), rng.uniform(0.5, 2.5, n)], 1).astype(
+        np.float32
+    )
     rotations = np.tile(np.eye(3, dtype=np.float32), (n, 1, 1))
     d = rng.normal(size=(p, 3))
     d[:, 2] = -np.abs(d[:, 2])

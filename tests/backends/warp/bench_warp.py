@@ -19,7 +19,9 @@ from leap.backends.warp import raycast as wr
 from leap.camera import D435
 
 
-def bench_tile(rng: np.random.Generator, h: int = 400, w: int = 640, r: float = C.TILE_RESOLUTION) -> np.ndarray:
+def bench_tile(
+    rng: np.random.Generator, h: int = 400, w: int = 640, r: float = C.TILE_RESOLUTION
+) -> np.ndarray:
     """A synthetic 16 m × 10 m tile: jittered ground, platforms, pits and a pillar field [m]."""
     z = rng.normal(0.0, 0.01, (h, w)).astype(np.float32)
     ys, xs = np.mgrid[0:h, 0:w] * r
@@ -42,13 +44,26 @@ def cameras(rng: np.random.Generator, heights: np.ndarray, n: int, r: float = C.
     origins = np.stack([(ix + 0.5) * r, (iy + 0.5) * r, np.maximum(heights[iy, ix], 0.0) + 0.7], 1)
     yaw, tilt = rng.uniform(-np.pi, np.pi, n), rng.uniform(-C.TILT_LIMIT, 0.0, n)
     cy, sy, ct, st = np.cos(yaw), np.sin(yaw), np.cos(-tilt), np.sin(-tilt)
-    rz = np.stack([np.stack([cy, -sy, 0 * cy], -1), np.stack([sy, cy, 0 * cy], -1),
-                   np.stack([0 * cy, 0 * cy, 1 + 0 * cy], -1)], 1)
-    ry = np.stack([np.stack([ct, 0 * ct, st], -1), np.stack([0 * ct, 1 + 0 * ct, 0 * ct], -1),
-                   np.stack([-st, 0 * ct, ct], -1)], 1)  # pitch down by −tilt about y
+    rz = np.stack(
+        [
+            np.stack([cy, -sy, 0 * cy], -1),
+            np.stack([sy, cy, 0 * cy], -1),
+            np.stack([0 * cy, 0 * cy, 1 + 0 * cy], -1),
+        ],
+        1,
+    )
+    ry = np.stack(
+        [
+            np.stack([ct, 0 * ct, st], -1),
+            np.stack([0 * ct, 1 + 0 * ct, 0 * ct], -1),
+            np.stack([-st, 0 * ct, ct], -1),
+        ],
+        1,
+    )  # pitch down by −tilt about y
     rot = np.einsum("nij,njk->nik", rz, ry)
-    goals = np.concatenate([origins[:, :2] + rng.uniform(-3, 3, (n, 2)), np.full((n, 1), 1.0),
-                            np.full((n, 1), C.GOAL_RADIUS)], 1)
+    goals = np.concatenate(
+        [origins[:, :2] + rng.uniform(-3, 3, (n, 2)), np.full((n, 1), 1.0), np.full((n, 1), C.GOAL_RADIUS)], 1
+    )
     return origins.astype(np.float32), rot.astype(np.float32), goals.astype(np.float32)
 
 
@@ -100,15 +115,19 @@ def main() -> None:
             sync()
 
         t = timed(run, args.repeat)
-        its = wp.zeros((args.envs, dirs.shape[0]), dtype=wp.int32, device=acc["coarse"].device)  # instrumentation
+        its = wp.zeros(
+            (args.envs, dirs.shape[0]), dtype=wp.int32, device=acc["coarse"].device
+        )  # instrumentation
         wr.raycast(acc, C.TILE_RESOLUTION, *ins, C.CAMERA_MAX_RANGE, iterations=its)
         its = its.numpy()
         rng_np = np.asarray(out[0].cpu() if hasattr(out[0], "cpu") else out[0])
         same = "" if ref is None else f", identical to the first: {np.array_equal(rng_np, ref)}"
         ref = rng_np if ref is None else ref
-        print(f"raycast {args.envs} envs x {dirs.shape[0]} rays, B={b:2d} R={r}: {t * 1e3:8.1f} ms, iterations/ray "
-               f"mean {its.mean():.1f} p99 {np.percentile(its, 99):.0f} max {its.max()}; "
-              f"({args.envs * dirs.shape[0] / t / 1e6:.2f} Mrays/s; hit fraction {np.isfinite(rng_np).mean():.3f}{same})")
+        print(
+            f"raycast {args.envs} envs x {dirs.shape[0]} rays, B={b:2d} R={r}: {t * 1e3:8.1f} ms, iterations/ray "
+            f"mean {its.mean():.1f} p99 {np.percentile(its, 99):.0f} max {its.max()}; "
+            f"({args.envs * dirs.shape[0] / t / 1e6:.2f} Mrays/s; hit fraction {np.isfinite(rng_np).mean():.3f}{same})"
+        )
 
     if not args.skip_eikonal:
         for r, (hh, ww) in ((0.1, (100, 160)), (0.025, (400, 640))):
@@ -128,8 +147,10 @@ def main() -> None:
             res = be.eikonal_solve(*args_e, resolution=r)
             sync()
             t = time.perf_counter() - t0
-            print(f"eikonal {ww} x {hh}: {t:.3f} s (first call incl. compile {first:.3f} s), "
-                  f"{int(res.sweeps[0])} sweeps, residual {res.residual[0]:.2e}")
+            print(
+                f"eikonal {ww} x {hh}: {t:.3f} s (first call incl. compile {first:.3f} s), "
+                f"{int(res.sweeps[0])} sweeps, residual {res.residual[0]:.2e}"
+            )
 
     n = 1024
     for scale in (C.FINE, C.COARSE):
@@ -146,8 +167,9 @@ def main() -> None:
         be.belief_reset(st, conv(np.ones(n, bool)), xy_in)
 
         def upd(st=st, xy_in=xy_in, pts_in=pts_in, mask_in=mask_in, gp_in=gp_in, gm_in=gm_in):
-            be.belief_update(st, agent_xy=xy_in, points=pts_in, point_mask=mask_in, goal_points=gp_in,
-                             goal_mask=gm_in)
+            be.belief_update(
+                st, agent_xy=xy_in, points=pts_in, point_mask=mask_in, goal_points=gp_in, goal_mask=gm_in
+            )
             sync()
 
         yaw, fz = conv(np.zeros(n, np.float32)), conv(np.zeros(n, np.float32))
@@ -157,8 +179,10 @@ def main() -> None:
             be.belief_view(st, agent_xy=xy_in, yaw=yaw, foot_z=fz, out=vout)
             sync()
 
-        print(f"belief {scale.resolution} m, {n} envs x {p} points: update {timed(upd, args.repeat) * 1e3:.1f} ms, "
-              f"view {timed(view, args.repeat) * 1e3:.1f} ms")
+        print(
+            f"belief {scale.resolution} m, {n} envs x {p} points: update {timed(upd, args.repeat) * 1e3:.1f} ms, "
+            f"view {timed(view, args.repeat) * 1e3:.1f} ms"
+        )
 
 
 if __name__ == "__main__":

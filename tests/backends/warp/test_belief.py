@@ -19,9 +19,14 @@ def _step(backend, state, xy, points=(), goals=()):
     n = state.num_envs
     pts = np.asarray(points, F).reshape(n, -1, 3)
     gps = np.asarray(goals, F).reshape(n, -1, 3)
-    backend.belief_update(state, agent_xy=np.asarray(xy, F).reshape(n, 2), points=pts,
-                          point_mask=np.ones(pts.shape[:2], bool), goal_points=gps,
-                          goal_mask=np.ones(gps.shape[:2], bool))
+    backend.belief_update(
+        state,
+        agent_xy=np.asarray(xy, F).reshape(n, 2),
+        points=pts,
+        point_mask=np.ones(pts.shape[:2], bool),
+        goal_points=gps,
+        goal_mask=np.ones(gps.shape[:2], bool),
+    )
 
 
 def _fresh(backend, scale, xy):
@@ -34,7 +39,13 @@ def test_reset_centres_and_scatter_bins(backend):
     """Agent at (0.05, 0.05): origin −24; a point at (0.15, 0.05, 0.5) lands in stored [24, 25]; goal and visit too."""
     state = _fresh(backend, C.FINE, (0.05, 0.05))
     assert state.origin.tolist() == [[-HALF, -HALF]]
-    _step(backend, state, (0.05, 0.05), points=[(0.15, 0.05, 0.5), (10.0, 10.0, 1.0)], goals=[(-0.05, 0.05, 1.0)])
+    _step(
+        backend,
+        state,
+        (0.05, 0.05),
+        points=[(0.15, 0.05, 0.5), (10.0, 10.0, 1.0)],
+        goals=[(-0.05, 0.05, 1.0)],
+    )
     s = state.stats[0]
     assert (s[0, HALF, HALF + 1], s[1, HALF, HALF + 1], s[2, HALF, HALF + 1]) == (1.0, 0.5, 0.25)
     assert s[3, HALF, HALF - 1] == 1.0 and s[4, HALF, HALF] == 1.0
@@ -80,8 +91,9 @@ def test_view_golden_and_unobserved_cells(backend):
     """Yaw π/2, foot 0.2 m: the observed cell reads μ̂ = 0.15, σ̂ = √0.5225; every other cell (0, 1, 0, 0, 0)."""
     state = _fresh(backend, C.FINE, (0.0, 0.0))
     _step(backend, state, (0.0, 0.0), points=[(0.15, 0.05, 0.5)])
-    view = backend.belief_view(state, agent_xy=np.zeros((1, 2), F), yaw=np.array([math.pi / 2], F),
-                               foot_z=np.array([0.2], F))
+    view = backend.belief_view(
+        state, agent_xy=np.zeros((1, 2), F), yaw=np.array([math.pi / 2], F), foot_z=np.array([0.2], F)
+    )
     # Heading +y: view i along +y, j to the left (−x); world cell (1, 0) is view cell (16, 14).
     np.testing.assert_allclose(view[0, :, 16, 14], [0.15, math.sqrt(0.5225), 1.0, 0.0, 0.0], rtol=1e-6)
     assert view[0, 4, 16, 15] == 1.0  # the agent's visit: world cell (0, 0) is view cell (16, 15)
@@ -114,8 +126,9 @@ def test_matches_numpy_reference(backend, rng, scale):
         b.belief_reset(s, np.ones(n, bool), xy)
     for step in range(5):
         xy = (xy + rng.normal(0, 3 * scale.resolution, (n, 2))).astype(F)
-        pts = np.concatenate([xy[:, None] + rng.normal(0, 10 * scale.resolution, (n, p, 2)),
-                              rng.normal(0, 1, (n, p, 1))], 2).astype(F)
+        pts = np.concatenate(
+            [xy[:, None] + rng.normal(0, 10 * scale.resolution, (n, p, 2)), rng.normal(0, 1, (n, p, 1))], 2
+        ).astype(F)
         mask = rng.random((n, p)) < 0.8
         pts[~mask] = np.inf  # misses carry +inf, masked out
         gps = pts[:, :q].copy()
@@ -129,5 +142,7 @@ def test_matches_numpy_reference(backend, rng, scale):
     np.testing.assert_array_equal(got.origin, want.origin)
     np.testing.assert_allclose(got.stats, want.stats, rtol=1e-5, atol=1e-5)
     yaw, fz = rng.uniform(-4, 4, n).astype(F), rng.normal(0, 1, n).astype(F)
-    views = [b.belief_view(s, agent_xy=xy, yaw=yaw, foot_z=fz) for b, s in zip((backend, ref), states, strict=True)]
+    views = [
+        b.belief_view(s, agent_xy=xy, yaw=yaw, foot_z=fz) for b, s in zip((backend, ref), states, strict=True)
+    ]
     np.testing.assert_allclose(views[0], views[1], rtol=1e-5, atol=1e-5)

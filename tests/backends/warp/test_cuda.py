@@ -27,7 +27,10 @@ def _cuda_available() -> bool:
     return wp.is_cuda_available()
 
 
-pytestmark = [pytest.mark.cuda, pytest.mark.skipif(not _cuda_available(), reason="needs CUDA in torch and Warp")]
+pytestmark = [
+    pytest.mark.cuda,
+    pytest.mark.skipif(not _cuda_available(), reason="needs CUDA in torch and Warp"),
+]
 
 
 def _raycast_inputs(rng, n=8):
@@ -37,8 +40,13 @@ def _raycast_inputs(rng, n=8):
     rotations = np.stack([np.linalg.qr(rng.normal(size=(3, 3)))[0] for _ in range(n)])
     goals = np.concatenate([origins + rng.normal(0, 1.0, (n, 3)), np.full((n, 1), 0.5)], 1)
     f = np.float32
-    return h, (rng.integers(0, 2, n), origins.astype(f), rotations.astype(f), D435.directions()[::5],
-               goals.astype(f))
+    return h, (
+        rng.integers(0, 2, n),
+        origins.astype(f),
+        rotations.astype(f),
+        D435.directions()[::5],
+        goals.astype(f),
+    )
 
 
 def _cuda(x):
@@ -55,7 +63,9 @@ def test_raycast_cuda_in_cuda_out_matches_cpu(backend, rng):
     """CUDA tensors in give CUDA tensors out, equal to the CPU device's result."""
     h, rays = _raycast_inputs(rng)
     want_t, want_hit = backend.raycast(backend.scene(h, resolution=0.1), *rays, max_range=8.0)
-    got_t, got_hit = backend.raycast(backend.scene(_cuda(h), resolution=0.1), *map(_cuda, rays), max_range=8.0)
+    got_t, got_hit = backend.raycast(
+        backend.scene(_cuda(h), resolution=0.1), *map(_cuda, rays), max_range=8.0
+    )
     assert got_t.is_cuda and got_hit.is_cuda and got_hit.dtype == torch.bool
     _assert_ranges_close(got_t.cpu().numpy(), want_t)
     assert (got_hit.cpu().numpy() != want_hit).mean() < 1e-3  # a goal tie may flip under FMA
@@ -101,8 +111,14 @@ def test_raycast_and_belief_capture_in_a_cuda_graph(backend, rng):
     def step():
         backend._raycast(scene, *rays_cuda, 8.0, out)
         points.copy_(rays_cuda[1][:, None, :])  # stand-in hit points: the camera positions
-        backend.belief_update(state, agent_xy=xy, points=points, point_mask=torch.isfinite(out[0]),
-                              goal_points=gpts, goal_mask=gmask)
+        backend.belief_update(
+            state,
+            agent_xy=xy,
+            points=points,
+            point_mask=torch.isfinite(out[0]),
+            goal_points=gpts,
+            goal_mask=gmask,
+        )
 
     from leap._arrays import finite_checks
 
@@ -144,8 +160,14 @@ def test_eikonal_and_belief_view_match_cpu(backend, rng):
     for conv in (np.asarray, _cuda):
         state = backend.belief_init(3, C.FINE, like=conv(xy))
         backend.belief_reset(state, conv(np.ones(3, bool)), conv(xy))
-        backend.belief_update(state, agent_xy=conv(xy), points=conv(pts), point_mask=conv(np.ones((3, 50), bool)),
-                              goal_points=conv(pts[:, :4]), goal_mask=conv(np.ones((3, 4), bool)))
+        backend.belief_update(
+            state,
+            agent_xy=conv(xy),
+            points=conv(pts),
+            point_mask=conv(np.ones((3, 50), bool)),
+            goal_points=conv(pts[:, :4]),
+            goal_mask=conv(np.ones((3, 4), bool)),
+        )
         view = backend.belief_view(state, agent_xy=conv(xy), yaw=conv(yaw), foot_z=conv(fz))
         views.append(view.cpu().numpy() if hasattr(view, "cpu") else view)
     np.testing.assert_allclose(views[1], views[0], rtol=1e-5, atol=1e-5)

@@ -26,24 +26,30 @@ def scene(backend):
 def _cast(backend, scene, origin, direction, *, goal=(0, 0, 0, 0), max_range=10.0, tile=0):
     d = np.asarray(direction, np.float64)
     ranges, hit = backend.raycast(
-        scene, np.array([tile], np.int64), np.array([origin], np.float32), np.eye(3, dtype=np.float32)[None],
-        (d / np.linalg.norm(d))[None].astype(np.float32), np.array([goal], np.float32), max_range=max_range)
+        scene,
+        np.array([tile], np.int64),
+        np.array([origin], np.float32),
+        np.eye(3, dtype=np.float32)[None],
+        (d / np.linalg.norm(d))[None].astype(np.float32),
+        np.array([goal], np.float32),
+        max_range=max_range,
+    )
     return float(ranges[0, 0]), bool(hit[0, 0])
 
 
 @pytest.mark.parametrize(
     ("origin", "direction", "expected"),
     [
-        ((0.25, 1.0, 0.5), (1, 0, 0), 2.25),              # wall face x = 2.5
-        ((2.0, 1.0, 2.0), (0.6, 0, -0.8), 1.25),          # over the wall edge, onto the top z = 1 at x = 2.75
-        ((1.0, 1.0, 1.0), (0, 0, -1), 1.0),               # straight down onto the ground
-        ((0.25, 0.25, 1.0), (1, 0, -1), math.sqrt(2)),    # 45° down: ground at x = 1.25
-        ((2.75, 1.0, 0.5), (1, 0, 0), 0.0),               # origin inside the column: 0
-        ((-1.0, 1.0, -0.5), (1, 0, 0), 1.0),              # from outside the tile: the border wall x = 0
-        ((3.5, 1.0, 0.5), (-1, 0, 0), 0.5),               # −x into the column's far face x = 3
-        ((1.0, 1.0, 0.5), (0, 0, 1), math.inf),           # straight up
-        ((1.0, 1.0, 0.5), (0, 1, 0), math.inf),           # level, along the ground, leaves the tile
-        ((5.0, 1.0, 1.0), (1, 0, -0.1), math.inf),        # away from the tile
+        ((0.25, 1.0, 0.5), (1, 0, 0), 2.25),  # wall face x = 2.5
+        ((2.0, 1.0, 2.0), (0.6, 0, -0.8), 1.25),  # over the wall edge, onto the top z = 1 at x = 2.75
+        ((1.0, 1.0, 1.0), (0, 0, -1), 1.0),  # straight down onto the ground
+        ((0.25, 0.25, 1.0), (1, 0, -1), math.sqrt(2)),  # 45° down: ground at x = 1.25
+        ((2.75, 1.0, 0.5), (1, 0, 0), 0.0),  # origin inside the column: 0
+        ((-1.0, 1.0, -0.5), (1, 0, 0), 1.0),  # from outside the tile: the border wall x = 0
+        ((3.5, 1.0, 0.5), (-1, 0, 0), 0.5),  # −x into the column's far face x = 3
+        ((1.0, 1.0, 0.5), (0, 0, 1), math.inf),  # straight up
+        ((1.0, 1.0, 0.5), (0, 1, 0), math.inf),  # level, along the ground, leaves the tile
+        ((5.0, 1.0, 1.0), (1, 0, -0.1), math.inf),  # away from the tile
     ],
 )
 def test_golden_ranges(backend, scene, origin, direction, expected):
@@ -66,10 +72,10 @@ def test_goal_bit(backend, scene):
     """The goal bit: sphere before the terrain → set; behind the wall, out of range, or radius 0 → unset."""
     ray = ((0.25, 1.0, 0.5), (1, 0, 0))  # wall at t = 2.25
     assert _cast(backend, scene, *ray, goal=(1.25, 1.0, 0.5, 0.25)) == (pytest.approx(2.25), True)
-    assert not _cast(backend, scene, *ray, goal=(3.5, 1.0, 0.5, 0.25))[1]       # behind the wall
-    assert not _cast(backend, scene, *ray, goal=(1.25, 1.0, 0.5, 0.0))[1]       # no sphere
+    assert not _cast(backend, scene, *ray, goal=(3.5, 1.0, 0.5, 0.25))[1]  # behind the wall
+    assert not _cast(backend, scene, *ray, goal=(1.25, 1.0, 0.5, 0.0))[1]  # no sphere
     assert not _cast(backend, scene, *ray, goal=(1.25, 1.0, 0.5, 0.25), max_range=0.5)[1]  # entry at t = 0.75
-    assert _cast(backend, scene, *ray, goal=(0.25, 1.0, 0.5, 0.1))[1]           # origin inside the sphere
+    assert _cast(backend, scene, *ray, goal=(0.25, 1.0, 0.5, 0.1))[1]  # origin inside the sphere
 
 
 def test_accel_rejects_non_power_of_two():

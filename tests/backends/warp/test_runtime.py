@@ -20,7 +20,9 @@ def _run(code: str) -> str:
 
 def test_import_leap_does_not_import_warp():
     """`import leap` and `import leap.api` leave Warp unimported."""
-    out = _run("import sys, leap, leap.api; print('warp' in sys.modules, 'leap.backends.warp' in sys.modules)")
+    out = _run(
+        "import sys, leap, leap.api; print('warp' in sys.modules, 'leap.backends.warp' in sys.modules)"
+    )
     assert out.split() == ["False", "False"]
 
 
@@ -79,7 +81,9 @@ def test_raycast_out_buffers_written_in_place(backend, lib):
     else:
         big, big_hit = torch.full((1, 4), -7.0), torch.ones((1, 4), dtype=torch.bool)
     out = (big[:, ::2], big_hit[:, ::2])
-    got = backend.raycast(scene, a["tile"], a["origins"], a["rotations"], a["directions"], a["goals"], out=out)
+    got = backend.raycast(
+        scene, a["tile"], a["origins"], a["rotations"], a["directions"], a["goals"], out=out
+    )
     assert got[0] is out[0] and got[1] is out[1]
     assert float(big[0, 0]) == 1.0 and np.isinf(float(big[0, 2])) and not bool(big_hit[0, 0])
     assert float(big[0, 1]) == -7.0 and bool(big_hit[0, 1])  # the other strided half is untouched
@@ -129,5 +133,6 @@ def test_mixed_numpy_and_torch_rejected(backend):
     heights, a = _rays("numpy")
     scene = backend.scene(heights, resolution=0.25)
     with pytest.raises(ValueError, match="all be NumPy arrays or all torch tensors"):
-        backend.raycast(scene, a["tile"], torch.from_numpy(a["origins"]), a["rotations"], a["directions"],
-                        a["goals"])
+        backend.raycast(
+            scene, a["tile"], torch.from_numpy(a["origins"]), a["rotations"], a["directions"], a["goals"]
+        )
