@@ -101,12 +101,15 @@ def check_heldout(seeds: Sequence[int], training_seeds: Sequence[int] = C.TRAIN_
     """Raise ``ValueError`` if any evaluation seed is a training seed (held-out means disjoint)."""
     overlap = sorted(set(int(s) for s in seeds) & set(int(s) for s in training_seeds))
     if overlap:
-        raise ValueError(f"evaluation layouts {overlap[:5]} are training seeds; held-out layouts must be "
-                         f"disjoint from training (use leap.constants.HELDOUT_SEED_OFFSET + k)")
+        raise ValueError(
+            f"evaluation layouts {overlap[:5]} are training seeds; held-out layouts must be "
+            f"disjoint from training (use leap.constants.HELDOUT_SEED_OFFSET + k)"
+        )
 
 
-def load_heldout_tiles(families: Sequence[str], layouts: int, *, resolution: float,
-                       backend: str | None = None) -> list:
+def load_heldout_tiles(
+    families: Sequence[str], layouts: int, *, resolution: float, backend: str | None = None
+) -> list:
     """Solved held-out tiles, family-major: ``families[f]`` layout k is item ``f·layouts + k``.
 
     Tiles come from ``leap.terrain.cache.load_or_solve_many`` (solved once, then cached on disk).
@@ -115,7 +118,9 @@ def load_heldout_tiles(families: Sequence[str], layouts: int, *, resolution: flo
 
     seeds = heldout_seeds(layouts)
     check_heldout(seeds)
-    return load_or_solve_many([(f, s) for f in families for s in seeds], resolution=resolution, backend=backend)
+    return load_or_solve_many(
+        [(f, s) for f in families for s in seeds], resolution=resolution, backend=backend
+    )
 
 
 # -- the environment with pinned tiles ------------------------------------------------------------
@@ -130,8 +135,16 @@ class PinnedNavEnv(NavEnv):
         pinned: Tile index per environment row, shape (cfg.num_envs,), int64, in [0, T).
     """
 
-    def __init__(self, cfg: EnvConfig, pool: TilePool, *, pinned: torch.Tensor, backend=None,
-                 device: str | torch.device = "cpu", seed: int = 0) -> None:
+    def __init__(
+        self,
+        cfg: EnvConfig,
+        pool: TilePool,
+        *,
+        pinned: torch.Tensor,
+        backend=None,
+        device: str | torch.device = "cpu",
+        seed: int = 0,
+    ) -> None:
         pinned = torch.as_tensor(pinned, dtype=torch.int64, device=torch.device(device))
         if pinned.shape != (cfg.num_envs,):
             raise ValueError(f"pinned must have shape ({cfg.num_envs},), got {tuple(pinned.shape)}")
@@ -202,8 +215,14 @@ class Run:
         return self.env.variant
 
 
-def planner_runs(gazes: Sequence[str], seeds: Sequence[int], *, resolution: float = PLANNER_RESOLUTION,
-                 camera: tuple[int, int] = PLANNER_CAMERA, planner: PlannerConfig | None = None) -> list[Run]:
+def planner_runs(
+    gazes: Sequence[str],
+    seeds: Sequence[int],
+    *,
+    resolution: float = PLANNER_RESOLUTION,
+    camera: tuple[int, int] = PLANNER_CAMERA,
+    planner: PlannerConfig | None = None,
+) -> list[Run]:
     """Runs of the scripted chain planner (a privileged baseline, rows ``planner-<gaze>``).
 
     Args:
@@ -217,10 +236,20 @@ def planner_runs(gazes: Sequence[str], seeds: Sequence[int], *, resolution: floa
     runs = []
     for gaze in gazes:
         pcfg = replace(base, gaze=gaze)
-        env = cpu_test_config(variant=pcfg.gaze, camera=Intrinsics(width=int(camera[0]), height=int(camera[1])))
+        env = cpu_test_config(
+            variant=pcfg.gaze, camera=Intrinsics(width=int(camera[0]), height=int(camera[1]))
+        )
         for s in seeds:
-            runs.append(Run(name=f"{PLANNER_PREFIX}{pcfg.gaze.value}", seed=int(s), env=env, resolution=resolution,
-                            make_controller=lambda pcfg=pcfg: ChainPlanner(pcfg), source="planner"))
+            runs.append(
+                Run(
+                    name=f"{PLANNER_PREFIX}{pcfg.gaze.value}",
+                    seed=int(s),
+                    env=env,
+                    resolution=resolution,
+                    make_controller=lambda pcfg=pcfg: ChainPlanner(pcfg),
+                    source="planner",
+                )
+            )
     return runs
 
 
@@ -235,8 +264,14 @@ def _train_config_from_repr(text: str):
     from leap.learn.policy import PolicyConfig
 
     text = re.sub(r"<\w+\.\w+: ('[^']*')>", r"\1", text)
-    scope = {"TrainConfig": TrainConfig, "PolicyConfig": PolicyConfig, "EnvConfig": EnvConfig,
-             "Intrinsics": Intrinsics, "inf": math.inf, "nan": math.nan}
+    scope = {
+        "TrainConfig": TrainConfig,
+        "PolicyConfig": PolicyConfig,
+        "EnvConfig": EnvConfig,
+        "Intrinsics": Intrinsics,
+        "inf": math.inf,
+        "nan": math.nan,
+    }
     cfg = eval(text, {"__builtins__": {}}, scope)
     if not isinstance(cfg, TrainConfig):
         raise ValueError("the checkpoint's 'config' is not a TrainConfig repr")
@@ -267,9 +302,16 @@ def load_policy_run(path: str | os.PathLike, *, device: str = "cpu") -> Run:
     policy.load_state_dict(state["policy"])
     policy.to(device)
     env = replace(cfg.env_config(), variant=variant)
-    return Run(name=variant, seed=int(cfg.seed), env=env, resolution=float(cfg.tile_resolution),
-               make_controller=lambda: PolicyController(policy), source=str(path),
-               training_seeds=tuple(int(s) for s in cfg.tile_seeds), backend=cfg.backend)
+    return Run(
+        name=variant,
+        seed=int(cfg.seed),
+        env=env,
+        resolution=float(cfg.tile_resolution),
+        make_controller=lambda: PolicyController(policy),
+        source=str(path),
+        training_seeds=tuple(int(s) for s in cfg.tile_seeds),
+        backend=cfg.backend,
+    )
 
 
 # -- recorders ------------------------------------------------------------------------------------
@@ -288,7 +330,9 @@ class GazeHistogram:
         p = pan.detach().cpu().numpy().astype(np.float64)
         t = tilt.detach().cpu().numpy().astype(np.float64)
         ip = np.clip(np.floor((p + C.PAN_LIMIT) / (2 * C.PAN_LIMIT) * PAN_BINS), 0, PAN_BINS - 1).astype(int)
-        it = np.clip(np.floor((t + C.TILT_LIMIT) / (2 * C.TILT_LIMIT) * TILT_BINS), 0, TILT_BINS - 1).astype(int)
+        it = np.clip(np.floor((t + C.TILT_LIMIT) / (2 * C.TILT_LIMIT) * TILT_BINS), 0, TILT_BINS - 1).astype(
+            int
+        )
         np.add.at(self.counts, (it, ip), 1)
 
     def merge(self, other: GazeHistogram) -> None:
@@ -341,10 +385,20 @@ def _outcome_name(success: bool, fall: bool, timeout: bool) -> str:
     return "success" if success else "fall" if fall else "timeout" if timeout else "unfinished"
 
 
-def run_episodes(run: Run, pool: TilePool, rows: Sequence[tuple[str, int, int, int]], *, difficulty: float,
-                 eval_seed: int, batch_size: int, device: str,
-                 max_steps: int | None = None, gaze: GazeHistogram | None = None,
-                 trace: Sequence[int] = (), trace_maps: Sequence[int] = ()) -> tuple[list[dict], dict[int, EpisodeTrace]]:
+def run_episodes(
+    run: Run,
+    pool: TilePool,
+    rows: Sequence[tuple[str, int, int, int]],
+    *,
+    difficulty: float,
+    eval_seed: int,
+    batch_size: int,
+    device: str,
+    max_steps: int | None = None,
+    gaze: GazeHistogram | None = None,
+    trace: Sequence[int] = (),
+    trace_maps: Sequence[int] = (),
+) -> tuple[list[dict], dict[int, EpisodeTrace]]:
     """Run one episode per row to its end, in batches of environments.
 
     Args:
@@ -386,9 +440,13 @@ def run_episodes(run: Run, pool: TilePool, rows: Sequence[tuple[str, int, int, i
         running = torch.ones(n, dtype=torch.bool, device=env.device)
         ctrl.reset(env, running.clone())
         spawn = env.xy.clone()
-        local = {j: traces.setdefault(i, EpisodeTrace(family=rows[i][0], layout=rows[i][1], episode=rows[i][2],
-                                                      tile=rows[i][3]))
-                 for j, i in enumerate(chunk) if i in trace}
+        local = {
+            j: traces.setdefault(
+                i, EpisodeTrace(family=rows[i][0], layout=rows[i][1], episode=rows[i][2], tile=rows[i][3])
+            )
+            for j, i in enumerate(chunk)
+            if i in trace
+        }
         steps = 0
         while bool(running.any()):
             if gaze is not None:
@@ -410,10 +468,19 @@ def run_episodes(run: Run, pool: TilePool, rows: Sequence[tuple[str, int, int, i
                     t = True
                 fam, layout, ep, _ = rows[chunk[j]]
                 outcomes[chunk[j]] = {
-                    "method": run.name, "seed": run.seed, "family": fam, "layout": layout, "episode": ep,
-                    "difficulty": float(difficulty), "outcome": _outcome_name(s, f, t), "success": s, "fall": f,
-                    "timeout": t, "out_of_tile": bool(info["out_of_tile"][j]) and ended and f,
-                    "capped": not ended, "steps": int(info["episode_length"][j]) if ended else steps,
+                    "method": run.name,
+                    "seed": run.seed,
+                    "family": fam,
+                    "layout": layout,
+                    "episode": ep,
+                    "difficulty": float(difficulty),
+                    "outcome": _outcome_name(s, f, t),
+                    "success": s,
+                    "fall": f,
+                    "timeout": t,
+                    "out_of_tile": bool(info["out_of_tile"][j]) and ended and f,
+                    "capped": not ended,
+                    "steps": int(info["episode_length"][j]) if ended else steps,
                     "time_to_goal": round(int(info["episode_length"][j]) * cfg.dt, 6) if s else None,
                     "episode_return": float(info["episode_return"][j]) if ended else None,
                     "spawn_xy": [round(v, 6) for v in spawn[j].tolist()],
@@ -478,12 +545,20 @@ class EvalConfig:
             raise ValueError(f"families must be a non-empty subset of {C.FAMILIES}, got {self.families}")
         if len(set(self.families)) != len(self.families):
             raise ValueError(f"families must not repeat, got {self.families}")
-        for name in ("layouts", "episodes", "robustness_layouts", "robustness_episodes", "rollout_episodes",
-                     "batch_size"):
+        for name in (
+            "layouts",
+            "episodes",
+            "robustness_layouts",
+            "robustness_episodes",
+            "rollout_episodes",
+            "batch_size",
+        ):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be ≥ 1, got {getattr(self, name)}")
         if self.robustness_layouts > self.layouts:
-            raise ValueError(f"robustness_layouts ({self.robustness_layouts}) must be ≤ layouts ({self.layouts})")
+            raise ValueError(
+                f"robustness_layouts ({self.robustness_layouts}) must be ≤ layouts ({self.layouts})"
+            )
         for d in (self.difficulty, *self.robustness):
             if not 0.0 <= d <= 1.0:
                 raise ValueError(f"spawn distances must lie in [0, 1], got {d}")
@@ -508,13 +583,21 @@ class EvalResult:
     """Held-out solved tiles per resolution, family-major."""
 
 
-def _rows(families: Sequence[str], layouts: int, episodes: int, total_layouts: int) -> list[tuple[str, int, int, int]]:
+def _rows(
+    families: Sequence[str], layouts: int, episodes: int, total_layouts: int
+) -> list[tuple[str, int, int, int]]:
     seeds = heldout_seeds(layouts)
-    return [(fam, s, e, f * total_layouts + k) for f, fam in enumerate(families)
-            for k, s in enumerate(seeds) for e in range(episodes)]
+    return [
+        (fam, s, e, f * total_layouts + k)
+        for f, fam in enumerate(families)
+        for k, s in enumerate(seeds)
+        for e in range(episodes)
+    ]
 
 
-def evaluate(runs: Sequence[Run], config: EvalConfig, *, progress: Callable[[str], None] | None = None) -> EvalResult:
+def evaluate(
+    runs: Sequence[Run], config: EvalConfig, *, progress: Callable[[str], None] | None = None
+) -> EvalResult:
     """Run the main protocol (and the robustness sweep) for every run (§12).
 
     Args:
@@ -529,7 +612,9 @@ def evaluate(runs: Sequence[Run], config: EvalConfig, *, progress: Callable[[str
         raise ValueError("runs must hold at least one run (a checkpoint or the planner)")
     keys = [(r.name, r.seed) for r in runs]
     if len(set(keys)) != len(keys):
-        raise ValueError(f"two runs share a (row, seed): {keys}; give each checkpoint of a variant its own seed")
+        raise ValueError(
+            f"two runs share a (row, seed): {keys}; give each checkpoint of a variant its own seed"
+        )
     cfg = config
     seeds = heldout_seeds(cfg.layouts)
     tiles: dict[float, list] = {}
@@ -539,22 +624,39 @@ def evaluate(runs: Sequence[Run], config: EvalConfig, *, progress: Callable[[str
         check_heldout(seeds, run.training_seeds)
         backend = cfg.backend if cfg.backend is not None else run.backend
         if run.resolution not in tiles:
-            tiles[run.resolution] = load_heldout_tiles(cfg.families, cfg.layouts, resolution=run.resolution,
-                                                       backend=backend)
+            tiles[run.resolution] = load_heldout_tiles(
+                cfg.families, cfg.layouts, resolution=run.resolution, backend=backend
+            )
         key = (run.resolution, backend)
         if key not in pools:
             pools[key] = TilePool.from_tiles(tiles[run.resolution], backend=backend, device=cfg.device)
         pool = pools[key]
         rows = _rows(cfg.families, cfg.layouts, cfg.episodes, cfg.layouts)
         first_seed = run.name not in result.traces
-        trace = [i for i, (_, _, e, t) in enumerate(rows) if t % cfg.layouts == 0 and e < cfg.rollout_episodes] \
-            if first_seed else []
+        trace = (
+            [i for i, (_, _, e, t) in enumerate(rows) if t % cfg.layouts == 0 and e < cfg.rollout_episodes]
+            if first_seed
+            else []
+        )
         trace_maps = trace[:1]
         if progress:
-            progress(f"leap-eval: {run.name} seed {run.seed}: main protocol, {len(rows)} episodes at d = {cfg.difficulty}")
+            progress(
+                f"leap-eval: {run.name} seed {run.seed}: main protocol, {len(rows)} episodes at d = {cfg.difficulty}"
+            )
         gaze = result.gaze.setdefault(run.name, GazeHistogram())
-        out, traces = run_episodes(run, pool, rows, difficulty=cfg.difficulty, eval_seed=cfg.eval_seed,
-                                   batch_size=cfg.batch_size, device=cfg.device, max_steps=cfg.max_steps, gaze=gaze, trace=trace, trace_maps=trace_maps)
+        out, traces = run_episodes(
+            run,
+            pool,
+            rows,
+            difficulty=cfg.difficulty,
+            eval_seed=cfg.eval_seed,
+            batch_size=cfg.batch_size,
+            device=cfg.device,
+            max_steps=cfg.max_steps,
+            gaze=gaze,
+            trace=trace,
+            trace_maps=trace_maps,
+        )
         result.episodes += out
         if first_seed:
             result.traces[run.name] = {(tr.family, tr.episode): tr for tr in traces.values()}
@@ -562,8 +664,16 @@ def evaluate(runs: Sequence[Run], config: EvalConfig, *, progress: Callable[[str
             rrows = _rows(cfg.families, cfg.robustness_layouts, cfg.robustness_episodes, cfg.layouts)
             if progress:
                 progress(f"leap-eval: {run.name} seed {run.seed}: robustness d = {d}, {len(rrows)} episodes")
-            rob, _ = run_episodes(run, pool, rrows, difficulty=d, eval_seed=cfg.eval_seed + 1,
-                                  batch_size=cfg.batch_size, device=cfg.device, max_steps=cfg.max_steps)
+            rob, _ = run_episodes(
+                run,
+                pool,
+                rrows,
+                difficulty=d,
+                eval_seed=cfg.eval_seed + 1,
+                batch_size=cfg.batch_size,
+                device=cfg.device,
+                max_steps=cfg.max_steps,
+            )
             result.robustness += rob
     return result
 
@@ -571,10 +681,12 @@ def evaluate(runs: Sequence[Run], config: EvalConfig, *, progress: Callable[[str
 # -- summaries ------------------------------------------------------------------------------------
 def _row_order(names: Sequence[str]) -> list[str]:
     """Rows in Table I order: passive, sweep, active, gt; then the planner rows in the same gaze order."""
+
     def key(name: str) -> tuple[int, int, str]:
-        base = name[len(PLANNER_PREFIX):] if name.startswith(PLANNER_PREFIX) else name
+        base = name[len(PLANNER_PREFIX) :] if name.startswith(PLANNER_PREFIX) else name
         idx = VARIANT_ORDER.index(base) if base in VARIANT_ORDER else len(VARIANT_ORDER)
         return (int(name.startswith(PLANNER_PREFIX)), idx, name)
+
     return sorted(set(names), key=key)
 
 
@@ -622,12 +734,21 @@ def summarize(episodes: Sequence[dict], families: Sequence[str]) -> dict[str, di
                 "episodes": len(eps),
             }
         seeds = list(per_seed)
-        stats: dict[str, Any] = {"seeds": seeds, "per_seed": per_seed, "episodes": len(mine),
-                                 "success": {k: _mean_std([per_seed[s]["success"][k] for s in seeds])
-                                             for k in (*families, "mean")}}
+        stats: dict[str, Any] = {
+            "seeds": seeds,
+            "per_seed": per_seed,
+            "episodes": len(mine),
+            "success": {
+                k: _mean_std([per_seed[s]["success"][k] for s in seeds]) for k in (*families, "mean")
+            },
+        }
         for k in ("fall", "timeout", "out_of_tile"):
             stats[k] = _mean_std([per_seed[s][k] for s in seeds])
-        times = [per_seed[s]["median_time_to_goal"] for s in seeds if per_seed[s]["median_time_to_goal"] is not None]
+        times = [
+            per_seed[s]["median_time_to_goal"]
+            for s in seeds
+            if per_seed[s]["median_time_to_goal"] is not None
+        ]
         stats["median_time_to_goal"] = _mean_std(times) if times else None
         out[name] = stats
     return out
@@ -642,8 +763,10 @@ def summarize_robustness(episodes: Sequence[dict]) -> dict[str, dict[float, dict
         for d in sorted(set(e["difficulty"] for e in mine)):
             at = [e for e in mine if e["difficulty"] == d]
             seeds = sorted(set(e["seed"] for e in at))
-            rates = {k: _mean_std([100.0 * np.mean([e[k] for e in at if e["seed"] == s]) for s in seeds])
-                     for k in ("success", "fall", "timeout")}
+            rates = {
+                k: _mean_std([100.0 * np.mean([e[k] for e in at if e["seed"] == s]) for s in seeds])
+                for k in ("success", "fall", "timeout")
+            }
             out[name][d] = rates
     return out
 
@@ -659,32 +782,49 @@ def _label(name: str) -> str:
     return labels.get(name, name)
 
 
-def markdown_table(summary: dict[str, dict[str, Any]], families: Sequence[str], *, config: EvalConfig | None = None) -> str:
+def markdown_table(
+    summary: dict[str, dict[str, Any]], families: Sequence[str], *, config: EvalConfig | None = None
+) -> str:
     """Table I in Markdown: success % (mean ± std over seeds) per family and mean, then the
     fall / timeout / out-of-tile rates and the median time to goal of each row."""
     lines = []
     if config is not None:
-        lines.append(f"Goal-reach success (%) on held-out layouts: mean ± std over seeds; per seed, "
-                     f"{config.episodes} randomized episodes on each of {config.layouts} layouts per family "
-                     f"at d = {config.difficulty:g}.")
+        lines.append(
+            f"Goal-reach success (%) on held-out layouts: mean ± std over seeds; per seed, "
+            f"{config.episodes} randomized episodes on each of {config.layouts} layouts per family "
+            f"at d = {config.difficulty:g}."
+        )
         lines.append("")
     head = ["", *[f"`{f}`" for f in families], "*mean*", "seeds"]
     lines.append("| " + " | ".join(head) + " |")
     lines.append("|" + "|".join(["---"] + [":---:"] * (len(head) - 1)) + "|")
     for name, st in summary.items():
-        cells = [_label(name), *[_pm(st["success"][f]) for f in families], _pm(st["success"]["mean"]),
-                 str(len(st["seeds"]))]
+        cells = [
+            _label(name),
+            *[_pm(st["success"][f]) for f in families],
+            _pm(st["success"]["mean"]),
+            str(len(st["seeds"])),
+        ]
         lines.append("| " + " | ".join(cells) + " |")
-    lines += ["", "Failure modes (% of all episodes) and median time to goal (s, successful episodes; "
-              "mean ± std over seeds of the per-seed median).", ""]
+    lines += [
+        "",
+        "Failure modes (% of all episodes) and median time to goal (s, successful episodes; "
+        "mean ± std over seeds of the per-seed median).",
+        "",
+    ]
     lines.append("| | fall | timeout | out of tile | median time to goal (s) | episodes |")
     lines.append("|---|:---:|:---:|:---:|:---:|:---:|")
     for name, st in summary.items():
-        lines.append(f"| {_label(name)} | {_pm(st['fall'])} | {_pm(st['timeout'])} | {_pm(st['out_of_tile'])} | "
-                     f"{_pm(st['median_time_to_goal'])} | {st['episodes']} |")
+        lines.append(
+            f"| {_label(name)} | {_pm(st['fall'])} | {_pm(st['timeout'])} | {_pm(st['out_of_tile'])} | "
+            f"{_pm(st['median_time_to_goal'])} | {st['episodes']} |"
+        )
     if any(n.startswith(PLANNER_PREFIX) for n in summary):
-        lines += ["", f"`{PLANNER_PREFIX}*` rows are the privileged scripted planner (it follows the true φ's "
-                  "waypoint chain); a pipeline check, not a LEAP result."]
+        lines += [
+            "",
+            f"`{PLANNER_PREFIX}*` rows are the privileged scripted planner (it follows the true φ's "
+            "waypoint chain); a pipeline check, not a LEAP result.",
+        ]
     return "\n".join(lines) + "\n"
 
 
@@ -719,15 +859,32 @@ def results_json(result: EvalResult, runs: Sequence[Run]) -> str:
     """The JSON document: settings, runs, summaries, gaze histograms and every episode's outcome."""
     cfg = result.config
     doc = {
-        "protocol": "SPEC §12", "config": {k: getattr(cfg, k) for k in cfg.__dataclass_fields__},
+        "protocol": "SPEC §12",
+        "config": {k: getattr(cfg, k) for k in cfg.__dataclass_fields__},
         "heldout_seeds": heldout_seeds(cfg.layouts),
-        "runs": [{"name": r.name, "seed": r.seed, "source": r.source, "variant": r.variant.value,
-                  "resolution": r.resolution, "camera": [r.env.camera.width, r.env.camera.height]} for r in runs],
+        "runs": [
+            {
+                "name": r.name,
+                "seed": r.seed,
+                "source": r.source,
+                "variant": r.variant.value,
+                "resolution": r.resolution,
+                "camera": [r.env.camera.width, r.env.camera.height],
+            }
+            for r in runs
+        ],
         "summary": summarize(result.episodes, cfg.families),
-        "robustness_summary": {n: {str(d): v for d, v in s.items()}
-                               for n, s in summarize_robustness(result.robustness).items()},
-        "gaze_dwell": {n: {"pan_range_deg": [-85, 85], "tilt_range_deg": [-60, 60],
-                           "counts_tilt_by_pan": h.counts.tolist()} for n, h in result.gaze.items()},
+        "robustness_summary": {
+            n: {str(d): v for d, v in s.items()} for n, s in summarize_robustness(result.robustness).items()
+        },
+        "gaze_dwell": {
+            n: {
+                "pan_range_deg": [-85, 85],
+                "tilt_range_deg": [-60, 60],
+                "counts_tilt_by_pan": h.counts.tolist(),
+            }
+            for n, h in result.gaze.items()
+        },
         "episodes": result.episodes,
         "robustness_episodes": result.robustness,
     }
@@ -741,25 +898,41 @@ def write_outputs(result: EvalResult, runs: Sequence[Run], out_dir: str | os.Pat
     out = Path(out_dir)
     cfg = result.config
     paths = {
-        "table": write_text_atomic(out / "table.md", markdown_table(summarize(result.episodes, cfg.families),
-                                                                    cfg.families, config=cfg)),
+        "table": write_text_atomic(
+            out / "table.md",
+            markdown_table(summarize(result.episodes, cfg.families), cfg.families, config=cfg),
+        ),
         "json": write_text_atomic(out / "results.json", results_json(result, runs)),
     }
     if result.robustness:
-        paths["robustness"] = figures.plot_robustness(summarize_robustness(result.robustness), out / "robustness.png")
+        paths["robustness"] = figures.plot_robustness(
+            summarize_robustness(result.robustness), out / "robustness.png"
+        )
     shared = (cfg.families[0], 0)
-    paths["gaze"] = figures.plot_gaze({n: h.density() for n, h in result.gaze.items()},
-                                      {n: t[shared] for n, t in result.traces.items() if shared in t},
-                                      out / "gaze.png")
+    paths["gaze"] = figures.plot_gaze(
+        {n: h.density() for n, h in result.gaze.items()},
+        {n: t[shared] for n, t in result.traces.items() if shared in t},
+        out / "gaze.png",
+    )
     # Fig. 4 and the strip show one row: the learned gaze if present, else the planner's active gaze.
-    shown = next((n for n in ("active", "gt", f"{PLANNER_PREFIX}active") if n in result.traces), next(iter(result.traces)))
+    shown = next(
+        (n for n in ("active", "gt", f"{PLANNER_PREFIX}active") if n in result.traces),
+        next(iter(result.traces)),
+    )
     run = next(r for r in runs if r.name == shown)
     tiles = result.tiles[run.resolution]
     layout_tiles = {fam: tiles[f * cfg.layouts] for f, fam in enumerate(cfg.families)}
-    paths["rollouts"] = figures.plot_rollouts(layout_tiles, result.traces[shown], out / "rollouts.png", title=shown)
-    paths["episode"] = figures.plot_episode_strip(result.traces[shown][shared], run, tiles[0], out / "episode.png",
-                                                  backend=cfg.backend if cfg.backend is not None else run.backend,
-                                                  title=shown)
+    paths["rollouts"] = figures.plot_rollouts(
+        layout_tiles, result.traces[shown], out / "rollouts.png", title=shown
+    )
+    paths["episode"] = figures.plot_episode_strip(
+        result.traces[shown][shared],
+        run,
+        tiles[0],
+        out / "episode.png",
+        backend=cfg.backend if cfg.backend is not None else run.backend,
+        title=shown,
+    )
     return paths
 
 
@@ -768,31 +941,70 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="leap-eval",
         description="Evaluate LEAP checkpoints (or the scripted planner baseline) on held-out layouts "
-                    "(SPEC §12): Table I, Fig. 4–6 and every episode's outcome as JSON.")
-    p.add_argument("--checkpoint", action="append", default=[], metavar="PATH",
-                   help="leap-train checkpoint (repeat: one per training seed and/or variant)")
+        "(SPEC §12): Table I, Fig. 4–6 and every episode's outcome as JSON.",
+    )
+    p.add_argument(
+        "--checkpoint",
+        action="append",
+        default=[],
+        metavar="PATH",
+        help="leap-train checkpoint (repeat: one per training seed and/or variant)",
+    )
     p.add_argument("--planner", action="store_true", help="evaluate the scripted privileged planner baseline")
-    p.add_argument("--planner-gaze", nargs="+", default=["passive", "sweep", "active"],
-                   choices=["passive", "sweep", "active"], help="planner gaze modes (rows planner-<gaze>)")
-    p.add_argument("--seeds", nargs="+", type=int, default=[0], help="planner seeds (one run per gaze and seed)")
+    p.add_argument(
+        "--planner-gaze",
+        nargs="+",
+        default=["passive", "sweep", "active"],
+        choices=["passive", "sweep", "active"],
+        help="planner gaze modes (rows planner-<gaze>)",
+    )
+    p.add_argument(
+        "--seeds", nargs="+", type=int, default=[0], help="planner seeds (one run per gaze and seed)"
+    )
     p.add_argument("--families", nargs="+", default=list(C.FAMILIES), choices=list(C.FAMILIES))
     p.add_argument("--layouts", type=int, default=100, help="held-out layouts per family")
     p.add_argument("--episodes", type=int, default=4, help="episodes per layout and run")
     p.add_argument("--difficulty", type=float, default=1.0, help="spawn distance d of the main protocol")
-    p.add_argument("--robustness", nargs="*", type=float, default=list(ROBUSTNESS_DIFFICULTIES),
-                   help="spawn distances of Fig. 5 (none: skip)")
-    p.add_argument("--robustness-layouts", type=int, default=None,
-                   help="layouts per family per robustness point (default min(10, layouts))")
-    p.add_argument("--robustness-episodes", type=int, default=2, help="episodes per layout per robustness point")
-    p.add_argument("--rollout-episodes", type=int, default=None, help="trajectories per family in Fig. 4 (default: episodes)")
+    p.add_argument(
+        "--robustness",
+        nargs="*",
+        type=float,
+        default=list(ROBUSTNESS_DIFFICULTIES),
+        help="spawn distances of Fig. 5 (none: skip)",
+    )
+    p.add_argument(
+        "--robustness-layouts",
+        type=int,
+        default=None,
+        help="layouts per family per robustness point (default min(10, layouts))",
+    )
+    p.add_argument(
+        "--robustness-episodes", type=int, default=2, help="episodes per layout per robustness point"
+    )
+    p.add_argument(
+        "--rollout-episodes",
+        type=int,
+        default=None,
+        help="trajectories per family in Fig. 4 (default: episodes)",
+    )
     p.add_argument("--resolution", type=float, default=PLANNER_RESOLUTION, help="planner tile resolution [m]")
-    p.add_argument("--camera", type=int, nargs=2, default=list(PLANNER_CAMERA), metavar=("W", "H"),
-                   help="planner image size [px] (D435 field of view)")
+    p.add_argument(
+        "--camera",
+        type=int,
+        nargs=2,
+        default=list(PLANNER_CAMERA),
+        metavar=("W", "H"),
+        help="planner image size [px] (D435 field of view)",
+    )
     p.add_argument("--eval-seed", type=int, default=0)
     p.add_argument("--batch-size", type=int, default=64, help="environments stepped at once")
-    p.add_argument("--backend", default=None, help="leap backend: numpy, taichi, warp (default: the checkpoint's)")
+    p.add_argument(
+        "--backend", default=None, help="leap backend: numpy, taichi, warp (default: the checkpoint's)"
+    )
     p.add_argument("--device", default="cpu", help="torch device (cpu, cuda, ...)")
-    p.add_argument("--max-steps", type=int, default=None, help="quick-run cap per episode [steps] (counts as timeout)")
+    p.add_argument(
+        "--max-steps", type=int, default=None, help="quick-run cap per episode [steps] (counts as timeout)"
+    )
     p.add_argument("--threads", type=int, default=1, help="torch intra-op threads (0: torch's default)")
     p.add_argument("--out", default="out/eval", help="output directory")
     p.add_argument("--quiet", action="store_true")
@@ -808,15 +1020,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         torch.set_num_threads(args.threads)
     try:
         cfg = EvalConfig(
-            families=tuple(args.families), layouts=args.layouts, episodes=args.episodes, difficulty=args.difficulty,
+            families=tuple(args.families),
+            layouts=args.layouts,
+            episodes=args.episodes,
+            difficulty=args.difficulty,
             robustness=tuple(args.robustness),
             robustness_layouts=args.robustness_layouts or min(10, args.layouts),
             robustness_episodes=args.robustness_episodes,
-            rollout_episodes=args.rollout_episodes or args.episodes, eval_seed=args.eval_seed,
-            batch_size=args.batch_size, backend=args.backend, device=args.device, max_steps=args.max_steps)
+            rollout_episodes=args.rollout_episodes or args.episodes,
+            eval_seed=args.eval_seed,
+            batch_size=args.batch_size,
+            backend=args.backend,
+            device=args.device,
+            max_steps=args.max_steps,
+        )
         runs = [load_policy_run(p, device=args.device) for p in args.checkpoint]
         if args.planner:
-            runs += planner_runs(args.planner_gaze, args.seeds, resolution=args.resolution, camera=tuple(args.camera))
+            runs += planner_runs(
+                args.planner_gaze, args.seeds, resolution=args.resolution, camera=tuple(args.camera)
+            )
         say = None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
         result = evaluate(runs, cfg, progress=say)
         paths = write_outputs(result, runs, args.out)

@@ -62,8 +62,9 @@ def save_png(fig: Figure, path: str | os.PathLike, *, dpi: int = 110) -> Path:
 
 
 # -- Fig. 5 ---------------------------------------------------------------------------------------
-def plot_robustness(summary: Mapping[str, Mapping[float, Mapping[str, tuple[float, float]]]],
-                    path: str | os.PathLike) -> Path:
+def plot_robustness(
+    summary: Mapping[str, Mapping[float, Mapping[str, tuple[float, float]]]], path: str | os.PathLike
+) -> Path:
     """Success / fall / timeout % against spawn distance d, one curve per row (mean ± std band).
 
     Args:
@@ -83,8 +84,17 @@ def plot_robustness(summary: Mapping[str, Mapping[float, Mapping[str, tuple[floa
             c = _color(name, k)
             ls = "--" if name.startswith("planner-") else "-"
             # decreasing widths keep coinciding curves visible (the planner rows share body paths)
-            ax.plot(ds, m, ls, marker="o", ms=3 + 1.5 * (len(summary) - 1 - k), lw=1.2 + 1.2 * (len(summary) - 1 - k),
-                    color=c, label=name, alpha=0.9)
+            ax.plot(
+                ds,
+                m,
+                ls,
+                marker="o",
+                ms=3 + 1.5 * (len(summary) - 1 - k),
+                lw=1.2 + 1.2 * (len(summary) - 1 - k),
+                color=c,
+                label=name,
+                alpha=0.9,
+            )
             ax.fill_between(ds, m - s, m + s, color=c, alpha=0.15, lw=0)
         ax.set_title(f"{key} rate", fontsize=10)
         ax.set_xlabel("spawn distance d (fraction of the waypoint chain)")
@@ -98,7 +108,9 @@ def plot_robustness(summary: Mapping[str, Mapping[float, Mapping[str, tuple[floa
 
 
 # -- Fig. 6 ---------------------------------------------------------------------------------------
-def plot_gaze(densities: Mapping[str, np.ndarray], traces: Mapping[str, Any], path: str | os.PathLike) -> Path:
+def plot_gaze(
+    densities: Mapping[str, np.ndarray], traces: Mapping[str, Any], path: str | os.PathLike
+) -> Path:
     """Dwell-time heatmaps of the camera direction, one panel per row, with a traced episode.
 
     Args:
@@ -118,8 +130,15 @@ def plot_gaze(densities: Mapping[str, np.ndarray], traces: Mapping[str, Any], pa
         # Column 0 is pan = −85°; pan > 0 is left (§6), so the x axis runs from +85° (left) to −85°.
         # Per-panel square-root colour scale: a locked gaze (one bin) must not wash out a sweep.
         norm = PowerNorm(gamma=0.5, vmin=0.0, vmax=max(float(dens.max()), 1e-12))
-        im = ax.imshow(dens, origin="lower", extent=(-pan_lim, pan_lim, -tilt_lim, tilt_lim),
-                       cmap="magma", norm=norm, aspect="auto", interpolation="nearest")
+        im = ax.imshow(
+            dens,
+            origin="lower",
+            extent=(-pan_lim, pan_lim, -tilt_lim, tilt_lim),
+            cmap="magma",
+            norm=norm,
+            aspect="auto",
+            interpolation="nearest",
+        )
         fig.colorbar(im, ax=ax, location="bottom", shrink=0.8, pad=0.02, label="dwell-time fraction per bin")
         tr = traces.get(name)
         if tr is not None and len(tr.pan):
@@ -145,11 +164,26 @@ def _draw_tile(ax, solved, *, chain: bool = True) -> None:
     ex, ey = t.extent
     h = np.asarray(t.heights)
     lo, hi = np.percentile(h, [1, 99.5])
-    ax.imshow(h, origin="lower", extent=(0, ex, 0, ey), cmap="gist_earth", vmin=lo - 0.3, vmax=hi + 0.2,
-              interpolation="nearest")
+    ax.imshow(
+        h,
+        origin="lower",
+        extent=(0, ex, 0, ey),
+        cmap="gist_earth",
+        vmin=lo - 0.3,
+        vmax=hi + 0.2,
+        interpolation="nearest",
+    )
     infeasible = np.where(np.asarray(solved.feasible), np.nan, 1.0)
-    ax.imshow(infeasible, origin="lower", extent=(0, ex, 0, ey), cmap="Greys", vmin=0, vmax=1.4, alpha=0.55,
-              interpolation="nearest")
+    ax.imshow(
+        infeasible,
+        origin="lower",
+        extent=(0, ex, 0, ey),
+        cmap="Greys",
+        vmin=0,
+        vmax=1.4,
+        alpha=0.55,
+        interpolation="nearest",
+    )
     if chain:
         p = np.asarray(solved.chain.points)
         ax.plot(p[:, 0], p[:, 1], color="yellow", lw=1.0, ls=":", alpha=0.9)
@@ -161,8 +195,13 @@ def _draw_tile(ax, solved, *, chain: bool = True) -> None:
     ax.set_aspect("equal")
 
 
-def plot_rollouts(tiles: Mapping[str, Any], traces: Mapping[tuple[str, int], Any], path: str | os.PathLike, *,
-                  title: str = "") -> Path:
+def plot_rollouts(
+    tiles: Mapping[str, Any],
+    traces: Mapping[tuple[str, int], Any],
+    path: str | os.PathLike,
+    *,
+    title: str = "",
+) -> Path:
     """One held-out tile per family with the traced episodes' trajectories.
 
     Args:
@@ -194,27 +233,43 @@ def plot_rollouts(tiles: Mapping[str, Any], traces: Mapping[tuple[str, int], Any
             m, mc = marks.get(tr.outcome, ("d", "w"))
             ax.plot(xy[-1:, 0], xy[-1:, 1], m, color=mc, mec="k", ms=7 if tr.outcome == "fall" else 5)
             counts[tr.outcome] = counts.get(tr.outcome, 0) + 1
-        ax.set_title(f"{fam} · seed {st.tile.seed} · {len(mine)} episodes "
-                     f"({counts['success']} ✓, {counts['fall']} fall, {counts['timeout']} timeout)", fontsize=8)
+        ax.set_title(
+            f"{fam} · seed {st.tile.seed} · {len(mine)} episodes "
+            f"({counts['success']} ✓, {counts['fall']} fall, {counts['timeout']} timeout)",
+            fontsize=8,
+        )
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
-    for ax in axes[len(fams):]:
+    for ax in axes[len(fams) :]:
         ax.axis("off")
-    handles = [Line2D([], [], marker="^", color="cyan", mec="k", ls="none", label="spawn"),
-               Line2D([], [], marker="*", color="lime", mec="k", ls="none", ms=10, label="goal (r = 0.5 m)"),
-               Line2D([], [], marker="o", color="lime", mec="k", ls="none", label="success"),
-               Line2D([], [], marker="X", color="red", mec="k", ls="none", label="fall"),
-               Line2D([], [], marker="s", color="orange", mec="k", ls="none", label="timeout"),
-               Line2D([], [], color="yellow", ls=":", label="waypoint chain (true φ)"),
-               Line2D([], [], color="grey", lw=6, alpha=0.6, label="infeasible (§3)")]
-    fig.legend(handles=handles, loc="outside lower center", ncol=3 if cols == 1 else 7, frameon=False, fontsize=8)
+    handles = [
+        Line2D([], [], marker="^", color="cyan", mec="k", ls="none", label="spawn"),
+        Line2D([], [], marker="*", color="lime", mec="k", ls="none", ms=10, label="goal (r = 0.5 m)"),
+        Line2D([], [], marker="o", color="lime", mec="k", ls="none", label="success"),
+        Line2D([], [], marker="X", color="red", mec="k", ls="none", label="fall"),
+        Line2D([], [], marker="s", color="orange", mec="k", ls="none", label="timeout"),
+        Line2D([], [], color="yellow", ls=":", label="waypoint chain (true φ)"),
+        Line2D([], [], color="grey", lw=6, alpha=0.6, label="infeasible (§3)"),
+    ]
+    fig.legend(
+        handles=handles, loc="outside lower center", ncol=3 if cols == 1 else 7, frameon=False, fontsize=8
+    )
     fig.suptitle(f"Rollouts on held-out layouts — {title}", fontsize=11)
     return save_png(fig, path)
 
 
 # -- episode strip --------------------------------------------------------------------------------
-def render_depth(solved, camera, body_xyz: np.ndarray, body_rot: np.ndarray, pan: float, tilt: float,
-                 marker_z: float, *, backend: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+def render_depth(
+    solved,
+    camera,
+    body_xyz: np.ndarray,
+    body_rot: np.ndarray,
+    pan: float,
+    tilt: float,
+    marker_z: float,
+    *,
+    backend: str | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """Exact (noise-free) z-depth image and goal-bit mask of one pose on one tile (§7).
 
     Args:
@@ -232,9 +287,12 @@ def render_depth(solved, camera, body_xyz: np.ndarray, body_rot: np.ndarray, pan
 
     pool = TilePool.from_tiles([solved], backend=backend)
     rig = CameraRig(camera)
-    origin, rot = camera_pose(torch.as_tensor(body_xyz, dtype=torch.float32)[None],
-                              torch.as_tensor(body_rot, dtype=torch.float32)[None],
-                              torch.tensor([pan], dtype=torch.float32), torch.tensor([tilt], dtype=torch.float32))
+    origin, rot = camera_pose(
+        torch.as_tensor(body_xyz, dtype=torch.float32)[None],
+        torch.as_tensor(body_rot, dtype=torch.float32)[None],
+        torch.tensor([pan], dtype=torch.float32),
+        torch.tensor([tilt], dtype=torch.float32),
+    )
     gx, gy = (float(v) for v in solved.tile.goal_xy)
     goals = torch.tensor([[gx, gy, float(marker_z), C.GOAL_RADIUS]], dtype=torch.float32)
     ranges, hit = rig.raycast(pool.backend, pool.scene, torch.zeros(1, dtype=torch.int64), origin, rot, goals)
@@ -244,8 +302,16 @@ def render_depth(solved, camera, body_xyz: np.ndarray, body_rot: np.ndarray, pan
     return z.reshape(shape), hit[0].numpy().astype(bool).reshape(shape)
 
 
-def plot_episode_strip(trace, run, solved, path: str | os.PathLike, *, frames: int = 5, backend: str | None = None,
-                       title: str = "") -> Path:
+def plot_episode_strip(
+    trace,
+    run,
+    solved,
+    path: str | os.PathLike,
+    *,
+    frames: int = 5,
+    backend: str | None = None,
+    title: str = "",
+) -> Path:
     """Frames of one episode: depth, fine and coarse belief μ̂ (observed cells), gaze on the map.
 
     Args:
@@ -272,8 +338,16 @@ def plot_episode_strip(trace, run, solved, path: str | os.PathLike, *, frames: i
     t = solved.tile
     for col, k in enumerate(idx):
         xyz = np.array([a["xy"][k, 0], a["xy"][k, 1], a["z"][k]])
-        depth, goal = render_depth(solved, run.env.camera, xyz, a["rot"][k], float(a["pan"][k]), float(a["tilt"][k]),
-                                   trace.marker_z, backend=backend)
+        depth, goal = render_depth(
+            solved,
+            run.env.camera,
+            xyz,
+            a["rot"][k],
+            float(a["pan"][k]),
+            float(a["tilt"][k]),
+            trace.marker_z,
+            backend=backend,
+        )
         ax = axes[0, col]
         ax.imshow(depth, cmap="viridis_r", vmin=0, vmax=run.env.camera.max_range, interpolation="nearest")
         if goal.any():
@@ -281,16 +355,24 @@ def plot_episode_strip(trace, run, solved, path: str | os.PathLike, *, frames: i
         ax.set_title(f"t = {k * run.env.dt:.1f} s · depth", fontsize=8)
         ax.set_xticks([])
         ax.set_yticks([])
-        for row, (maps, r, name) in enumerate(((trace.bm_fine, fine_r, "fine"), (trace.bm_coarse, coarse_r, "coarse")),
-                                              start=1):
+        for row, (maps, r, name) in enumerate(
+            ((trace.bm_fine, fine_r, "fine"), (trace.bm_coarse, coarse_r, "coarse")), start=1
+        ):
             mu, count = maps[k][0], maps[k][1]
             ax = axes[row, col]
             half = 16 * r
             # view cell (i, j): i along the heading (up), j to the left (drawn left) (§8)
             # rows i (forward) upwards; columns j at lateral offset (j − 15.5)·r, x axis inverted (left on the left)
             img = np.where(count >= _OBSERVED, mu, np.nan)
-            ax.imshow(img, origin="lower", extent=(-half, half, -half, half), cmap="coolwarm", vmin=-1.0, vmax=1.0,
-                      interpolation="nearest")
+            ax.imshow(
+                img,
+                origin="lower",
+                extent=(-half, half, -half, half),
+                cmap="coolwarm",
+                vmin=-1.0,
+                vmax=1.0,
+                interpolation="nearest",
+            )
             ax.plot([0], [0], "k^", ms=4)
             ax.set_xlim(half, -half)
             ax.set_title(f"BM {name} μ̂ [m] ({32 * r:.1f} m)", fontsize=8)
@@ -303,17 +385,23 @@ def plot_episode_strip(trace, run, solved, path: str | os.PathLike, *, frames: i
         look = yaw + float(a["pan"][k])
         half_fov = 0.5 * run.env.camera.hfov
         reach = 3.0 * max(0.25, math.cos(float(a["tilt"][k])))
-        wedge = [(x0, y0), (x0 + reach * math.cos(look - half_fov), y0 + reach * math.sin(look - half_fov)),
-                 (x0 + reach * math.cos(look + half_fov), y0 + reach * math.sin(look + half_fov))]
+        wedge = [
+            (x0, y0),
+            (x0 + reach * math.cos(look - half_fov), y0 + reach * math.sin(look - half_fov)),
+            (x0 + reach * math.cos(look + half_fov), y0 + reach * math.sin(look + half_fov)),
+        ]
         ax.add_patch(Polygon(wedge, closed=True, fc="cyan", ec="cyan", alpha=0.35))
         ax.plot([x0], [y0], "o", color="cyan", mec="k", ms=4)
         span = 4.0
         ax.set_xlim(max(0, x0 - span), min(t.extent[0], x0 + span))
         ax.set_ylim(max(0, y0 - span), min(t.extent[1], y0 + span))
-        ax.set_title(f"gaze pan {math.degrees(a['pan'][k]):+.0f}°, tilt {math.degrees(a['tilt'][k]):+.0f}°",
-                     fontsize=8)
+        ax.set_title(
+            f"gaze pan {math.degrees(a['pan'][k]):+.0f}°, tilt {math.degrees(a['tilt'][k]):+.0f}°", fontsize=8
+        )
         ax.tick_params(labelsize=6)
-    fig.suptitle(f"{title}: {trace.family} layout {trace.layout}, episode {trace.episode} ({trace.outcome}) — "
-                 f"exact depth (goal hits red), belief maps (unobserved blank, heading up), gaze wedge",
-                 fontsize=9)
+    fig.suptitle(
+        f"{title}: {trace.family} layout {trace.layout}, episode {trace.episode} ({trace.outcome}) — "
+        f"exact depth (goal hits red), belief maps (unobserved blank, heading up), gaze wedge",
+        fontsize=9,
+    )
     return save_png(fig, path)

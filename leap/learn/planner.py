@@ -97,8 +97,16 @@ class PlannerConfig:
             raise ValueError(f"gaze must be one of passive, sweep, active; got {self.gaze!r}") from None
         if self.gaze is Variant.GT:
             raise ValueError("gaze must be one of passive, sweep, active; 'gt' is a learned oracle")
-        for name in ("lookahead", "heading_gain", "speed", "turn_in_place", "search_window", "look_ahead",
-                     "caution_radius", "caution_speed"):
+        for name in (
+            "lookahead",
+            "heading_gain",
+            "speed",
+            "turn_in_place",
+            "search_window",
+            "look_ahead",
+            "caution_radius",
+            "caution_speed",
+        ):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be finite and > 0, got {v}")
@@ -214,5 +222,7 @@ class ChainPlanner:
         eye_z = env.z + C.CAMERA_OFFSET[2]
         dist = delta.norm(dim=1).clamp_min(0.3)
         tilt_target = torch.atan2(h - eye_z, dist).clamp(-C.TILT_LIMIT, C.TILT_LIMIT)
-        rates = torch.stack([(pan_target - env.pan) / env.cfg.dt, (tilt_target - env.tilt) / env.cfg.dt], dim=1)
+        rates = torch.stack(
+            [(pan_target - env.pan) / env.cfg.dt, (tilt_target - env.tilt) / env.cfg.dt], dim=1
+        )
         return rates.clamp(-C.GIMBAL_RATE_MAX, C.GIMBAL_RATE_MAX)

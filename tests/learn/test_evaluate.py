@@ -15,8 +15,18 @@ from leap.camera import Intrinsics
 from leap.learn import evaluate as ev
 from leap.learn.env import TilePool, cpu_test_config
 
-TINY = dict(families=("decoys", "bridges"), layouts=2, episodes=2, difficulty=0.1, robustness=(0.1, 0.2),
-            robustness_layouts=1, robustness_episodes=1, rollout_episodes=2, batch_size=4, backend="numpy")
+TINY = dict(
+    families=("decoys", "bridges"),
+    layouts=2,
+    episodes=2,
+    difficulty=0.1,
+    robustness=(0.1, 0.2),
+    robustness_layouts=1,
+    robustness_episodes=1,
+    rollout_episodes=2,
+    batch_size=4,
+    backend="numpy",
+)
 
 
 @pytest.fixture(autouse=True)
@@ -36,9 +46,20 @@ def _tile_cache(tmp_path_factory):
 
 
 def _episode(method, seed, family, success=False, fall=False, timeout=False, out=False, steps=10):
-    return {"method": method, "seed": seed, "family": family, "layout": C.HELDOUT_SEED_OFFSET, "episode": 0,
-            "difficulty": 1.0, "success": success, "fall": fall, "timeout": timeout, "out_of_tile": out,
-            "steps": steps, "time_to_goal": steps * C.DT if success else None}
+    return {
+        "method": method,
+        "seed": seed,
+        "family": family,
+        "layout": C.HELDOUT_SEED_OFFSET,
+        "episode": 0,
+        "difficulty": 1.0,
+        "success": success,
+        "fall": fall,
+        "timeout": timeout,
+        "out_of_tile": out,
+        "steps": steps,
+        "time_to_goal": steps * C.DT if success else None,
+    }
 
 
 # -- held-out layouts ---------------------------------------------------------------------------
@@ -58,13 +79,18 @@ def test_loaded_tiles_are_the_heldout_layouts():
     """load_heldout_tiles returns family-major tiles whose seeds are the held-out seeds."""
     tiles = ev.load_heldout_tiles(("decoys", "bridges"), 2, resolution=0.1)
     assert [(t.tile.family, t.tile.seed) for t in tiles] == [
-        ("decoys", C.HELDOUT_SEED_OFFSET), ("decoys", C.HELDOUT_SEED_OFFSET + 1),
-        ("bridges", C.HELDOUT_SEED_OFFSET), ("bridges", C.HELDOUT_SEED_OFFSET + 1)]
+        ("decoys", C.HELDOUT_SEED_OFFSET),
+        ("decoys", C.HELDOUT_SEED_OFFSET + 1),
+        ("bridges", C.HELDOUT_SEED_OFFSET),
+        ("bridges", C.HELDOUT_SEED_OFFSET + 1),
+    ]
 
 
 def test_evaluate_refuses_a_run_trained_on_the_eval_layouts():
     """A run whose training tiles include a held-out seed is refused before any episode runs."""
-    run = replace(ev.planner_runs(["passive"], [0], camera=(8, 6))[0], training_seeds=(C.HELDOUT_SEED_OFFSET,))
+    run = replace(
+        ev.planner_runs(["passive"], [0], camera=(8, 6))[0], training_seeds=(C.HELDOUT_SEED_OFFSET,)
+    )
     with pytest.raises(ValueError, match="disjoint"):
         ev.evaluate([run], ev.EvalConfig(**TINY))
 
@@ -74,8 +100,9 @@ def test_pinned_env_keeps_each_row_on_its_tile():
     """Every episode of row i plays tile pinned[i], across in-place resets; end_xy is the final pose."""
     tiles = ev.load_heldout_tiles(("decoys",), 2, resolution=0.1)
     pool = TilePool.from_tiles(tiles, backend="numpy")
-    cfg = cpu_test_config(num_envs=3, camera=Intrinsics(width=8, height=6), initial_difficulty=0.05,
-                          curriculum_step=0.0)
+    cfg = cpu_test_config(
+        num_envs=3, camera=Intrinsics(width=8, height=6), initial_difficulty=0.05, curriculum_step=0.0
+    )
     pinned = torch.tensor([1, 0, 1])
     env = ev.PinnedNavEnv(cfg, pool, pinned=pinned, seed=0)
     env.reset()
@@ -104,10 +131,14 @@ def test_summarize_hand_computed():
     Median time to goal over successes: seed 0 times {1.0, 2.0, 3.0} s → 2.0; seed 1 {4.0} → 4.0.
     """
     eps = [
-        _episode("active", 0, "decoys", success=True, steps=10), _episode("active", 0, "decoys", fall=True, out=True),
-        _episode("active", 0, "bridges", success=True, steps=20), _episode("active", 0, "bridges", success=True, steps=30),
-        _episode("active", 1, "decoys", fall=True), _episode("active", 1, "decoys", timeout=True),
-        _episode("active", 1, "bridges", success=True, steps=40), _episode("active", 1, "bridges", fall=True),
+        _episode("active", 0, "decoys", success=True, steps=10),
+        _episode("active", 0, "decoys", fall=True, out=True),
+        _episode("active", 0, "bridges", success=True, steps=20),
+        _episode("active", 0, "bridges", success=True, steps=30),
+        _episode("active", 1, "decoys", fall=True),
+        _episode("active", 1, "decoys", timeout=True),
+        _episode("active", 1, "bridges", success=True, steps=40),
+        _episode("active", 1, "bridges", fall=True),
     ]
     s = ev.summarize(eps, ("decoys", "bridges"))["active"]
     assert s["seeds"] == [0, 1] and s["episodes"] == 8
@@ -123,7 +154,10 @@ def test_summarize_hand_computed():
 
 def test_table_rows_follow_table_one_order():
     """Rows are passive, sweep, active, gt, then the planner rows; cells read 'mean ± std'."""
-    eps = [_episode(m, 0, "decoys", success=(m == "gt")) for m in ("planner-active", "gt", "active", "passive", "sweep")]
+    eps = [
+        _episode(m, 0, "decoys", success=(m == "gt"))
+        for m in ("planner-active", "gt", "active", "passive", "sweep")
+    ]
     summary = ev.summarize(eps, ("decoys",))
     assert list(summary) == ["passive", "sweep", "active", "gt", "planner-active"]
     table = ev.markdown_table(summary, ("decoys",))
@@ -143,7 +177,10 @@ def test_summarize_requires_every_family():
 def test_gaze_histogram_bins_and_unit_mass():
     """(0, 0) falls in bin (tilt 12, pan 17); the gimbal limits in the edge bins; density sums to 1."""
     h = ev.GazeHistogram()
-    h.add(torch.tensor([0.0, -C.PAN_LIMIT, C.PAN_LIMIT, 0.0]), torch.tensor([0.0, -C.TILT_LIMIT, C.TILT_LIMIT, 0.0]))
+    h.add(
+        torch.tensor([0.0, -C.PAN_LIMIT, C.PAN_LIMIT, 0.0]),
+        torch.tensor([0.0, -C.TILT_LIMIT, C.TILT_LIMIT, 0.0]),
+    )
     assert h.counts[12, 17] == 2 and h.counts[0, 0] == 1 and h.counts[-1, -1] == 1
     assert h.density().sum() == pytest.approx(1.0)
     assert h.density()[12, 17] == pytest.approx(0.5)
@@ -170,7 +207,9 @@ def test_run_episodes_outcomes_and_cap():
     tiles = ev.load_heldout_tiles(cfg.families, cfg.layouts, resolution=0.1)
     pool = TilePool.from_tiles(tiles, backend="numpy")
     rows = ev._rows(cfg.families, 2, 1, 2)
-    out, _ = ev.run_episodes(run, pool, rows, difficulty=0.5, eval_seed=0, batch_size=3, device="cpu", max_steps=3)
+    out, _ = ev.run_episodes(
+        run, pool, rows, difficulty=0.5, eval_seed=0, batch_size=3, device="cpu", max_steps=3
+    )
     assert [(o["family"], o["layout"]) for o in out] == [(r[0], r[1]) for r in rows]
     assert all(o["timeout"] and o["capped"] and o["steps"] == 3 and o["time_to_goal"] is None for o in out)
 
@@ -187,8 +226,9 @@ def test_two_runs_give_identical_tables_and_json(tmp_path):
     assert ev.results_json(a, runs) == ev.results_json(b, runs)
     assert all(np.array_equal(a.gaze[k].counts, b.gaze[k].counts) for k in a.gaze)
     c = ev.evaluate(runs, replace(cfg, eval_seed=1, robustness=()))
-    assert [e["spawn_xy"] for e in c.episodes] != [e["spawn_xy"] for e in a.episodes] or \
-        [e["steps"] for e in c.episodes] != [e["steps"] for e in a.episodes]
+    assert [e["spawn_xy"] for e in c.episodes] != [e["spawn_xy"] for e in a.episodes] or [
+        e["steps"] for e in c.episodes
+    ] != [e["steps"] for e in a.episodes]
     # the planner's body does not read the camera: passive and active rows share outcomes
     strip = lambda rows, m: [{k: v for k, v in e.items() if k != "method"} for e in rows if e["method"] == m]  # noqa: E731
     assert strip(a.episodes, "planner-passive") == strip(a.episodes, "planner-active")
@@ -200,17 +240,58 @@ def test_cli_planner_writes_table_json_and_figures(tmp_path, capsys):
     from matplotlib.image import imread
 
     out = tmp_path / "eval"
-    rc = ev.main(["--planner", "--planner-gaze", "passive", "active", "--families", "decoys", "--layouts", "2",
-                  "--episodes", "1", "--difficulty", "0.1", "--robustness", "0.1", "0.2", "--robustness-layouts", "1", "--robustness-episodes", "1",
-                  "--camera", "8", "6", "--backend", "numpy", "--batch-size", "4", "--quiet", "--out", str(out)])
+    rc = ev.main(
+        [
+            "--planner",
+            "--planner-gaze",
+            "passive",
+            "active",
+            "--families",
+            "decoys",
+            "--layouts",
+            "2",
+            "--episodes",
+            "1",
+            "--difficulty",
+            "0.1",
+            "--robustness",
+            "0.1",
+            "0.2",
+            "--robustness-layouts",
+            "1",
+            "--robustness-episodes",
+            "1",
+            "--camera",
+            "8",
+            "6",
+            "--backend",
+            "numpy",
+            "--batch-size",
+            "4",
+            "--quiet",
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     table = (out / "table.md").read_text()
     assert "`planner-passive` (scripted baseline)" in table and "`decoys`" in table
     doc = json.loads((out / "results.json").read_text())
     assert len(doc["episodes"]) == 2 * 2 * 1  # 2 gaze rows × 2 layouts × 1 episode
     assert len(doc["robustness_episodes"]) == 2 * 2 * 1  # 2 rows × 2 distances × 1 layout × 1 episode
-    assert set(doc["episodes"][0]) >= {"method", "seed", "family", "layout", "episode", "success", "fall",
-                                       "timeout", "out_of_tile", "steps", "time_to_goal"}
+    assert set(doc["episodes"][0]) >= {
+        "method",
+        "seed",
+        "family",
+        "layout",
+        "episode",
+        "success",
+        "fall",
+        "timeout",
+        "out_of_tile",
+        "steps",
+        "time_to_goal",
+    }
     assert all(e["layout"] >= C.HELDOUT_SEED_OFFSET for e in doc["episodes"])
     for name in ("robustness", "gaze", "rollouts", "episode"):
         img = imread(out / f"{name}.png")
@@ -244,7 +325,10 @@ def test_checkpoint_runs_rebuild_policy_and_config(tmp_path):
     assert (run.env.camera.width, run.env.camera.height) == (8, 6)
     assert run.training_seeds == (0, 1, 2, 3)
     ctrl = run.make_controller()
-    obs = {k: torch.randn(2, *s) for k, s in __import__("leap.learn.policy", fromlist=["OBS_SHAPES"]).OBS_SHAPES.items()}
+    obs = {
+        k: torch.randn(2, *s)
+        for k, s in __import__("leap.learn.policy", fromlist=["OBS_SHAPES"]).OBS_SHAPES.items()
+    }
     assert torch.equal(ctrl.act(None, obs), policy.eval().act_deterministic(obs))
     with pytest.raises(FileNotFoundError):
         ev.load_policy_run(tmp_path / "missing.pt")
@@ -255,9 +339,28 @@ def test_cli_two_checkpoints_make_one_row_with_two_seeds(tmp_path):
     for s in (3, 4):
         _fake_checkpoint(tmp_path / f"p{s}.pt", variant="passive", seed=s)
     out = tmp_path / "eval"
-    rc = ev.main(["--checkpoint", str(tmp_path / "p3.pt"), "--checkpoint", str(tmp_path / "p4.pt"),
-                  "--families", "decoys", "--layouts", "1", "--episodes", "2", "--difficulty", "0.1",
-                  "--robustness", "--max-steps", "4", "--quiet", "--out", str(out)])
+    rc = ev.main(
+        [
+            "--checkpoint",
+            str(tmp_path / "p3.pt"),
+            "--checkpoint",
+            str(tmp_path / "p4.pt"),
+            "--families",
+            "decoys",
+            "--layouts",
+            "1",
+            "--episodes",
+            "2",
+            "--difficulty",
+            "0.1",
+            "--robustness",
+            "--max-steps",
+            "4",
+            "--quiet",
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     doc = json.loads((out / "results.json").read_text())
     assert doc["summary"]["passive"]["seeds"] == [3, 4]

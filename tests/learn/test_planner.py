@@ -27,8 +27,9 @@ def decoys_tile(tmp_path_factory):
     """One held-out decoys layout solved at 0.1 m in a private cache."""
     from leap.terrain.cache import load_or_solve
 
-    return load_or_solve("decoys", C.HELDOUT_SEED_OFFSET, resolution=0.1,
-                         cache_dir=tmp_path_factory.mktemp("tiles"))
+    return load_or_solve(
+        "decoys", C.HELDOUT_SEED_OFFSET, resolution=0.1, cache_dir=tmp_path_factory.mktemp("tiles")
+    )
 
 
 def test_inverse_squash_round_trips_commands():
@@ -73,8 +74,13 @@ def test_act_before_reset_is_an_error(decoys_tile):
 
 def test_planner_reaches_the_goal_from_a_near_spawn(decoys_tile):
     """From d = 0.2 on a held-out decoys tile, all 3 planner episodes succeed (no fall, no timeout)."""
-    cfg = cpu_test_config(num_envs=3, camera=Intrinsics(width=8, height=6), initial_difficulty=0.2,
-                          curriculum_step=0.0, variant="passive")
+    cfg = cpu_test_config(
+        num_envs=3,
+        camera=Intrinsics(width=8, height=6),
+        initial_difficulty=0.2,
+        curriculum_step=0.0,
+        variant="passive",
+    )
     env = NavEnv(cfg, TilePool.from_tiles([decoys_tile]), seed=1)
     obs = env.reset()
     planner = ChainPlanner()
@@ -95,8 +101,13 @@ def test_planner_reaches_the_goal_from_a_near_spawn(decoys_tile):
 def test_active_gaze_looks_toward_the_path(decoys_tile):
     """The active heuristic pans toward the look-ahead point: after turning the body away from the
     path, the pan rate command has the sign of the bearing error; passive sends zero camera rates."""
-    cfg = cpu_test_config(num_envs=1, camera=Intrinsics(width=8, height=6), initial_difficulty=1.0,
-                          curriculum_step=0.0, variant="active")
+    cfg = cpu_test_config(
+        num_envs=1,
+        camera=Intrinsics(width=8, height=6),
+        initial_difficulty=1.0,
+        curriculum_step=0.0,
+        variant="active",
+    )
     env = NavEnv(cfg, [decoys_tile], seed=0)
     env.reset()
     planner = ChainPlanner(PlannerConfig(gaze="active"))

@@ -90,7 +90,9 @@ def test_resume_refuses_an_incompatible_checkpoint(tmp_path, env_factory):
 def test_nan_reward_stops_and_keeps_last_good_checkpoint(tmp_path, env_factory, capsys):
     """A NaN reward in iteration 2's rollout stops the run naming it; the iteration-2 checkpoint stays."""
     factory = functools.partial(env_factory, nan_reward_at=4 * 2 + 3)  # step 3 of iteration index 2
-    with pytest.raises(T.NonFiniteRolloutError, match=r"non-finite reward .* iteration 2 \(step 2, env 0, rank 0\)"):
+    with pytest.raises(
+        T.NonFiniteRolloutError, match=r"non-finite reward .* iteration 2 \(step 2, env 0, rank 0\)"
+    ):
         T.train(tiny(tmp_path), env_factory=factory)
     assert ckpt.load_checkpoint(tmp_path / T.CHECKPOINT_NAME)["iteration"] == 2
     assert "last good checkpoint kept" in capsys.readouterr().err

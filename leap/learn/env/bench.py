@@ -42,14 +42,30 @@ def synthetic_tile(seed: int, *, resolution: float = C.TILE_RESOLUTION) -> Simpl
     pts = np.linspace(start, goal, 141).astype(np.float32)
     arc = np.linspace(0.0, 14.0, 141).astype(np.float32)
     tile = SimpleNamespace(family="pillars", seed=seed, resolution=resolution, heights=heights, goal_xy=goal)
-    return SimpleNamespace(tile=tile, feasible=feasible, phi=phi, chain=SimpleNamespace(points=pts, arclength=arc),
-                           phi_spawn=float(np.hypot(*(start - goal))))
+    return SimpleNamespace(
+        tile=tile,
+        feasible=feasible,
+        phi=phi,
+        chain=SimpleNamespace(points=pts, arclength=arc),
+        phi_spawn=float(np.hypot(*(start - goal))),
+    )
 
 
-def measure(*, backend: str, num_envs: int, steps: int, width: int, height: int, device: str = "cpu",
-            tiles: int = 2, seed: int = 0) -> float:
+def measure(
+    *,
+    backend: str,
+    num_envs: int,
+    steps: int,
+    width: int,
+    height: int,
+    device: str = "cpu",
+    tiles: int = 2,
+    seed: int = 0,
+) -> float:
     """Environment steps per second of NavEnv under random actions (after 3 warm-up steps)."""
-    pool = TilePool.from_tiles([synthetic_tile(seed + k) for k in range(tiles)], backend=backend, device=device)
+    pool = TilePool.from_tiles(
+        [synthetic_tile(seed + k) for k in range(tiles)], backend=backend, device=device
+    )
     cfg = cpu_test_config(num_envs=num_envs, camera=Intrinsics(width=width, height=height))
     env = NavEnv(cfg, pool, device=device, seed=seed)
     env.reset()
@@ -81,8 +97,11 @@ def main() -> None:
     w, h = (int(v) for v in a.image.lower().split("x"))
     for n in a.num_envs:
         sps = measure(backend=a.backend, num_envs=n, steps=a.steps, width=w, height=h, device=a.device)
-        print(f"backend={a.backend} device={a.device} num_envs={n} image={w}x{h} threads={torch.get_num_threads()}: "
-              f"{sps:,.0f} env-steps/s ({sps / n:.1f} control steps/s)", flush=True)
+        print(
+            f"backend={a.backend} device={a.device} num_envs={n} image={w}x{h} threads={torch.get_num_threads()}: "
+            f"{sps:,.0f} env-steps/s ({sps / n:.1f} control steps/s)",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

@@ -21,8 +21,9 @@ from leap.camera import Intrinsics
 __all__ = ["CameraRig", "DepthFrame", "camera_pose", "gimbal_rotation", "integrate_gimbal", "sphere_entry"]
 
 
-def integrate_gimbal(pan: torch.Tensor, tilt: torch.Tensor, pan_rate: torch.Tensor, tilt_rate: torch.Tensor,
-                     dt: float = C.DT) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def integrate_gimbal(
+    pan: torch.Tensor, tilt: torch.Tensor, pan_rate: torch.Tensor, tilt_rate: torch.Tensor, dt: float = C.DT
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Integrate the gimbal rates and clip to pan ∈ [−85°, 85°], tilt ∈ [−60°, 60°] (§6).
 
     Args:
@@ -52,8 +53,9 @@ def gimbal_rotation(pan: torch.Tensor, tilt: torch.Tensor) -> torch.Tensor:
     return torch.stack([x, y, z], dim=-1)
 
 
-def camera_pose(body_xyz: torch.Tensor, body_rot: torch.Tensor, pan: torch.Tensor, tilt: torch.Tensor
-                ) -> tuple[torch.Tensor, torch.Tensor]:
+def camera_pose(
+    body_xyz: torch.Tensor, body_rot: torch.Tensor, pan: torch.Tensor, tilt: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Camera origin and camera-to-world rotation (§6).
 
     Args:
@@ -69,7 +71,9 @@ def camera_pose(body_xyz: torch.Tensor, body_rot: torch.Tensor, pan: torch.Tenso
     return origin, body_rot @ gimbal_rotation(pan, tilt)
 
 
-def sphere_entry(origin: torch.Tensor, dirs: torch.Tensor, centre: torch.Tensor, radius: torch.Tensor) -> torch.Tensor:
+def sphere_entry(
+    origin: torch.Tensor, dirs: torch.Tensor, centre: torch.Tensor, radius: torch.Tensor
+) -> torch.Tensor:
     """Range to the goal sphere along each ray [m]: the entry point, or the exit point for an
     origin inside the sphere; +inf for a miss.
 
@@ -129,24 +133,46 @@ class CameraRig:
     def num_rays(self) -> int:
         return int(self.directions.shape[0])
 
-    def raycast(self, backend: Backend, scene: Scene, tile: torch.Tensor, origin: torch.Tensor,
-                rotation: torch.Tensor, goals: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def raycast(
+        self,
+        backend: Backend,
+        scene: Scene,
+        tile: torch.Tensor,
+        origin: torch.Tensor,
+        rotation: torch.Tensor,
+        goals: torch.Tensor,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """Backend raycast with torch in and out (NumPy at the boundary for NumPy-only backends).
 
         Returns:
             ``(ranges [m], goal_hit)``, shapes (N, P), float32 / bool, on ``origin.device``.
         """
         if backend.accepts_torch:
-            return backend.raycast(scene, tile, origin, rotation, self.directions, goals,
-                                   max_range=self.intrinsics.max_range)
+            return backend.raycast(
+                scene, tile, origin, rotation, self.directions, goals, max_range=self.intrinsics.max_range
+            )
         ranges, hit = backend.raycast(
-            scene, tile.cpu().numpy(), origin.cpu().numpy(), rotation.cpu().numpy(), self.directions_np,
-            goals.cpu().numpy(), max_range=self.intrinsics.max_range)
+            scene,
+            tile.cpu().numpy(),
+            origin.cpu().numpy(),
+            rotation.cpu().numpy(),
+            self.directions_np,
+            goals.cpu().numpy(),
+            max_range=self.intrinsics.max_range,
+        )
         dev = origin.device
         return torch.from_numpy(np.asarray(ranges)).to(dev), torch.from_numpy(np.asarray(hit)).to(dev)
 
-    def render(self, backend: Backend, scene: Scene, tile: torch.Tensor, origin: torch.Tensor,
-               rotation: torch.Tensor, goals: torch.Tensor, generator: torch.Generator) -> DepthFrame:
+    def render(
+        self,
+        backend: Backend,
+        scene: Scene,
+        tile: torch.Tensor,
+        origin: torch.Tensor,
+        rotation: torch.Tensor,
+        goals: torch.Tensor,
+        generator: torch.Generator,
+    ) -> DepthFrame:
         """Render depth, add range noise, and back-project to world points (§7).
 
         Range noise N(0, σ²) with σ = 0.004·z² is added to the exact z-depth z = range·cos; the
@@ -176,5 +202,6 @@ class CameraRig:
         goal_mask = goal_hit & torch.isfinite(t_goal)
         t_goal = torch.where(goal_mask, t_goal, torch.zeros_like(t_goal))
         goal_points = origin[:, None, :] + t_goal[..., None] * dirs
-        return DepthFrame(zdepth=zdepth, points=points, point_mask=valid, goal_points=goal_points,
-                          goal_mask=goal_mask)
+        return DepthFrame(
+            zdepth=zdepth, points=points, point_mask=valid, goal_points=goal_points, goal_mask=goal_mask
+        )

@@ -73,7 +73,9 @@ class EnvConfig:
         try:
             object.__setattr__(self, "variant", Variant(self.variant))
         except ValueError:
-            raise ValueError(f"variant must be one of {[v.value for v in Variant]}, got {self.variant!r}") from None
+            raise ValueError(
+                f"variant must be one of {[v.value for v in Variant]}, got {self.variant!r}"
+            ) from None
         if not isinstance(self.camera, Intrinsics):
             raise TypeError(f"camera must be a leap.camera.Intrinsics, got {type(self.camera).__name__}")
         if not self.dt > 0:
@@ -84,7 +86,9 @@ class EnvConfig:
             raise ValueError(f"curriculum_step must be in [0, 1], got {self.curriculum_step}")
         lo, hi = self.goal_height_range
         if not C.GOAL_RADIUS <= lo <= hi:
-            raise ValueError(f"goal_height_range must satisfy {C.GOAL_RADIUS} ≤ lo ≤ hi [m], got {self.goal_height_range}")
+            raise ValueError(
+                f"goal_height_range must satisfy {C.GOAL_RADIUS} ≤ lo ≤ hi [m], got {self.goal_height_range}"
+            )
         if not self.gt_height_clip > 0 or not self.phi_ratio_clip > 0:
             raise ValueError("gt_height_clip and phi_ratio_clip must be > 0")
         if not (self.sweep_pan_period > 0 and self.sweep_tilt_period > 0):

@@ -36,8 +36,9 @@ def time_budget_steps(phi0: torch.Tensor, phi_star: torch.Tensor, dt: float) -> 
     return torch.ceil(steps - 1e-6).long()  # 1e-6: T/dt that is an integer up to rounding stays it
 
 
-def struggling(*, fall: torch.Tensor, timeout: torch.Tensor, phi_end: torch.Tensor,
-               phi0: torch.Tensor) -> torch.Tensor:
+def struggling(
+    *, fall: torch.Tensor, timeout: torch.Tensor, phi_end: torch.Tensor, phi0: torch.Tensor
+) -> torch.Tensor:
     """Struggling failure (§5): a fall, or a timeout with φ(x_T) > 0.5·φ(x0). Shape (N,), bool."""
     return fall | (timeout & (phi_end > C.STRUGGLE_FRACTION * phi0))
 
@@ -52,8 +53,14 @@ class Curriculum:
         device: Torch device of ``difficulty``.
     """
 
-    def __init__(self, num_envs: int, *, initial: float = 1.0, step: float = C.CURRICULUM_STEP,
-                 device: str | torch.device = "cpu") -> None:
+    def __init__(
+        self,
+        num_envs: int,
+        *,
+        initial: float = 1.0,
+        step: float = C.CURRICULUM_STEP,
+        device: str | torch.device = "cpu",
+    ) -> None:
         if not 0.0 <= initial <= 1.0 or not math.isfinite(initial):
             raise ValueError(f"initial must be in [0, 1], got {initial}")
         self.step = float(step)
@@ -77,6 +84,8 @@ class Curriculum:
     def load_state_dict(self, d: dict) -> None:
         diff = torch.as_tensor(d["difficulty"], dtype=torch.float32)
         if diff.shape != self.difficulty.shape:
-            raise ValueError(f"difficulty must have shape {tuple(self.difficulty.shape)}, got {tuple(diff.shape)}")
+            raise ValueError(
+                f"difficulty must have shape {tuple(self.difficulty.shape)}, got {tuple(diff.shape)}"
+            )
         self.difficulty = diff.to(self.difficulty.device).clone()
         self.step = float(d["step"])

@@ -22,8 +22,17 @@ import torch
 from leap import constants as C
 from leap.learn.env.tiles import TilePool
 
-__all__ = ["Actuation", "BodyStep", "body_attitude", "border_band", "disk_cells", "integrate_body", "squash_actions",
-           "substeps", "wrap_angle"]
+__all__ = [
+    "Actuation",
+    "BodyStep",
+    "body_attitude",
+    "border_band",
+    "disk_cells",
+    "integrate_body",
+    "squash_actions",
+    "substeps",
+    "wrap_angle",
+]
 
 _LO = (C.V_MIN, -C.YAW_RATE_MAX, -C.GIMBAL_RATE_MAX, -C.GIMBAL_RATE_MAX)
 _HI = (C.V_MAX, C.YAW_RATE_MAX, C.GIMBAL_RATE_MAX, C.GIMBAL_RATE_MAX)
@@ -71,8 +80,12 @@ class Actuation:
     @classmethod
     def zeros(cls, num_envs: int, device: torch.device | str = "cpu") -> Actuation:
         z = torch.zeros(num_envs, dtype=torch.float32, device=device)
-        return cls(speed_scale=z.clone() + 1, yaw_scale=z.clone() + 1, alpha=z.clone() + 1,
-                   u=torch.zeros(num_envs, 2, dtype=torch.float32, device=device))
+        return cls(
+            speed_scale=z.clone() + 1,
+            yaw_scale=z.clone() + 1,
+            alpha=z.clone() + 1,
+            u=torch.zeros(num_envs, 2, dtype=torch.float32, device=device),
+        )
 
     def resample(self, mask: torch.Tensor, generator: torch.Generator) -> None:
         """Draw new factors for the environments in ``mask`` (N,) bool and zero their EMA (in place).
@@ -86,8 +99,11 @@ class Actuation:
             lo, hi = lo_hi
             return lo + (hi - lo) * torch.rand(n, generator=generator, device=dev)
 
-        for name, rng in (("speed_scale", C.ACTUATION_SCALE_RANGE), ("yaw_scale", C.ACTUATION_SCALE_RANGE),
-                          ("alpha", C.BODY_EMA_RANGE)):
+        for name, rng in (
+            ("speed_scale", C.ACTUATION_SCALE_RANGE),
+            ("yaw_scale", C.ACTUATION_SCALE_RANGE),
+            ("alpha", C.BODY_EMA_RANGE),
+        ):
             setattr(self, name, torch.where(mask, uniform(rng), getattr(self, name)))
         self.u = torch.where(mask[:, None], torch.zeros_like(self.u), self.u)
 
@@ -119,8 +135,9 @@ def substeps(resolution: float, dt: float = C.DT) -> int:
     return max(1, math.ceil(max(abs(C.V_MIN), C.V_MAX) * dt / resolution - 1e-9))
 
 
-def disk_cells(pool: TilePool, tile: torch.Tensor, xy: torch.Tensor, radius: float
-               ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def disk_cells(
+    pool: TilePool, tile: torch.Tensor, xy: torch.Tensor, radius: float
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The in-tile cells whose centres lie within ``radius`` of each point.
 
     Args:
@@ -181,8 +198,16 @@ class BodyStep:
     speed: torch.Tensor
 
 
-def integrate_body(pool: TilePool, tile: torch.Tensor, xy: torch.Tensor, yaw: torch.Tensor,
-                   v: torch.Tensor, yaw_rate: torch.Tensor, *, dt: float = C.DT) -> BodyStep:
+def integrate_body(
+    pool: TilePool,
+    tile: torch.Tensor,
+    xy: torch.Tensor,
+    yaw: torch.Tensor,
+    v: torch.Tensor,
+    yaw_rate: torch.Tensor,
+    *,
+    dt: float = C.DT,
+) -> BodyStep:
     """Unicycle integration with the blocked and fall rules (§6).
 
     Each of the n = :func:`substeps` sub-steps turns by ψ̇·dt/n and moves v·dt/n along the
@@ -227,8 +252,14 @@ def integrate_body(pool: TilePool, tile: torch.Tensor, xy: torch.Tensor, yaw: to
         out = out | (falls & border_band(pool, target))
         fallen = fallen | falls
         blocked_any = blocked_any | blocked
-    return BodyStep(xy=xy, yaw=wrap_angle(yaw + yaw_rate * dt), fall=fallen, out_of_tile=out,
-                    blocked=blocked_any, speed=travelled / dt)
+    return BodyStep(
+        xy=xy,
+        yaw=wrap_angle(yaw + yaw_rate * dt),
+        fall=fallen,
+        out_of_tile=out,
+        blocked=blocked_any,
+        speed=travelled / dt,
+    )
 
 
 def body_attitude(pool: TilePool, tile: torch.Tensor, xy: torch.Tensor, yaw: torch.Tensor) -> torch.Tensor:

@@ -41,8 +41,23 @@ from leap.learn.env.tiles import TilePool
 
 __all__ = ["NavEnv"]
 
-_STATE_KEYS = ("tile", "xy", "yaw", "z", "rot", "pan", "tilt", "gimbal_rates", "history", "t", "budget",
-               "phi", "phi0", "marker_z", "episode_return")
+_STATE_KEYS = (
+    "tile",
+    "xy",
+    "yaw",
+    "z",
+    "rot",
+    "pan",
+    "tilt",
+    "gimbal_rates",
+    "history",
+    "t",
+    "budget",
+    "phi",
+    "phi0",
+    "marker_z",
+    "episode_return",
+)
 
 
 class NavEnv:
@@ -66,17 +81,26 @@ class NavEnv:
 
     action_dim = 4
 
-    def __init__(self, cfg: EnvConfig, tiles: TilePool | Sequence[Any], *, backend: Backend | str | None = None,
-                 device: str | torch.device = "cpu", seed: int = 0,
-                 tile_assignment: torch.Tensor | None = None) -> None:
+    def __init__(
+        self,
+        cfg: EnvConfig,
+        tiles: TilePool | Sequence[Any],
+        *,
+        backend: Backend | str | None = None,
+        device: str | torch.device = "cpu",
+        seed: int = 0,
+        tile_assignment: torch.Tensor | None = None,
+    ) -> None:
         if not isinstance(cfg, EnvConfig):
             raise TypeError(f"cfg must be an EnvConfig, got {type(cfg).__name__}")
         self.cfg = cfg
         self.device = torch.empty(0, device=device).device  # 'cuda' → 'cuda:0', comparable with tensors'
         if isinstance(tiles, TilePool):
             if backend is not None and get_backend(backend) is not tiles.backend:
-                raise ValueError(f"backend {get_backend(backend).name!r} differs from the pool's "
-                                 f"{tiles.backend.name!r}; build the pool with the backend you step with")
+                raise ValueError(
+                    f"backend {get_backend(backend).name!r} differs from the pool's "
+                    f"{tiles.backend.name!r}; build the pool with the backend you step with"
+                )
             if tiles.device != self.device:
                 raise ValueError(f"the tile pool is on {tiles.device}, the environment on {self.device}")
             self.pool = tiles
@@ -89,8 +113,10 @@ class NavEnv:
         if tile_assignment is not None:
             pinned = torch.as_tensor(tile_assignment, device=dev)
             if pinned.shape != (n,) or pinned.dtype not in (torch.int32, torch.int64):
-                raise ValueError(f"tile_assignment must be an integer tensor of shape ({n},), "
-                                 f"got {pinned.dtype} {tuple(pinned.shape)}")
+                raise ValueError(
+                    f"tile_assignment must be an integer tensor of shape ({n},), "
+                    f"got {pinned.dtype} {tuple(pinned.shape)}"
+                )
             if n and (int(pinned.min()) < 0 or int(pinned.max()) >= self.pool.num_tiles):
                 raise ValueError(f"tile_assignment must lie in [0, {self.pool.num_tiles})")
             self.tile_assignment = pinned.to(torch.int64)
@@ -102,8 +128,10 @@ class NavEnv:
         self._rng = torch.Generator(device=dev).manual_seed(int(seeds[0]))
         self._noise_rng = torch.Generator(device=dev).manual_seed(int(seeds[1]))
         like = torch.zeros(1, device=dev) if self.backend.accepts_torch else None
-        self.beliefs = {name: self.backend.belief_init(n, scale, like=like)
-                        for name, scale in (("fine", C.FINE), ("coarse", C.COARSE))}
+        self.beliefs = {
+            name: self.backend.belief_init(n, scale, like=like)
+            for name, scale in (("fine", C.FINE), ("coarse", C.COARSE))
+        }
         f32 = dict(dtype=torch.float32, device=dev)
         self.tile = torch.zeros(n, dtype=torch.int64, device=dev)
         self.xy = torch.zeros(n, 2, **f32)
@@ -126,9 +154,14 @@ class NavEnv:
     def observation_shapes(self) -> dict[str, tuple[int, ...]]:
         """Per-environment shape of each observation entry."""
         v = C.FINE.view
-        return {"robot": (C.ROBOT_STATE_DIM,), "privileged": (C.PRIVILEGED_DIM,), "bm_fine": (5, v, v),
-                "bm_coarse": (5, C.COARSE.view, C.COARSE.view), "gt_fine": (2, v, v),
-                "gt_coarse": (2, C.COARSE.view, C.COARSE.view)}
+        return {
+            "robot": (C.ROBOT_STATE_DIM,),
+            "privileged": (C.PRIVILEGED_DIM,),
+            "bm_fine": (5, v, v),
+            "bm_coarse": (5, C.COARSE.view, C.COARSE.view),
+            "gt_fine": (2, v, v),
+            "gt_coarse": (2, C.COARSE.view, C.COARSE.view),
+        }
 
     @property
     def difficulty(self) -> torch.Tensor:
@@ -141,8 +174,9 @@ class NavEnv:
             self._start_episodes(torch.ones(self.num_envs, dtype=torch.bool, device=self.device))
             return self._observe(None)
 
-    def step(self, actions: torch.Tensor) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor,
-                                                     torch.Tensor, dict[str, Any]]:
+    def step(
+        self, actions: torch.Tensor
+    ) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor, torch.Tensor, dict[str, Any]]:
         """Advance every environment by one control step (dt).
 
         Args:
@@ -176,8 +210,9 @@ class NavEnv:
             rates = self.sweep.rates(self.pan, self.tilt, (self.t + 1).float() * cfg.dt)
         else:
             rates = cmd[:, 2:]
-        self.pan, self.tilt, self.gimbal_rates = integrate_gimbal(self.pan, self.tilt, rates[:, 0], rates[:, 1],
-                                                                  cfg.dt)
+        self.pan, self.tilt, self.gimbal_rates = integrate_gimbal(
+            self.pan, self.tilt, rates[:, 0], rates[:, 1], cfg.dt
+        )
         body = integrate_body(pool, self.tile, self.xy, self.yaw, u[:, 0], u[:, 1], dt=cfg.dt)
         self.xy, self.yaw = body.xy, body.yaw
         z = pool.height_at(self.tile, self.xy)
@@ -197,14 +232,24 @@ class NavEnv:
         obs = self._observe(None)
         done = success | fall | timeout
         info: dict[str, Any] = {
-            "final_obs": obs, "done": done, "success": success, "fall": fall, "timeout": timeout,
-            "out_of_tile": body.out_of_tile, "difficulty": self.curriculum.difficulty.clone(),
-            "episode_length": self.t.clone(), "episode_return": self.episode_return.clone(),
-            "final_xy": self.xy.clone(), "final_phi": self.phi.clone(),
+            "final_obs": obs,
+            "done": done,
+            "success": success,
+            "fall": fall,
+            "timeout": timeout,
+            "out_of_tile": body.out_of_tile,
+            "difficulty": self.curriculum.difficulty.clone(),
+            "episode_length": self.t.clone(),
+            "episode_return": self.episode_return.clone(),
+            "final_xy": self.xy.clone(),
+            "final_phi": self.phi.clone(),
         }
         if bool(done.any()):
-            self.curriculum.update(done, success=success,
-                                   struggle=struggling(fall=fall, timeout=timeout, phi_end=self.phi, phi0=self.phi0))
+            self.curriculum.update(
+                done,
+                success=success,
+                struggle=struggling(fall=fall, timeout=timeout, phi_end=self.phi, phi0=self.phi0),
+            )
             idx = self._start_episodes(done)
             fresh = self._observe(idx)
             obs = {k: v.clone() for k, v in obs.items()}
@@ -282,16 +327,26 @@ class NavEnv:
         tile, xy = tk(self.tile), tk(self.xy)
         body_xyz = torch.cat([xy, tk(self.z)[:, None]], dim=1)
         origin, rot = camera_pose(body_xyz, tk(self.rot), tk(self.pan), tk(self.tilt))
-        frame = self.rig.render(self.backend, self.pool.scene, tile, origin, rot, self._goals(idx), self._noise_rng)
-        arrays = dict(agent_xy=xy, points=frame.points, point_mask=frame.point_mask,
-                      goal_points=frame.goal_points, goal_mask=frame.goal_mask)
+        frame = self.rig.render(
+            self.backend, self.pool.scene, tile, origin, rot, self._goals(idx), self._noise_rng
+        )
+        arrays = dict(
+            agent_xy=xy,
+            points=frame.points,
+            point_mask=frame.point_mask,
+            goal_points=frame.goal_points,
+            goal_mask=frame.goal_mask,
+        )
         if not self.backend.accepts_torch:
             arrays = {k: v.cpu().numpy() for k, v in arrays.items()}
         for state in self.beliefs.values():
             sub = self._belief_subset(state, idx)
             if reset:
-                mask = np.ones(sub.num_envs, bool) if not self.backend.accepts_torch else \
-                    torch.ones(sub.num_envs, dtype=torch.bool, device=self.device)
+                mask = (
+                    np.ones(sub.num_envs, bool)
+                    if not self.backend.accepts_torch
+                    else torch.ones(sub.num_envs, dtype=torch.bool, device=self.device)
+                )
                 self.backend.belief_reset(sub, mask, arrays["agent_xy"])
             self.backend.belief_update(sub, **arrays)
             if idx is not None:
@@ -314,22 +369,34 @@ class NavEnv:
         gravity = -rot[:, 2, :]  # R_bodyᵀ · (0, 0, −1)
         robot = obs_terms.robot_state(tk(self.history), cam_dir, tk(self.gimbal_rates), z, gravity)
         goal_xy = pool.goal_xy[tile]
-        goal_rel = torch.cat([obs_terms.yaw_frame(yaw, goal_xy - xy), (tk(self.marker_z) - z)[:, None]], dim=1)
+        goal_rel = torch.cat(
+            [obs_terms.yaw_frame(yaw, goal_xy - xy), (tk(self.marker_z) - z)[:, None]], dim=1
+        )
         priv = obs_terms.privileged_vector(
-            family=pool.family[tile], instance=pool.instance[tile], difficulty=tk(self.curriculum.difficulty),
-            phi=tk(self.phi), phi_star=pool.phi_spawn[tile], goal_rel=goal_rel, phi_clip=cfg.phi_ratio_clip)
+            family=pool.family[tile],
+            instance=pool.instance[tile],
+            difficulty=tk(self.curriculum.difficulty),
+            phi=tk(self.phi),
+            phi_star=pool.phi_spawn[tile],
+            goal_rel=goal_rel,
+            phi_clip=cfg.phi_ratio_clip,
+        )
         out = {"robot": robot, "privileged": priv}
         for name, scale in (("fine", C.FINE), ("coarse", C.COARSE)):
             out[f"bm_{name}"] = self._belief_view(self._belief_subset(self.beliefs[name], idx), xy, yaw, z)
-            out[f"gt_{name}"] = obs_terms.gt_maps(pool, tile, xy, yaw, z, goal_xy, scale,
-                                                  height_clip=cfg.gt_height_clip)
+            out[f"gt_{name}"] = obs_terms.gt_maps(
+                pool, tile, xy, yaw, z, goal_xy, scale, height_clip=cfg.gt_height_clip
+            )
         return out
 
-    def _belief_view(self, state: BeliefState, xy: torch.Tensor, yaw: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+    def _belief_view(
+        self, state: BeliefState, xy: torch.Tensor, yaw: torch.Tensor, z: torch.Tensor
+    ) -> torch.Tensor:
         if self.backend.accepts_torch:
             return self.backend.belief_view(state, agent_xy=xy, yaw=yaw, foot_z=z)
-        view = self.backend.belief_view(state, agent_xy=xy.cpu().numpy(), yaw=yaw.cpu().numpy(),
-                                        foot_z=z.cpu().numpy())
+        view = self.backend.belief_view(
+            state, agent_xy=xy.cpu().numpy(), yaw=yaw.cpu().numpy(), foot_z=z.cpu().numpy()
+        )
         return torch.from_numpy(np.asarray(view, np.float32)).to(self.device)
 
     # -- checkpointing --------------------------------------------------------------------------
@@ -343,18 +410,26 @@ class NavEnv:
         d["curriculum"] = self.curriculum.state_dict()
         d["rng"] = self._rng.get_state().clone()
         d["noise_rng"] = self._noise_rng.get_state().clone()
-        d["beliefs"] = {name: {"stats": torch.as_tensor(np.array(s.stats) if isinstance(s.stats, np.ndarray)
-                                                        else s.stats.clone()),
-                               "origin": torch.as_tensor(np.array(s.origin) if isinstance(s.origin, np.ndarray)
-                                                         else s.origin.clone())}
-                        for name, s in self.beliefs.items()}
+        d["beliefs"] = {
+            name: {
+                "stats": torch.as_tensor(
+                    np.array(s.stats) if isinstance(s.stats, np.ndarray) else s.stats.clone()
+                ),
+                "origin": torch.as_tensor(
+                    np.array(s.origin) if isinstance(s.origin, np.ndarray) else s.origin.clone()
+                ),
+            }
+            for name, s in self.beliefs.items()
+        }
         return d
 
     def load_state_dict(self, d: dict[str, Any]) -> None:
         """Restore a :meth:`state_dict` (same config size and tile pool)."""
         if int(d["num_envs"]) != self.num_envs or int(d["num_tiles"]) != self.pool.num_tiles:
-            raise ValueError(f"state is for {d['num_envs']} envs on {d['num_tiles']} tiles; this environment "
-                             f"has {self.num_envs} envs on {self.pool.num_tiles} tiles")
+            raise ValueError(
+                f"state is for {d['num_envs']} envs on {d['num_tiles']} tiles; this environment "
+                f"has {self.num_envs} envs on {self.pool.num_tiles} tiles"
+            )
         for k in _STATE_KEYS:
             cur = getattr(self, k)
             v = torch.as_tensor(d[k]).to(device=self.device, dtype=cur.dtype)

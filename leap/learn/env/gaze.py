@@ -48,7 +48,8 @@ class SweepGaze:
         c = self.cfg
         pan = c.sweep_pan_amplitude * torch.sin(2 * math.pi * t / c.sweep_pan_period + self.phase[:, 0])
         tilt = c.sweep_tilt_offset + c.sweep_tilt_amplitude * torch.sin(
-            2 * math.pi * t / c.sweep_tilt_period + self.phase[:, 1])
+            2 * math.pi * t / c.sweep_tilt_period + self.phase[:, 1]
+        )
         return pan, tilt
 
     def resample(self, mask: torch.Tensor, generator: torch.Generator) -> None:

@@ -55,8 +55,13 @@ assert ROBOT_STATE_LAYOUT["gravity"].stop == C.ROBOT_STATE_DIM
 assert PRIVILEGED_LAYOUT["goal"].stop == C.PRIVILEGED_DIM
 
 
-def robot_state(history: torch.Tensor, camera_direction: torch.Tensor, gimbal_rates: torch.Tensor,
-                height: torch.Tensor, gravity: torch.Tensor) -> torch.Tensor:
+def robot_state(
+    history: torch.Tensor,
+    camera_direction: torch.Tensor,
+    gimbal_rates: torch.Tensor,
+    height: torch.Tensor,
+    gravity: torch.Tensor,
+) -> torch.Tensor:
     """Concatenate the robot state (§9), shape (N, 33), float32.
 
     Args:
@@ -67,8 +72,9 @@ def robot_state(history: torch.Tensor, camera_direction: torch.Tensor, gimbal_ra
         gravity: Unit gravity direction in the body frame, shape (N, 3).
     """
     n = history.shape[0]
-    return torch.cat([history.reshape(n, 6 * HISTORY), camera_direction, gimbal_rates, height[:, None], gravity],
-                     dim=1)
+    return torch.cat(
+        [history.reshape(n, 6 * HISTORY), camera_direction, gimbal_rates, height[:, None], gravity], dim=1
+    )
 
 
 def yaw_frame(yaw: torch.Tensor, vec: torch.Tensor) -> torch.Tensor:
@@ -79,9 +85,16 @@ def yaw_frame(yaw: torch.Tensor, vec: torch.Tensor) -> torch.Tensor:
     return torch.stack([c * vec[..., 0] + s * vec[..., 1], -s * vec[..., 0] + c * vec[..., 1]], dim=-1)
 
 
-def privileged_vector(*, family: torch.Tensor, instance: torch.Tensor, difficulty: torch.Tensor,
-                      phi: torch.Tensor, phi_star: torch.Tensor, goal_rel: torch.Tensor,
-                      phi_clip: float) -> torch.Tensor:
+def privileged_vector(
+    *,
+    family: torch.Tensor,
+    instance: torch.Tensor,
+    difficulty: torch.Tensor,
+    phi: torch.Tensor,
+    phi_star: torch.Tensor,
+    goal_rel: torch.Tensor,
+    phi_clip: float,
+) -> torch.Tensor:
     """Privileged critic vector (§9), shape (N, 110), float32.
 
     Args:
@@ -98,7 +111,9 @@ def privileged_vector(*, family: torch.Tensor, instance: torch.Tensor, difficult
     inst = torch.zeros(n, len(C.TRAIN_SEEDS), dtype=torch.float32, device=family.device)
     has = instance >= 0
     inst[has.nonzero()[:, 0], instance[has]] = 1.0
-    ratio = torch.where(torch.isfinite(phi), phi / phi_star, torch.full_like(phi, phi_clip)).clamp(0.0, phi_clip)
+    ratio = torch.where(torch.isfinite(phi), phi / phi_star, torch.full_like(phi, phi_clip)).clamp(
+        0.0, phi_clip
+    )
     return torch.cat([fam, inst, difficulty[:, None].float(), ratio[:, None], goal_rel], dim=1)
 
 
@@ -116,8 +131,17 @@ def view_points(xy: torch.Tensor, yaw: torch.Tensor, resolution: float, size: in
     return torch.stack([x, y], dim=-1)
 
 
-def gt_maps(pool: TilePool, tile: torch.Tensor, xy: torch.Tensor, yaw: torch.Tensor, foot_z: torch.Tensor,
-            goal_xy: torch.Tensor, scale: C.BeliefScale, *, height_clip: float) -> torch.Tensor:
+def gt_maps(
+    pool: TilePool,
+    tile: torch.Tensor,
+    xy: torch.Tensor,
+    yaw: torch.Tensor,
+    foot_z: torch.Tensor,
+    goal_xy: torch.Tensor,
+    scale: C.BeliefScale,
+    *,
+    height_clip: float,
+) -> torch.Tensor:
     """Ground-truth maps on the view grid of one scale (§9), shape (N, 2, V, V), float32.
 
     Channel 0: terrain height of the tile cell containing the view-cell centre, minus foot level
@@ -139,5 +163,5 @@ def gt_maps(pool: TilePool, tile: torch.Tensor, xy: torch.Tensor, yaw: torch.Ten
     h = pool.height_at(tile, pts, outside=float("-inf")) - foot_z[:, None, None]
     h = h.clamp(-height_clip, height_clip)
     d = pts - goal_xy[:, None, None, :]
-    goal = ((d * d).sum(-1) <= C.GOAL_RADIUS ** 2).float()
+    goal = ((d * d).sum(-1) <= C.GOAL_RADIUS**2).float()
     return torch.stack([h, goal], dim=1)

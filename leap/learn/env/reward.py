@@ -34,7 +34,9 @@ def success(phi: torch.Tensor) -> torch.Tensor:
     return phi < C.R_GOAL
 
 
-def reward(phi_prev: torch.Tensor, phi: torch.Tensor, phi_star: torch.Tensor, fall: torch.Tensor) -> torch.Tensor:
+def reward(
+    phi_prev: torch.Tensor, phi: torch.Tensor, phi_star: torch.Tensor, fall: torch.Tensor
+) -> torch.Tensor:
     """Total step reward (§9), shape (N,), float32.
 
     Args:
@@ -43,5 +45,6 @@ def reward(phi_prev: torch.Tensor, phi: torch.Tensor, phi_star: torch.Tensor, fa
         phi_star: φ(x0*) [m], shape (N,).
         fall: Fall this step (leaving the tile included), shape (N,), bool.
     """
-    return (progress(phi_prev, phi, phi_star) + success(phi).float()
-            - C.FALL_PENALTY * fall.float() - C.TIME_COST)
+    return (
+        progress(phi_prev, phi, phi_star) + success(phi).float() - C.FALL_PENALTY * fall.float() - C.TIME_COST
+    )

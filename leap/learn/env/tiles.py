@@ -77,8 +77,9 @@ class TilePool:
 
     # -- construction ---------------------------------------------------------------------------
     @classmethod
-    def from_tiles(cls, tiles: Sequence[Any], *, backend: Backend | str | None = None,
-                   device: str | torch.device = "cpu") -> TilePool:
+    def from_tiles(
+        cls, tiles: Sequence[Any], *, backend: Backend | str | None = None, device: str | torch.device = "cpu"
+    ) -> TilePool:
         """Stack solved tiles (``leap.terrain.tile.SolvedTile``) into a pool.
 
         Args:
@@ -102,8 +103,10 @@ class TilePool:
             t = st.tile
             h = np.asarray(t.heights, np.float32)
             if h.shape != shape or abs(float(t.resolution) - res) > 1e-9:
-                raise ValueError(f"tiles[{k}] has shape {h.shape} at r = {t.resolution}; "
-                                 f"expected {shape} at r = {res} (all tiles must match)")
+                raise ValueError(
+                    f"tiles[{k}] has shape {h.shape} at r = {t.resolution}; "
+                    f"expected {shape} at r = {res} (all tiles must match)"
+                )
             p = np.asarray(st.phi, np.float32)
             f = np.asarray(st.feasible, bool)
             if p.shape != shape or f.shape != shape:
@@ -138,13 +141,21 @@ class TilePool:
         heights_t = dev(heights_np, torch.float32)
         scene = backend.scene(heights_t if backend.accepts_torch else heights_np, resolution=res)
         return cls(
-            heights=heights_t, phi=dev(np.stack(phi), torch.float32), feasible=dev(np.stack(feas), torch.bool),
-            chain_points=dev(cp, torch.float32), chain_arclength=dev(ca, torch.float32),
+            heights=heights_t,
+            phi=dev(np.stack(phi), torch.float32),
+            feasible=dev(np.stack(feas), torch.bool),
+            chain_points=dev(cp, torch.float32),
+            chain_arclength=dev(ca, torch.float32),
             chain_count=dev([len(c) for c in chains], torch.int64),
             chain_length=dev([float(a[-1] - a[0]) for a in arcs], torch.float32),
-            phi_spawn=dev(phi_spawn, torch.float32), family=dev(fam, torch.int64), instance=dev(inst, torch.int64),
-            goal_xy=dev(np.stack(goal_xy), torch.float32), goal_z=dev(goal_z, torch.float32),
-            resolution=res, scene=scene, backend=backend,
+            phi_spawn=dev(phi_spawn, torch.float32),
+            family=dev(fam, torch.int64),
+            instance=dev(inst, torch.int64),
+            goal_xy=dev(np.stack(goal_xy), torch.float32),
+            goal_z=dev(goal_z, torch.float32),
+            resolution=res,
+            scene=scene,
+            backend=backend,
         )
 
     # -- shape ----------------------------------------------------------------------------------
@@ -186,18 +197,24 @@ class TilePool:
         iy = iy.clamp(0, h - 1).long()
         return ix, iy, inside
 
-    def _gather(self, grid: torch.Tensor, tile: torch.Tensor, ix: torch.Tensor, iy: torch.Tensor) -> torch.Tensor:
+    def _gather(
+        self, grid: torch.Tensor, tile: torch.Tensor, ix: torch.Tensor, iy: torch.Tensor
+    ) -> torch.Tensor:
         h, w = self.shape
         t = tile.reshape(tile.shape + (1,) * (ix.dim() - tile.dim()))
         flat = (t * h + iy) * w + ix
         return grid.reshape(-1)[flat.reshape(-1)].reshape(flat.shape)
 
-    def cells(self, grid: torch.Tensor, tile: torch.Tensor, ix: torch.Tensor, iy: torch.Tensor) -> torch.Tensor:
+    def cells(
+        self, grid: torch.Tensor, tile: torch.Tensor, ix: torch.Tensor, iy: torch.Tensor
+    ) -> torch.Tensor:
         """Read ``grid`` (T, H, W) at integer cells; ``ix``, ``iy`` (N, ...) must lie in the tile;
         ``tile`` (N,) broadcasts over the trailing dims."""
         return self._gather(grid, tile, ix, iy)
 
-    def sample(self, grid: torch.Tensor, tile: torch.Tensor, xy: torch.Tensor, outside: float) -> torch.Tensor:
+    def sample(
+        self, grid: torch.Tensor, tile: torch.Tensor, xy: torch.Tensor, outside: float
+    ) -> torch.Tensor:
         """Read a per-cell grid at the cells containing continuous points.
 
         Args:
@@ -213,7 +230,9 @@ class TilePool:
         v = self._gather(grid, tile, ix, iy)
         return torch.where(inside, v, torch.full_like(v, outside))
 
-    def height_at(self, tile: torch.Tensor, xy: torch.Tensor, *, outside: float = float("nan")) -> torch.Tensor:
+    def height_at(
+        self, tile: torch.Tensor, xy: torch.Tensor, *, outside: float = float("nan")
+    ) -> torch.Tensor:
         """Terrain height of the containing cell [m], shape (N, ...); ``outside`` off the tile."""
         return self.sample(self.heights, tile, xy, outside)
 

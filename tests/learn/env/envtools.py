@@ -55,8 +55,9 @@ class HandSolved:
     phi_spawn: float
 
 
-def solved_tile(heights: np.ndarray, *, goal_xy, chain, family: str = "pillars", seed: int = 0,
-                resolution: float = RES) -> HandSolved:
+def solved_tile(
+    heights: np.ndarray, *, goal_xy, chain, family: str = "pillars", seed: int = 0, resolution: float = RES
+) -> HandSolved:
     """A solved tile from a heightmap, a goal and a hand-made chain (start → goal) [m]."""
     h = np.asarray(heights, np.float32)
     feas = feasible_mask(h, resolution=resolution)
@@ -67,10 +68,25 @@ def solved_tile(heights: np.ndarray, *, goal_xy, chain, family: str = "pillars",
     arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))]).astype(np.float32)
     ix, iy = (int(np.floor(c / resolution)) for c in pts[0])
     gx, gy = (int(np.floor(c / resolution)) for c in goal_xy)
-    tile = HandTile(family=family, seed=seed, resolution=resolution, heights=h, spawn_xy=pts[0], spawn_yaw=0.0,
-                    goal_xy=np.asarray(goal_xy, np.float32), goal_z=float(h[gy, gx]) + 1.0)
-    return HandSolved(tile=tile, feasible=feas, cost=cost, slope=slope, phi=phi,
-                      chain=HandChain(points=pts, arclength=arc), phi_spawn=float(phi[iy, ix]))
+    tile = HandTile(
+        family=family,
+        seed=seed,
+        resolution=resolution,
+        heights=h,
+        spawn_xy=pts[0],
+        spawn_yaw=0.0,
+        goal_xy=np.asarray(goal_xy, np.float32),
+        goal_z=float(h[gy, gx]) + 1.0,
+    )
+    return HandSolved(
+        tile=tile,
+        feasible=feas,
+        cost=cost,
+        slope=slope,
+        phi=phi,
+        chain=HandChain(points=pts, arclength=arc),
+        phi_spawn=float(phi[iy, ix]),
+    )
 
 
 def flat_heights(extent=(4.0, 3.0), resolution: float = RES, z: float = 0.0) -> np.ndarray:
@@ -79,7 +95,9 @@ def flat_heights(extent=(4.0, 3.0), resolution: float = RES, z: float = 0.0) -> 
     return np.full((h, w), z, np.float32)
 
 
-def paint(h: np.ndarray, x0: float, x1: float, y0: float, y1: float, z: float, resolution: float = RES) -> None:
+def paint(
+    h: np.ndarray, x0: float, x1: float, y0: float, y1: float, z: float, resolution: float = RES
+) -> None:
     """Set the cells whose centres lie in [x0, x1) × [y0, y1) to height z (in place)."""
     ys, xs = (np.arange(n) * resolution + resolution / 2 for n in h.shape)
     m = (xs[None, :] >= x0) & (xs[None, :] < x1) & (ys[:, None] >= y0) & (ys[:, None] < y1)
@@ -88,7 +106,9 @@ def paint(h: np.ndarray, x0: float, x1: float, y0: float, y1: float, z: float, r
 
 def make_env(tiles, *, device: str = "cpu", seed: int = 0, **cfg) -> NavEnv:
     """A small NavEnv on the NumPy backend (cpu_test_config + overrides)."""
-    pool = tiles if isinstance(tiles, TilePool) else TilePool.from_tiles(tiles, backend="numpy", device=device)
+    pool = (
+        tiles if isinstance(tiles, TilePool) else TilePool.from_tiles(tiles, backend="numpy", device=device)
+    )
     return NavEnv(cpu_test_config(**cfg), pool, device=device, seed=seed)
 
 

@@ -75,7 +75,9 @@ def test_a_low_step_is_climbed():
     """A 0.3 m step (≤ Δh_max) neither blocks nor makes a fall."""
     h = flat_heights()
     paint(h, 2.0, 4.0, 0.0, 3.0, 0.3)
-    pool = TilePool.from_tiles([solved_tile(h, goal_xy=(3.5, 1.5), chain=[(0.5, 1.5), (3.5, 1.5)])], backend="numpy")
+    pool = TilePool.from_tiles(
+        [solved_tile(h, goal_xy=(3.5, 1.5), chain=[(0.5, 1.5), (3.5, 1.5)])], backend="numpy"
+    )
     path, falls, blocked, _ = _walk(pool, (1.0, 1.5), 0.0, 1.0, 20)
     assert not any(falls) and not any(blocked) and float(path[-1][0, 0]) == pytest.approx(3.0, abs=1e-4)
 
@@ -92,8 +94,14 @@ def test_leaving_the_tile_is_a_fall(flat_tile):
 def test_yaw_turns_while_blocked(pillar_tile):
     """A blocked body still turns: yaw integrates ψ̇·dt every step."""
     pool = TilePool.from_tiles([pillar_tile], backend="numpy")
-    s = integrate_body(pool, torch.zeros(1, dtype=torch.int64), torch.tensor([[1.82, 1.5]]), torch.tensor([0.0]),
-                       torch.tensor([1.0]), torch.tensor([0.5]))
+    s = integrate_body(
+        pool,
+        torch.zeros(1, dtype=torch.int64),
+        torch.tensor([[1.82, 1.5]]),
+        torch.tensor([0.0]),
+        torch.tensor([1.0]),
+        torch.tensor([0.5]),
+    )
     assert bool(s.blocked) and float(s.yaw) == pytest.approx(0.05)
 
 
@@ -103,12 +111,19 @@ def test_attitude_follows_the_footprint_normal():
     w, hh = 80, 60
     xs = (torch.arange(w) + 0.5) * r
     heights = (0.2 * xs)[None, :].repeat(hh, 1).numpy()
-    pool = TilePool.from_tiles([solved_tile(heights, goal_xy=(3.5, 1.5), chain=[(0.5, 1.5), (3.5, 1.5)])],
-                               backend="numpy")
-    rot = body_attitude(pool, torch.zeros(2, dtype=torch.int64), torch.tensor([[2.0, 1.5], [2.0, 1.5]]),
-                        torch.tensor([0.0, math.pi / 2]))
+    pool = TilePool.from_tiles(
+        [solved_tile(heights, goal_xy=(3.5, 1.5), chain=[(0.5, 1.5), (3.5, 1.5)])], backend="numpy"
+    )
+    rot = body_attitude(
+        pool,
+        torch.zeros(2, dtype=torch.int64),
+        torch.tensor([[2.0, 1.5], [2.0, 1.5]]),
+        torch.tensor([0.0, math.pi / 2]),
+    )
     a = math.atan(0.2)
     torch.testing.assert_close(rot[0, :, 0], torch.tensor([math.cos(a), 0.0, math.sin(a)]), atol=1e-5, rtol=0)
-    torch.testing.assert_close(rot[0, :, 2], torch.tensor([-math.sin(a), 0.0, math.cos(a)]), atol=1e-5, rtol=0)
+    torch.testing.assert_close(
+        rot[0, :, 2], torch.tensor([-math.sin(a), 0.0, math.cos(a)]), atol=1e-5, rtol=0
+    )
     # Heading +y across the slope: no pitch, rolled so that body z is the normal.
     torch.testing.assert_close(rot[1, :, 0], torch.tensor([0.0, 1.0, 0.0]), atol=1e-5, rtol=0)

@@ -28,7 +28,9 @@ def pool(pillar_tile, flat_tile) -> TilePool:
 def test_pool_lookup_reads_containing_cell_and_outside_is_infeasible(pool):
     """Lookups read the cell containing the point; off the tile φ = inf, infeasible, no height."""
     tile = torch.tensor([0, 0, 0, 0])
-    xy = torch.tensor([[2.0, 1.2], [1.999, 1.2], [-0.01, 1.0], [1.0, 3.0]])  # pillar corner, left of it, outside ×2
+    xy = torch.tensor(
+        [[2.0, 1.2], [1.999, 1.2], [-0.01, 1.0], [1.0, 3.0]]
+    )  # pillar corner, left of it, outside ×2
     h = pool.height_at(tile, xy)
     assert h[0] == 1.0 and h[1] == 0.0 and torch.isnan(h[2:]).all()
     assert torch.isinf(pool.phi_at(tile, xy)[2:]).all()
@@ -47,14 +49,18 @@ def test_chain_point_measures_difficulty_from_the_goal(pool):
     want = torch.tensor([[0.5, 1.5], [3.5, 2.7], [1.5 + 2.0 * half / l2, 2.6 + 0.1 * half / l2]])
     torch.testing.assert_close(p, want, atol=1e-5, rtol=0)
     # Tile 1 (two points, padded to three): d = 0.25 → 3/4 of the way along.
-    torch.testing.assert_close(pool.chain_point(torch.tensor([1]), torch.tensor([0.25])), torch.tensor([[2.75, 1.5]]))
+    torch.testing.assert_close(
+        pool.chain_point(torch.tensor([1]), torch.tensor([0.25])), torch.tensor([[2.75, 1.5]])
+    )
 
 
 def test_pool_rejects_mismatched_tiles(flat_tile):
     """Tiles of different shapes cannot be stacked; the message names the tile."""
     import dataclasses
 
-    small = dataclasses.replace(flat_tile, tile=dataclasses.replace(flat_tile.tile, heights=flat_tile.tile.heights[:10]))
+    small = dataclasses.replace(
+        flat_tile, tile=dataclasses.replace(flat_tile.tile, heights=flat_tile.tile.heights[:10])
+    )
     with pytest.raises(ValueError, match=r"tiles\[1\]"):
         TilePool.from_tiles([flat_tile, small], backend="numpy")
 
@@ -75,8 +81,11 @@ def test_curriculum_update_by_hand():
     cur.update(done, success=success, struggle=st)
     torch.testing.assert_close(cur.difficulty, torch.tensor([0.55, 0.45, 0.45, 0.5, 1.0, 0.02]))
     cur.difficulty = torch.tensor([0.03] * 6)
-    cur.update(torch.ones(6, dtype=torch.bool), success=torch.zeros(6, dtype=torch.bool),
-               struggle=torch.ones(6, dtype=torch.bool))
+    cur.update(
+        torch.ones(6, dtype=torch.bool),
+        success=torch.zeros(6, dtype=torch.bool),
+        struggle=torch.ones(6, dtype=torch.bool),
+    )
     assert cur.difficulty.tolist() == [0.0] * 6
 
 
@@ -91,8 +100,9 @@ def test_time_budget_formula():
 # -- actuation -----------------------------------------------------------------------------------
 def test_squash_maps_to_ranges():
     """Affine tanh: 0 → range centre, ±large → the range ends, atanh(0.5) → 3/4 of the range."""
-    raw = torch.tensor([[0.0, 0.0, 0.0, 0.0], [20.0, 20.0, 20.0, 20.0], [-20.0, -20.0, -20.0, -20.0],
-                        [math.atanh(0.5)] * 4])
+    raw = torch.tensor(
+        [[0.0, 0.0, 0.0, 0.0], [20.0, 20.0, 20.0, 20.0], [-20.0, -20.0, -20.0, -20.0], [math.atanh(0.5)] * 4]
+    )
     out = squash_actions(raw)
     torch.testing.assert_close(out[0], torch.tensor([0.6, 0.0, 0.0, 0.0]))
     torch.testing.assert_close(out[1], torch.tensor([1.5, 1.5, 0.9, 0.9]))
@@ -137,10 +147,14 @@ def test_camera_pose_pan_left_tilt_down():
     axis = gimbal_rotation(torch.tensor([math.pi / 2, 0.0]), torch.tensor([0.0, -math.pi / 2]))[:, :, 0]
     torch.testing.assert_close(axis, torch.tensor([[0.0, 1.0, 0.0], [0.0, 0.0, -1.0]]), atol=1e-6, rtol=0)
     yaw = math.pi / 2  # body heading +y
-    rot = torch.tensor([[[math.cos(yaw), -math.sin(yaw), 0.0], [math.sin(yaw), math.cos(yaw), 0.0], [0.0, 0.0, 1.0]]])
+    rot = torch.tensor(
+        [[[math.cos(yaw), -math.sin(yaw), 0.0], [math.sin(yaw), math.cos(yaw), 0.0], [0.0, 0.0, 1.0]]]
+    )
     origin, cam = camera_pose(torch.tensor([[1.0, 2.0, 0.5]]), rot, torch.tensor([0.0]), torch.tensor([-0.3]))
     torch.testing.assert_close(origin, torch.tensor([[1.0, 2.3, 0.9]]), atol=1e-6, rtol=0)
-    torch.testing.assert_close(cam[0, :, 0], torch.tensor([0.0, math.cos(0.3), -math.sin(0.3)]), atol=1e-6, rtol=0)
+    torch.testing.assert_close(
+        cam[0, :, 0], torch.tensor([0.0, math.cos(0.3), -math.sin(0.3)]), atol=1e-6, rtol=0
+    )
     torch.testing.assert_close(cam[0].T @ cam[0], torch.eye(3), atol=1e-6, rtol=0)
 
 
@@ -161,8 +175,12 @@ def test_sweep_target_formula():
     sw.phase = torch.tensor([[0.0, 0.0], [math.pi / 2, -math.pi / 2]])
     pan, tilt = sw.target(torch.tensor([3.0, 0.0]))
     torch.testing.assert_close(pan, torch.tensor([C.PAN_LIMIT, C.PAN_LIMIT]))
-    torch.testing.assert_close(tilt, torch.tensor([math.radians(-30) + math.radians(30) * math.sin(2 * math.pi * 3 / 7.4),
-                                                   math.radians(-60)]))
+    torch.testing.assert_close(
+        tilt,
+        torch.tensor(
+            [math.radians(-30) + math.radians(30) * math.sin(2 * math.pi * 3 / 7.4), math.radians(-60)]
+        ),
+    )
 
 
 def test_sweep_rates_are_limited():
@@ -175,9 +193,15 @@ def test_sweep_rates_are_limited():
 # -- observation terms ---------------------------------------------------------------------------
 def test_privileged_vector_layout_by_hand():
     """[family one-hot 5 | instance one-hot 100 | d | clip(φ/φ*) | goal (3)]; inf φ and held-out seeds."""
-    v = privileged_vector(family=torch.tensor([2, 4]), instance=torch.tensor([7, -1]), difficulty=torch.tensor([0.3, 1.0]),
-                          phi=torch.tensor([5.0, math.inf]), phi_star=torch.tensor([10.0, 10.0]),
-                          goal_rel=torch.tensor([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]), phi_clip=2.0)
+    v = privileged_vector(
+        family=torch.tensor([2, 4]),
+        instance=torch.tensor([7, -1]),
+        difficulty=torch.tensor([0.3, 1.0]),
+        phi=torch.tensor([5.0, math.inf]),
+        phi_star=torch.tensor([10.0, 10.0]),
+        goal_rel=torch.tensor([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]),
+        phi_clip=2.0,
+    )
     assert v.shape == (2, 110)
     want = torch.zeros(2, 110)
     want[0, 2] = want[1, 4] = 1.0
@@ -200,16 +224,32 @@ def test_gt_maps_heights_and_goal_disk(pool):
     """GT height = terrain − foot (clipped, −clip off the tile); goal mask = centres in the 0.5 m disk."""
     tile = torch.tensor([0])
     xy = torch.tensor([[1.6, 1.5]])  # pillar starts 0.4 m ahead
-    g = gt_maps(pool, tile, xy, torch.tensor([0.0]), torch.tensor([0.2]), torch.tensor([[1.6, 1.5]]), C.FINE,
-                height_clip=2.0)
+    g = gt_maps(
+        pool,
+        tile,
+        xy,
+        torch.tensor([0.0]),
+        torch.tensor([0.2]),
+        torch.tensor([[1.6, 1.5]]),
+        C.FINE,
+        height_clip=2.0,
+    )
     assert g.shape == (1, 2, 32, 32)
     # View cell (20, 15): forward 0.45, left −0.05 → (2.05, 1.45), on the pillar: 1.0 − 0.2.
     assert g[0, 0, 20, 15] == pytest.approx(0.8) and g[0, 0, 10, 15] == pytest.approx(-0.2)
     # Goal disk at the agent: centres at (m + ½, n + ½)·0.1 m with (m + ½)² + (n + ½)² ≤ 25. Per
     # quadrant, m = 0..4 admit n ≤ 4, 4, 3, 3, 1 → 5 + 5 + 4 + 4 + 2 = 20 cells; 80 in all.
     assert g[0, 1].sum() == 80
-    far = gt_maps(pool, tile, torch.tensor([[0.2, 0.2]]), torch.tensor([math.pi]), torch.tensor([0.0]),
-                  torch.tensor([[3.0, 3.0]]), C.COARSE, height_clip=2.0)
+    far = gt_maps(
+        pool,
+        tile,
+        torch.tensor([[0.2, 0.2]]),
+        torch.tensor([math.pi]),
+        torch.tensor([0.0]),
+        torch.tensor([[3.0, 3.0]]),
+        C.COARSE,
+        height_clip=2.0,
+    )
     assert far[0, 0, 0, 0] == -2.0  # far ahead (towards −x) is off the tile
     # Goal 2.8 m behind and 2.8 m right: cell (11, 11) has its centre at (2.9, 2.9), 0.14 m away;
     # the next centres (3.5, 2.9), (2.9, 3.5) are 0.51 m away.
@@ -228,7 +268,7 @@ def test_reward_terms_by_hand():
 def test_progress_telescopes():
     """Σ progress over a path = (φ(x0) − φ(x_T))/φ*, whatever the path."""
     phis = torch.tensor([7.0, 6.5, 6.9, 4.0, 4.4, 1.0, 0.3])
-    total = sum(progress(phis[k - 1:k], phis[k:k + 1], torch.tensor([8.0])) for k in range(1, len(phis)))
+    total = sum(progress(phis[k - 1 : k], phis[k : k + 1], torch.tensor([8.0])) for k in range(1, len(phis)))
     torch.testing.assert_close(total, torch.tensor([(7.0 - 0.3) / 8.0]))
 
 

@@ -78,7 +78,9 @@ def test_robot_state_layout_by_hand(flat_tile):
     s = obs["robot"][0]
     torch.testing.assert_close(s[6:12], torch.tensor([*a1[0].tolist(), v1, w1]))
     v2 = 0.25 * 0.8 * (-0.3 + 1.8 * (math.tanh(3.0) + 1) / 2) + 0.75 * v1
-    torch.testing.assert_close(s[:6], torch.tensor([*a2[0].tolist(), v2, 0.25 * 0.5 * 1.5 * math.tanh(-1.0) + 0.75 * w1]))
+    torch.testing.assert_close(
+        s[:6], torch.tensor([*a2[0].tolist(), v2, 0.25 * 0.5 * 1.5 * math.tanh(-1.0) + 0.75 * w1])
+    )
     torch.testing.assert_close(s[28], torch.tensor(0.9 * math.tanh(-2.0)))
 
 
@@ -241,7 +243,6 @@ def test_state_dict_round_trip_reproduces_the_next_steps(pool):
     assert any(bool(i["done"].any()) for *_, i in first)  # the window crossed at least one reset
 
 
-
 @pytest.mark.cuda
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
 def test_cuda_env_matches_cpu(flat_tile, pillar_tile):
@@ -252,7 +253,9 @@ def test_cuda_env_matches_cpu(flat_tile, pillar_tile):
     cpu.reset()
     gpu.reset()
     # Same episodes on both (the generators are device-specific: keep the gpu's own streams).
-    gpu.load_state_dict({**cpu.state_dict(), "rng": gpu._rng.get_state(), "noise_rng": gpu._noise_rng.get_state()})
+    gpu.load_state_dict(
+        {**cpu.state_dict(), "rng": gpu._rng.get_state(), "noise_rng": gpu._noise_rng.get_state()}
+    )
     for a in _actions(4, 30, seed=3):
         o1, r1, t1, u1, _ = cpu.step(a)
         o2, r2, t2, u2, _ = gpu.step(a.cuda())
