@@ -294,8 +294,8 @@ def load_policy_run(path: str | os.PathLike, *, device: str = "cpu") -> Run:
     for key in ("config", "policy", "variant"):
         if key not in state:
             raise ValueError(f"checkpoint {str(path)!r} lacks {key!r}")
-    cfg = state["config"]
-    if isinstance(cfg, str):
+    cfg = state.get("train_config", state["config"])
+    if isinstance(cfg, str):  # checkpoints written before "train_config" existed
         cfg = _train_config_from_repr(cfg)
     variant = str(state["variant"])
     policy = ActorCritic(variant=variant, config=cfg.policy)

@@ -240,7 +240,8 @@ def train(
                     "num_envs": cfg.num_envs,
                     "rollout": cfg.rollout,
                     "variant": cfg.variant,
-                    "config": repr(cfg),
+                    "config": repr(cfg),  # for people reading the file
+                    "train_config": cfg,  # the object itself, for leap-eval and tools
                     "policy": policy.state_dict(),
                     "ppo": ppo.state_dict(),
                     "ranks": ranks,
