@@ -173,8 +173,9 @@ class RolloutStorage:
         """Yield ``num_minibatches`` disjoint random minibatches covering the T·N samples once.
 
         Each minibatch is a dict: ``obs`` (dict of (B, *shape)), ``actions`` (B, A),
-        ``log_probs``, ``values``, ``advantages``, ``returns`` (B,), with B = T·N // num_minibatches
-        (a remainder of fewer than ``num_minibatches`` samples is dropped).
+        ``log_probs``, ``values``, ``advantages``, ``returns`` (B,). Every sample is used exactly
+        once per call: B = ⌈T·N / num_minibatches⌉ or one less when num_minibatches does not divide
+        T·N (``torch.tensor_split`` of one permutation); the paper's 64 · 4096 / 64 divides exactly.
 
         Args:
             num_minibatches: How many minibatches; must not exceed T·N.
@@ -183,7 +184,6 @@ class RolloutStorage:
         total = self.num_steps * self.num_envs
         if not 0 < num_minibatches <= total:
             raise ValueError(f"num_minibatches must be in [1, {total}], got {num_minibatches}")
-        size = total // num_minibatches
         perm = torch.randperm(total, generator=generator).to(self.device)
         flat_obs = {k: v.flatten(0, 1) for k, v in self.obs.items()}
         flat = {
@@ -193,8 +193,7 @@ class RolloutStorage:
             "advantages": self.advantages.flatten(0, 1),
             "returns": self.returns.flatten(0, 1),
         }
-        for i in range(num_minibatches):
-            idx = perm[i * size : (i + 1) * size]
+        for idx in torch.tensor_split(perm, num_minibatches):
             batch = {k: v[idx] for k, v in flat.items()}
             batch["obs"] = {k: v[idx] for k, v in flat_obs.items()}
             yield batch

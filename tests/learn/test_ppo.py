@@ -121,3 +121,39 @@ def test_gradient_norm_is_clipped(make_obs):
     stats = ppo.update(s, 0)
     assert captured["norm"] <= 0.2 + 1e-5
     assert stats["grad_norm"] > 0
+
+
+def test_clipped_surrogate_and_value_loss_by_hand():
+    """Fixed forward (mean 0, std 1, a = 0), ratios (1.5, 0.5), ε = 0.2, raw advantages, by hand.
+
+    Â = (1, 1):  max(−1.5, −1.2) = −1.2, max(−0.5, −0.8) = −0.5 → L_clip = −0.85.
+    Â = (−1, −1): max(1.5, 1.2) = 1.5,   max(0.5, 0.8) = 0.8    → L_clip = 1.15.
+    V_old = (0, 0), V = (1, 0.5), R = (0.5, 1): V_clip = (0.2, 0.2);
+    max((0.5)², (−0.3)²) = 0.25, max((−0.5)², (−0.8)²) = 0.64 → L_V = 0.445.
+    H = 4·(½ + ½·log 2π) per sample; L = L_clip + 0.5·L_V − 0.01·H.
+    """
+    pi = ActorCritic(variant="active", config=SMALL)
+    value = torch.tensor([1.0, 0.5])
+    ppo = PPO(
+        pi,
+        PPOConfig(normalize_advantages=False),
+        num_iterations=1,
+        forward=lambda obs: (torch.zeros(2, 4), value),
+    )
+    lp0 = -2.0 * math.log(2.0 * math.pi)  # log N(0; 0, 1) summed over 4 channels
+    h = 4.0 * (0.5 + 0.5 * math.log(2.0 * math.pi))
+    for adv, want in ((1.0, -0.85), (-1.0, 1.15)):
+        batch = {
+            "obs": {},
+            "actions": torch.zeros(2, 4),
+            "log_probs": torch.tensor([lp0 - math.log(1.5), lp0 - math.log(0.5)]),
+            "advantages": torch.full((2,), adv),
+            "values": torch.zeros(2),
+            "returns": torch.tensor([0.5, 1.0]),
+        }
+        terms = ppo.losses(batch, entropy_coef=0.01)
+        assert terms["surrogate"].item() == pytest.approx(want, abs=1e-6)
+        assert terms["value_loss"].item() == pytest.approx(0.445, abs=1e-6)
+        assert terms["entropy"].item() == pytest.approx(h, abs=1e-6)
+        assert terms["loss"].item() == pytest.approx(want + 0.5 * 0.445 - 0.01 * h, abs=1e-6)
+        assert terms["clip_fraction"].item() == pytest.approx(1.0)

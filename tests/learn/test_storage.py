@@ -102,3 +102,39 @@ def test_storage_misuse_is_reported():
         )
     with pytest.raises(ValueError, match="num_minibatches"):
         next(s.minibatches(3))
+
+
+def test_minibatches_cover_every_sample_once_when_sizes_do_not_divide():
+    """T·N = 15 samples in 4 minibatches: every sample appears exactly once (sizes 4, 4, 4, 3)."""
+    t, n = 3, 5
+    s = RolloutStorage(num_steps=t, num_envs=n, obs_shapes={"x": (1,)}, action_dim=4)
+    s.obs["x"][:] = torch.arange(t * n, dtype=torch.float32).view(t, n, 1)
+    batches = list(s.minibatches(4, torch.Generator().manual_seed(0)))
+    assert sorted(len(b["obs"]["x"]) for b in batches) == [3, 4, 4, 4]
+    seen = torch.cat([b["obs"]["x"][:, 0] for b in batches])
+    assert sorted(seen.tolist()) == [float(i) for i in range(t * n)]
+
+
+def test_gae_truncation_and_termination_in_one_rollout_by_hand():
+    """T = 4, N = 1, γ = λ = 0.5: truncation at t = 1 (V(final) = 10), termination at t = 2.
+
+    r = (1, 2, 3, 4), V = (1, 2, 3, 4), V_T = 8.
+    t = 3: δ = 4 + 0.5·8 − 4 = 4;                        A = 4
+    t = 2 (terminated): δ = 3 − 3 = 0, cut;              A = 0
+    t = 1 (truncated): r' = 2 + 0.5·10 = 7, δ = 7 − 2 = 5, cut;  A = 5
+    t = 0: δ = 1 + 0.5·2 − 1 = 1;                        A = 1 + 0.25·5 = 2.25
+    R = A + V = (3.25, 7, 3, 8).
+    """
+    s = RolloutStorage(num_steps=4, num_envs=1, obs_shapes={"x": (1,)}, action_dim=4)
+    for t in range(4):
+        s.add_action({"x": torch.zeros(1, 1)}, torch.zeros(1, 4), torch.zeros(1), torch.tensor([t + 1.0]))
+        s.add_outcome(
+            torch.tensor([t + 1.0]),
+            torch.tensor([t == 2]),
+            torch.tensor([t == 1]),
+            torch.tensor([10.0]) if t == 1 else None,
+            gamma=0.5,
+        )
+    s.compute_returns(torch.tensor([8.0]), gamma=0.5, lam=0.5)
+    torch.testing.assert_close(s.advantages[:, 0], torch.tensor([2.25, 5.0, 0.0, 4.0]))
+    torch.testing.assert_close(s.returns[:, 0], torch.tensor([3.25, 7.0, 3.0, 8.0]))
