@@ -138,8 +138,34 @@ def check_same_device(names_values: dict[str, Any]) -> str:
     return next(iter(kinds.values()))
 
 
+def to_float(name: str, value: Any) -> float:
+    """``float(value)``, raising a ``TypeError`` that names the argument for a non-number."""
+    if isinstance(value, (bool, np.bool_, str, bytes)) or (is_array(value) and value.ndim != 0):
+        raise TypeError(f"{name} must be a real number, got {value!r}")
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be a real number, got {value!r} ({type(value).__name__})") from None
+
+
 def check_positive(name: str, value: float) -> float:
-    value = float(value)
+    """Validate a finite number > 0 (e.g. a resolution [m]); return it as a float."""
+    value = to_float(name, value)
     if not (value > 0.0 and np.isfinite(value)):
         raise ValueError(f"{name} must be a finite number > 0, got {value}")
+    return value
+
+
+def check_int(name: str, value: Any, *, minimum: int | None = None) -> int:
+    """Validate an integer argument (a Python or NumPy integer, not a bool or a float); return it.
+
+    Raises ``TypeError`` for a non-integer (``2.5``, ``"2"``, ``True``) and ``ValueError`` below
+    ``minimum``, both naming the argument.
+    """
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        want = "an integer" if minimum is None else f"an integer ≥ {minimum}"
+        raise TypeError(f"{name} must be {want}, got {value!r} ({type(value).__name__})")
+    value = int(value)
+    if minimum is not None and value < minimum:
+        raise ValueError(f"{name} must be an integer ≥ {minimum}, got {value}")
     return value

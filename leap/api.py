@@ -38,6 +38,7 @@ import numpy as np
 from leap import constants as C
 from leap._arrays import (
     check_array,
+    check_int,
     check_positive,
     check_same_device,
     is_torch,
@@ -284,20 +285,11 @@ class Backend(abc.ABC):
                     f"cost must be ≥ 1 (a(x) = 1 + clearance term) or +inf, got min {float(cost.min())}"
                 )
         resolution = check_positive("resolution", resolution)
-        if int(samples) < 2:
-            raise ValueError(f"samples must be an integer ≥ 2, got {samples}")
+        samples = check_int("samples", samples, minimum=2)
         tol = check_positive("tol", tol)
-        if max_sweeps is not None and int(max_sweeps) < 1:
-            raise ValueError(f"max_sweeps must be ≥ 1 or None, got {max_sweeps}")
-        return self._eikonal(
-            cost,
-            slope,
-            goal_mask,
-            resolution,
-            int(samples),
-            tol,
-            None if max_sweeps is None else int(max_sweeps),
-        )
+        if max_sweeps is not None:
+            max_sweeps = check_int("max_sweeps (or None)", max_sweeps, minimum=1)
+        return self._eikonal(cost, slope, goal_mask, resolution, samples, tol, max_sweeps)
 
     def eikonal(
         self,
@@ -329,8 +321,7 @@ class Backend(abc.ABC):
 
         Call :meth:`belief_reset` before the first update to centre the grids on the agents.
         """
-        if int(num_envs) < 0:
-            raise ValueError(f"num_envs must be ≥ 0, got {num_envs}")
+        num_envs = check_int("num_envs", num_envs, minimum=0)
         if not isinstance(scale, C.BeliefScale):
             raise TypeError(f"scale must be a leap.constants.BeliefScale, got {type(scale).__name__}")
         L = scale.grid
@@ -521,9 +512,19 @@ DEFAULT_BACKEND = "numpy"
 
 
 def register_backend(name: str, target: str | type[Backend]) -> None:
-    """Register a backend under ``name``: a ``"module:Class"`` path (imported on first use) or a class."""
-    if not name or not name.isidentifier():
+    """Register a backend under ``name``: a ``"module:Class"`` path (imported on first use) or a class.
+
+    Raises:
+        ValueError: ``name`` is not an identifier, or a str ``target`` is not ``"module:Class"``.
+        TypeError: ``target`` is neither a str nor a :class:`Backend` subclass.
+    """
+    if not isinstance(name, str) or not name.isidentifier():
         raise ValueError(f"backend name must be an identifier, got {name!r}")
+    if isinstance(target, str):
+        if target.count(":") != 1 or not all(target.partition(":")[::2]):
+            raise ValueError(f"target must be a 'module:Class' path or a Backend subclass, got {target!r}")
+    elif not (isinstance(target, type) and issubclass(target, Backend)):
+        raise TypeError(f"target must be a 'module:Class' path or a Backend subclass, got {target!r}")
     with _LOCK:
         _INSTANCES.pop(name, None)
         _REGISTRY[name] = target if isinstance(target, str) else f"{target.__module__}:{target.__qualname__}"
@@ -566,11 +567,14 @@ def get_backend(name: str | None = None) -> Backend:
     Raises:
         BackendError: for an unknown name (listing the registered ones) or a backend that
             fails to import (saying why).
+        TypeError: ``name`` is neither a str, ``None`` nor a :class:`Backend` instance.
     """
     if name is None:
         name = os.environ.get("LEAP_BACKEND", "").strip() or DEFAULT_BACKEND
     if isinstance(name, Backend):
         return name
+    if not isinstance(name, str):
+        raise TypeError(f"backend name must be a str (or a Backend instance), got {type(name).__name__}")
     with _LOCK:
         if name in _INSTANCES:
             return _INSTANCES[name]

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from leap import constants as C
+from leap._arrays import check_int
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -31,12 +32,18 @@ class Intrinsics:
     """Depth clip [m]."""
 
     def __post_init__(self) -> None:
-        if self.width < 1 or self.height < 1:
-            raise ValueError(f"width and height must be ≥ 1 px, got {self.width} × {self.height}")
+        for name in ("width", "height"):
+            check_int(f"{name} [px]", getattr(self, name), minimum=1)
+        for name in ("hfov", "vfov", "max_range"):
+            v = getattr(self, name)
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)):
+                raise TypeError(f"{name} must be a real number, got {v!r} ({type(v).__name__})")
         for name in ("hfov", "vfov"):
             v = getattr(self, name)
             if not 0.0 < v < math.pi:
                 raise ValueError(f"{name} must be in (0, π) rad, got {v}")
+        if not (0.0 < self.max_range < math.inf):
+            raise ValueError(f"max_range must be a finite number > 0 [m], got {self.max_range}")
 
     @property
     def fx(self) -> float:

@@ -40,6 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from leap import constants as C
+from leap._arrays import check_int, check_positive, to_float
 from leap.backends.numpy.eikonal import NEIGHBOURS, best_step
 
 __all__ = ["Chain", "cells_on_segment", "trace_chain"]
@@ -106,8 +107,15 @@ class Chain:
             Points (x, y) [m], shape ``np.shape(d) + (2,)``, float32, linearly interpolated along
             the polyline at arc length (1 − d)·length from the start.
         """
-        d = np.asarray(d, np.float64)
-        if not np.isfinite(d).all() or (d < 0).any() or (d > 1).any():
+        raw = np.asarray(d)
+        if raw.dtype == np.bool_ or not (
+            np.issubdtype(raw.dtype, np.integer) or np.issubdtype(raw.dtype, np.floating)
+        ):
+            raise TypeError(f"d must be a real number or array of them in [0, 1], got {d!r}")
+        d = raw.astype(np.float64)
+        if not np.isfinite(d).all():
+            raise ValueError("d must lie in [0, 1] and be finite (no NaN or inf)")
+        if d.size and ((d < 0).any() or (d > 1).any()):
             raise ValueError(f"d must lie in [0, 1], got values in [{d.min()}, {d.max()}]")
         s = (1.0 - d) * float(self.arclength[-1])
         arc = self.arclength.astype(np.float64)
@@ -291,8 +299,12 @@ def trace_chain(
     phi = np.asarray(phi)
     if phi.ndim != 2 or min(phi.shape) < 1:
         raise ValueError(f"phi must have shape (H, W), got {phi.shape}")
+    if not np.issubdtype(phi.dtype, np.floating):
+        raise TypeError(f"phi must be a float array [m], got dtype {phi.dtype}")
     if np.isnan(phi).any():
         raise ValueError("phi must be free of NaN")
+    if (phi < 0).any():
+        raise ValueError(f"phi must be ≥ 0 (0 on the goal, +inf where unreachable), got min {phi.min()}")
     hw = phi.shape
     cost = np.asarray(cost)
     slope = np.asarray(slope)
@@ -300,14 +312,20 @@ def trace_chain(
         raise ValueError(f"cost must have shape {hw} (as phi), got {cost.shape}")
     if slope.shape != (*hw, 2):
         raise ValueError(f"slope must have shape {(*hw, 2)}, got {slope.shape}")
-    r = float(resolution)
-    if not (r > 0 and math.isfinite(r)):
-        raise ValueError(f"resolution must be a finite number > 0, got {resolution}")
-    step = float(step)
+    for name, arr in (("cost", cost), ("slope", slope)):
+        if not np.issubdtype(arr.dtype, np.floating):
+            raise TypeError(f"{name} must be a float array, got dtype {arr.dtype}")
+    if np.isnan(cost).any() or (cost < 1).any():
+        raise ValueError("cost must be ≥ 1 (a(x) = 1 + clearance term) or +inf, and free of NaN")
+    if not np.isfinite(slope).all():
+        raise ValueError("slope must be finite (no NaN or inf)")
+    r = check_positive("resolution", resolution)
+    step = to_float("step", step)
     if not (step > 0 and math.isfinite(step)):
         raise ValueError(f"step must be a finite number > 0 [m], got {step}")
-    if int(samples) < 2:
-        raise ValueError(f"samples must be an integer ≥ 2, got {samples}")
+    samples = check_int("samples", samples, minimum=2)
+    if max_points is not None:
+        max_points = check_int("max_points (or None)", max_points, minimum=1)
     x = np.asarray(start_xy, np.float64)
     if x.shape != (2,) or not np.isfinite(x).all():
         raise ValueError(f"start_xy must be a finite (x, y) pair [m], got {start_xy!r}")

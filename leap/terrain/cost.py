@@ -30,6 +30,7 @@ import numpy as np
 from scipy import ndimage
 
 from leap import constants as C
+from leap._arrays import to_float
 
 __all__ = ["clearance", "cost_fields", "disk_offsets", "feasible_mask", "goal_mask_for", "untraversable"]
 
@@ -59,14 +60,14 @@ def _check_mask(name: str, mask: np.ndarray, shape: tuple[int, ...] | None = Non
 
 
 def _check_positive(name: str, value: float) -> float:
-    value = float(value)
+    value = to_float(name, value)
     if not (value > 0.0 and math.isfinite(value)):
         raise ValueError(f"{name} must be a finite number > 0, got {value}")
     return value
 
 
 def _check_nonneg(name: str, value: float) -> float:
-    value = float(value)
+    value = to_float(name, value)
     if not (value >= 0.0 and math.isfinite(value)):
         raise ValueError(f"{name} must be a finite number ≥ 0, got {value}")
     return value
@@ -228,8 +229,12 @@ def goal_mask_for(shape: tuple[int, int], goal_xy, *, resolution: float) -> np.n
         exact: 0.2/0.1 = 2 → cell 2, but 0.3/0.1 = 2.9999999999999996 → cell 2).
     """
     r = _check_positive("resolution", resolution)
-    if len(shape) != 2 or min(shape) < 1:
-        raise ValueError(f"shape must be (H, W) with H, W ≥ 1, got {tuple(shape)}")
+    if (
+        len(shape) != 2
+        or not all(isinstance(s, (int, np.integer)) and not isinstance(s, bool) for s in shape)
+        or min(shape) < 1
+    ):
+        raise ValueError(f"shape must be (H, W) with integers H, W ≥ 1, got {tuple(shape)}")
     h, w = int(shape[0]), int(shape[1])
     xy = np.asarray(goal_xy, np.float64)
     if xy.shape != (2,) or not np.isfinite(xy).all():

@@ -175,3 +175,75 @@ def test_bad_inputs_name_the_argument():
         K.cost_fields(h, np.ones((4, 6), bool), resolution=0.1)
     with pytest.raises(ValueError, match="w_c"):
         K.cost_fields(h, np.ones((4, 5), bool), resolution=0.1, w_c=-1.0)
+
+
+# ------------------------------------------------------------------------------------------------
+# Brute-force oracle of the whole §3/§4 field pipeline
+# ------------------------------------------------------------------------------------------------
+def _brute_force_fields(h: np.ndarray, r: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """§3/§4 written out cell by cell: (feasible, d_c, a, s) with the outside infeasible."""
+    H, W = h.shape
+    hd = h.astype(np.float64)
+    blocked = np.zeros((H, W), bool)
+    for iy in range(H):
+        for ix in range(W):
+            blk = h[max(0, iy - 1) : iy + 2, max(0, ix - 1) : ix + 2]
+            blocked[iy, ix] = blk.max() - blk.min() > np.float32(C.DH_MAX)
+    n = int(C.FOOTPRINT_RADIUS / r) + 2
+    feasible = np.ones((H, W), bool)
+    for iy in range(H):
+        for ix in range(W):
+            for jy in range(iy - n, iy + n + 1):
+                for jx in range(ix - n, ix + n + 1):
+                    near = math.hypot((jx - ix) * r, (jy - iy) * r) <= C.FOOTPRINT_RADIUS + 1e-12
+                    outside = not (0 <= jx < W and 0 <= jy < H)
+                    if near and (outside or blocked[jy, jx]):
+                        feasible[iy, ix] = False
+    bad = np.array(
+        [
+            (jx, jy)
+            for jy in range(-1, H + 1)
+            for jx in range(-1, W + 1)
+            if not (0 <= jx < W and 0 <= jy < H) or not feasible[jy, jx]
+        ]
+    )
+    d_c = np.zeros((H, W))
+    a = np.full((H, W), np.inf)
+    s = np.zeros((H, W, 2))
+    for iy in range(H):
+        for ix in range(W):
+            d_c[iy, ix] = np.hypot(bad[:, 0] - ix, bad[:, 1] - iy).min() * r
+            if not feasible[iy, ix]:
+                continue
+            a[iy, ix] = 1 + C.W_C * max(0.0, C.CLEARANCE_CUTOFF - d_c[iy, ix]) ** 2
+            for c, (dx, dy) in enumerate([(1, 0), (0, 1)]):
+                ok_p = 0 <= ix + dx < W and 0 <= iy + dy < H and feasible[iy + dy, ix + dx]
+                ok_m = 0 <= ix - dx < W and 0 <= iy - dy < H and feasible[iy - dy, ix - dx]
+                if ok_p and ok_m:
+                    g = (hd[iy + dy, ix + dx] - hd[iy - dy, ix - dx]) / (2 * r)
+                elif ok_p:
+                    g = (hd[iy + dy, ix + dx] - hd[iy, ix]) / r
+                elif ok_m:
+                    g = (hd[iy, ix] - hd[iy - dy, ix - dx]) / r
+                else:
+                    g = 0.0
+                s[iy, ix, c] = math.sqrt(C.W_H) * g
+    return feasible, d_c, a, s
+
+
+@pytest.mark.parametrize("resolution", [0.05, 0.1, 0.2])
+def test_fields_match_a_cell_by_cell_oracle(resolution):
+    """feasible_mask, clearance and cost_fields equal §3/§4 evaluated cell by cell on random tiles."""
+    rng = np.random.default_rng(7)
+    for _ in range(4):
+        H, W = rng.integers(14, 22, 2)
+        h = rng.uniform(0, 0.05, (H, W)) + rng.uniform(0.3, 1.0, (H, W)) * (rng.uniform(size=(H, W)) < 0.01)
+        h = h.astype(np.float32)
+        feasible, d_c, a, s = _brute_force_fields(h, resolution)
+        assert feasible.any() and not feasible.all()  # both kinds of cell are exercised
+        got_feasible = K.feasible_mask(h, resolution=resolution)
+        np.testing.assert_array_equal(got_feasible, feasible)
+        np.testing.assert_allclose(K.clearance(got_feasible, resolution=resolution), d_c, atol=1e-6)
+        cost, slope = K.cost_fields(h, got_feasible, resolution=resolution)
+        np.testing.assert_allclose(cost, a, rtol=1e-6)
+        np.testing.assert_allclose(slope, s, atol=1e-5)
