@@ -15,6 +15,7 @@ import torch
 
 import leap
 from leap.learn.env import NavEnv, TilePool, cpu_test_config
+from leap.learn.env.dynamics import body_attitude
 from leap.terrain.cost import cost_fields, feasible_mask, goal_mask_for
 
 RES = 0.05
@@ -118,6 +119,7 @@ def set_pose(env: NavEnv, xy, yaw) -> None:
     env.xy = torch.as_tensor(xy, dtype=torch.float32).reshape(-1, 2).expand(n, 2).clone()
     env.yaw = torch.as_tensor(yaw, dtype=torch.float32).reshape(-1).expand(n).clone()
     env.z = env.pool.height_at(env.tile, env.xy)
+    env.rot = body_attitude(env.pool, env.tile, env.xy, env.yaw)  # camera pose and gravity follow
     env.phi = env.pool.phi_at(env.tile, env.xy)
     env.phi0 = env.phi.clone()
     env.budget = torch.full_like(env.budget, 10_000)

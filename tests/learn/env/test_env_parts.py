@@ -288,3 +288,42 @@ def test_config_validates_and_converts_variant():
         cpu_test_config(initial_difficulty=1.5)
     with pytest.raises(ValueError, match="goal_height_range"):
         cpu_test_config(goal_height_range=(0.2, 1.0))
+
+
+def test_camera_frames_end_to_end_on_flat_ground(flat_tile):
+    """Raycast through the env's pose chain on z = 0: tilt down sees the ground closer, pan left sees
+    body-left points, and the top image row looks up (hand-computed hit points)."""
+    from leap.camera import Intrinsics
+    from leap.learn.env.camera import CameraRig
+    from leap.learn.env.dynamics import body_attitude
+
+    flat = TilePool.from_tiles([flat_tile], backend="numpy")
+    tile = torch.zeros(3, dtype=torch.int64)
+    xy = torch.tensor([[1.0, 1.5]] * 3)
+    yaw = torch.tensor([0.0, 0.0, math.pi / 2])
+    pan = torch.tensor([0.0, 0.0, 0.6])
+    tilt = torch.tensor([-0.5, -0.8, -0.5])
+    rot = body_attitude(flat, tile, xy, yaw)
+    origin, cam = camera_pose(torch.cat([xy, torch.zeros(3, 1)], dim=1), rot, pan, tilt)
+    goals = torch.tensor([[100.0, 100.0, 0.0, 0.5]] * 3)  # marker far away: terrain only
+    axis = CameraRig(Intrinsics(width=1, height=1))  # one ray, along the optical axis
+    t, _ = axis.raycast(flat.backend, flat.scene, tile, origin, cam, goals)
+    # Camera 0.4 m above the ground: range 0.4/sin(−tilt); the hit lies 0.4/tan(−tilt) ahead of it.
+    ranges = [0.4 / math.sin(0.5), 0.4 / math.sin(0.8), 0.4 / math.sin(0.5)]  # 0.8343, 0.5575, 0.8343 m
+    torch.testing.assert_close(t[:, 0], torch.tensor(ranges))
+    assert t[1, 0] < t[0, 0]  # looking further down sees the ground closer
+    hit = origin + t[:, :1] * cam[:, :, 0]
+    ahead = 0.4 / math.tan(0.5)  # 0.73203 m
+    torch.testing.assert_close(hit[0], torch.tensor([1.3 + ahead, 1.5, 0.0]), atol=1e-4, rtol=0)
+    # Heading +y, pan +0.6 rad (left): the hit is left of the heading, i.e. at world x < body x.
+    expect = torch.tensor([1.0 - ahead * math.sin(0.6), 1.8 + ahead * math.cos(0.6), 0.0])
+    torch.testing.assert_close(hit[2], expect, atol=1e-4, rtol=0)
+    body_y = -(hit[2, 0] - xy[2, 0])  # body y axis = world −x at ψ = π/2
+    assert body_y > 0.4
+    # A level camera, 1 × 2 image: the top row's ray points up (no hit), the bottom row's down.
+    rows = CameraRig(Intrinsics(width=1, height=2))
+    level_o, level_r = camera_pose(
+        torch.tensor([[1.0, 1.5, 0.0]]), rot[:1], torch.zeros(1), torch.zeros(1)
+    )
+    t2, _ = rows.raycast(flat.backend, flat.scene, tile[:1], level_o, level_r, goals[:1])
+    assert math.isinf(float(t2[0, 0])) and math.isfinite(float(t2[0, 1]))
