@@ -135,6 +135,19 @@ def substeps(resolution: float, dt: float = C.DT) -> int:
     return max(1, math.ceil(max(abs(C.V_MIN), C.V_MAX) * dt / resolution - 1e-9))
 
 
+def block_radius(resolution: float) -> float:
+    """Radius [m] around a sub-step target whose too-high cells block it (§6 rule 1).
+
+    §6 motivates its 0.2 m as "the 0.15 m footprint grown by two cells, which covers F's margin
+    around a wall" — at the native 0.025 m cells. F's margin is itself measured in cells (the 3 × 3
+    untraversable rule marks the cell next to a wall, the dilation adds the footprint), so on a
+    coarser grid a fixed 0.2 m no longer covers it and walking into a wall could count as a fall.
+    The radius is therefore footprint + 2 cells, never less than the spec's 0.2 m: exactly 0.2 m at
+    r = 0.025 m, 0.25 m at 0.05 m, 0.35 m at 0.1 m.
+    """
+    return max(C.BLOCK_RADIUS, C.FOOTPRINT_RADIUS + 2.0 * resolution)
+
+
 def disk_cells(
     pool: TilePool, tile: torch.Tensor, xy: torch.Tensor, radius: float
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -229,6 +242,7 @@ def integrate_body(
         dt: Control period [s].
     """
     n_sub = substeps(pool.resolution, dt)
+    radius = block_radius(pool.resolution)
     h_step = dt / n_sub
     fallen = torch.zeros_like(v, dtype=torch.bool)
     out = torch.zeros_like(fallen)
@@ -240,7 +254,7 @@ def integrate_body(
         step = (v * h_step)[:, None] * torch.stack([torch.cos(heading), torch.sin(heading)], dim=-1)
         target = xy + step
         foot = pool.height_at(tile, xy, outside=float("-inf"))
-        ix, iy, mask = disk_cells(pool, tile, target, C.BLOCK_RADIUS)
+        ix, iy, mask = disk_cells(pool, tile, target, radius)
         hd = pool.cells(pool.heights, tile, ix, iy)
         too_high = (mask & (hd > (foot + C.DH_MAX)[:, None])).any(dim=1)
         moving = ~fallen & (v != 0)

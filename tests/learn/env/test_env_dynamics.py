@@ -11,7 +11,7 @@ from envtools import RES, flat_heights, paint, solved_tile
 
 from leap import constants as C
 from leap.learn.env import TilePool
-from leap.learn.env.dynamics import body_attitude, integrate_body, substeps
+from leap.learn.env.dynamics import block_radius, body_attitude, integrate_body, substeps
 
 
 def _walk(pool, xy, yaw, v, steps, yaw_rate=0.0):
@@ -38,10 +38,33 @@ def test_walking_into_a_pillar_is_blocked_forever_and_never_a_fall(pillar_tile):
     assert all(blocked[-40:])
     final = path[-1]
     assert torch.equal(path[-40], final)  # no motion for the last 40 steps
-    # Stopped where the next sub-step would bring a pillar cell centre (x = 2.025) within 0.2 m.
+    # Stopped where the next sub-step would bring a pillar cell centre (x = 2.025) within the block
+    # radius (0.15 m footprint + 2 cells = 0.25 m at 0.05 m cells).
     step = 1.5 * C.DT / substeps(RES)
-    assert 2.025 - 0.2 - step < float(final[0, 0]) <= 2.025 - 0.2
+    r = block_radius(RES)
+    assert r == pytest.approx(0.25)
+    assert 2.025 - r - step < float(final[0, 0]) <= 2.025 - r
     assert bool(pool.feasible_at(torch.zeros(1, dtype=torch.int64), final))
+
+
+def test_block_radius_is_the_spec_value_at_native_resolution():
+    """§6: 0.2 m at r = 0.025 m (footprint + two cells); footprint + two cells on coarser grids."""
+    assert block_radius(0.025) == pytest.approx(C.BLOCK_RADIUS)
+    assert block_radius(0.1) == pytest.approx(0.35)
+    assert block_radius(0.01) == pytest.approx(C.BLOCK_RADIUS)
+
+
+@pytest.mark.parametrize("resolution", [0.025, 0.05, 0.1])
+def test_walking_into_a_wall_from_any_heading_never_falls(resolution):
+    """At every grid resolution, a wall blocks from straight and oblique headings: never a fall."""
+    h = flat_heights(resolution=resolution)
+    paint(h, 2.0, 2.6, 0.9, 2.1, 1.0, resolution=resolution)
+    tile = solved_tile(h, goal_xy=(3.5, 2.7), chain=[(0.5, 1.5), (3.5, 2.7)], resolution=resolution)
+    pool = TilePool.from_tiles([tile], backend="numpy")
+    for yaw in (-0.6, -0.3, 0.0, 0.2, 0.45):
+        for y0 in (1.3, 1.5, 1.7):
+            _, falls, blocked, _ = _walk(pool, (1.2, y0), yaw, 1.5, 12)
+            assert not any(falls), (resolution, yaw, y0)
 
 
 def test_walking_off_a_platform_edge_falls_the_first_time_the_centre_enters_F(platform_tile):
