@@ -65,6 +65,8 @@ def test_walking_into_a_wall_from_any_heading_never_falls(resolution):
         for y0 in (1.3, 1.5, 1.7):
             _, falls, blocked, _ = _walk(pool, (1.2, y0), yaw, 1.5, 12)
             assert not any(falls), (resolution, yaw, y0)
+            if abs(yaw) < 0.35:  # these headings reach the wall's face within the 1.8 m walked
+                assert blocked[-1], (resolution, yaw, y0)
 
 
 def test_walking_off_a_platform_edge_falls_the_first_time_the_centre_enters_F(platform_tile):

@@ -322,8 +322,6 @@ def test_camera_frames_end_to_end_on_flat_ground(flat_tile):
     assert body_y > 0.4
     # A level camera, 1 × 2 image: the top row's ray points up (no hit), the bottom row's down.
     rows = CameraRig(Intrinsics(width=1, height=2))
-    level_o, level_r = camera_pose(
-        torch.tensor([[1.0, 1.5, 0.0]]), rot[:1], torch.zeros(1), torch.zeros(1)
-    )
+    level_o, level_r = camera_pose(torch.tensor([[1.0, 1.5, 0.0]]), rot[:1], torch.zeros(1), torch.zeros(1))
     t2, _ = rows.raycast(flat.backend, flat.scene, tile[:1], level_o, level_r, goals[:1])
     assert math.isinf(float(t2[0, 0])) and math.isfinite(float(t2[0, 1]))
