@@ -93,6 +93,34 @@ def rect_radius(rect: Rect) -> float:
     return 0.5 * math.hypot(rect.length, rect.width)
 
 
+def place_block(
+    rng: np.random.Generator,
+    x_range: tuple[float, float],
+    max_size: float,
+    placed: list[tuple[float, float, float]],
+    *,
+    gap: float = 0.9,
+    tries: int = 30,
+) -> Rect | None:
+    """A randomly placed, rotated rectangle clear of every ``placed`` disk, or None after ``tries``.
+
+    Draws centre x ∈ x_range, y ∈ [1, 9] m, side lengths in [0.5, max_size] m and an angle in
+    [0, π), in that order per try; an accepted block is appended to ``placed``.
+    """
+    for _ in range(tries):
+        rect = Rect(
+            cx=uniform(rng, *x_range),
+            cy=uniform(rng, 1.0, EXTENT[1] - 1.0),
+            length=uniform(rng, 0.5, max_size),
+            width=uniform(rng, 0.5, max_size),
+            angle=uniform(rng, 0, math.pi),
+        )
+        if clear_of((rect.cx, rect.cy), rect_radius(rect), placed, gap=gap):
+            placed.append((rect.cx, rect.cy, rect_radius(rect)))
+            return rect
+    return None
+
+
 def disk_at(xy: tuple[float, float], radius: float) -> Disk:
     return Disk(cx=xy[0], cy=xy[1], radius=radius)
 

@@ -17,17 +17,14 @@ Layout (canonical frame; paper Fig. 1):
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from leap.terrain.families.base import (
     EXTENT,
     FATAL_FLOOR,
     Plan,
-    clear_of,
     disk_at,
-    rect_radius,
+    place_block,
     uniform,
 )
 from leap.terrain.primitives import Arch, Op, Rect, box, pit, plank
@@ -87,28 +84,12 @@ def plan(rng: np.random.Generator) -> Plan:
     blocks: list[Rect] = []
     for lo, hi in ((0.8, xa - 0.8), (xb + 0.8, EXTENT[0] - 0.8)):
         for _ in range(int(rng.integers(1, 3))):
-            for _ in range(30):
-                rect = Rect(
-                    cx=uniform(rng, lo, hi),
-                    cy=uniform(rng, 1.0, EXTENT[1] - 1.0),
-                    length=uniform(rng, 0.5, 1.5),
-                    width=uniform(rng, 0.5, 1.5),
-                    angle=uniform(rng, 0, math.pi),
+            rect = place_block(rng, (lo, hi), 1.5, placed)
+            if rect is not None:
+                blocks.append(rect)
+                ops.append(
+                    box(rect.cx, rect.cy, rect.length, rect.width, uniform(rng, 0.5, 1.0), angle=rect.angle)
                 )
-                if clear_of((rect.cx, rect.cy), rect_radius(rect), placed, gap=0.9):
-                    placed.append((rect.cx, rect.cy, rect_radius(rect)))
-                    blocks.append(rect)
-                    ops.append(
-                        box(
-                            rect.cx,
-                            rect.cy,
-                            rect.length,
-                            rect.width,
-                            uniform(rng, 0.5, 1.0),
-                            angle=rect.angle,
-                        )
-                    )
-                    break
 
     return Plan(
         ops=ops,

@@ -16,8 +16,6 @@ Layout (canonical frame, uphill towards +x):
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from leap.terrain.families.base import (
@@ -25,10 +23,9 @@ from leap.terrain.families.base import (
     EXTENT,
     FATAL_FLOOR,
     Plan,
-    clear_of,
     disk_at,
     line_y_at,
-    rect_radius,
+    place_block,
     uniform,
 )
 from leap.terrain.primitives import Op, Rect, box, plank, ramp
@@ -105,28 +102,19 @@ def plan(rng: np.random.Generator) -> Plan:
     for k in range(3):
         x0, x1 = edges[2 * k] + 0.8, edges[2 * k + 1] - 0.8
         for _ in range(int(rng.integers(0, 3))):
-            for _ in range(30):
-                rect = Rect(
-                    cx=uniform(rng, x0, x1),
-                    cy=uniform(rng, 1.0, EXTENT[1] - 1.0),
-                    length=uniform(rng, 0.5, 1.4),
-                    width=uniform(rng, 0.5, 1.4),
-                    angle=uniform(rng, 0, math.pi),
-                )
-                if clear_of((rect.cx, rect.cy), rect_radius(rect), placed, gap=0.9):
-                    placed.append((rect.cx, rect.cy, rect_radius(rect)))
-                    blocks.append(rect)
-                    ops.append(
-                        box(
-                            rect.cx,
-                            rect.cy,
-                            rect.length,
-                            rect.width,
-                            ground(rect.cx, k) + uniform(rng, 0.5, 1.0),
-                            angle=rect.angle,
-                        )
+            rect = place_block(rng, (x0, x1), 1.4, placed)
+            if rect is not None:
+                blocks.append(rect)
+                ops.append(
+                    box(
+                        rect.cx,
+                        rect.cy,
+                        rect.length,
+                        rect.width,
+                        ground(rect.cx, k) + uniform(rng, 0.5, 1.0),
+                        angle=rect.angle,
                     )
-                    break
+                )
 
     landings = [disk_at((edges[2 * k + 1] - 0.3, y), 1.0) for k, y in enumerate(ys)]
     landings += [disk_at((edges[2 * k + 2] + 0.3, y), 1.0) for k, y in enumerate(ys)]
