@@ -14,13 +14,14 @@ Both simulators expose the same small interface to :class:`leap.go2.env.LocoEnv`
 :class:`CpuSim` keeps one ``MjModel`` per environment (so each env can have its own friction, mass
 and motor strength) and advances all of them with one ``mujoco.rollout`` call per policy step on a
 persistent pool of ``nthread`` threads. :class:`WarpSim` runs ``mujoco_warp`` with one batched model
-(``nworld`` = N) on CUDA; it is imported lazily and never needed by the tests.
+(``nworld`` = N) on a Warp device: ``"cuda:0"`` for training, ``"cpu"`` for the tests on a CPU-only box
+(same code; ``mujoco_warp`` and ``warp`` are imported lazily, only when a WarpSim is made).
 """
 
 from __future__ import annotations
 
 import copy
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
 
@@ -147,86 +148,241 @@ class CpuSim:
         self._rollout.close()
 
 
-class WarpSim:
-    """N Go2 worlds on the GPU with MuJoCo Warp (same MuJoCo model as the CPU evaluation).
+WARP_NCONMAX: Final = 48
+"""Contacts allocated per world for :class:`WarpSim` (``nconmax``; the pool of ``nconmax · N`` is shared
+by all worlds). Sized in docs/go2.md ("GPU path") from measured peaks of the Go2 on the training map."""
+WARP_NJMAX: Final = 160
+"""Constraint rows allocated per world for :class:`WarpSim` (``njmax``, a hard per-world limit: pyramidal
+friction gives a condim-3 foot contact 4 rows, a condim-1 body contact 1 row, plus joint-limit rows)."""
+WARP_DR_FIELDS: Final = (
+    "geom_friction",
+    "body_mass",
+    "actuator_gainprm",
+    "actuator_biasprm",
+    "actuator_forcerange",
+)
+"""Model fields that :class:`WarpSim` allocates with one row per world (domain randomisation)."""
 
-    Domain randomisation of friction, mass and motor strength writes the batched model arrays
-    (``geom_friction``, ``body_mass``, ``actuator_gainprm/biasprm/forcerange``, expanded to one row
-    per world). Requires ``mujoco_warp`` and a CUDA device; not exercised by the CPU tests.
+
+class WarpSim:
+    """N Go2 worlds in one batched MuJoCo Warp model, on a Warp device ("cpu" or "cuda:0": same code).
+
+    Per-world domain randomisation: ``mujoco_warp.put_model(..., batch_sizes=...)`` allocates the
+    fields of :data:`WARP_DR_FIELDS` with a leading world axis of size N (mujoco_warp's kernels read
+    row ``worldid % rows``, so the default single row is shared and an N-row array is per world);
+    :meth:`set_params` writes row ``i`` of environment ``i`` in place. Friction, mass and motor
+    strength have exactly :class:`CpuSim`'s meaning (derived constants such as ``body_invweight0``
+    stay at their nominal values in both simulators).
+
+    State and outputs live on the device as float32 (Warp's ``float``); the NumPy interface of
+    :class:`CpuSim` (float64) costs one upload of ``ctrl`` and one download of sensordata, qpos and
+    qvel per policy step, never per physics sub-step (the sub-steps' sensordata are gathered on the
+    device). :attr:`torch` exposes zero-copy views of the device arrays for a device-resident consumer.
+
+    Attributes:
+        torch: Zero-copy torch views (``wp.to_torch``) of the device Data arrays ``qpos`` (N, 19),
+            ``qvel`` (N, 18), ``act``, ``qacc_warmstart``, ``ctrl`` (N, 12), ``time`` (N,),
+            ``sensordata`` (N, 45) (float32) and ``overflow`` (N,) (int32 OverflowType bits).
+        m, d: The mujoco_warp Model and Data.
 
     Args:
-        model: The compiled ``mujoco.MjModel``.
-        num_envs: Number of worlds.
+        model: The compiled leap Go2 ``mujoco.MjModel`` (plane or hfield terrain).
+        num_envs: Number of worlds N ≥ 1.
+        device: Warp device, e.g. ``"cpu"`` or ``"cuda:0"``; None: Warp's default (CUDA if present).
+        nconmax: Contacts allocated per world (pooled over the worlds).
+        njmax: Constraint rows allocated per world (hard limit per world).
+
+    Raises:
+        ValueError: Bad ``num_envs``/``nconmax``/``njmax``, a model that is not the leap Go2, or an
+            unknown device.
     """
 
-    def __init__(self, model: Any, num_envs: int) -> None:
+    def __init__(
+        self,
+        model: Any,
+        num_envs: int,
+        *,
+        device: str | None = None,
+        nconmax: int = WARP_NCONMAX,
+        njmax: int = WARP_NJMAX,
+    ) -> None:
         import mujoco
+        import mujoco_warp as mjw
+        import torch
         import warp as wp
 
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be ≥ 1, got {num_envs}")
+        if nconmax < 1 or njmax < 1:
+            raise ValueError(f"nconmax and njmax must be ≥ 1, got {nconmax}, {njmax}")
+        if model.nsensordata != N_SENSORDATA:
+            raise ValueError(
+                f"model must be the leap Go2 ({N_SENSORDATA} sensor values), got {model.nsensordata}"
+            )
+        wp.init()
         try:
-            import mujoco_warp as mjw
-        except ImportError:  # the copy vendored by mujoco-mjx
-            from mujoco.mjx.third_party import mujoco_warp as mjw
-
+            self.device = wp.get_device(device)
+        except (RuntimeError, ValueError) as e:
+            raise ValueError(
+                f"device must be a Warp device such as 'cpu' or 'cuda:0', got {device!r}: {e}"
+            ) from e
         self._mjw, self._wp = mjw, wp
         self.base_model = model
         self.num_envs = num_envs
+        self.nconmax, self.njmax = nconmax, njmax
+        self._tdev = torch.device(wp.device_to_torch(self.device))
+        # On CUDA, Warp launches go to torch's current stream so the torch views below are ordered
+        # with the physics without extra synchronisation.
+        self._stream = wp.stream_from_torch(self._tdev) if self.device.is_cuda else None
         d = mujoco.MjData(model)
         mujoco.mj_resetDataKeyframe(model, d, 0)
-        self.m = mjw.put_model(model)
-        try:  # capacity: ≤ 64 contacts per world (total) and 256 constraint rows per world (pyramidal, condim 3: 4 rows a contact)
-            self.d = mjw.put_data(model, d, nworld=num_envs, nconmax=64 * num_envs, njmax=256)
-        except TypeError:  # releases that size buffers themselves
-            self.d = mjw.put_data(model, d, nworld=num_envs)
-        self._base = {
-            "geom_friction": model.geom_friction.copy(),
-            "body_mass": model.body_mass.copy(),
-            "actuator_gainprm": model.actuator_gainprm.copy(),
-            "actuator_biasprm": model.actuator_biasprm.copy(),
-            "actuator_forcerange": model.actuator_forcerange.copy(),
+        with self._scope():
+            self.m = mjw.put_model(model, batch_sizes={k: num_envs for k in WARP_DR_FIELDS})
+            self.d = mjw.put_data(model, d, nworld=num_envs, nconmax=nconmax, njmax=njmax)
+        self.torch = {
+            k: wp.to_torch(getattr(self.d, k))
+            for k in ("qpos", "qvel", "act", "qacc_warmstart", "ctrl", "time", "sensordata", "overflow")
         }
-        # mujoco_warp model arrays carry a leading world axis (size 1 after put_model, indexed
-        # world % size): expanding it to N gives every world its own friction, mass and gains.
-        self._batched = {k: np.repeat(v[None], num_envs, axis=0) for k, v in self._base.items()}
-        for k, v in self._batched.items():
-            setattr(self.m, k, wp.array(v, dtype=getattr(self.m, k).dtype))
+        self._params = {k: wp.to_torch(getattr(self.m, k)) for k in WARP_DR_FIELDS}
+        self._base = {k: v[0].clone() for k, v in self._params.items()}
+        self._overflow_mask = int(
+            mjw.OverflowType.NEFC
+            | mjw.OverflowType.NJMAX_NNZ
+            | mjw.OverflowType.BROADPHASE
+            | mjw.OverflowType.NARROWPHASE
+            | mjw.OverflowType.CCD
+            | mjw.OverflowType.HFIELD
+        )
+        self._host: dict[str, np.ndarray] = {}
+
+    def _scope(self) -> Any:
+        """Context: this simulator's Warp device (and torch's stream on CUDA)."""
+        import contextlib
+
+        stack = contextlib.ExitStack()
+        stack.enter_context(self._wp.ScopedDevice(self.device))
+        if self._stream is not None:
+            stack.enter_context(self._wp.ScopedStream(self._stream))
+        return stack
+
+    @property
+    def nq(self) -> int:
+        return self.base_model.nq
+
+    def _download(self, name: str) -> np.ndarray:
+        if name not in self._host:
+            import torch
+
+            a = self.torch[name].to("cpu", torch.float64).numpy()
+            a.flags.writeable = False
+            self._host[name] = a
+        return self._host[name]
 
     @property
     def qpos(self) -> np.ndarray:
-        return self.d.qpos.numpy()
+        """Current generalised positions, (N, 19), float64 (a read-only host copy, refreshed after each change)."""
+        return self._download("qpos")
 
     @property
     def qvel(self) -> np.ndarray:
-        return self.d.qvel.numpy()
+        """Current generalised velocities, (N, 18), float64 (a read-only host copy, refreshed after each change)."""
+        return self._download("qvel")
+
+    def _index(self, index: np.ndarray) -> Any:
+        import torch
+
+        index = np.asarray(index)
+        if index.ndim != 1 or not np.issubdtype(index.dtype, np.integer):
+            raise ValueError(
+                f"index must be a 1-D integer array, got shape {index.shape} dtype {index.dtype}"
+            )
+        if index.size and (index.min() < 0 or index.max() >= self.num_envs):
+            raise ValueError(f"index must lie in [0, {self.num_envs}), got {index.min()} … {index.max()}")
+        return torch.as_tensor(index.astype(np.int64), device=self._tdev)
+
+    def _values(self, name: str, x: np.ndarray, shape: tuple[int, ...]) -> Any:
+        import torch
+
+        x = np.asarray(x, np.float64)
+        if x.shape != shape or not np.isfinite(x).all():
+            raise ValueError(f"{name} must be a finite array of shape {shape}, got {x.shape}")
+        return torch.as_tensor(x, dtype=torch.float32, device=self._tdev)
 
     def set_state(self, index: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
-        q, v = self.d.qpos.numpy(), self.d.qvel.numpy()
-        q[index], v[index] = qpos, qvel
-        self.d.qpos.assign(q)
-        self.d.qvel.assign(v)
+        """Overwrite the states of environments ``index`` (K,) with qpos (K, 19), qvel (K, 18); time → 0.
+
+        As :class:`CpuSim` (which zeroes the whole physics state first), activations and the solver
+        warm start of those worlds are cleared too; the other worlds are untouched.
+        """
+        i = self._index(index)
+        k = len(i)
+        q = self._values("qpos", qpos, (k, self.base_model.nq))
+        v = self._values("qvel", qvel, (k, self.base_model.nv))
+        t = self.torch
+        t["qpos"][i] = q
+        t["qvel"][i] = v
+        t["time"][i] = 0.0
+        t["act"][i] = 0.0
+        t["qacc_warmstart"][i] = 0.0
+        self._host.clear()
 
     def set_params(
         self, index: np.ndarray, *, friction: np.ndarray, mass_offset: np.ndarray, motor_strength: np.ndarray
     ) -> None:
-        b, base = self._batched, self._base
-        index = np.asarray(index, np.intp)
-        b["geom_friction"][index, :, 0] = friction[:, None]
-        b["body_mass"][index, 1] = base["body_mass"][1] + mass_offset
-        b["actuator_gainprm"][index, :, 0] = base["actuator_gainprm"][None, :, 0] * motor_strength[:, None]
-        b["actuator_biasprm"][index, :, 1:3] = (
-            base["actuator_biasprm"][None, :, 1:3] * motor_strength[:, None, None]
-        )
-        b["actuator_forcerange"][index] = base["actuator_forcerange"][None] * motor_strength[:, None, None]
-        for k, v in b.items():
-            getattr(self.m, k).assign(v)
+        """Domain randomisation of environments ``index`` (K,), written into their own model rows.
+
+        Args:
+            index: Environments, (K,) int.
+            friction: Sliding friction of every geom, (K,) (as :meth:`CpuSim.set_params`).
+            mass_offset: Mass added to the trunk [kg], (K,).
+            motor_strength: Factor on the servo gains and torque limits, (K,).
+        """
+        i = self._index(index)
+        k = len(i)
+        f = self._values("friction", friction, (k,))
+        mo = self._values("mass_offset", mass_offset, (k,))
+        ms = self._values("motor_strength", motor_strength, (k,))
+        p, base = self._params, self._base
+        p["geom_friction"][i, :, 0] = f[:, None]
+        p["body_mass"][i, 1] = base["body_mass"][1] + mo
+        p["actuator_gainprm"][i, :, 0] = base["actuator_gainprm"][None, :, 0] * ms[:, None]
+        p["actuator_biasprm"][i, :, 1:3] = base["actuator_biasprm"][None, :, 1:3] * ms[:, None, None]
+        p["actuator_forcerange"][i] = base["actuator_forcerange"][None] * ms[:, None, None]
 
     def step(self, ctrl: np.ndarray, nstep: int) -> np.ndarray:
-        self.d.ctrl.assign(np.asarray(ctrl, np.float32))
-        out = []
-        for _ in range(nstep):
-            self._mjw.step(self.m, self.d)
-            out.append(self.d.sensordata.numpy())
-        return np.stack(out, axis=1).astype(np.float64)
+        """Hold ``ctrl`` (N, 12) joint targets [rad] for ``nstep`` physics steps.
+
+        Returns:
+            Sensor data of every sub-step, (N, nstep, 45), float64 (the values ``mj_step`` computes
+            from the state before each sub-step, as ``mujoco.rollout`` records them).
+
+        Raises:
+            RuntimeError: A world overflowed its contact or constraint buffers (``nconmax``/``njmax``).
+        """
+        import torch
+
+        if nstep < 1:
+            raise ValueError(f"nstep must be ≥ 1, got {nstep}")
+        n, nu = self.num_envs, self.base_model.nu
+        c = self._values("ctrl", ctrl, (n, nu))
+        t = self.torch
+        out = torch.empty((n, nstep, N_SENSORDATA), dtype=torch.float32, device=self._tdev)
+        t["ctrl"].copy_(c)
+        with self._scope():
+            for k in range(nstep):
+                self._mjw.step(self.m, self.d)
+                out[:, k] = t["sensordata"]
+        self._host.clear()
+        overflow = (t["overflow"] & self._overflow_mask).cpu().numpy()
+        if overflow.any():
+            t["overflow"].zero_()
+            worlds = np.flatnonzero(overflow)
+            raise RuntimeError(
+                f"mujoco_warp buffer overflow (OverflowType {int(overflow[worlds[0]])}) in worlds {worlds[:8].tolist()}: "
+                f"raise nconmax (now {self.nconmax}) / njmax (now {self.njmax}) of WarpSim"
+            )
+        t["overflow"].zero_()
+        return out.to("cpu", torch.float64).numpy()
 
     def close(self) -> None:
-        pass
+        """Nothing to release (device arrays are freed with the object)."""

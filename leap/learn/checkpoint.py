@@ -85,3 +85,68 @@ def set_rng_state(state: dict[str, Any], generators: dict[str, torch.Generator])
         raise ValueError(f"checkpoint lacks RNG state for generators {sorted(missing)}")
     for k, g in generators.items():
         g.set_state(state["generators"][k])
+
+
+# -- policy files (evaluation) --------------------------------------------------------------------
+POLICY_KIND = "policy"
+"""``state["kind"]`` of a policy file written by :func:`export_policy` (training checkpoints have none)."""
+
+_POLICY_KEYS = (
+    "iteration",
+    "global_step",
+    "world_size",
+    "num_envs",
+    "rollout",
+    "variant",
+    "config",
+    "train_config",
+)
+
+
+def export_policy(src: str | os.PathLike, dst: str | os.PathLike) -> Path:
+    """Write the small evaluation file of a training checkpoint: what ``leap-eval`` needs.
+
+    Keeps the policy weights, the variant, the training config (object and repr) and the training
+    progress (iteration, environment steps); drops the optimiser, the environments' state and the
+    RNG states (at the paper size those are hundreds of MB: every environment's belief maps). The
+    file is a checkpoint of the same version with ``kind = "policy"``; ``leap-eval --checkpoint``
+    reads it, ``leap-train --resume`` refuses it.
+
+    Args:
+        src: A checkpoint written by ``leap-train``.
+        dst: Destination file (written atomically).
+
+    Returns:
+        The destination path.
+
+    Raises:
+        FileNotFoundError: ``src`` does not exist.
+        ValueError: ``src`` is not a leap checkpoint or lacks the policy, variant or config.
+    """
+    state = load_checkpoint(src)
+    missing = [k for k in ("policy", "variant", "config") if k not in state]
+    if missing:
+        raise ValueError(f"checkpoint {str(src)!r} lacks {missing}: not a leap-train checkpoint")
+    out = {k: state[k] for k in _POLICY_KEYS if k in state}
+    out["policy"] = {k: v.detach().cpu().clone() for k, v in state["policy"].items()}
+    out["kind"] = POLICY_KIND
+    return save_checkpoint(dst, out)
+
+
+def _main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    p = argparse.ArgumentParser(
+        prog="python -m leap.learn.checkpoint",
+        description="Export the policy file (weights + config, for leap-eval) of a leap-train checkpoint.",
+    )
+    p.add_argument("src", help="leap-train checkpoint (e.g. runs/leap/checkpoint.pt)")
+    p.add_argument("dst", help="policy file to write (e.g. active.pt)")
+    args = p.parse_args(argv)
+    path = export_policy(args.src, args.dst)
+    print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(_main())

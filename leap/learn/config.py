@@ -88,6 +88,9 @@ class TrainConfig:
     """Checkpoint to continue from exactly (model, optimiser, schedule position, curriculum, RNG)."""
     stop_after: int | None = None
     """Stop (with a checkpoint) after this many iterations of THIS invocation; for time-sliced jobs and tests."""
+    time_budget_s: float | None = None
+    """Stop (with a checkpoint) after the first iteration that ends this many seconds after THIS
+    invocation started (setup included); for GPU time that comes in 10-minute slices."""
     progress: bool = True
     """Show a tqdm progress bar on rank 0."""
     threads: int = 0
@@ -103,6 +106,8 @@ class TrainConfig:
             raise ValueError(f"threads must be ≥ 0, got {self.threads}")
         if self.stop_after is not None and self.stop_after < 1:
             raise ValueError(f"stop_after must be ≥ 1 or None, got {self.stop_after}")
+        if self.time_budget_s is not None and not self.time_budget_s > 0:
+            raise ValueError(f"time_budget_s must be > 0 seconds or None, got {self.time_budget_s}")
         if self.minibatches > self.rollout * self.num_envs:
             raise ValueError(
                 f"minibatches ({self.minibatches}) must not exceed rollout · num_envs "

@@ -278,11 +278,43 @@ def _train_config_from_repr(text: str):
     return cfg
 
 
+SHIPPED_PREFIX = "shipped:"
+"""``--checkpoint shipped:<variant>`` names a policy file shipped in the package (``leap/data/policies``)."""
+
+
+def shipped_policies() -> dict[str, Path]:
+    """The policy files shipped in the package, by variant (``leap/data/policies/<variant>.pt``;
+    their training budgets are in ``leap/data/policies/README.md`` and docs/results.md)."""
+    from importlib.resources import files
+
+    root = Path(str(files("leap") / "data" / "policies"))
+    if not root.is_dir():
+        return {}
+    return {p.stem: p for p in sorted(root.glob("*.pt"))}
+
+
+def resolve_checkpoint(path: str | os.PathLike) -> Path:
+    """``shipped:<variant>`` → the packaged policy file; any other string is a path.
+
+    Raises:
+        ValueError: ``shipped:<name>`` names no shipped policy (the message lists those that exist).
+    """
+    text = str(path)
+    if not text.startswith(SHIPPED_PREFIX):
+        return Path(path)
+    name = text[len(SHIPPED_PREFIX) :]
+    shipped = shipped_policies()
+    if name not in shipped:
+        raise ValueError(f"no shipped policy {name!r}; shipped: {sorted(shipped) or 'none'}")
+    return shipped[name]
+
+
 def load_policy_run(path: str | os.PathLike, *, device: str = "cpu") -> Run:
-    """A :class:`Run` from a ``leap-train`` checkpoint (policy weights + its saved config).
+    """A :class:`Run` from a ``leap-train`` checkpoint or policy file (policy weights + its saved config).
 
     The environment (image size, variant, sweep parameters, ...) and the tile resolution are the
-    checkpoint's; the row name is its variant and the seed its training seed.
+    checkpoint's; the row name is its variant and the seed its training seed. ``path`` may be
+    ``shipped:<variant>`` (:func:`resolve_checkpoint`).
 
     Raises:
         FileNotFoundError, ValueError: not a readable leap checkpoint.
@@ -290,6 +322,7 @@ def load_policy_run(path: str | os.PathLike, *, device: str = "cpu") -> Run:
     from leap.learn.checkpoint import load_checkpoint
     from leap.learn.policy import ActorCritic
 
+    path = resolve_checkpoint(path)
     state = load_checkpoint(path, map_location=device)
     for key in ("config", "policy", "variant"):
         if key not in state:
@@ -948,7 +981,13 @@ def _parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="PATH",
-        help="leap-train checkpoint (repeat: one per training seed and/or variant)",
+        help="leap-train checkpoint or policy file (repeat: one per training seed and/or variant); "
+        "shipped:<variant> picks a policy shipped in the package",
+    )
+    p.add_argument(
+        "--shipped",
+        action="store_true",
+        help="evaluate every policy shipped in the package (leap/data/policies)",
     )
     p.add_argument("--planner", action="store_true", help="evaluate the scripted privileged planner baseline")
     p.add_argument(
@@ -1014,8 +1053,13 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Console entry point ``leap-eval``; returns the exit status."""
     args = _parser().parse_args(argv)
+    if args.shipped:
+        shipped = shipped_policies()
+        if not shipped:
+            _parser().error("--shipped: this installation ships no policies (leap/data/policies is empty)")
+        args.checkpoint = [*args.checkpoint, *(f"{SHIPPED_PREFIX}{v}" for v in shipped)]
     if not args.checkpoint and not args.planner:
-        _parser().error("give at least one --checkpoint PATH, or --planner")
+        _parser().error("give at least one --checkpoint PATH, --shipped, or --planner")
     if args.threads > 0:
         torch.set_num_threads(args.threads)
     try:

@@ -151,6 +151,7 @@ def train(
         NonFiniteLossError, NonFiniteRolloutError: training diverged; the last good checkpoint
             is kept untouched and the message names the loss (or rollout quantity) and iteration.
     """
+    t_start = time.perf_counter()
     info = dist_info or D.init_distributed(cfg.device)
     device = D.rank_device(cfg.device, info)
     env_factory = env_factory or navenv_factory
@@ -286,6 +287,8 @@ def train(
                     refresh=False,
                 )
             stopping = cfg.stop_after is not None and iteration - start >= cfg.stop_after
+            if cfg.time_budget_s is not None and not stopping:
+                stopping = _out_of_time(time.perf_counter() - t_start, cfg.time_budget_s, device, info)
             if iteration % cfg.checkpoint_every == 0 or iteration == num_iterations or stopping:
                 last_ckpt = save(iteration)
             if stopping:
@@ -307,6 +310,19 @@ def train(
     return TrainResult(
         iteration=iteration, global_step=global_step, policy=policy, stats=stats, checkpoint=last_ckpt
     )
+
+
+def _out_of_time(elapsed_s: float, budget_s: float, device: torch.device, info: D.DistInfo) -> bool:
+    """Whether the time budget is spent; under torchrun every rank follows rank 0's clock, so all
+    ranks stop after the same iteration (their checkpoint shards stay consistent)."""
+    out = elapsed_s >= budget_s
+    if not info.enabled:
+        return out
+    import torch.distributed as dist
+
+    flag = torch.tensor([float(out)], device=device)
+    dist.broadcast(flag, src=0)
+    return bool(flag.item())
 
 
 def _to_cpu(obj: Any) -> Any:
@@ -397,6 +413,11 @@ def _check_rollout(storage: RolloutStorage, iteration: int, info: D.DistInfo) ->
 
 
 def _check_compatible(state: dict, cfg: TrainConfig, info: D.DistInfo) -> None:
+    if state.get("kind") == ckpt.POLICY_KIND:
+        raise ValueError(
+            f"cannot resume from {cfg.resume!r}: it is a policy file (export_policy: weights and "
+            "config only); resume from the training checkpoint it was exported from"
+        )
     for key, want in (
         ("world_size", info.world_size),
         ("num_envs", cfg.num_envs),

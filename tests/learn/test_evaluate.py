@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -332,6 +333,49 @@ def test_checkpoint_runs_rebuild_policy_and_config(tmp_path):
     assert torch.equal(ctrl.act(None, obs), policy.eval().act_deterministic(obs))
     with pytest.raises(FileNotFoundError):
         ev.load_policy_run(tmp_path / "missing.pt")
+
+
+def test_exported_policy_file_loads_like_its_checkpoint(tmp_path):
+    """export_policy keeps what leap-eval needs (same actions), drops the rest, and is refused by --resume."""
+    from leap.learn.checkpoint import POLICY_KIND, export_policy, load_checkpoint, save_checkpoint
+
+    policy = _fake_checkpoint(tmp_path / "a.pt", variant="gt", seed=2)
+    state = load_checkpoint(tmp_path / "a.pt")
+    save_checkpoint(tmp_path / "a.pt", {**state, "ppo": {"big": torch.zeros(1000)}, "ranks": [{"env": 1}]})
+    export_policy(tmp_path / "a.pt", tmp_path / "gt.pt")
+    small = load_checkpoint(tmp_path / "gt.pt")
+    assert small["kind"] == POLICY_KIND and "ppo" not in small and "ranks" not in small
+    run = ev.load_policy_run(tmp_path / "gt.pt")
+    assert (run.name, run.seed) == ("gt", 2)
+    from leap.learn.policy import OBS_SHAPES
+
+    obs = {k: torch.randn(3, *s) for k, s in OBS_SHAPES.items()}
+    assert torch.equal(run.make_controller().act(None, obs), policy.eval().act_deterministic(obs))
+
+    from leap.learn import train as T
+
+    cfg = __import__("leap.learn.config", fromlist=["cpu"]).cpu("gt", resume=str(tmp_path / "gt.pt"))
+    with pytest.raises(ValueError, match="policy file"):
+        T._check_compatible(small, cfg, None)
+
+
+def test_export_refuses_a_file_without_a_policy(tmp_path):
+    """A checkpoint without policy weights is refused, naming what is missing."""
+    from leap.learn.checkpoint import export_policy, save_checkpoint
+
+    save_checkpoint(tmp_path / "x.pt", {"iteration": 3})
+    with pytest.raises(ValueError, match="policy"):
+        export_policy(tmp_path / "x.pt", tmp_path / "y.pt")
+    assert not (tmp_path / "y.pt").exists()
+
+
+def test_shipped_prefix_resolves_or_names_what_is_shipped():
+    """shipped:<name> of an unknown variant lists the shipped ones; plain paths pass through."""
+    assert ev.resolve_checkpoint("runs/a.pt") == Path("runs/a.pt")
+    with pytest.raises(ValueError, match="no shipped policy 'nope'"):
+        ev.resolve_checkpoint("shipped:nope")
+    for name, path in ev.shipped_policies().items():
+        assert ev.resolve_checkpoint(f"shipped:{name}") == path and path.is_file()
 
 
 def test_cli_two_checkpoints_make_one_row_with_two_seeds(tmp_path):

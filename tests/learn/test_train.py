@@ -80,6 +80,22 @@ def test_resume_continues_exactly(tmp_path, env_factory):
     assert torch.equal(_params(resumed.policy), _params(full.policy))
 
 
+def test_time_budget_stops_after_the_iteration_that_spends_it(tmp_path, env_factory):
+    """A budget already spent at the first check stops after iteration 1 with its checkpoint; the
+    resumed run continues to the end."""
+    part = T.train(tiny(tmp_path, time_budget_s=1e-9), env_factory=env_factory)
+    assert part.iteration == 1
+    assert ckpt.load_checkpoint(tmp_path / T.CHECKPOINT_NAME)["iteration"] == 1
+    rest = T.train(tiny(tmp_path, resume=str(tmp_path / T.CHECKPOINT_NAME)), env_factory=env_factory)
+    assert rest.iteration == 4
+
+
+def test_time_budget_must_be_positive(tmp_path):
+    """A zero or negative time budget is refused, naming the field."""
+    with pytest.raises(ValueError, match="time_budget_s"):
+        tiny(tmp_path, time_budget_s=0.0)
+
+
 def test_resume_refuses_an_incompatible_checkpoint(tmp_path, env_factory):
     """Resuming with another num_envs names the mismatching field."""
     T.train(tiny(tmp_path, stop_after=1), env_factory=env_factory)
