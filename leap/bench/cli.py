@@ -340,7 +340,10 @@ def run_env(cfg: EnvBench, progress) -> list[dict]:
     rows = []
     for name in cfg.backends:
         progress.set_description(f"env {name}")
-        tiles = [load_or_solve(f, 0, resolution=cfg.resolution, backend=name) for f in cfg.families]
+        tiles = [
+            load_or_solve(f, 0, resolution=cfg.resolution, backend=name, device=cfg.device)
+            for f in cfg.families
+        ]
         pool = TilePool.from_tiles(tiles, backend=name, device=cfg.device)
         env_cfg = default_config(num_envs=cfg.envs, camera=Intrinsics(width=cfg.width, height=cfg.height))
         env = NavEnv(env_cfg, pool, device=cfg.device, seed=cfg.seed)

@@ -23,16 +23,20 @@ def train_loco(
     time_budget_s: float = math.inf,
     out: str | None = None,
     num_envs: int | None = None,
+    sim: str | None = None,
     seed: int = 0,
 ) -> None:
     """Train π_loco with PPO; resumes from <out>/checkpoint.pt if present.
 
     Args:
-        preset: smoke (4 envs, 1 iteration), cpu (64 envs, 2 threads), gpu (4096 envs, mujoco_warp).
+        preset: smoke (4 envs, 1 iteration), cpu (64 envs, 2 threads), gpu (4096 envs, MuJoCo Warp on CUDA).
         iterations: Total iterations of the run, counting resumed ones (default: the preset's).
         time_budget_s: Stop after this much wall time in this invocation [s] (checkpoint first).
         out: Run directory (default: the preset's).
         num_envs: Override the number of parallel environments.
+        sim: Override the simulator: cpu (mujoco.rollout threads; the smoke/cpu presets'), warp:cuda:0
+            (MuJoCo Warp on CUDA; the gpu preset's), warp:cpu (MuJoCo Warp on Warp's CPU device, for
+            debugging the GPU path without a GPU), warp (Warp's default device).
         seed: Seed of the environment and torch.
     """
     from leap.go2.train import preset as make_preset
@@ -44,7 +48,12 @@ def train_loco(
         over["iterations"] = iterations
     if out is not None:
         over["out"] = out
-    env = dataclasses.replace(cfg.env, seed=seed, **({"num_envs": num_envs} if num_envs else {}))
+    env_over: dict = {"seed": seed}
+    if num_envs:
+        env_over["num_envs"] = num_envs
+    if sim is not None:
+        env_over["device"] = sim
+    env = dataclasses.replace(cfg.env, **env_over)
     cfg = dataclasses.replace(cfg, env=env, **over)
     record = train(cfg)
     print(json.dumps(record))

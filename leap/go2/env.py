@@ -86,7 +86,8 @@ class EnvConfig:
     nthread: int = 2
     """CPU simulator threads."""
     device: str = "cpu"
-    """'cpu' (mujoco.rollout) or 'warp' (mujoco_warp on CUDA)."""
+    """Simulator: 'cpu' (:class:`~leap.go2.sim.CpuSim`, mujoco.rollout threads), 'warp' (MuJoCo Warp on
+    Warp's default device, CUDA when present) or 'warp:<warp device>' ('warp:cuda:0', 'warp:cpu')."""
     seed: int = 0
     """RNG seed of commands, spawns and randomisation."""
 
@@ -95,8 +96,15 @@ class EnvConfig:
             raise ValueError(f"num_envs must be ≥ 1, got {self.num_envs}")
         if not self.episode_s > 0 or not self.command_resample_s > 0:
             raise ValueError("episode_s and command_resample_s must be > 0 s")
-        if self.device not in ("cpu", "warp"):
-            raise ValueError(f"device must be 'cpu' or 'warp', got {self.device!r}")
+        if not (self.device in ("cpu", "warp") or (self.device.startswith("warp:") and len(self.device) > 5)):
+            raise ValueError(
+                f"device must be 'cpu', 'warp' or 'warp:<warp device>' (e.g. 'warp:cuda:0'), got {self.device!r}"
+            )
+
+    @property
+    def warp_device(self) -> str | None:
+        """The Warp device of a 'warp…' simulator (None: Warp's default)."""
+        return self.device[5:] if self.device.startswith("warp:") else None
         for name in ("friction_range", "mass_offset_range", "motor_strength_range"):
             lo, hi = getattr(self, name)
             if lo > hi:
@@ -163,7 +171,7 @@ class LocoEnv:
         else:
             from leap.go2.sim import WarpSim
 
-            self.sim = WarpSim(self.model, config.num_envs)
+            self.sim = WarpSim(self.model, config.num_envs, device=config.warp_device)
         self.dt = PHYSICS_DT * DECIMATION
         self.max_steps = round(config.episode_s / self.dt)
         self.resample_steps = max(1, round(config.command_resample_s / self.dt))

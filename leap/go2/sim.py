@@ -21,6 +21,7 @@ persistent pool of ``nthread`` threads. :class:`WarpSim` runs ``mujoco_warp`` wi
 from __future__ import annotations
 
 import copy
+import warnings
 from typing import Any, Final
 
 import numpy as np
@@ -148,12 +149,15 @@ class CpuSim:
         self._rollout.close()
 
 
-WARP_NCONMAX: Final = 48
-"""Contacts allocated per world for :class:`WarpSim` (``nconmax``; the pool of ``nconmax · N`` is shared
-by all worlds). Sized in docs/go2.md ("GPU path") from measured peaks of the Go2 on the training map."""
-WARP_NJMAX: Final = 160
-"""Constraint rows allocated per world for :class:`WarpSim` (``njmax``, a hard per-world limit: pyramidal
-friction gives a condim-3 foot contact 4 rows, a condim-1 body contact 1 row, plus joint-limit rows)."""
+WARP_NCONMAX: Final = 72
+"""Contacts allocated per world for :class:`WarpSim` (``nconmax``; mujoco_warp pools ``nconmax · N``
+over all worlds). The Go2 has 18 collision geoms and mujoco_warp keeps ≤ 4 contacts per geom pair,
+so 72 is the worst case of one world; measured peaks on the training map: 33 (robot dropped on its
+side onto the steps), 8–16 elsewhere (docs/go2.md, "GPU path")."""
+WARP_NJMAX: Final = 320
+"""Constraint rows allocated per world for :class:`WarpSim` (``njmax``, a hard per-world limit). Every
+terrain contact has condim 3 (the terrain's and the feet's), i.e. 4 pyramidal rows: 72 · 4 + 12
+joint limits = 300 in the worst case; measured peak 132."""
 WARP_DR_FIELDS: Final = (
     "geom_friction",
     "body_mass",
@@ -177,7 +181,8 @@ class WarpSim:
     State and outputs live on the device as float32 (Warp's ``float``); the NumPy interface of
     :class:`CpuSim` (float64) costs one upload of ``ctrl`` and one download of sensordata, qpos and
     qvel per policy step, never per physics sub-step (the sub-steps' sensordata are gathered on the
-    device). :attr:`torch` exposes zero-copy views of the device arrays for a device-resident consumer.
+    device). :attr:`torch` exposes zero-copy views of the device arrays for a device-resident consumer
+    (ordered with the physics when used on torch's default CUDA stream).
 
     Attributes:
         torch: Zero-copy torch views (``wp.to_torch``) of the device Data arrays ``qpos`` (N, 19),
@@ -191,6 +196,9 @@ class WarpSim:
         device: Warp device, e.g. ``"cpu"`` or ``"cuda:0"``; None: Warp's default (CUDA if present).
         nconmax: Contacts allocated per world (pooled over the worlds).
         njmax: Constraint rows allocated per world (hard limit per world).
+        graph: Record the ``nstep`` physics steps of a :meth:`step` once as a Warp graph (a CUDA graph
+            on GPUs; Warp 1.19 also replays graphs on its CPU device) and replay it; False launches the
+            kernels one by one. Same results (test); a failed capture warns and falls back.
 
     Raises:
         ValueError: Bad ``num_envs``/``nconmax``/``njmax``, a model that is not the leap Go2, or an
@@ -205,6 +213,7 @@ class WarpSim:
         device: str | None = None,
         nconmax: int = WARP_NCONMAX,
         njmax: int = WARP_NJMAX,
+        graph: bool = True,
     ) -> None:
         import mujoco
         import mujoco_warp as mjw
@@ -219,6 +228,14 @@ class WarpSim:
             raise ValueError(
                 f"model must be the leap Go2 ({N_SENSORDATA} sensor values), got {model.nsensordata}"
             )
+        if model.nhfield > 0 and (model.geom_margin > 0).any():
+            warnings.warn(
+                "WarpSim: this model has an hfield and geom margins > 0: mujoco_warp 4.0.0 computes "
+                "sphere–hfield contact distances 3 × margin smaller than MuJoCo C (measured; plane "
+                "contacts agree), so GPU and CPU dynamics on the terrain differ slightly; margins of 0 "
+                "restore agreement (docs/go2.md, 'GPU path')",
+                stacklevel=2,
+            )
         wp.init()
         try:
             self.device = wp.get_device(device)
@@ -231,13 +248,18 @@ class WarpSim:
         self.num_envs = num_envs
         self.nconmax, self.njmax = nconmax, njmax
         self._tdev = torch.device(wp.device_to_torch(self.device))
-        # On CUDA, Warp launches go to torch's current stream so the torch views below are ordered
-        # with the physics without extra synchronisation.
-        self._stream = wp.stream_from_torch(self._tdev) if self.device.is_cuda else None
+        # On CUDA, Warp launches go to Warp's device stream, a *blocking* stream: it synchronises
+        # implicitly with the legacy default stream that torch uses, so torch reads/writes of the views
+        # below are ordered with the physics, and the stream can be graph-captured (the null stream can't).
         d = mujoco.MjData(model)
         mujoco.mj_resetDataKeyframe(model, d, 0)
         with self._scope():
             self.m = mjw.put_model(model, batch_sizes={k: num_envs for k in WARP_DR_FIELDS})
+            # The 8 solver / 8 line-search iterations of go2.xml are a deliberate budget (CPU MuJoCo
+            # stops there silently too): keep Warp's buffer-overflow prints, drop the iteration ones.
+            self.m.opt.warn_overflow = int(
+                mjw.OverflowType.ALL & ~(mjw.OverflowType.ITERATIONS | mjw.OverflowType.LS_ITERATIONS)
+            )
             self.d = mjw.put_data(model, d, nworld=num_envs, nconmax=nconmax, njmax=njmax)
         self.torch = {
             k: wp.to_torch(getattr(self.d, k))
@@ -254,16 +276,13 @@ class WarpSim:
             | mjw.OverflowType.HFIELD
         )
         self._host: dict[str, np.ndarray] = {}
+        self._graph = graph
+        self._out: dict[int, Any] = {}  # nstep → (nstep, N, 45) float32 device buffer
+        self._graphs: dict[int, Any] = {}  # nstep → captured graph (None: capture failed)
 
     def _scope(self) -> Any:
-        """Context: this simulator's Warp device (and torch's stream on CUDA)."""
-        import contextlib
-
-        stack = contextlib.ExitStack()
-        stack.enter_context(self._wp.ScopedDevice(self.device))
-        if self._stream is not None:
-            stack.enter_context(self._wp.ScopedStream(self._stream))
-        return stack
+        """Context: this simulator's Warp device."""
+        return self._wp.ScopedDevice(self.device)
 
     @property
     def nq(self) -> int:
@@ -366,23 +385,51 @@ class WarpSim:
         n, nu = self.num_envs, self.base_model.nu
         c = self._values("ctrl", ctrl, (n, nu))
         t = self.torch
-        out = torch.empty((n, nstep, N_SENSORDATA), dtype=torch.float32, device=self._tdev)
         t["ctrl"].copy_(c)
+        out = self._out.get(nstep)
+        if out is None:
+            out = self._out[nstep] = self._wp.empty(
+                (nstep, n, N_SENSORDATA), dtype=self._wp.float32, device=self.device
+            )
         with self._scope():
-            for k in range(nstep):
-                self._mjw.step(self.m, self.d)
-                out[:, k] = t["sensordata"]
+            if not self._graph:
+                self._advance(out)
+            else:
+                if nstep not in self._graphs:
+                    self._graphs[nstep] = self._capture(out)
+                if self._graphs[nstep] is None:
+                    self._advance(out)
+                else:
+                    self._wp.capture_launch(self._graphs[nstep])
         self._host.clear()
         overflow = (t["overflow"] & self._overflow_mask).cpu().numpy()
         if overflow.any():
             t["overflow"].zero_()
             worlds = np.flatnonzero(overflow)
             raise RuntimeError(
-                f"mujoco_warp buffer overflow (OverflowType {int(overflow[worlds[0]])}) in worlds {worlds[:8].tolist()}: "
-                f"raise nconmax (now {self.nconmax}) / njmax (now {self.njmax}) of WarpSim"
+                f"mujoco_warp buffer overflow (OverflowType bits {int(overflow[worlds[0]])}) in worlds "
+                f"{worlds[:8].tolist()}: raise WarpSim's nconmax (now {self.nconmax}) / njmax (now {self.njmax})"
             )
         t["overflow"].zero_()
-        return out.to("cpu", torch.float64).numpy()
+        return self._wp.to_torch(out).permute(1, 0, 2).to("cpu", torch.float64).numpy()
+
+    def _advance(self, out: Any) -> None:
+        """``out.shape[0]`` physics steps; sensordata of step k → ``out[k]`` (N, 45), all on the device."""
+        for k in range(out.shape[0]):
+            self._mjw.step(self.m, self.d)
+            self._wp.copy(out[k], self.d.sensordata)
+
+    def _capture(self, out: Any) -> Any:
+        """Record :meth:`_advance` as a graph (nothing runs while recording); None if capture fails."""
+        try:
+            with self._wp.ScopedCapture() as capture:
+                self._advance(out)
+        except Exception as e:  # any capture failure: launch the kernels eagerly instead
+            warnings.warn(
+                f"WarpSim: graph capture failed ({e!r}); launching kernels one by one", stacklevel=3
+            )
+            return None
+        return capture.graph
 
     def close(self) -> None:
         """Nothing to release (device arrays are freed with the object)."""

@@ -8,7 +8,8 @@ killed at any moment loses at most ``save_every`` iterations. Every iteration ap
 to ``<out>/train_log.jsonl`` (steps, mean reward, episode reward terms, tracking error, fall rate).
 
 Presets (:func:`preset`): ``smoke`` (4 envs, 1 iteration: CLI test), ``cpu`` (64 envs on the
-2-core box, [256, 128, 64] MLPs), ``gpu`` (4096 envs on mujoco_warp, rsl_rl's [512, 256, 128]).
+2-core box, [256, 128, 64] MLPs), ``gpu`` (4096 envs on MuJoCo Warp on CUDA, ``device='warp:cuda:0'``,
+rsl_rl's [512, 256, 128]).
 """
 
 from __future__ import annotations
@@ -77,7 +78,7 @@ def preset(name: Literal["smoke", "cpu", "gpu"], **overrides: Any) -> TrainConfi
         )
     elif name == "gpu":
         cfg = TrainConfig(
-            env=EnvConfig(num_envs=4096, device="warp", terrain=TerrainConfig(levels=10)),
+            env=EnvConfig(num_envs=4096, device="warp:cuda:0", terrain=TerrainConfig(levels=10)),
             ppo=PPOConfig(),
             iterations=3000,
             save_every=50,

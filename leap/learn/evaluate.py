@@ -108,18 +108,24 @@ def check_heldout(seeds: Sequence[int], training_seeds: Sequence[int] = C.TRAIN_
 
 
 def load_heldout_tiles(
-    families: Sequence[str], layouts: int, *, resolution: float, backend: str | None = None
+    families: Sequence[str],
+    layouts: int,
+    *,
+    resolution: float,
+    backend: str | None = None,
+    device: str | None = None,
 ) -> list:
     """Solved held-out tiles, family-major: ``families[f]`` layout k is item ``f·layouts + k``.
 
-    Tiles come from ``leap.terrain.cache.load_or_solve_many`` (solved once, then cached on disk).
+    Tiles come from ``leap.terrain.cache.load_or_solve_many`` (solved once, then cached on disk;
+    cache misses are solved with ``backend`` on ``device``).
     """
     from leap.terrain.cache import load_or_solve_many
 
     seeds = heldout_seeds(layouts)
     check_heldout(seeds)
     return load_or_solve_many(
-        [(f, s) for f in families for s in seeds], resolution=resolution, backend=backend
+        [(f, s) for f in families for s in seeds], resolution=resolution, backend=backend, device=device
     )
 
 
@@ -658,7 +664,7 @@ def evaluate(
         backend = cfg.backend if cfg.backend is not None else run.backend
         if run.resolution not in tiles:
             tiles[run.resolution] = load_heldout_tiles(
-                cfg.families, cfg.layouts, resolution=run.resolution, backend=backend
+                cfg.families, cfg.layouts, resolution=run.resolution, backend=backend, device=cfg.device
             )
         key = (run.resolution, backend)
         if key not in pools:

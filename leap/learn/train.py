@@ -57,19 +57,27 @@ class NonFiniteRolloutError(FloatingPointError):
     """The environment produced a NaN/inf reward or the critic a NaN/inf value during a rollout."""
 
 
-def build_tiles(cfg: TrainConfig) -> list:
-    """Load (or generate, solve and cache) the tile pool: ``families × tile_seeds`` at ``tile_resolution``."""
+def build_tiles(cfg: TrainConfig, device: torch.device | str | None = None) -> list:
+    """Load (or generate, solve and cache) the tile pool: ``families × tile_seeds`` at ``tile_resolution``;
+    cache misses are solved on ``device`` (the training device)."""
     from leap.terrain.cache import load_or_solve_many
 
     requests = [(family, seed) for family in cfg.families for seed in cfg.tile_seeds]
-    return load_or_solve_many(requests, resolution=cfg.tile_resolution, backend=cfg.backend)
+    return load_or_solve_many(
+        requests,
+        resolution=cfg.tile_resolution,
+        backend=cfg.backend,
+        device=None if device is None else str(device),
+    )
 
 
 def navenv_factory(cfg: TrainConfig, device: torch.device, env_seed: int) -> Env:
     """The real environment: :class:`leap.learn.env.NavEnv` over :func:`build_tiles`."""
     from leap.learn.env import NavEnv
 
-    return NavEnv(cfg.env_config(), build_tiles(cfg), backend=cfg.backend, device=str(device), seed=env_seed)
+    return NavEnv(
+        cfg.env_config(), build_tiles(cfg, device), backend=cfg.backend, device=str(device), seed=env_seed
+    )
 
 
 @dataclass(frozen=True, kw_only=True)

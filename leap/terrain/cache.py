@@ -174,6 +174,7 @@ def load_or_solve_many(
     resolution: float,
     backend: str | Backend | None = None,
     cache_dir: str | os.PathLike | None = None,
+    device: str | None = None,
 ) -> list[SolvedTile]:
     """Solved tiles for many (family, seed) pairs; cache misses are solved in one batch and stored.
 
@@ -182,6 +183,7 @@ def load_or_solve_many(
         resolution: Cell size r [m].
         backend: Backend for the eikonal solve of the misses (name, instance or ``None``).
         cache_dir: Cache root (default :func:`default_cache_dir`).
+        device: Torch device of the solve's inputs (see :func:`leap.terrain.solve.solve_tiles`).
 
     Returns:
         One :class:`~leap.terrain.tile.SolvedTile` per request, in order.
@@ -192,7 +194,9 @@ def load_or_solve_many(
     missing = [i for i, s in enumerate(out) if s is None]
     if missing:
         be = resolve_backend(backend)
-        for i, solved in zip(missing, solve_tiles([tiles[i] for i in missing], backend=be), strict=True):
+        for i, solved in zip(
+            missing, solve_tiles([tiles[i] for i in missing], backend=be, device=device), strict=True
+        ):
             save(solved, paths[i], backend=be.name)
             out[i] = solved
     return out  # type: ignore[return-value]
@@ -205,6 +209,7 @@ def load_or_solve(
     resolution: float,
     backend: str | Backend | None = None,
     cache_dir: str | os.PathLike | None = None,
+    device: str | None = None,
 ) -> SolvedTile:
     """The solved tile for (family, seed, resolution), from the cache or solved and stored.
 
@@ -214,7 +219,8 @@ def load_or_solve(
         resolution: Cell size r [m].
         backend: Backend used on a cache miss (name, instance, or ``None`` for the default).
         cache_dir: Cache root (default ``$LEAP_CACHE_DIR`` or ``~/.cache/leap/tiles``).
+        device: Torch device of the solve's inputs (see :func:`leap.terrain.solve.solve_tiles`).
     """
-    return load_or_solve_many([(family, seed)], resolution=resolution, backend=backend, cache_dir=cache_dir)[
-        0
-    ]
+    return load_or_solve_many(
+        [(family, seed)], resolution=resolution, backend=backend, cache_dir=cache_dir, device=device
+    )[0]

@@ -45,12 +45,18 @@ def solve_tile(tile: Tile, *, backend: str | Backend | None = None) -> SolvedTil
     return solve_tiles([tile], backend=backend)[0]
 
 
-def solve_tiles(tiles: Sequence[Tile], *, backend: str | Backend | None = None) -> list[SolvedTile]:
+def solve_tiles(
+    tiles: Sequence[Tile], *, backend: str | Backend | None = None, device: str | None = None
+) -> list[SolvedTile]:
     """Solve many tiles, batching the eikonal solve per (shape, resolution) group.
 
     Args:
         tiles: Terrain instances (any mix of shapes and resolutions).
         backend: Backend for the eikonal solve (name, instance, or ``None`` for the default).
+        device: Torch device the eikonal inputs are placed on ('cpu', 'cuda', 'cuda:1'), for
+            backends that take torch tensors; ``None`` passes NumPy arrays. A GPU training or
+            evaluation process passes its device, so the solve runs there (and a backend with one
+            arch per process, Taichi, starts on the right one).
 
     Returns:
         One :class:`~leap.terrain.tile.SolvedTile` per input tile, in order.
@@ -79,7 +85,12 @@ def solve_tiles(tiles: Sequence[Tile], *, backend: str | Backend | None = None) 
             costs.append(c)
             slopes.append(s)
             goals.append(g)
-        res = be.eikonal_solve(np.stack(costs), np.stack(slopes), np.stack(goals), resolution=r)
+        inputs = [np.stack(costs), np.stack(slopes), np.stack(goals)]
+        if device is not None and be.accepts_torch:
+            import torch
+
+            inputs = [torch.from_numpy(a).to(device) for a in inputs]
+        res = be.eikonal_solve(*inputs, resolution=r)
         phis = to_numpy(res.phi)
         for k, i in enumerate(idx):
             t = tiles[i]

@@ -60,6 +60,29 @@ def test_batch_solves_each_group_once_and_matches_single_solves():
     assert [s.tile for s in batch] == tiles
 
 
+def test_device_puts_the_solve_inputs_on_it_for_torch_backends():
+    """With device='cpu' a torch-taking backend receives torch tensors (NumPy otherwise) and the
+    solved tile is the same as with NumPy inputs."""
+    import torch
+
+    seen = []
+
+    class TorchCounting(CountingBackend):
+        accepts_torch = True
+
+        def _eikonal(self, cost, slope, goal_mask, resolution, samples, tol, max_sweeps):
+            seen.append(type(cost))
+            as_np = [x.numpy() if isinstance(x, torch.Tensor) else x for x in (cost, slope, goal_mask)]
+            return super()._eikonal(*as_np, resolution, samples, tol, max_sweeps)
+
+    tile = _corridor(False)
+    on_device = solve_tiles([tile], backend=TorchCounting(), device="cpu")[0]
+    plain = solve_tiles([tile], backend=TorchCounting())[0]
+    assert seen == [torch.Tensor, np.ndarray]
+    np.testing.assert_array_equal(on_device.phi, plain.phi)
+    assert solve_tiles([tile], backend=CountingBackend(), device="cpu")[0].phi.dtype == np.float32
+
+
 def test_bad_arguments():
     """Non-tiles and unknown backends are refused with a message naming them."""
     with pytest.raises(TypeError, match=r"tiles\[0\]"):

@@ -73,9 +73,16 @@ def device_of(x: Any) -> wp.context.Device:
 
 @contextlib.contextmanager
 def stream_scope(x: Any) -> Iterator[None]:
-    """Launch on torch's current CUDA stream for CUDA tensors; a no-op on the CPU."""
+    """Launch on torch's current CUDA stream for CUDA tensors; a no-op on the CPU.
+
+    Everything leap launches on a device goes through this scope, so its work is ordered with
+    torch's by that one stream, and no cross-stream event is recorded (``sync_enter=False``): an
+    event wait on Warp's own (uncaptured) stream would invalidate a CUDA graph capture on torch's
+    stream (CUDA error 905, seen on an H100). Work a caller launched on another Warp stream that
+    produced our inputs must be synchronised by the caller, as with any torch stream.
+    """
     if is_torch(x) and x.device.type == "cuda":
-        with wp.ScopedStream(wp.stream_from_torch(x.device)):
+        with wp.ScopedStream(wp.stream_from_torch(x.device), sync_enter=False):
             yield
     else:
         yield

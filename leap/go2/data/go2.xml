@@ -33,7 +33,9 @@
 
   <default>
     <default class="go2">
-      <geom contype="2" conaffinity="1" condim="1" friction="0.6" margin="0.001"/>
+      <!-- margin 0: mujoco_warp 4.0's sphere-hfield contact distance is off by 3 x margin for a
+           margin > 0, so GPU training and CPU evaluation agree only without one (docs/go2.md). -->
+      <geom contype="2" conaffinity="1" condim="1" friction="0.6" margin="0"/>
       <joint axis="0 1 0" armature="0.01" damping="0.1"/>
       <position kp="25" kv="0.5" forcerange="-23.7 23.7"/>
       <site group="4" rgba="1 0 0 0.2"/>
