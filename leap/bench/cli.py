@@ -3,8 +3,9 @@
 Sub-benchmarks (``leap-bench raycast --help`` etc.):
 
 * ``raycast`` — per backend and per terrain family: ms per full depth pass, rays/s, and the ratio to
-  the Warp mesh-BVH baselines (the exact column mesh, and IsaacLab's heightfield triangulation),
-  with a ray-by-ray agreement check of the column-mesh baseline against our depths;
+  the Warp mesh-BVH baselines (the exact column mesh, and IsaacLab's heightfield triangulation)
+  and, with ``--baselines … mjwarp``, to MuJoCo Warp's ``rays`` on the same tiles as hfields, with
+  ray-by-ray agreement checks (column-mesh baseline vs our depths, mjwarp vs the heightfield mesh);
 * ``eikonal`` — tiles/s of the cost-to-go solve at 640 × 400;
 * ``belief`` — env-updates/s of the two-scale belief update and views;
 * ``env`` — environment steps/s of :class:`leap.learn.env.NavEnv` with random actions.
@@ -78,10 +79,12 @@ class RaycastBench(Common):
     """Distinct tiles per family; environments are spread over them."""
     resolution: float = C.TILE_RESOLUTION
     """Heightmap resolution [m]."""
-    baselines: tuple[Literal["column", "heightfield"], ...] = ("column", "heightfield")
-    """Mesh-BVH baselines: the exact column mesh, and IsaacLab's heightfield triangulation."""
+    baselines: tuple[Literal["column", "heightfield", "mjwarp"], ...] = ("column", "heightfield")
+    """Baselines: Warp BVH over the exact column mesh, over IsaacLab's heightfield triangulation, and
+    'mjwarp' (MuJoCo Warp's ``rays`` with a render context; needs the mujoco_warp package)."""
     check_rays: int = 20000
-    """Rays compared between our depths and the column-mesh baseline (0 = skip)."""
+    """Rays compared between our depths and the column-mesh baseline, and between mjwarp and the
+    heightfield mesh (0 = skip)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -140,6 +143,52 @@ def _backend_inputs(backend, device: str, *arrays: np.ndarray):
     return arrays
 
 
+def _agreement(a: np.ndarray, b: np.ndarray, rng: np.random.Generator, count: int) -> float:
+    """Fraction of ``count`` randomly drawn rays where two range images agree.
+
+    Agree = both +inf, or both finite with |a − b| ≤ 1e−3 · (1 + a) [m].
+    """
+    a, b = a.ravel(), b.ravel()
+    idx = rng.choice(a.size, size=min(count, a.size), replace=False)
+    a, b = a[idx], b[idx]
+    both_inf = np.isinf(a) & np.isinf(b)
+    fin = np.isfinite(a) & np.isfinite(b)
+    diff = np.abs(np.subtract(a, b, out=np.zeros_like(a), where=fin))
+    close = fin & (diff <= 1e-3 * (1 + np.where(fin, a, 0)))
+    return float(np.mean(both_inf | close))
+
+
+def _measure_mjwarp(cfg: RaycastBench, row: dict, heights, tile, origins, rot, dirs, wp_device: str):
+    """Time mujoco_warp's full depth pass and its ``rays`` launch alone; return the ranges."""
+    import warp as wp
+
+    from leap.bench import mjwarp
+
+    ms = mjwarp.build_mjwarp_scene(
+        heights, cfg.resolution, num_envs=len(origins), num_rays=len(dirs), device=wp_device
+    )
+    t_in, o_in, r_in, d_in = _torch_inputs(cfg.device, tile, origins, rot, dirs)
+    out = mjwarp.mjwarp_raycast(ms, t_in, o_in, r_in, d_in, max_range=C.CAMERA_MAX_RANGE)
+    call = functools.partial(
+        mjwarp.mjwarp_raycast, ms, t_in, o_in, r_in, d_in, max_range=C.CAMERA_MAX_RANGE, out=out
+    )
+    tm = measure(call, device=cfg.device, warmup=cfg.warmup, repeats=cfg.repeats)
+    row["bvh_mjwarp_ms"] = tm.median_ms
+    row["bvh_mjwarp_iqr_ms"] = tm.spread_ms
+    row["bvh_mjwarp_triangles"] = ms.num_triangles
+    # The rays launch alone (rays already written): the baseline's lower bound.
+    scratch = wp.empty((ms.nworld, ms.num_rays), dtype=float, device=wp_device)
+    stream = wp.stream_from_torch(o_in.device) if o_in.is_cuda else None
+    tm = measure(
+        functools.partial(mjwarp.cast, ms, scratch, stream=stream),
+        device=cfg.device,
+        warmup=cfg.warmup,
+        repeats=cfg.repeats,
+    )
+    row["mjwarp_rays_only_ms"] = tm.median_ms
+    return out
+
+
 def run_raycast(cfg: RaycastBench, progress) -> list[dict]:
     from leap import get_backend
     from leap._arrays import finite_checks, to_numpy
@@ -147,6 +196,14 @@ def run_raycast(cfg: RaycastBench, progress) -> list[dict]:
     from leap.bench.scenes import camera_poses, family_heights
     from leap.camera import Intrinsics
 
+    if "mjwarp" in cfg.baselines:
+        from leap.bench.mjwarp import available
+
+        if not available():
+            raise SystemExit(
+                "leap-bench raycast: the 'mjwarp' baseline needs the mujoco_warp package, which is not "
+                "installed (pip install mujoco-warp), or drop 'mjwarp' from --baselines"
+            )
     rng = np.random.default_rng(cfg.seed)
     dirs = Intrinsics(width=cfg.width, height=cfg.height).directions()
     rows = []
@@ -182,8 +239,15 @@ def run_raycast(cfg: RaycastBench, progress) -> list[dict]:
             if ours_ranges is None:
                 ours_ranges = to_numpy(out[0])
             progress.update(1)
+        base_out = {}
         for kind in cfg.baselines:
             progress.set_description(f"raycast {family} bvh-{kind}")
+            if kind == "mjwarp":
+                base_out[kind] = to_numpy(
+                    _measure_mjwarp(cfg, row, heights, tile, origins, rot, dirs, wp_device)
+                )
+                progress.update(1)
+                continue
             ms = baseline.build_mesh_scene(heights, cfg.resolution, kind=kind, device=wp_device)
             t_in, o_in, r_in, d_in = _torch_inputs(cfg.device, tile, origins, rot, dirs)
             out = baseline.bvh_raycast(ms, t_in, o_in, r_in, d_in, max_range=C.CAMERA_MAX_RANGE)
@@ -200,16 +264,21 @@ def run_raycast(cfg: RaycastBench, progress) -> list[dict]:
             row[f"bvh_{kind}_iqr_ms"] = tm.spread_ms
             row[f"bvh_{kind}_triangles"] = ms.num_triangles
             if kind == "column" and ours_ranges is not None and cfg.check_rays:
-                b = to_numpy(out).ravel()
-                a = ours_ranges.ravel()
-                idx = rng.choice(a.size, size=min(cfg.check_rays, a.size), replace=False)
-                a, b = a[idx], b[idx]
-                both_inf = np.isinf(a) & np.isinf(b)
-                fin = np.isfinite(a) & np.isfinite(b)
-                diff = np.abs(np.subtract(a, b, out=np.zeros_like(a), where=fin))
-                close = fin & (diff <= 1e-3 * (1 + np.where(fin, a, 0)))
-                row["column_agreement"] = float(np.mean(both_inf | close))
+                row["column_agreement"] = _agreement(ours_ranges, to_numpy(out), rng, cfg.check_rays)
+            if kind == "heightfield" and "mjwarp" in cfg.baselines:
+                base_out[kind] = to_numpy(out)
             progress.update(1)
+        if "mjwarp" in base_out and cfg.check_rays:
+            # mujoco_warp's hfield is the heightfield mesh's surface (leap/bench/mjwarp.py): compare to it.
+            if "heightfield" not in base_out:
+                ms = baseline.build_mesh_scene(heights, cfg.resolution, kind="heightfield", device=wp_device)
+                t_in, o_in, r_in, d_in = _torch_inputs(cfg.device, tile, origins, rot, dirs)
+                base_out["heightfield"] = to_numpy(
+                    baseline.bvh_raycast(ms, t_in, o_in, r_in, d_in, max_range=C.CAMERA_MAX_RANGE)
+                )
+            row["mjwarp_heightfield_agreement"] = _agreement(
+                base_out["heightfield"], base_out["mjwarp"], rng, cfg.check_rays
+            )
         for name in cfg.backends:
             for kind in cfg.baselines:
                 row[f"speedup_{name}_vs_{kind}"] = row[f"bvh_{kind}_ms"] / row[f"{name}_ms"]
@@ -383,11 +452,7 @@ def _markdown(kind: str, rows: list[dict]) -> str:
         return f"### {kind}\n\n(no rows)\n"
     lines = [f"### {kind}", ""]
     if kind == "raycast":
-        backends = [
-            k[:-3]
-            for k in rows[0]
-            if k.endswith("_ms") and not k.startswith("bvh_") and not k.endswith("_iqr_ms")
-        ]
+        backends = [k[: -len("_grays_per_s")] for k in rows[0] if k.endswith("_grays_per_s")]
         bases = [k[4:-3] for k in rows[0] if k.startswith("bvh_") and k.endswith("_ms") and "_iqr" not in k]
         keys = ["family", "rays"] + [f"{b}_ms" for b in backends] + [f"bvh_{b}_ms" for b in bases]
         keys += [f"speedup_{a}_vs_{b}" for a in backends for b in bases]
@@ -396,6 +461,9 @@ def _markdown(kind: str, rows: list[dict]) -> str:
         if "column_agreement" in rows[0]:
             keys.append("column_agreement")
             heads.append("depth agreement with column BVH")
+        if "mjwarp_heightfield_agreement" in rows[0]:
+            keys.append("mjwarp_heightfield_agreement")
+            heads.append("mjwarp agreement with heightfield BVH")
         lines += _table(rows, keys, heads)
         lines.append("")
         for a in backends:
