@@ -16,11 +16,13 @@ stays at float32 rounding of a ≤ W + H cell coordinate (≈ 1e-6 m at r = 0.02
 the number of steps. Ties (a ray through a cell corner) step y first, as in the reference.
 
 **Acceleration (conservative, §7)** — a max-mipmap of two levels over the cells, built once per
-scene on the scene's device (compact float32 arrays, ~7 % of the heights):
+scene on the scene's device:
 
 * ``coarse`` — max of each B × B block of cells, shape (T, ceil(H/B), ceil(W/B));
 * ``coarse2`` — max of each R × R group of blocks, shape (T, ceil(H/(B·R)), ceil(W/(B·R)));
-* ``tile_max`` — the maximum of each tile, shape (T,).
+* ``tile_max`` — the maximum of each tile, shape (T,);
+* ``levels`` — what the walk reads: one flat float32 array holding, per tile, the cells, then
+  ``coarse``, then ``coarse2``, each row-major (a copy: 1.07 × the heights' memory at B = R = 4).
 
 The walk is one loop over a three-level state (group, block or cell), which keeps divergence
 low on a GPU. At a node of level ≥ 1 it tests the ray's segment through the node: z is linear,
@@ -29,9 +31,22 @@ one step; otherwise it descends one level at the ray's position. After each step
 while the step crossed into a new parent node. A ray that climbs (d_z ≥ 0) above ``tile_max``
 stops at once (the sky half of a level camera costs one iteration). B and R are powers of two,
 so node indices move between levels by shifts and masks (no integer division in the loop).
-B = R = 4 was chosen by
-measuring the walk's iterations per ray on camera rays over a 640 × 400 tile
-(``docs/backend-warp.md``); every choice returns bit-identical output.
+B = R = 4 was chosen by measuring the walk's iterations per ray on camera rays over a 640 × 400
+tile (``docs/backend-warp.md``); every choice returns bit-identical output.
+
+**Instruction economy** (the kernel is bound by integer/logic issue on a GPU, not by memory).
+A node is held by its two *exit lines* (kx, ky) [cells] — the grid lines the ray leaves it through
+— their exact float copies, and its int32 index into ``levels``; every other per-level value
+(node side, row width, step increments, the parent's edge mask) lives in registers recomputed only
+when the level changes. The common iteration — a step to the next node of the same level — is
+one load, the two crossing times, the segment test, and a few adds and selects: no per-level
+branch, no index recomputation, no int/float conversion. Whether a step enters a new parent is
+one mask test of the crossed line (line & (parent side − 1) ≠ 0: same parent). Loads bypass
+Warp's array indexing (negative-index wrap and 64-bit stride products) through a one-line native
+function. The module is compiled without FMA contraction (``fuse_fp: False``), so CUDA computes
+exactly the float32 operations the CPU device computes: the same bits on both devices, and the
+crossing time of a tile edge equals ``t_exit`` exactly, which keeps the walk inside the tile
+without a bounds check.
 """
 
 from __future__ import annotations
@@ -45,7 +60,7 @@ from leap._arrays import is_torch
 from leap.backends.warp import runtime as rt
 
 # Forward kernels only: no adjoints are generated or compiled (halves compile time and code size).
-wp.set_module_options({"enable_backward": False})
+wp.set_module_options({"enable_backward": False, "fuse_fp": False})
 
 __all__ = ["COARSE_BLOCK", "GROUP_RATIO", "build_accel", "raycast"]
 
@@ -89,6 +104,15 @@ def _tile_max_kernel(coarse: wp.array3d(dtype=wp.float32), tile_max: wp.array(dt
     tile_max[t] = m
 
 
+@wp.kernel
+def _pack_kernel(
+    level: wp.array3d(dtype=wp.float32), offset: int, tile_len: int, levels: wp.array(dtype=wp.float32)
+):
+    """levels[t·tile_len + offset + y·w + x] = level[t, y, x]: one level, row-major, into each tile's block."""
+    t, y, x = wp.tid()
+    levels[t * tile_len + offset + y * level.shape[2] + x] = level[t, y, x]
+
+
 def build_accel(heights: Any, *, block: int = COARSE_BLOCK, ratio: int = GROUP_RATIO) -> dict[str, Any]:
     """Acceleration maps of every tile, built on the heights' device (§7, conservative).
 
@@ -99,9 +123,15 @@ def build_accel(heights: Any, *, block: int = COARSE_BLOCK, ratio: int = GROUP_R
         ratio: Blocks per group side R, a power of two (1 disables the group level).
 
     Returns:
-        ``{"heights": wp.array (T, H, W) view of heights, "coarse": wp.array (T, Hb, Wb),
-        "coarse2": wp.array (T, Hg, Wg), "tile_max": wp.array (T,), "block": B, "ratio": R}`` with
-        Hb = ceil(H/B), Wb = ceil(W/B), Hg = ceil(Hb/R), Wg = ceil(Wb/R) (max over the group's blocks).
+        ``{"heights": wp.array (T, H, W) view of heights, "levels": wp.array (T·L,),
+        "coarse": wp.array (T, Hb, Wb), "coarse2": wp.array (T, Hg, Wg), "tile_max": wp.array (T,),
+        "block": B, "ratio": R}`` with Hb = ceil(H/B), Wb = ceil(W/B), Hg = ceil(Hb/R),
+        Wg = ceil(Wb/R) (max over the group's blocks); ``levels`` holds per tile t, from t·L on,
+        the heights, coarse and coarse2 row-major, L = H·W + Hb·Wb + Hg·Wg float32 entries.
+
+    Raises:
+        ValueError: block or ratio not a power of two ≥ 1, T·L ≥ 2^31 (the walk's int32 index), or
+            max(H, W) + B·R > 2^24 (grid lines as exact float32 integers).
     """
     block, ratio = int(block), int(ratio)
     if block < 1 or ratio < 1 or block & (block - 1) or ratio & (ratio - 1):
@@ -109,14 +139,25 @@ def build_accel(heights: Any, *, block: int = COARSE_BLOCK, ratio: int = GROUP_R
             f"block and ratio must be powers of two ≥ 1 (the walk shifts by their log2), "
             f"got block={block}, ratio={ratio}"
         )
+    t, h, w = (int(s) for s in heights.shape)
+    hb, wb = -(-h // block), -(-w // block)
+    hg, wg = -(-hb // ratio), -(-wb // ratio)
+    tile_len = h * w + hb * wb + hg * wg
+    if t * tile_len >= 2**31:
+        raise ValueError(
+            f"heights of shape {(t, h, w)} need T·L = {t * tile_len} entries in `levels`, which the "
+            f"walk indexes with int32: at most 2^31 − 1 (use fewer tiles per scene)"
+        )
+    if max(h, w) + block * ratio > 2**24:
+        raise ValueError(
+            f"heights of shape {(t, h, w)}: H and W + B·R must be ≤ 2^24 cells (the walk keeps grid "
+            f"lines as exact float32 integers)"
+        )
     device = rt.device_of(heights)
     if is_torch(heights):
         heights = heights.contiguous()
     else:
         heights = np.ascontiguousarray(heights)
-    t, h, w = (int(s) for s in heights.shape)
-    hb, wb = -(-h // block), -(-w // block)
-    hg, wg = -(-hb // ratio), -(-wb // ratio)
     with rt.stream_scope(heights):
         h_wp = rt.wrap(heights, wp.float32, device)
         coarse = wp.empty((t, hb, wb), dtype=wp.float32, device=device)
@@ -125,10 +166,14 @@ def build_accel(heights: Any, *, block: int = COARSE_BLOCK, ratio: int = GROUP_R
         rt.launch(_coarse_max_kernel, (t, hb, wb), [h_wp, block, coarse], device)
         rt.launch(_coarse_max_kernel, (t, hg, wg), [coarse, ratio, coarse2], device)
         rt.launch(_tile_max_kernel, t, [coarse2, tile_max], device)
+        levels = wp.empty(t * tile_len, dtype=wp.float32, device=device)
+        for level, offset in ((h_wp, 0), (coarse, h * w), (coarse2, h * w + hb * wb)):
+            rt.launch(_pack_kernel, level.shape, [level, offset, tile_len, levels], device)
     # h_wp views `heights` without a copy (and keeps a reference to it): changing the scene's heights
     # in place afterwards would leave the maps stale — build a new scene instead.
     return {
         "heights": h_wp,
+        "levels": levels,
         "coarse": coarse,
         "coarse2": coarse2,
         "tile_max": tile_max,
@@ -170,24 +215,78 @@ def _sphere_entry(o: wp.vec3, d: wp.vec3, c: wp.vec3, radius: float) -> float:
     return cc / (-b + wp.sqrt(disc))  # the smaller root, without cancellation
 
 
+@wp.func_native("return levels.data[i];")
+def _load(levels: wp.array(dtype=wp.float32), i: int) -> float:
+    """levels[i] without Warp's negative-index wrap and 64-bit stride products (i is in range)."""
+    ...
+
+
+@wp.struct
+class _Grid:
+    """The layout of the walk's levels in ``levels`` (uniform over a launch)."""
+
+    n_rows: int
+    """H [cells]."""
+    n_cols: int
+    """W [cells]; also the row width of level 0."""
+    top: int
+    """The coarsest level: 0 (B = 1), 1 (R = 1) or 2."""
+    shift1: int
+    """log2 of the side [cells] of a level-1 node (log2 B)."""
+    shift2: int
+    """log2 of the side [cells] of a level-2 node (log2 B·R)."""
+    width1: int
+    """Row width [nodes] of level 1 (ceil(W/B))."""
+    width2: int
+    """Row width [nodes] of level 2 (ceil(W/(B·R)))."""
+    offset1: int
+    """Start of level 1 in a tile's block of ``levels`` (level 0 starts at 0)."""
+    offset2: int
+    """Start of level 2 in a tile's block of ``levels``."""
+    tile_len: int
+    """Entries of one tile's block of ``levels``."""
+    pmask0: int
+    """side − 1 [cells] of a level-1 node (B − 1), −1 when level 1 is absent: a grid line k is an
+    edge of the level-1 nodes iff k & pmask0 == 0 (−1 matches k = 0 only, a line the walk never
+    crosses: leaving the tile ends it first)."""
+    pmask1: int
+    """The same for level 2 (B·R − 1, or −1)."""
+
+
 @wp.func
-def _level_shift(level: int, block_log2: int, ratio_log2: int) -> int:
-    """log2 of the side [cells] of a node of the walk's level: 0, log2 B or log2 (B·R)."""
-    if level == 0:
-        return 0
-    if level == 1:
-        return block_log2
-    return block_log2 + ratio_log2
+def _shift_of(grid: _Grid, level: int) -> int:
+    """log2 of the side [cells] of a node of ``level``."""
+    return wp.where(level == 0, 0, wp.where(level == 1, grid.shift1, grid.shift2))
+
+
+@wp.func
+def _enter_level(
+    grid: _Grid, level: int, kx: int, ky: int, hx: int, hy: int, sx: int, sy: int, tile_off: int
+):
+    """The walk's registers derived from (level, kx, ky), recomputed only when the level changes.
+
+    Returns:
+        (shift, idx, pmask, dkx, dky, didx_y, fkx, fky, fdkx, fdky): node side 2^shift [cells]; the
+        node's index in ``levels``; the parent level's pmask (−1 at the top); the steps of kx, ky
+        [cells] and of idx along y; float copies of kx, ky, dkx, dky (exact: integers < 2^24).
+    """
+    is0 = level == 0
+    is1 = level == 1
+    shift = wp.where(is0, 0, wp.where(is1, grid.shift1, grid.shift2))
+    width = wp.where(is0, grid.n_cols, wp.where(is1, grid.width1, grid.width2))
+    offset = wp.where(is0, 0, wp.where(is1, grid.offset1, grid.offset2))
+    pmask = wp.where(is0, grid.pmask0, wp.where(is1, grid.pmask1, -1))
+    idx = tile_off + offset + ((ky >> shift) - hy) * width + (kx >> shift) - hx
+    dkx = sx * (1 << shift)
+    dky = sy * (1 << shift)
+    return shift, idx, pmask, dkx, dky, sy * width, float(kx), float(ky), float(dkx), float(dky)
 
 
 @wp.kernel
 def _raycast_kernel(
-    heights: wp.array3d(dtype=wp.float32),
-    coarse: wp.array3d(dtype=wp.float32),
-    coarse2: wp.array3d(dtype=wp.float32),
+    levels: wp.array(dtype=wp.float32),
     tile_max: wp.array(dtype=wp.float32),
-    block_log2: int,
-    ratio_log2: int,
+    grid: _Grid,
     inv_res: float,
     max_iter: int,
     tile: wp.array(dtype=wp.int32),
@@ -202,9 +301,9 @@ def _raycast_kernel(
 ):
     n, p = wp.tid()
     ti = tile[n]
-    n_rows = heights.shape[1]
-    n_cols = heights.shape[2]
     inf = float(wp.inf)
+    n_rows = grid.n_rows
+    n_cols = grid.n_cols
 
     # World direction d = R · d_cam (camera-to-world rotation of environment n).
     dc = wp.vec3(directions[p, 0], directions[p, 1], directions[p, 2])
@@ -220,12 +319,17 @@ def _raycast_kernel(
     py = oy * inv_res
     ivx = _inv(dx * inv_res)  # dt per cell along x [m/cell], signed
     ivy = _inv(dy * inv_res)
+    # Step signs s and h = 1 if s > 0 else 0: a node's exit line along an axis is low line + h·side.
     sx = 1
+    hx = 1
     if ivx < 0.0:
         sx = -1
+        hx = 0
     sy = 1
+    hy = 1
     if ivy < 0.0:
         sy = -1
+        hy = 0
 
     # Clip to the tile rectangle [0, W] × [0, H] (cells) and to [0, max_range].
     tx0 = (0.0 - px) * ivx
@@ -235,6 +339,10 @@ def _raycast_kernel(
     t_enter = wp.max(0.0, wp.max(wp.min(tx0, tx1), wp.min(ty0, ty1)))
     t_exit = wp.min(max_range, wp.min(wp.max(tx0, tx1), wp.max(ty0, ty1)))
 
+    # The goal sphere's entry parameter, computed before the walk (fewer values live across it).
+    centre = wp.vec3(goals[n, 0], goals[n, 1], goals[n, 2])
+    ts = _sphere_entry(wp.vec3(ox, oy, oz), wp.vec3(dx, dy, dz), centre, goals[n, 3])
+
     result = inf
     t_in = t_enter
     n_iter = int(0)  # noqa: UP018, RUF046 (a mutable Warp variable, not a constant)
@@ -242,47 +350,40 @@ def _raycast_kernel(
     live = t_enter <= t_exit
     if live and dz >= 0.0 and oz + t_enter * dz > hmax:
         live = False  # climbing above the highest column: no hit
+    z_stop = inf  # a ray with d_z ≥ 0 above the highest column can hit nothing further on
+    if dz >= 0.0:
+        z_stop = hmax
 
     if live:
         # Levels: 0 = cells, 1 = blocks of B cells, 2 = groups of R blocks (B·R cells).
-        top = int(0)  # noqa: UP018, RUF046 (a mutable Warp variable, not a constant)
-        if block_log2 > 0:
-            top = 1
-            if ratio_log2 > 0:
-                top = 2
+        tile_off = ti * grid.tile_len  # this tile's block of `levels`
         fx = wp.clamp(int(wp.floor(px + t_enter * dx * inv_res)), 0, n_cols - 1)
         fy = wp.clamp(int(wp.floor(py + t_enter * dy * inv_res)), 0, n_rows - 1)
         # (fx, fy) hold the ray's cell at t_in while fine_valid is 1.
         fine_valid = int(1)  # noqa: UP018, RUF046 (a mutable Warp variable, not a constant)
-        level = top
-        shift = _level_shift(level, block_log2, ratio_log2)  # node side = 2^shift cells
-        cx = fx >> shift
-        cy = fy >> shift
-        for _it in range(max_iter):
+        level = grid.top
+        shift = _shift_of(grid, level)
+        # The node is held by its exit lines (kx, ky) [cells], the grid lines through which the
+        # ray leaves it along x and y (for a partial node at the far tile edge: beyond the edge,
+        # crossed no earlier than the edge, i.e. at t ≥ t_exit), and by its index `idx` in
+        # `levels`; the rest of the walk's state is derived from them by _enter_level.
+        kx = ((fx >> shift) + hx) << shift
+        ky = ((fy >> shift) + hy) << shift
+        shift, idx, pmask, dkx, dky, didx_y, fkx, fky, fdkx, fdky = _enter_level(
+            grid, level, kx, ky, hx, hy, sx, sy, tile_off
+        )
+        z_in = oz + t_in * dz
+        while n_iter < max_iter:
             n_iter += 1
-            # Cell range [x0, x1) × [y0, y1) of the current node, and its max height.
-            x0 = cx << shift
-            y0 = cy << shift
-            x1 = wp.min(x0 + (1 << shift), n_cols)
-            y1 = wp.min(y0 + (1 << shift), n_rows)
-            hv = float(0.0)  # noqa: UP018 (a mutable Warp variable, not a constant)
-            if level == 0:
-                hv = heights[ti, cy, cx]
-            elif level == 1:
-                hv = coarse[ti, cy, cx]
-            else:
-                hv = coarse2[ti, cy, cx]
-            kx = x0
-            if sx > 0:
-                kx = x1
-            ky = y0
-            if sy > 0:
-                ky = y1
-            tx = (float(kx) - px) * ivx
-            ty = (float(ky) - py) * ivy
+            hv = _load(levels, idx)  # the node's max height [m]
+            tx = (fkx - px) * ivx
+            ty = (fky - py) * ivy
+            # The step's axis (the reference's tie rule: y first at equal times) and the exit line
+            # it crosses, both here, so that the compiler keeps them rather than recomputing tx, ty.
+            x_first = tx < ty
+            line = wp.where(x_first, kx, ky)
             t_out = wp.max(wp.min(tx, ty), t_in)
             t_end = wp.min(t_out, t_exit)
-            z_in = oz + t_in * dz
             z_end = oz + t_end * dz
             if wp.min(z_in, z_end) <= hv:
                 if level == 0:
@@ -295,56 +396,69 @@ def _raycast_kernel(
                 # Descend to the child node holding the ray at t_in: the ancestor of the exact
                 # cell (fx, fy) when it is known, else from the position (clamped into this node:
                 # the entry point lies on its boundary up to rounding).
+                size = 1 << shift
+                x0 = kx - hx * size
+                y0 = ky - hy * size
+                x1 = wp.min(x0 + size, n_cols)
+                y1 = wp.min(y0 + size, n_rows)
                 level = level - 1
-                shift = _level_shift(level, block_log2, ratio_log2)
+                shift = _shift_of(grid, level)
                 gx = fx
                 gy = fy
                 if fine_valid == 0:
                     gx = int(wp.floor(px + t_in * dx * inv_res))
                     gy = int(wp.floor(py + t_in * dy * inv_res))
                 # (>> is an arithmetic shift: floor division, also for a cell −1 off by rounding)
-                cx = wp.clamp(gx >> shift, x0 >> shift, (x1 - 1) >> shift)
-                cy = wp.clamp(gy >> shift, y0 >> shift, (y1 - 1) >> shift)
+                kx = (wp.clamp(gx >> shift, x0 >> shift, (x1 - 1) >> shift) + hx) << shift
+                ky = (wp.clamp(gy >> shift, y0 >> shift, (y1 - 1) >> shift) + hy) << shift
+                shift, idx, pmask, dkx, dky, didx_y, fkx, fky, fdkx, fdky = _enter_level(
+                    grid, level, kx, ky, hx, hy, sx, sy, tile_off
+                )
                 continue
-            if t_out >= t_exit:
-                break  # left the tile or reached max_range
+            if t_out >= t_exit or z_end > z_stop:
+                break  # left the tile or reached max_range, or climbing above the highest column
             t_in = t_out
-            x_first = tx < ty  # tie rule of the reference: y first at equal times
-            if x_first:
-                cx = cx + sx
-            else:
-                cy = cy + sy
-            if cx < 0 or (cx << shift) >= n_cols or cy < 0 or (cy << shift) >= n_rows:
-                break
-            if level > 0:
+            z_in = z_end
+            # Step across `line`. It is never a tile edge (line 0, W or H), so every load stays
+            # inside the tile: an edge line k is crossed at (k − p)·(1/d), the very float32
+            # expression that gave t_exit (exactly: the module is compiled without FMA
+            # contraction), or later for a partial node's line beyond the edge, so t_out ≥ t_exit
+            # and the walk stopped above.
+            if (line & pmask) != 0:
+                # The common case: the next node of the same level (same parent).
+                kx = wp.where(x_first, kx + dkx, kx)
+                ky = wp.where(x_first, ky, ky + dky)
+                fkx = wp.where(x_first, fkx + fdkx, fkx)
+                fky = wp.where(x_first, fky, fky + fdky)
+                idx = idx + wp.where(x_first, sx, didx_y)
+                # (fine_valid matters at a descent only, and every way from here back to a
+                # descent passes a climb, which sets it)
                 fine_valid = 0
-                if dz >= 0.0 and oz + t_in * dz > hmax:
-                    break  # climbing above the highest column
-            # Climb while the step crossed into a new parent node.
-            while level < top:
-                up = block_log2  # log2 of the children per side of the parent node
-                if level == 1:
-                    up = ratio_log2
-                mask = (1 << up) - 1
-                ci = cy
-                sc = sy
-                if x_first:
-                    ci = cx
-                    sc = sx
-                if not ((sc > 0 and (ci & mask) == 0) or (sc < 0 and (ci & mask) == mask)):
-                    break
-                if level == 0:
-                    fx = cx
-                    fy = cy
-                    fine_valid = 1  # (fx, fy) stay valid for a descent back into this cell
-                cx = cx >> up
-                cy = cy >> up
-                shift = shift + up
-                level = level + 1
+                continue
+            # Climb: `line` is an edge of the parent node (and of the grandparent when it is also
+            # a multiple of the grandparent's side), which the step enters.
+            up = level + 1
+            if level == 0 and (line & grid.pmask1) == 0:
+                up = 2
+            fine_valid = 0
+            if level == 0:
+                fx = kx - hx + wp.where(x_first, sx, 0)
+                fy = ky - hy + wp.where(x_first, 0, sy)
+                fine_valid = 1  # (fx, fy) stay valid for a descent back into this cell
+            old_size = 1 << shift
+            level = up
+            size = 1 << _shift_of(grid, level)
+            if x_first:
+                kx = line + sx * size
+                ky = ((ky - hy * old_size) & (-size)) + hy * size
+            else:
+                ky = line + sy * size
+                kx = ((kx - hx * old_size) & (-size)) + hx * size
+            shift, idx, pmask, dkx, dky, didx_y, fkx, fky, fdkx, fdky = _enter_level(
+                grid, level, kx, ky, hx, hy, sx, sy, tile_off
+            )
 
     # Goal marker: set when it is entered within range and strictly before the terrain.
-    centre = wp.vec3(goals[n, 0], goals[n, 1], goals[n, 2])
-    ts = _sphere_entry(wp.vec3(ox, oy, oz), wp.vec3(dx, dy, dz), centre, goals[n, 3])
     hit = wp.uint8(0)
     if ts <= max_range and ts < result:
         hit = wp.uint8(1)
@@ -423,22 +537,29 @@ def raycast(
         tile32 = np.asarray(tile, np.int32)
     h_wp, coarse, coarse2 = accel["heights"], accel["coarse"], accel["coarse2"]
     n_rows, n_cols = h_wp.shape[1], h_wp.shape[2]
+    (hb, wb), (hg, wg) = coarse.shape[1:], coarse2.shape[1:]
+    block, ratio = int(accel["block"]), int(accel["ratio"])
+    grid = _Grid()
+    grid.n_rows, grid.n_cols = n_rows, n_cols
+    grid.top = 0 if block == 1 else (1 if ratio == 1 else 2)
+    grid.shift1 = block.bit_length() - 1
+    grid.shift2 = (block * ratio).bit_length() - 1
+    grid.width1, grid.width2 = wb, wg
+    grid.offset1, grid.offset2 = n_rows * n_cols, n_rows * n_cols + hb * wb
+    grid.tile_len = n_rows * n_cols + hb * wb + hg * wg
+    grid.pmask0 = block - 1 if grid.top >= 1 else -1
+    grid.pmask1 = block * ratio - 1 if grid.top >= 2 else -1
     # Each iteration steps one node along x or y at some level, or descends one level; a node is
     # entered at most once per level, and each entry costs at most one descent.
-    max_iter = (
-        2 * (n_rows + n_cols + coarse.shape[1] + coarse.shape[2] + coarse2.shape[1] + coarse2.shape[2]) + 16
-    )
+    max_iter = 2 * (n_rows + n_cols + hb + wb + hg + wg) + 16
     with rt.stream_scope(origins):
         rt.launch(
             _raycast_kernel,
             (n, p),
             [
-                h_wp,
-                coarse,
-                coarse2,
+                accel["levels"],
                 accel["tile_max"],
-                int(accel["block"]).bit_length() - 1,
-                int(accel["ratio"]).bit_length() - 1,  # log2 B, log2 R
+                grid,
                 float(1.0 / resolution),
                 max_iter,
                 rt.wrap(_contiguous(tile32), wp.int32, device),

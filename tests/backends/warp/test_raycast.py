@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+import warp as wp
 
 import leap
 from leap.backends.warp import raycast as wr
@@ -135,3 +136,139 @@ def test_matches_numpy_reference(backend, rng):
     np.testing.assert_array_less(np.abs(got_t[fin] - want_t[fin]), 1e-4 * (1 + want_t[fin]))
     np.testing.assert_array_equal(got_hit, want_hit)
     assert 0.1 < fin.mean() < 0.9 and 0 < want_hit.sum()  # the case exercises hits, misses and goal bits
+
+
+def test_levels_layout(rng):
+    """`levels` holds, per tile, the heights, coarse and coarse2 row-major: the block the walk indexes."""
+    h = rng.normal(size=(3, 9, 14)).astype(np.float32)
+    acc = wr.build_accel(h, block=2, ratio=4)
+    coarse, coarse2 = acc["coarse"].numpy(), acc["coarse2"].numpy()
+    assert coarse.shape == (3, 5, 7) and coarse2.shape == (3, 2, 2)
+    per_tile = acc["levels"].numpy().reshape(3, 9 * 14 + 5 * 7 + 2 * 2)
+    for t in range(3):
+        want = np.concatenate([h[t].ravel(), coarse[t].ravel(), coarse2[t].ravel()])
+        np.testing.assert_array_equal(per_tile[t], want)
+
+
+def test_accel_rejects_int32_overflow():
+    """Scenes beyond the walk's int32 index or exact float32 grid lines are refused by name, before any copy."""
+    huge = np.broadcast_to(np.zeros((1, 1, 1), np.float32), (8192, 512, 512))  # 2^31 cells, no memory
+    with pytest.raises(ValueError, match="int32"):
+        wr.build_accel(huge)
+    wide = np.broadcast_to(np.zeros((1, 1, 1), np.float32), (1, 1, 2**24))  # 16 M cells in one row
+    with pytest.raises(ValueError, match="2\\^24"):
+        wr.build_accel(wide)
+
+
+def _corridor(with_post: bool):
+    """16 × 48 cells of 1 m: ground 0, a 1 m wall across all rows at ix = 40 — or, with_post, only
+    a 1 m post at (ix, iy) = (41, 9), beside the ray of _count_iterations."""
+    h = np.zeros((1, 16, 48), np.float32)
+    if with_post:
+        h[0, 9, 41] = 1.0
+    else:
+        h[0, :, 40] = 1.0
+    return h
+
+
+def _count_iterations(h, block, ratio):
+    """Range and walk iterations of the ray from (0.5, 8.5, 0.5) m along +x, r = 1 m."""
+    its = wp.zeros((1, 1), dtype=wp.int32, device="cpu")
+    ranges, _ = wr.raycast(
+        wr.build_accel(h, block=block, ratio=ratio),
+        1.0,
+        np.zeros(1, np.int32),
+        np.array([[0.5, 8.5, 0.5]], np.float32),
+        np.eye(3, dtype=np.float32)[None],
+        np.array([[1.0, 0.0, 0.0]], np.float32),
+        np.zeros((1, 4), np.float32),
+        100.0,
+        iterations=its,
+    )
+    return float(ranges[0, 0]), int(its.numpy()[0, 0])
+
+
+@pytest.mark.parametrize(
+    ("block", "ratio", "expected"),
+    [
+        (1, 1, 41),  # every cell 0..40
+        (4, 1, 12),  # blocks 0..9 skipped, block 10 descended, cell 40 hit
+        (4, 4, 7),  # groups 0, 1 skipped, group 2 descended, blocks 8, 9 skipped, block 10, cell 40
+    ],
+)
+def test_iterations_skip_then_descend_golden(block, ratio, expected):
+    """Hand-counted walk iterations to the wall at x = 40 m: each level skips, then descends to the hit."""
+    assert _count_iterations(_corridor(False), block, ratio) == (39.5, expected)
+
+
+def test_iterations_descend_then_climb_golden():
+    """Hand-counted at B = R = 4: a post beside the ray makes block 10 descend; the walk crosses cells
+    40..43 without a hit, climbs back to block 11 at line 44, skips it and leaves the tile (11 iterations)."""
+    t, n = _count_iterations(_corridor(True), 4, 4)
+    assert math.isinf(t) and n == 11
+    assert _count_iterations(_corridor(True), 1, 1)[1] == 48  # the plain walk: all 48 cells
+
+
+def test_tile_edges_and_partial_nodes(rng):
+    """Rays along and across the tile edges of a tile that is no multiple of B·R give the plain walk's bits."""
+    h = (rng.random((1, 19, 21)) * 0.5).astype(np.float32)
+    r = 0.1
+    n = 8
+    origins = np.zeros((n, 3), np.float32)
+    origins[:, 0] = [0.0, 2.1, 1.0, -0.5, 2.6, 1.05, 0.0, 2.1]  # on the edges x = 0, W; outside
+    origins[:, 1] = [0.5, 1.0, 0.0, 0.95, 1.9, 1.9, 0.0, 1.9]  # on the edges y = 0, H; corners
+    origins[:, 2] = 0.6
+    d = rng.normal(size=(64, 3))
+    d[:8] = [
+        [1, 0, 0],
+        [-1, 0, 0],
+        [0, 1, 0],
+        [0, -1, 0],
+        [1, 1, -0.2],
+        [-1, -1, -0.2],
+        [1, -1, -0.1],
+        [0, 0, -1],
+    ]
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    rays = (
+        np.zeros(n, np.int32),
+        origins,
+        np.broadcast_to(np.eye(3, dtype=np.float32), (n, 3, 3)).copy(),
+        d.astype(np.float32),
+        np.zeros((n, 4), np.float32),
+    )
+    ref = wr.raycast(wr.build_accel(h, block=1, ratio=1), r, *rays, 5.0)
+    assert 0 < np.isfinite(ref[0]).mean() < 1
+    for b, q in ((4, 4), (8, 2), (2, 2)):
+        got = wr.raycast(wr.build_accel(h, block=b, ratio=q), r, *rays, 5.0)
+        np.testing.assert_array_equal(got[0], ref[0])
+
+
+def _cuda_available() -> bool:
+    import torch
+
+    from leap.backends.warp import runtime as rt
+
+    if not torch.cuda.is_available():
+        return False
+    rt.ensure_init()
+    return wp.is_cuda_available()
+
+
+@pytest.mark.cuda
+def test_cuda_bit_identical_to_cpu(rng):
+    """Without FMA contraction the CUDA kernel returns the CPU device's ranges and goal bits bit for bit."""
+    torch = pytest.importorskip("torch")
+    if not _cuda_available():
+        pytest.skip("needs CUDA in torch and Warp")
+    h = (rng.random((3, 30, 50)) * 2.0).astype(np.float32)
+    rays = _random_rays(rng, h, 0.1, n=8, p=2000)
+    want = wr.raycast(wr.build_accel(h), 0.1, *rays, 6.0)
+    got = wr.raycast(
+        wr.build_accel(torch.from_numpy(h).cuda()),
+        0.1,
+        *(torch.from_numpy(np.asarray(x)).cuda() for x in rays),
+        6.0,
+    )
+    np.testing.assert_array_equal(got[0].cpu().numpy(), want[0])
+    np.testing.assert_array_equal(got[1].cpu().numpy(), want[1])
