@@ -14,7 +14,7 @@ import torch
 from leap import constants as C
 from leap.camera import Intrinsics
 from leap.learn import evaluate as ev
-from leap.learn.env import TilePool, cpu_test_config
+from leap.learn.env import TilePool, Variant, cpu_test_config
 
 TINY = dict(
     families=("decoys", "bridges"),
@@ -376,6 +376,17 @@ def test_shipped_prefix_resolves_or_names_what_is_shipped():
         ev.resolve_checkpoint("shipped:nope")
     for name, path in ev.shipped_policies().items():
         assert ev.resolve_checkpoint(f"shipped:{name}") == path and path.is_file()
+
+
+def test_shipped_policies_are_the_four_variants_and_load():
+    """The package ships one policy file per variant; each loads as a run of that variant whose
+    training tiles do not overlap the held-out seeds."""
+    shipped = ev.shipped_policies()
+    assert sorted(shipped) == sorted(v.value for v in Variant)
+    for name in shipped:
+        run = ev.load_policy_run(f"shipped:{name}")
+        assert run.name == name
+        ev.check_heldout(ev.heldout_seeds(2), run.training_seeds)
 
 
 def test_cli_two_checkpoints_make_one_row_with_two_seeds(tmp_path):

@@ -1,0 +1,51 @@
+#!/usr/bin/env bash
+# The CUDA-machine campaign (issue 8) in stages that each fit a 10-minute slice of GPU time.
+#
+#   tools/cuda_campaign.sh STAGE [OUT_DIR]      (OUT_DIR default: out/cuda)
+#
+# Stages:
+#   check    CUDA conformance + the backends' CUDA tests (pytest), then a 4096-env raycast profile
+#   bench    leap-bench raycast (taichi, warp, both BVH baselines, mujoco_warp if installed),
+#            belief, eikonal (64 tiles) and env (warp, taichi), JSON + Markdown into OUT_DIR
+#   tiles    prefill the tile cache for the paper preset on the GPU (run once per fresh machine)
+#   train V  one slice (540 s) of `leap-train --preset paper --variant V --backend warp --compile`,
+#            resuming OUT_DIR/runs/V/checkpoint.pt when it exists; exports OUT_DIR/V.pt (policy file)
+#
+# Run from the repository root with leap importable (pip install -e . or PYTHONPATH=$PWD).
+set -uo pipefail
+stage=${1:?stage: check | bench | tiles | train VARIANT}
+out=${2:-out/cuda}
+[ "$stage" = train ] && { variant=${2:?train needs a variant}; out=${3:-out/cuda}; }
+mkdir -p "$out"
+export PYTHONUNBUFFERED=1
+case "$stage" in
+  check)
+    python -m pytest -q conformance tests/backends/taichi/test_taichi_cuda.py \
+      tests/backends/warp/test_cuda.py tests/backends/warp/test_cuda_codegen.py 2>&1 | tail -30 | tee "$out/check.log"
+    ;;
+  bench)
+    baselines="column heightfield"
+    python -c "import mujoco_warp" 2>/dev/null && baselines="$baselines mjwarp"
+    python -m leap.bench.cli raycast --device cuda --baselines $baselines \
+      --json "$out/raycast.json" --markdown "$out/raycast.md"
+    python -m leap.bench.cli belief --device cuda --json "$out/belief.json" --markdown "$out/belief.md"
+    python -m leap.bench.cli eikonal --device cuda --tiles 64 --warmup 1 --repeats 3 \
+      --json "$out/eikonal.json" --markdown "$out/eikonal.md"
+    python -m leap.bench.cli env --device cuda --json "$out/env.json" --markdown "$out/env.md"
+    ;;
+  tiles)
+    python -c "
+from leap.learn.config import paper
+from leap.learn.train import build_tiles
+cfg = paper('active', backend='warp')
+print(len(build_tiles(cfg, 'cuda')), 'tiles cached')"
+    ;;
+  train)
+    ckpt="$out/runs/$variant/checkpoint.pt"
+    resume=(); [ -f "$ckpt" ] && resume=(--resume "$ckpt")
+    python -m leap.learn.train --preset paper --variant "$variant" --backend warp --device cuda \
+      --compile --no-progress --time-budget-s 540 --log-dir "$out/runs/$variant" "${resume[@]}"
+    python -m leap.learn.checkpoint "$ckpt" "$out/$variant.pt"
+    ;;
+  *) echo "unknown stage $stage" >&2; exit 2 ;;
+esac
