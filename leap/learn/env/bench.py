@@ -1,4 +1,5 @@
-"""Measure NavEnv steps per second: ``python -m leap.learn.env.bench --backend numpy --num-envs 16``.
+"""Measure NavEnv steps per second: ``python -m leap.learn.env.bench --backend numpy --num-envs 16``,
+or count the torch ops and host synchronisations of one step by part: add ``--count``.
 
 The tiles are synthetic full-size (16 m × 10 m at 0.025 m) pillar fields, so the measurement needs
 no terrain cache; their φ is the straight-line distance to the goal on feasible cells — a
@@ -9,8 +10,13 @@ values). Prints one line per configuration; reports environment steps/s (N × co
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 import time
+from collections import Counter
+from dataclasses import dataclass, field
 from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 import torch
@@ -21,7 +27,7 @@ from leap.learn.env.config import cpu_test_config
 from leap.learn.env.env import NavEnv
 from leap.learn.env.tiles import TilePool
 
-__all__ = ["measure", "synthetic_tile"]
+__all__ = ["SYNC_OPS", "StepOps", "count_ops", "count_step_ops", "measure", "synthetic_tile"]
 
 
 def synthetic_tile(seed: int, *, resolution: float = C.TILE_RESOLUTION) -> SimpleNamespace:
@@ -63,14 +69,7 @@ def measure(
     seed: int = 0,
 ) -> float:
     """Environment steps per second of NavEnv under random actions (after 3 warm-up steps)."""
-    pool = TilePool.from_tiles(
-        [synthetic_tile(seed + k) for k in range(tiles)], backend=backend, device=device
-    )
-    cfg = cpu_test_config(num_envs=num_envs, camera=Intrinsics(width=width, height=height))
-    env = NavEnv(cfg, pool, device=device, seed=seed)
-    env.reset()
-    g = torch.Generator(device=device).manual_seed(seed)
-    acts = [torch.randn(num_envs, 4, generator=g, device=device) for _ in range(steps + 3)]
+    env, acts = _bench_env(backend, num_envs, steps + 3, width, height, device, tiles, seed)
     for a in acts[:3]:
         env.step(a)
     if device.startswith("cuda"):
@@ -83,6 +82,204 @@ def measure(
     return num_envs * steps / (time.perf_counter() - t0)
 
 
+# -- op and host-sync counting ------------------------------------------------------------------
+SYNC_OPS = frozenset({"aten._local_scalar_dense", "aten.nonzero", "aten.masked_select", "aten.lift_fresh"})
+"""Aten ops that block the host on a GPU: a scalar read (``.item()``, ``bool(t)``, ``int(t)``,
+``.tolist()``), an output whose size depends on the data (``nonzero``, boolean masks), and a
+tensor built from Python data (``torch.tensor``, ``new_tensor``: a pageable host-to-device copy
+with ``non_blocking=False`` synchronises the stream; a 0-dim Python scalar is exempt, it becomes
+a fill). Boolean-mask indexing (``x[mask]``, ``x[mask] = v``) is counted too (:func:`count_ops`)."""
+
+_ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # .../leap
+
+# (module file, function) → part. Files not listed fall back to their module name; ``tiles``
+# lookups are charged to their caller.
+_PARTS = {
+    ("learn/env/camera.py", "integrate_gimbal"): "gimbal",
+    ("learn/env/camera.py", "gimbal_rotation"): "camera pose",
+    ("learn/env/camera.py", "camera_pose"): "camera pose",
+    ("learn/env/camera.py", "optical_axis"): "observations",
+    ("learn/env/camera.py", "render"): "render (noise, points)",
+    ("learn/env/camera.py", "sphere_entry"): "render (noise, points)",
+    ("learn/env/camera.py", "raycast"): "raycast (backend)",
+    ("learn/env/env.py", "_goals"): "goal marker",
+    ("learn/env/env.py", "_observe"): "observations",
+    ("learn/env/env.py", "_belief_view"): "belief view",
+    ("learn/env/env.py", "_belief_subset"): "belief update",
+    ("learn/env/env.py", "_sense"): "belief update",
+    ("learn/env/gaze.py", None): "gimbal",
+    ("learn/env/dynamics.py", None): "dynamics",
+    ("learn/env/observations.py", None): "observations",
+    ("learn/env/reward.py", None): "reward",
+    ("learn/env/curriculum.py", None): "curriculum",
+}
+_API_PARTS = {"raycast": "raycast (backend)", "belief_view": "belief view"}
+_RESET_FUNCS = frozenset({"_start_episodes", "_reset_done"})
+_SUBSET_FUNCS = frozenset({"_sense", "_observe", "_goals", "_belief_subset"})  # idx = None: all envs
+
+
+def _part_of(frame) -> tuple[str, bool]:
+    """(part, in a reset) of the op being dispatched, from the Python stack."""
+    part, reset = None, False
+    while frame is not None:
+        path = frame.f_code.co_filename
+        if path.startswith(_ROOT):
+            rel = os.path.relpath(path, _ROOT).replace(os.sep, "/")
+            fn = frame.f_code.co_name
+            if fn in _RESET_FUNCS or (fn in _SUBSET_FUNCS and frame.f_locals.get("idx") is not None):
+                reset = True
+            if part is None:
+                if rel.startswith(("api.py", "backends/", "_arrays.py")):
+                    # Backend internals are charged to the public op that called them (argument
+                    # checks in ``_arrays`` to the env function that validates).
+                    part = _API_PARTS.get(fn, "belief update" if fn.startswith("belief_") else None)
+                elif rel == "learn/env/tiles.py":
+                    pass  # charged to the caller
+                elif rel == "learn/env/bench.py":
+                    break
+                else:
+                    part = _PARTS.get((rel, fn)) or _PARTS.get((rel, None))
+                    if part is None:
+                        part = "env (glue)" if rel == "learn/env/env.py" else rel
+        frame = frame.f_back
+    return part or "other", reset
+
+
+@dataclass
+class StepOps:
+    """Counts of dispatched aten ops (≈ kernel launches on a GPU) and host syncs.
+
+    Attributes:
+        ops: Ops that compute (≈ one kernel launch each on a GPU) per (phase, part); phase is
+            "step" or "reset" (the in-place episode restarts).
+        views: View ops (reshape, slice, expand, ...: no kernel) per (phase, part).
+        syncs: Host-synchronising ops per (phase, part) (:data:`SYNC_OPS`, boolean masks).
+        sites: Compute ops per "file:function" (only with ``detail``).
+        sync_sites: Where each sync happened: "file:line op" → count.
+    """
+
+    ops: Counter = field(default_factory=Counter)
+    views: Counter = field(default_factory=Counter)
+    sites: Counter = field(default_factory=Counter)
+    syncs: Counter = field(default_factory=Counter)
+    sync_sites: Counter = field(default_factory=Counter)
+
+    @property
+    def total_ops(self) -> int:
+        return sum(self.ops.values())
+
+    @property
+    def total_syncs(self) -> int:
+        return sum(self.syncs.values())
+
+    def table(self) -> str:
+        """A plain-text table: one line per (phase, part), then the sync sites."""
+        lines = [f"{'phase':6} {'part':26} {'ops':>6} {'views':>6} {'syncs':>6}"]
+        keys = set(self.ops) | set(self.views)
+        for key in sorted(keys, key=lambda k: (k[0] != "step", -self.ops[k], k[1])):
+            lines.append(
+                f"{key[0]:6} {key[1]:26} {self.ops[key]:6d} {self.views[key]:6d} {self.syncs[key]:6d}"
+            )
+        total_views = sum(self.views.values())
+        lines.append(f"{'total':33} {self.total_ops:6d} {total_views:6d} {self.total_syncs:6d}")
+        lines += [f"  sync: {site} ×{n}" for site, n in sorted(self.sync_sites.items())]
+        return "\n".join(lines)
+
+
+def _is_sync(base: str, name: str, args) -> bool:
+    """Whether an op blocks the host on a GPU (see :data:`SYNC_OPS`)."""
+    if base == "aten.lift_fresh":  # a 0-dim Python scalar (``t[i] = 1.0``) becomes a fill, no copy
+        return args[0].dim() > 0
+    if base in SYNC_OPS:
+        return True
+    if name.startswith(("aten.index.", "aten.index_put")):  # x[mask], x[mask] = v
+        indices = args[1] if len(args) > 1 else ()
+        return any(getattr(i, "dtype", None) == torch.bool for i in indices if i is not None)
+    return False
+
+
+def _is_view(func) -> bool:
+    """Whether an aten op only makes a view (aliases its input, launches no kernel)."""
+    returns = func._schema.returns
+    return bool(returns) and all(r.alias_info is not None and not r.alias_info.is_write for r in returns)
+
+
+def count_ops(fn, *args, detail: bool = False, **kwargs) -> tuple[Any, StepOps]:
+    """Run ``fn(*args, **kwargs)`` and count every aten op it dispatches, by part.
+
+    Device-independent: the same ops launch the same kernels on a GPU (each ~5–10 µs of launch
+    overhead at small sizes) and the same syncs block the host there. Backend kernels (Warp,
+    Taichi) and NumPy work are not torch ops and are not counted.
+
+    Returns:
+        ``(fn's result, StepOps)``.
+    """
+    from torch.utils._python_dispatch import TorchDispatchMode
+
+    counts = StepOps()
+
+    class _Counter(TorchDispatchMode):
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+            name, base = str(func), str(func.overloadpacket)  # "aten.add.Tensor", "aten.add"
+            part, reset = _part_of(sys._getframe(1))
+            key = ("reset" if reset else "step", part)
+            if _is_sync(base, name, args):
+                counts.syncs[key] += 1
+                site = _caller_site(sys._getframe(1))
+                counts.sync_sites[f"{site} {base}"] += 1
+            if _is_view(func):
+                counts.views[key] += 1
+            else:
+                counts.ops[key] += 1
+                if detail:
+                    counts.sites[_caller_site(sys._getframe(1), function=True)] += 1
+            return func(*args, **(kwargs or {}))
+
+    with _Counter():
+        out = fn(*args, **kwargs)
+    return out, counts
+
+
+def _caller_site(frame, *, function: bool = False) -> str:
+    """file:line (or file:function) of the innermost frame in the leap package."""
+    while frame is not None:
+        path = frame.f_code.co_filename
+        if path.startswith(_ROOT) and not path.endswith("bench.py"):
+            where = frame.f_code.co_name if function else frame.f_lineno
+            return f"{os.path.relpath(path, _ROOT)}:{where}"
+        frame = frame.f_back
+    return "?"
+
+
+def count_step_ops(env: NavEnv, actions: torch.Tensor, *, detail: bool = False) -> tuple[tuple, StepOps]:
+    """Count the ops and host syncs of one ``env.step(actions)`` (see :func:`count_ops`)."""
+    return count_ops(env.step, actions, detail=detail)
+
+
+def _bench_env(backend, num_envs, steps, width, height, device, tiles, seed):
+    """A NavEnv on synthetic tiles, reset, and ``steps`` random raw actions (N, 4)."""
+    pool = TilePool.from_tiles(
+        [synthetic_tile(seed + k) for k in range(tiles)], backend=backend, device=device
+    )
+    cfg = cpu_test_config(num_envs=num_envs, camera=Intrinsics(width=width, height=height))
+    env = NavEnv(cfg, pool, device=device, seed=seed)
+    env.reset()
+    g = torch.Generator(device=device).manual_seed(seed)
+    return env, [torch.randn(num_envs, 4, generator=g, device=device) for _ in range(steps)]
+
+
+def count_report(*, backend: str, num_envs: int, width: int, height: int, device: str = "cpu") -> str:
+    """Op and sync tables (:meth:`StepOps.table`) of one step (episodes end as they come) and
+    of one step where every episode ends (budgets cut to that step), after 3 warm-up steps."""
+    env, acts = _bench_env(backend, num_envs, 5, width, height, device, 2, 0)
+    for a in acts[:3]:
+        env.step(a)
+    _, plain = count_step_ops(env, acts[3])
+    env.budget = env.t + 1
+    _, resets = count_step_ops(env, acts[4])
+    return f"-- a step\n{plain.table()}\n-- a step where every episode ends\n{resets.table()}"
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--backend", default="numpy")
@@ -91,10 +288,16 @@ def main() -> None:
     p.add_argument("--image", default="40x24", help="WxH, e.g. 40x24 or 200x116")
     p.add_argument("--device", default="cpu")
     p.add_argument("--threads", type=int, default=0, help="torch intra-op threads (0 = leave)")
+    p.add_argument("--count", action="store_true", help="count torch ops and host syncs of one step")
     a = p.parse_args()
     if a.threads:
         torch.set_num_threads(a.threads)
     w, h = (int(v) for v in a.image.lower().split("x"))
+    if a.count:
+        for n in a.num_envs:
+            print(f"backend={a.backend} device={a.device} num_envs={n} image={w}x{h}")
+            print(count_report(backend=a.backend, num_envs=n, width=w, height=h, device=a.device), flush=True)
+        return
     for n in a.num_envs:
         sps = measure(backend=a.backend, num_envs=n, steps=a.steps, width=w, height=h, device=a.device)
         print(

@@ -17,8 +17,17 @@ import torch
 from leap import constants as C
 from leap.api import Backend, Scene
 from leap.camera import Intrinsics
+from leap.learn.env._device import constant
 
-__all__ = ["CameraRig", "DepthFrame", "camera_pose", "gimbal_rotation", "integrate_gimbal", "sphere_entry"]
+__all__ = [
+    "CameraRig",
+    "DepthFrame",
+    "camera_pose",
+    "gimbal_rotation",
+    "integrate_gimbal",
+    "optical_axis",
+    "sphere_entry",
+]
 
 
 def integrate_gimbal(
@@ -53,6 +62,14 @@ def gimbal_rotation(pan: torch.Tensor, tilt: torch.Tensor) -> torch.Tensor:
     return torch.stack([x, y, z], dim=-1)
 
 
+def optical_axis(pan: torch.Tensor, tilt: torch.Tensor) -> torch.Tensor:
+    """The camera x axis (optical axis) in the body frame, shape (N, 3): the first column of
+    :func:`gimbal_rotation` (bit-identical), (cos pan·cos tilt, sin pan·cos tilt, sin tilt), at 7
+    kernels instead of the full rotation's 16."""
+    ct = torch.cos(tilt)
+    return torch.stack([torch.cos(pan) * ct, torch.sin(pan) * ct, torch.sin(tilt)], dim=-1)
+
+
 def camera_pose(
     body_xyz: torch.Tensor, body_rot: torch.Tensor, pan: torch.Tensor, tilt: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -66,7 +83,7 @@ def camera_pose(
     Returns:
         ``(origin, rotation)``: shapes (N, 3) [m] and (N, 3, 3).
     """
-    offset = body_xyz.new_tensor(C.CAMERA_OFFSET)
+    offset = constant(tuple(C.CAMERA_OFFSET), body_xyz.device, body_xyz.dtype)  # cached: no H2D copy
     origin = body_xyz + body_rot @ offset
     return origin, body_rot @ gimbal_rotation(pan, tilt)
 
@@ -93,7 +110,7 @@ def sphere_entry(
     root = torch.sqrt(disc.clamp_min(0.0))
     t_near, t_far = b - root, b + root
     t = torch.where(t_near >= 0, t_near, t_far)
-    return torch.where((disc >= 0) & (t >= 0), t, torch.full_like(t, float("inf")))
+    return torch.where((disc >= 0) & (t >= 0), t, float("inf"))  # a scalar: no (N, P) fill
 
 
 @dataclass(eq=False)
@@ -190,17 +207,19 @@ class CameraRig:
         """
         ranges, goal_hit = self.raycast(backend, scene, tile, origin, rotation, goals)
         dirs = torch.einsum("nij,pj->npi", rotation, self.directions)  # (N, P, 3) world
+        # Fill values as Python scalars: torch.where then fills a 0-dim tensor instead of a
+        # full-size zeros_like/full_like (same values and launch count, no (N, P) write).
         valid = torch.isfinite(ranges) & (ranges > 0)
-        z = torch.where(valid, ranges, torch.zeros_like(ranges)) * self.cos
+        z = torch.where(valid, ranges, 0.0) * self.cos
         noise = torch.randn(z.shape, generator=generator, device=z.device, dtype=z.dtype)
         z_noisy = (z + C.DEPTH_NOISE_COEF * z * z * noise).clamp_min(0.0)
         rng = z_noisy / self.cos
         points = origin[:, None, :] + rng[..., None] * dirs
-        points = torch.where(valid[..., None], points, torch.zeros_like(points))
-        zdepth = torch.where(valid, z_noisy, torch.full_like(z_noisy, float("inf")))
+        points = torch.where(valid[..., None], points, 0.0)
+        zdepth = torch.where(valid, z_noisy, float("inf"))
         t_goal = sphere_entry(origin, dirs, goals[:, :3], goals[:, 3])
         goal_mask = goal_hit & torch.isfinite(t_goal)
-        t_goal = torch.where(goal_mask, t_goal, torch.zeros_like(t_goal))
+        t_goal = torch.where(goal_mask, t_goal, 0.0)
         goal_points = origin[:, None, :] + t_goal[..., None] * dirs
         return DepthFrame(
             zdepth=zdepth, points=points, point_mask=valid, goal_points=goal_points, goal_mask=goal_mask

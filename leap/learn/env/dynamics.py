@@ -14,12 +14,14 @@ Pure functions on (N, ...) tensors; the per-episode actuation parameters live in
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
 import torch
 
 from leap import constants as C
+from leap.learn.env._device import constant, offset_grid, plain_tensors
 from leap.learn.env.tiles import TilePool
 
 __all__ = [
@@ -56,9 +58,18 @@ def squash_actions(raw: torch.Tensor) -> torch.Tensor:
     Returns:
         Commands (v [m/s], ψ̇ [rad/s], pan rate [rad/s], tilt rate [rad/s]), shape (N, 4), float32.
     """
-    lo = raw.new_tensor(_LO)
-    hi = raw.new_tensor(_HI)
-    return lo + (hi - lo) * 0.5 * (torch.tanh(raw) + 1.0)
+    lo, half_span = _squash_constants(raw.device)
+    return lo + half_span * (torch.tanh(raw) + 1.0)
+
+
+@functools.lru_cache(maxsize=8)
+def _squash_constants(device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    """``lo`` and ``(hi − lo)·0.5`` as float32 tensors on ``device``, made once (``new_tensor`` per
+    step is a host-to-device copy that syncs a GPU). The same float32 ops as the inline form, so
+    the squash is bit-identical to ``lo + (hi − lo)·0.5·(tanh(a) + 1)``."""
+    lo, hi = constant(_LO, device), constant(_HI, device)
+    with plain_tensors():
+        return lo, (hi - lo) * 0.5
 
 
 @dataclass(eq=False)
@@ -163,17 +174,37 @@ def disk_cells(
         ``(ix, iy, mask)``, each shape (N, B) with B = (2·ceil(radius/r) + 3)²: candidate cell
         indices (clamped into the tile) and which of them are in the disk and in the tile.
     """
-    r = pool.resolution
+    clamped, _, mask = _disk_at(pool, xy, torch.floor(xy / pool.resolution), radius)
+    return clamped[0], clamped[1], mask
+
+
+def _disk_at(
+    pool: TilePool, xy: torch.Tensor, cell: torch.Tensor, radius: float
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """:func:`disk_cells` given ``cell = floor(xy / r)`` (N, 2), float.
+
+    x and y run as one (2, N, B) tensor of coordinate planes (a contiguous plane per axis:
+    vectorised on a CPU, coalesced on a GPU) and the offsets come from a per-device cache: 13
+    kernels where separate x / y tensors and a fresh arange/meshgrid took 31
+    (docs/environment.md "Step cost"). The arithmetic per element is unchanged, so the mask is
+    bit-identical.
+
+    Returns:
+        ``(cells, inside, mask)``: the candidate cells clamped into the tile, (2, N, B) int64
+        (row 0 x, row 1 y); which are inside the tile, (N, B) bool; which are inside and in the
+        disk, (N, B) bool. Candidate ``B // 2`` is the point's own cell (offset (0, 0)).
+    """
     h, w = pool.shape
+    r = pool.resolution
     k = math.ceil(radius / r) + 1
-    off = torch.arange(-k, k + 1, device=xy.device)
-    oy, ox = torch.meshgrid(off, off, indexing="ij")
-    cx = torch.floor(xy[:, 0] / r).long()[:, None] + ox.reshape(1, -1)
-    cy = torch.floor(xy[:, 1] / r).long()[:, None] + oy.reshape(1, -1)
-    dx = (cx.to(xy.dtype) + 0.5) * r - xy[:, :1]
-    dy = (cy.to(xy.dtype) + 0.5) * r - xy[:, 1:]
-    mask = (dx * dx + dy * dy <= radius * radius) & (cx >= 0) & (cx < w) & (cy >= 0) & (cy < h)
-    return cx.clamp(0, w - 1), cy.clamp(0, h - 1), mask
+    c = cell.long().T[:, :, None] + offset_grid(k, xy.device)[:, None, :]  # (2, N, B)
+    d = (c.to(xy.dtype) + 0.5) * r - xy.T[:, :, None]  # cell centre − point
+    lo = constant(((0,), (0,)), xy.device, torch.int64)[:, :, None]  # (2, 1, 1)
+    hi = constant(((w - 1,), (h - 1,)), xy.device, torch.int64)[:, :, None]
+    clamped = torch.clamp(c, lo, hi)
+    inside = (clamped == c).all(dim=0)  # 0 ≤ cx < W and 0 ≤ cy < H
+    mask = ((d * d).sum(dim=0) <= radius * radius) & inside  # dx² + dy² (a 2-term sum: exact order)
+    return clamped, inside, mask
 
 
 def border_band(pool: TilePool, xy: torch.Tensor) -> torch.Tensor:
@@ -181,11 +212,11 @@ def border_band(pool: TilePool, xy: torch.Tensor) -> torch.Tensor:
     footprint of a cell centre outside the tile (§3), shape (N,), bool. A fall there is
     'leaving the tile' (§6 rule 3)."""
     h, w = pool.shape
-    r = pool.resolution
-    ix = torch.floor(xy[..., 0] / r)
-    iy = torch.floor(xy[..., 1] / r)
-    # Nearest outside centre along each axis: (ix + 1)·r to the left, (W − ix)·r to the right.
-    gap = torch.minimum(torch.minimum(ix + 1, w - ix), torch.minimum(iy + 1, h - iy)) * r
+    cell = torch.floor(xy / pool.resolution)  # (ix, iy)
+    # Nearest outside centre along each axis: (ix + 1)·r to the left, (W − ix)·r to the right
+    # (x and y together: 8 kernels where separate axes took 13; min is exact, so bit-identical).
+    far = constant((float(w), float(h)), xy.device, xy.dtype)
+    gap = torch.minimum(cell + 1, far - cell).amin(dim=-1) * pool.resolution
     return gap <= C.FOOTPRINT_RADIUS * (1 + 1e-9)
 
 
@@ -241,36 +272,50 @@ def integrate_body(
         yaw_rate: ψ̇ [rad/s], shape (N,), float32.
         dt: Control period [s].
     """
+    # A sub-step is ~45 kernels (it was ~125; docs/environment.md "Step cost"):
+    # * every sub-step's heading and displacement are computed at once before the loop;
+    # * the blocking disk around the target contains the target's own cell (candidate B // 2),
+    #   so one clamped gather serves the blocking test, the feasibility lookup and the next
+    #   sub-step's foot height (the target's height where the body moved: the cell
+    #   height_at(xy) would read);
+    # * a body falls at most once and then stays at the fall point, so the border-band test runs
+    #   once after the loop on the final position (the same point, hence the same cell).
+    # Same float32 ops per element, so the trajectory is bit-identical to the plain per-sub-step
+    # formulation of the docstring.
     n_sub = substeps(pool.resolution, dt)
     radius = block_radius(pool.resolution)
     h_step = dt / n_sub
-    fallen = torch.zeros_like(v, dtype=torch.bool)
-    out = torch.zeros_like(fallen)
-    blocked_any = torch.zeros_like(fallen)
+    h, w = pool.shape
+    mid = constant(tuple(k + 0.5 for k in range(n_sub)), v.device, yaw.dtype)  # (n_sub,)
+    heading = yaw[:, None] + (yaw_rate * h_step)[:, None] * mid  # (N, n_sub), sub-step mid headings
+    advance = v * h_step
+    steps = advance[:, None, None] * torch.stack([torch.cos(heading), torch.sin(heading)], dim=-1)
+    base = (tile * (h * w))[:, None]  # flat index of each env's tile, (N, 1)
+    moving = v != 0  # still moving: not fallen (a zero command never moves)
+    blocked_any = torch.zeros_like(moving)
     travelled = torch.zeros_like(v)
-    xy = xy.clone()
+    foot = pool.height_at(tile, xy, outside=float("-inf"))
     for k in range(n_sub):
-        heading = yaw + yaw_rate * h_step * (k + 0.5)
-        step = (v * h_step)[:, None] * torch.stack([torch.cos(heading), torch.sin(heading)], dim=-1)
-        target = xy + step
-        foot = pool.height_at(tile, xy, outside=float("-inf"))
-        ix, iy, mask = disk_cells(pool, tile, target, radius)
-        hd = pool.cells(pool.heights, tile, ix, iy)
+        target = xy + steps[:, k]
+        cells, inside, mask = _disk_at(pool, target, torch.floor(target / pool.resolution), radius)
+        flat = base + cells[1] * w + cells[0]  # (N, B)
+        hd = torch.take(pool.heights, flat)
+        centre = mask.shape[1] // 2
         too_high = (mask & (hd > (foot + C.DH_MAX)[:, None])).any(dim=1)
-        moving = ~fallen & (v != 0)
-        blocked = moving & too_high
+        blocked_any = blocked_any | (moving & too_high)
         go = moving & ~too_high
-        falls = go & ~pool.feasible_at(tile, target)
+        in_tile = inside[:, centre]
+        falls = go & ~(in_tile & torch.take(pool.feasible, flat[:, centre]))
         xy = torch.where(go[:, None], target, xy)
-        travelled = travelled + torch.where(go, v * h_step, torch.zeros_like(v))
-        out = out | (falls & border_band(pool, target))
-        fallen = fallen | falls
-        blocked_any = blocked_any | blocked
+        foot = torch.where(go, torch.where(in_tile, hd[:, centre], -math.inf), foot)
+        travelled = travelled + torch.where(go, advance, 0.0)
+        moving = moving & ~falls
+    fallen = (v != 0) & ~moving
     return BodyStep(
         xy=xy,
         yaw=wrap_angle(yaw + yaw_rate * dt),
         fall=fallen,
-        out_of_tile=out,
+        out_of_tile=fallen & border_band(pool, xy),
         blocked=blocked_any,
         speed=travelled / dt,
     )
@@ -296,22 +341,28 @@ def body_attitude(pool: TilePool, tile: torch.Tensor, xy: torch.Tensor, yaw: tor
     """
     r = pool.resolution
     h, w = pool.shape
-    ix, iy, mask = disk_cells(pool, tile, xy, C.FOOTPRINT_RADIUS)
-
-    def hgt(jx, jy):
-        return pool.cells(pool.heights, tile, jx.clamp(0, w - 1), jy.clamp(0, h - 1))
-
-    gx = (hgt(ix + 1, iy) - hgt(ix - 1, iy)) / (2 * r)
-    gy = (hgt(ix, iy + 1) - hgt(ix, iy - 1)) / (2 * r)
-    nrm = torch.stack([-gx, -gy, torch.ones_like(gx)], dim=-1)
+    dev = xy.device
+    cells, _, mask = _disk_at(pool, xy, torch.floor(xy / r), C.FOOTPRINT_RADIUS)  # = disk_cells
+    # The four neighbours (x+1, x−1, y+1, y−1) of every disk cell in one clamped gather: cells as
+    # (2, N, B, 4) coordinate planes (see _disk_at), heights (N, B, 4).
+    nb = cells[..., None] + constant(_NEIGHBOURS, dev, torch.int64)[:, None, None, :]
+    lo = constant(((0,), (0,)), dev, torch.int64)[:, :, None, None]
+    hi = constant(((w - 1,), (h - 1,)), dev, torch.int64)[:, :, None, None]
+    nb = torch.clamp(nb, lo, hi)
+    hn = pool.cells(pool.heights, tile, nb[0], nb[1])
+    g = (hn[..., 0::2] - hn[..., 1::2]) / (2 * r)  # (∂h/∂x, ∂h/∂y), central differences
+    nrm = torch.cat([-g, torch.ones_like(g[..., :1])], dim=-1)
     nrm = nrm / nrm.norm(dim=-1, keepdim=True)
     z_axis = (nrm * mask[..., None]).sum(dim=1)
-    up = torch.zeros_like(z_axis)
-    up[:, 2] = 1.0
-    z_axis = torch.where(mask.any(dim=1, keepdim=True), z_axis, up)
+    z_axis = torch.where(mask.any(dim=1, keepdim=True), z_axis, constant((0.0, 0.0, 1.0), dev))
     z_axis = z_axis / z_axis.norm(dim=-1, keepdim=True)
     head = torch.stack([torch.cos(yaw), torch.sin(yaw), torch.zeros_like(yaw)], dim=-1)
     x_axis = head - (head * z_axis).sum(-1, keepdim=True) * z_axis
     x_axis = x_axis / x_axis.norm(dim=-1, keepdim=True)
     y_axis = torch.linalg.cross(z_axis, x_axis, dim=-1)
     return torch.stack([x_axis, y_axis, z_axis], dim=-1)
+
+
+_NEIGHBOURS = ((1, -1, 0, 0), (0, 0, 1, -1))
+"""Cell offsets of the central differences in :func:`body_attitude` as (x row, y row): the
+neighbours x+1, x−1, y+1, y−1."""

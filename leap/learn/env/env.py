@@ -30,7 +30,7 @@ from leap import constants as C
 from leap._arrays import check_array, finite_checks
 from leap.api import Backend, BeliefState, get_backend
 from leap.learn.env import observations as obs_terms
-from leap.learn.env.camera import CameraRig, camera_pose, gimbal_rotation, integrate_gimbal
+from leap.learn.env.camera import CameraRig, camera_pose, integrate_gimbal, optical_axis
 from leap.learn.env.config import EnvConfig, Variant
 from leap.learn.env.curriculum import Curriculum, struggling, time_budget_steps
 from leap.learn.env.dynamics import Actuation, body_attitude, integrate_body, squash_actions
@@ -171,7 +171,8 @@ class NavEnv:
     def reset(self) -> dict[str, torch.Tensor]:
         """Start a new episode in every environment; return the first observation."""
         with finite_checks(False):
-            self._start_episodes(torch.ones(self.num_envs, dtype=torch.bool, device=self.device))
+            every = torch.ones(self.num_envs, dtype=torch.bool, device=self.device)
+            self._start_episodes(every, torch.arange(self.num_envs, device=self.device))
             return self._observe(None)
 
     def step(
@@ -244,24 +245,46 @@ class NavEnv:
             "final_xy": self.xy.clone(),
             "final_phi": self.phi.clone(),
         }
-        if bool(done.any()):
-            self.curriculum.update(
-                done,
-                success=success,
-                struggle=struggling(fall=fall, timeout=timeout, phi_end=self.phi, phi0=self.phi0),
-            )
-            idx = self._start_episodes(done)
-            fresh = self._observe(idx)
-            obs = {k: v.clone() for k, v in obs.items()}
-            for k, v in fresh.items():
-                obs[k][idx] = v
+        # The step's one host sync (docs/environment.md "Step cost"): the finished environments
+        # are re-rendered and re-integrated as a subset, whose size the host must know. It
+        # replaces a separate `done.any()` read; a step where no episode ends costs just this.
+        idx = done.nonzero()[:, 0]
+        if idx.numel():
+            obs = self._reset_done(done, idx, obs, success=success, fall=fall, timeout=timeout)
         return obs, rew, success | fall, timeout, info
 
-    # -- episodes -------------------------------------------------------------------------------
-    def _start_episodes(self, mask: torch.Tensor) -> torch.Tensor:
-        """New episodes for the environments in ``mask`` (N,) bool; returns their indices.
+    def _reset_done(
+        self,
+        done: torch.Tensor,
+        idx: torch.Tensor,
+        obs: dict[str, torch.Tensor],
+        *,
+        success: torch.Tensor,
+        fall: torch.Tensor,
+        timeout: torch.Tensor,
+    ) -> dict[str, torch.Tensor]:
+        """Curriculum update and in-place restart of the finished environments ``idx`` (= the
+        indices of ``done``); returns a copy of ``obs`` with their rows replaced."""
+        self.curriculum.update(
+            done,
+            success=success,
+            struggle=struggling(fall=fall, timeout=timeout, phi_end=self.phi, phi0=self.phi0),
+        )
+        self._start_episodes(done, idx)
+        fresh = self._observe(idx)
+        obs = {k: v.clone() for k, v in obs.items()}
+        for k, v in fresh.items():
+            obs[k][idx] = v
+        return obs
 
-        Every random draw is made for all N environments and kept where ``mask`` holds.
+    # -- episodes -------------------------------------------------------------------------------
+    def _start_episodes(self, mask: torch.Tensor, idx: torch.Tensor) -> None:
+        """New episodes for the environments in ``mask`` (N,) bool, whose indices are ``idx``
+        (K,) int64 (``mask.nonzero()``, which the caller has already read).
+
+        Every random draw is made for all N environments and kept where ``mask`` holds (a
+        ``torch.where`` per field, so no boolean indexing). Only the first image and belief
+        update run on the subset ``idx``.
         """
         cfg, pool, g, n, dev = self.cfg, self.pool, self._rng, self.num_envs, self.device
         tile = torch.randint(pool.num_tiles, (n,), generator=g, device=dev)  # drawn even when pinned,
@@ -274,7 +297,7 @@ class NavEnv:
         self.sweep.resample(mask, g)
 
         def keep(new, old):
-            m = mask.reshape(mask.shape + (1,) * (new.dim() - 1))
+            m = mask.reshape(mask.shape + (1,) * (old.dim() - 1))
             return torch.where(m, new, old)
 
         self.tile = keep(tile, self.tile)
@@ -288,22 +311,21 @@ class NavEnv:
             pan0, tilt0 = self.sweep.target(torch.zeros(n, device=dev))
             pan0, tilt0 = pan0.clamp(-C.PAN_LIMIT, C.PAN_LIMIT), tilt0.clamp(-C.TILT_LIMIT, C.TILT_LIMIT)
         else:
-            pan0 = tilt0 = torch.zeros(n, device=dev)
+            pan0 = tilt0 = 0.0
+        # Zeros as Python scalars: torch.where fills a 0-dim tensor, not a full-size zeros_like.
         self.pan = keep(pan0, self.pan)
         self.tilt = keep(tilt0, self.tilt)
-        self.gimbal_rates = keep(torch.zeros_like(self.gimbal_rates), self.gimbal_rates)
-        self.history = keep(torch.zeros_like(self.history), self.history)
-        self.t = keep(torch.zeros_like(self.t), self.t)
-        self.episode_return = keep(torch.zeros_like(self.episode_return), self.episode_return)
+        self.gimbal_rates = keep(0.0, self.gimbal_rates)
+        self.history = keep(0.0, self.history)
+        self.t = keep(0, self.t)
+        self.episode_return = keep(0.0, self.episode_return)
         phi = pool.phi_at(self.tile, self.xy)
         self.phi = keep(phi, self.phi)
         self.phi0 = keep(phi, self.phi0)
         phi_star = pool.phi_spawn[self.tile]
         phi_budget = torch.where(torch.isfinite(self.phi0), self.phi0, phi_star)  # guard a spawn in F
         self.budget = keep(time_budget_steps(phi_budget, phi_star, cfg.dt), self.budget)
-        idx = mask.nonzero()[:, 0]
         self._sense(idx, reset=True)
-        return idx
 
     # -- sensing and observation ----------------------------------------------------------------
     def _goals(self, idx: torch.Tensor | None) -> torch.Tensor:
@@ -365,7 +387,7 @@ class NavEnv:
         cfg, pool = self.cfg, self.pool
         tk = lambda x: self._take(x, idx)  # noqa: E731
         tile, xy, yaw, z, rot = tk(self.tile), tk(self.xy), tk(self.yaw), tk(self.z), tk(self.rot)
-        cam_dir = gimbal_rotation(tk(self.pan), tk(self.tilt))[:, :, 0]
+        cam_dir = optical_axis(tk(self.pan), tk(self.tilt))
         gravity = -rot[:, 2, :]  # R_bodyᵀ · (0, 0, −1)
         robot = obs_terms.robot_state(tk(self.history), cam_dir, tk(self.gimbal_rates), z, gravity)
         goal_xy = pool.goal_xy[tile]
@@ -382,11 +404,12 @@ class NavEnv:
             phi_clip=cfg.phi_ratio_clip,
         )
         out = {"robot": robot, "privileged": priv}
-        for name, scale in (("fine", C.FINE), ("coarse", C.COARSE)):
+        gt = obs_terms.gt_maps_scales(  # both scales in one batch (same view size)
+            pool, tile, xy, yaw, z, goal_xy, (C.FINE, C.COARSE), height_clip=cfg.gt_height_clip
+        )
+        for name, gt_map in zip(("fine", "coarse"), gt, strict=True):
             out[f"bm_{name}"] = self._belief_view(self._belief_subset(self.beliefs[name], idx), xy, yaw, z)
-            out[f"gt_{name}"] = obs_terms.gt_maps(
-                pool, tile, xy, yaw, z, goal_xy, scale, height_clip=cfg.gt_height_clip
-            )
+            out[f"gt_{name}"] = gt_map
         return out
 
     def _belief_view(

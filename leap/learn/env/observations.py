@@ -18,9 +18,13 @@ Privileged vector (110), ``PRIVILEGED_LAYOUT``:
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Sequence
+
 import torch
 
 from leap import constants as C
+from leap.learn.env._device import constant, plain_tensors
 from leap.learn.env.tiles import TilePool
 
 __all__ = [
@@ -28,6 +32,7 @@ __all__ = [
     "PRIVILEGED_LAYOUT",
     "ROBOT_STATE_LAYOUT",
     "gt_maps",
+    "gt_maps_scales",
     "privileged_vector",
     "robot_state",
     "view_points",
@@ -106,14 +111,13 @@ def privileged_vector(
         goal_rel: Goal-marker centre in the yaw-aligned body frame [m], shape (N, 3).
         phi_clip: Upper clip of φ(x_t)/φ(x0*); +inf φ reads this value.
     """
-    n = family.shape[0]
-    fam = torch.nn.functional.one_hot(family, len(C.FAMILIES)).float()
-    inst = torch.zeros(n, len(C.TRAIN_SEEDS), dtype=torch.float32, device=family.device)
-    has = instance >= 0
-    inst[has.nonzero()[:, 0], instance[has]] = 1.0
-    ratio = torch.where(torch.isfinite(phi), phi / phi_star, torch.full_like(phi, phi_clip)).clamp(
-        0.0, phi_clip
-    )
+    # One-hots as comparisons with a cached arange: F.one_hot reads min/max back to the host
+    # (2 syncs on CPU) and the scatter of the instance one-hot needed a boolean mask (a nonzero
+    # sync); an instance of −1 matches no column, so held-out seeds stay all zero.
+    dev = family.device
+    fam = (family[:, None] == constant(tuple(range(len(C.FAMILIES))), dev, torch.int64)).float()
+    inst = (instance[:, None] == constant(tuple(range(len(C.TRAIN_SEEDS))), dev, torch.int64)).float()
+    ratio = torch.where(torch.isfinite(phi), phi / phi_star, phi_clip).clamp(0.0, phi_clip)
     return torch.cat([fam, inst, difficulty[:, None].float(), ratio[:, None], goal_rel], dim=1)
 
 
@@ -123,12 +127,29 @@ def view_points(xy: torch.Tensor, yaw: torch.Tensor, resolution: float, size: in
     View cell (i, j) sits at body-yaw-frame offset ((i − (size−1)/2)·r, (j − (size−1)/2)·r),
     i along the heading, j to the left — the same grid as the belief view.
     """
-    k = (torch.arange(size, dtype=xy.dtype, device=xy.device) - (size - 1) / 2) * resolution
-    fi, fj = torch.meshgrid(k, k, indexing="ij")  # forward, left offsets (size, size)
-    c, s = torch.cos(yaw)[:, None, None], torch.sin(yaw)[:, None, None]
+    fi, fj = _view_offsets(size, resolution, xy.device, xy.dtype)  # forward, left offsets (size, size)
+    return _rotate_offsets(xy, torch.cos(yaw)[:, None, None], torch.sin(yaw)[:, None, None], fi, fj)
+
+
+def _rotate_offsets(
+    xy: torch.Tensor, c: torch.Tensor, s: torch.Tensor, fi: torch.Tensor, fj: torch.Tensor
+) -> torch.Tensor:
+    """World xy (N, V, V, 2) of yaw-frame offsets (fi forward, fj left; (V, V)) around ``xy``;
+    ``c``, ``s``: cos and sin of the yaw, (N, 1, 1)."""
     x = xy[:, 0, None, None] + c * fi - s * fj
     y = xy[:, 1, None, None] + s * fi + c * fj
     return torch.stack([x, y], dim=-1)
+
+
+@functools.lru_cache(maxsize=16)
+def _view_offsets(
+    size: int, resolution: float, device: torch.device, dtype: torch.dtype
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The (forward, left) offset grids of :func:`view_points`, each (size, size), made once per
+    device (they are constants: 3 kernels per call saved). Shared: never write to them."""
+    with plain_tensors():
+        k = (torch.arange(size, dtype=dtype, device=device) - (size - 1) / 2) * resolution
+        return torch.meshgrid(k, k, indexing="ij")
 
 
 def gt_maps(
@@ -159,9 +180,43 @@ def gt_maps(
         scale: ``leap.constants.FINE`` or ``COARSE``.
         height_clip: Height clip [m].
     """
-    pts = view_points(xy, yaw, scale.resolution, scale.view)
-    h = pool.height_at(tile, pts, outside=float("-inf")) - foot_z[:, None, None]
+    return gt_maps_scales(pool, tile, xy, yaw, foot_z, goal_xy, (scale,), height_clip=height_clip)[0]
+
+
+def gt_maps_scales(
+    pool: TilePool,
+    tile: torch.Tensor,
+    xy: torch.Tensor,
+    yaw: torch.Tensor,
+    foot_z: torch.Tensor,
+    goal_xy: torch.Tensor,
+    scales: Sequence[C.BeliefScale],
+    *,
+    height_clip: float,
+) -> list[torch.Tensor]:
+    """:func:`gt_maps` of several scales, one (N, 2, V, V) float32 tensor per scale, in order.
+
+    Scales of one view size V (the fine and coarse views are both 32 × 32) run as one batch of
+    (S, N, V, V) points — one lookup instead of one per scale (docs/environment.md "Step cost");
+    the values are those of separate :func:`gt_maps` calls, bit for bit. Other mixes run per size.
+
+    Args:
+        pool, tile, xy, yaw, foot_z, goal_xy, height_clip: As for :func:`gt_maps`.
+        scales: S ≥ 1 belief scales (``leap.constants.FINE``, ``COARSE``).
+    """
+    if len({s.view for s in scales}) > 1:
+        return [
+            gt_maps_scales(pool, tile, xy, yaw, foot_z, goal_xy, (s,), height_clip=height_clip)[0]
+            for s in scales
+        ]
+    size = scales[0].view
+    c, s = torch.cos(yaw)[:, None, None], torch.sin(yaw)[:, None, None]
+    pts = torch.stack(
+        [_rotate_offsets(xy, c, s, *_view_offsets(size, sc.resolution, xy.device, xy.dtype)) for sc in scales]
+    )  # (S, N, V, V, 2), the view_points of each scale
+    n = xy.shape[0]
+    h = pool.height_at(tile.expand(len(scales), n), pts, outside=float("-inf")) - foot_z[:, None, None]
     h = h.clamp(-height_clip, height_clip)
     d = pts - goal_xy[:, None, None, :]
     goal = ((d * d).sum(-1) <= C.GOAL_RADIUS**2).float()
-    return torch.stack([h, goal], dim=1)
+    return list(torch.stack([h, goal], dim=2).unbind(0))  # (S, N, 2, V, V): each scale contiguous

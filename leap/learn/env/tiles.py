@@ -189,21 +189,34 @@ class TilePool:
             ``(ix, iy, inside)``: cell indices, shape (...), int64 (clamped into the tile so they
             can index safely), and whether the point lies inside the tile, shape (...), bool.
         """
+        return self.locate(torch.floor(xy / self.resolution))
+
+    def locate(self, cell: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """:meth:`cell_of` from floored coordinates ``floor(xy / r)``, shape (..., 2), float.
+
+        The floor runs once on the interleaved (x, y) tensor; the clamp and bounds test run on
+        the x and y views with Python-scalar bounds, and ``inside`` is "clamping changed nothing"
+        (7 kernels where comparing each bound took 11; NaN and ±inf read as outside, as before).
+        Tensor bounds broadcast over a size-2 last dim, or reductions over it, would save two
+        more kernels but run 2–5× slower on a CPU (docs/environment.md "Step cost").
+        """
         h, w = self.shape
-        ix = torch.floor(xy[..., 0] / self.resolution)
-        iy = torch.floor(xy[..., 1] / self.resolution)
-        inside = (ix >= 0) & (ix < w) & (iy >= 0) & (iy < h)
-        ix = ix.clamp(0, w - 1).long()
-        iy = iy.clamp(0, h - 1).long()
-        return ix, iy, inside
+        fx, fy = cell[..., 0], cell[..., 1]
+        cx, cy = fx.clamp(0, w - 1), fy.clamp(0, h - 1)
+        inside = (cx == fx) & (cy == fy)
+        return cx.long(), cy.long(), inside
+
+    def flat_index(self, tile: torch.Tensor, ix: torch.Tensor, iy: torch.Tensor) -> torch.Tensor:
+        """Index into a flattened (T, H, W) grid of in-tile cells; ``tile`` (N,) broadcasts over
+        the trailing dims of ``ix``, ``iy`` (N, ...). Shape (N, ...), int64."""
+        h, w = self.shape
+        t = tile.reshape(tile.shape + (1,) * (ix.dim() - tile.dim()))
+        return (t * h + iy) * w + ix
 
     def _gather(
         self, grid: torch.Tensor, tile: torch.Tensor, ix: torch.Tensor, iy: torch.Tensor
     ) -> torch.Tensor:
-        h, w = self.shape
-        t = tile.reshape(tile.shape + (1,) * (ix.dim() - tile.dim()))
-        flat = (t * h + iy) * w + ix
-        return grid.reshape(-1)[flat.reshape(-1)].reshape(flat.shape)
+        return torch.take(grid, self.flat_index(tile, ix, iy))
 
     def cells(
         self, grid: torch.Tensor, tile: torch.Tensor, ix: torch.Tensor, iy: torch.Tensor
@@ -227,8 +240,7 @@ class TilePool:
             Values, shape (N, ...), of ``grid``'s dtype.
         """
         ix, iy, inside = self.cell_of(xy)
-        v = self._gather(grid, tile, ix, iy)
-        return torch.where(inside, v, torch.full_like(v, outside))
+        return torch.where(inside, self._gather(grid, tile, ix, iy), outside)  # scalar: no full-size fill
 
     def height_at(
         self, tile: torch.Tensor, xy: torch.Tensor, *, outside: float = float("nan")
