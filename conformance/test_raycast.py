@@ -141,16 +141,37 @@ def compare(
 # ------------------------------------------------------------------------------------------------
 # Random scenes
 # ------------------------------------------------------------------------------------------------
-def _random_case(key: str):
+def _random_case(key: str, *, attempts: int = 50):
+    """A random scene in which the reference sees terrain and at least one goal sphere.
+
+    Two cameras are aimed at their goal spheres so that goal bits are exercised; a block can still
+    hide both spheres (seen with one seed in ~60), so the draw is repeated (same generator, so
+    still determined by the session seed) until the reference reports a hit and a goal bit.
+    """
+    from leap.backends.numpy import NumpyBackend
+
     rng = harness.rng_for("raycast", key)
-    heights = inputs.blocky_heights(rng, 3, 48, 64)
-    cam = inputs.cameras(rng, heights, RES, 6, outside=1, no_goal=1)
-    # Aim two cameras at their goal spheres so that goal bits are exercised.
-    for n in (1, 2):
-        v = cam["goals"][n, :3].astype(np.float64) - cam["origins"][n]
-        v /= np.linalg.norm(v)
-        cam["rotations"][n] = _frame(v).astype(np.float32)
-    return heights, cam
+    ref = NumpyBackend()
+    dirs = SMALL_CAMERA.directions()
+    for _ in range(attempts):
+        heights = inputs.blocky_heights(rng, 3, 48, 64)
+        cam = inputs.cameras(rng, heights, RES, 6, outside=1, no_goal=1)
+        for n in (1, 2):
+            v = cam["goals"][n, :3].astype(np.float64) - cam["origins"][n]
+            v /= np.linalg.norm(v)
+            cam["rotations"][n] = _frame(v).astype(np.float32)
+        ranges, goal_hit = ref.raycast(
+            ref.scene(heights, resolution=RES),
+            cam["tile"],
+            cam["origins"],
+            cam["rotations"],
+            dirs,
+            cam["goals"],
+            max_range=MAX_RANGE,
+        )
+        if np.isfinite(ranges).any() and goal_hit.any():
+            return heights, cam
+    raise AssertionError(f"no random raycast scene with hits and goal hits in {attempts} draws")
 
 
 @pytest.mark.parametrize("case", ["a", "b"])

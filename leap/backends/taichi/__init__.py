@@ -4,7 +4,9 @@ One module per operation: :mod:`.raycast` (§7), :mod:`.eikonal` (§4), :mod:`.b
 :mod:`.runtime` (lazy ``ti.init``, arch selection, zero-copy array plumbing). Importing this
 package imports Taichi but does not initialise it; the first operation does, on the arch its
 inputs need (NumPy / CPU torch → ``ti.cpu``, CUDA torch → ``ti.cuda``; ``LEAP_TAICHI_ARCH``
-forces one). NumPy in gives NumPy out; torch in gives torch out on the same device. Design,
+forces one). NumPy in gives NumPy out; torch in gives torch out on the same device. Every entry point
+restores the caller's floating-point environment, which Taichi's CPU runtime would otherwise
+leave in flush-to-zero mode (:func:`.runtime.preserve_fp_env`). Design,
 decisions and measurements: ``docs/backend-taichi.md``.
 """
 
@@ -38,6 +40,7 @@ class TaichiBackend(Backend):
             raise TypeError(f"accel must be a RaycastAccel, got {type(accel).__name__}")
         self.accel = accel
 
+    @runtime.keeps_fp_env
     def _scene(self, heights, resolution) -> Scene:
         runtime.ensure_arch(heights)
         heights = runtime.contiguous(heights)
@@ -48,21 +51,26 @@ class TaichiBackend(Backend):
             accel=raycast.build_accel(heights, self.accel),
         )
 
+    @runtime.keeps_fp_env
     def _raycast(self, scene, tile, origins, rotations, directions, goals, max_range, out):
         return raycast.raycast(scene, tile, origins, rotations, directions, goals, max_range, out)
 
+    @runtime.keeps_fp_env
     def _eikonal(self, cost, slope, goal_mask, resolution, samples, tol, max_sweeps) -> EikonalResult:
         return eikonal.solve(
             cost, slope, goal_mask, resolution=resolution, samples=samples, tol=tol, max_sweeps=max_sweeps
         )
 
+    @runtime.keeps_fp_env
     def _belief_reset(self, state: BeliefState, mask, agent_xy) -> None:
         belief.reset(state, mask, agent_xy)
 
+    @runtime.keeps_fp_env
     def _belief_update(
         self, state: BeliefState, agent_xy, points, point_mask, goal_points, goal_mask
     ) -> None:
         belief.update(state, agent_xy, points, point_mask, goal_points, goal_mask)
 
+    @runtime.keeps_fp_env
     def _belief_view(self, state: BeliefState, agent_xy, yaw, foot_z, out):
         return belief.view(state, agent_xy, yaw, foot_z, out)

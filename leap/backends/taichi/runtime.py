@@ -20,10 +20,14 @@ passed by pointer (zero-copy), so a CUDA tensor in gives a CUDA tensor out with 
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import ctypes.util
+import functools
 import io
 import os
 import threading
-from typing import Any
+from collections.abc import Callable, Iterator
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -41,6 +45,59 @@ _ARCHS = {"cpu": ti.cpu, "cuda": ti.cuda}
 _lock = threading.Lock()
 _current: str | None = None
 _cuda_index: int | None = None
+
+
+# -- the thread's floating-point environment -------------------------------------------------------
+# Taichi's CPU runtime switches the calling thread to flush-to-zero / denormals-are-zero (x86 MXCSR)
+# in ti.init and again at every kernel launch, and leaves it so. Afterwards NumPy, torch and Warp in
+# that thread flush denormals too (measured: 1e-39 * 1 == 0 after ti.init), so any other code's
+# results would depend on whether a Taichi call ran before (found as a belief map that changed in
+# its last bits when a Taichi test had run earlier in the process). Every Taichi entry point of
+# this backend therefore restores the caller's environment (C99 fegetenv / fesetenv) on return.
+# Taichi's own results are unchanged: its kernels still run under its settings.
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+
+def _load_libm() -> Any:
+    try:
+        lib = ctypes.CDLL(ctypes.util.find_library("m") or "libm.so.6")
+        lib.fegetenv.argtypes = lib.fesetenv.argtypes = [ctypes.c_void_p]
+        return lib
+    except (OSError, AttributeError):  # no C math library with fenv (exotic platforms): no guard
+        return None
+
+
+_LIBM = _load_libm()
+_FENV_BYTES = 512
+"""Room for a C ``fenv_t`` (32 bytes on x86-64 glibc, 8 on aarch64): generous on purpose."""
+
+
+@contextlib.contextmanager
+def preserve_fp_env() -> Iterator[None]:
+    """Run the body, then restore this thread's floating-point environment (rounding mode,
+    exception flags, flush-to-zero / denormals-are-zero) to what it was on entry."""
+    if _LIBM is None:
+        yield
+        return
+    saved = ctypes.create_string_buffer(_FENV_BYTES)
+    if _LIBM.fegetenv(saved) != 0:
+        yield
+        return
+    try:
+        yield
+    finally:
+        _LIBM.fesetenv(saved)
+
+
+def keeps_fp_env(fn: _F) -> _F:
+    """Decorator form of :func:`preserve_fp_env` for the backend's entry points."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        with preserve_fp_env():
+            return fn(*args, **kwargs)
+
+    return wrapper  # type: ignore[return-value]
 
 
 def current_arch() -> str | None:
@@ -65,6 +122,7 @@ def _cuda_device(*arrays: Any) -> int | None:
     return None
 
 
+@keeps_fp_env
 def ensure_arch(*arrays: Any) -> str:
     """Initialise Taichi on first use with the arch ``arrays`` need; check it on later calls.
 

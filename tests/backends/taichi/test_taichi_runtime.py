@@ -196,3 +196,29 @@ def test_out_buffers_are_filled_and_returned(tb):
         is view
     )
     assert (view[0, 1] == 1.0).all() and (view[0, [0, 2, 3, 4]] == 0.0).all()
+
+
+def test_taichi_calls_leave_the_callers_denormals_alone():
+    """Taichi's CPU runtime sets flush-to-zero on the calling thread; every backend call restores the
+    caller's floating-point environment, so NumPy and torch keep denormals after Taichi ran."""
+    import torch
+
+    import leap
+    from leap.camera import D435
+
+    tiny = np.float32(1e-39)  # a float32 denormal
+    be = leap.get_backend("taichi")
+    scene = be.scene(np.zeros((1, 8, 8), np.float32), resolution=0.1)
+    be.raycast(
+        scene,
+        np.zeros(1, np.int64),
+        np.array([[0.4, 0.4, 0.5]], np.float32),
+        np.eye(3, dtype=np.float32)[None],
+        D435.directions()[:4],
+        np.zeros((1, 4), np.float32),
+    )
+    assert tiny * np.float32(1.0) == tiny
+    assert torch.tensor([1e-39]).mul(1.0).item() > 0.0
+    with runtime.preserve_fp_env():
+        pass  # the guard itself is a no-op on the environment
+    assert tiny * np.float32(1.0) == tiny
