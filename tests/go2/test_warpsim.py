@@ -257,8 +257,12 @@ def test_constraint_overflow_raises(flat_model):
 def test_loco_env_runs_on_warp_cpu():
     """LocoEnv(device='warp:cpu') steps: shapes, finite values; a flipped robot is a fall and is reset."""
     cfg = EnvConfig(num_envs=2, device="warp:cpu", terrain=TerrainConfig(levels=1, patch=4.0, resolution=0.1))
-    with pytest.warns(UserWarning, match="margin"):  # the shipped go2.xml has 1 mm geom margins
+    import warnings
+
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
         env = LocoEnv(cfg)
+    assert not [w for w in seen if "margin" in str(w.message)]  # the shipped go2.xml has margin 0
     assert isinstance(env.sim, WarpSim)
     obs, cobs, reward, done, info = env.step(np.zeros((2, 12)))
     assert obs.shape == (2, 66) and cobs.shape == (2, 190) and np.isfinite(reward).all() and not done.any()
