@@ -425,3 +425,14 @@ def test_cli_two_checkpoints_make_one_row_with_two_seeds(tmp_path):
     assert not (out / "robustness.png").exists()
     assert (out / "gaze.png").exists() and (out / "episode.png").exists()
     assert math.isfinite(doc["summary"]["passive"]["timeout"][0])
+
+
+def test_cli_evaluates_the_shipped_policies_out_of_the_box(tmp_path):
+    """leap-eval --shipped runs all four packaged policies (one near-goal episode each) into one table."""
+    out = tmp_path / "eval"
+    args = ["--shipped", "--families", "decoys", "--layouts", "1", "--episodes", "1", "--difficulty", "0.05"]
+    rc = ev.main([*args, "--robustness", "--out", str(out)])
+    assert rc == 0
+    table = (out / "table.md").read_text()
+    for row in ("Passive", "Sweep", "Active", "GT"):
+        assert row in table
