@@ -141,6 +141,19 @@ def compare(
 # ------------------------------------------------------------------------------------------------
 # Random scenes
 # ------------------------------------------------------------------------------------------------
+def _reference_cast(reference, heights, cam, dirs, *, max_range=MAX_RANGE):
+    """The reference's (ranges, goal_hit) for a camera dict of :func:`inputs.cameras`."""
+    return reference.raycast(
+        reference.scene(heights, resolution=RES),
+        cam["tile"],
+        cam["origins"],
+        cam["rotations"],
+        dirs,
+        cam["goals"],
+        max_range=max_range,
+    )
+
+
 def _random_case(key: str, *, attempts: int = 50):
     """A random scene in which the reference sees terrain and at least one goal sphere.
 
@@ -160,15 +173,7 @@ def _random_case(key: str, *, attempts: int = 50):
             v = cam["goals"][n, :3].astype(np.float64) - cam["origins"][n]
             v /= np.linalg.norm(v)
             cam["rotations"][n] = _frame(v).astype(np.float32)
-        ranges, goal_hit = ref.raycast(
-            ref.scene(heights, resolution=RES),
-            cam["tile"],
-            cam["origins"],
-            cam["rotations"],
-            dirs,
-            cam["goals"],
-            max_range=MAX_RANGE,
-        )
+        ranges, goal_hit = _reference_cast(ref, heights, cam, dirs)
         if np.isfinite(ranges).any() and goal_hit.any():
             return heights, cam
     raise AssertionError(f"no random raycast scene with hits and goal hits in {attempts} draws")
@@ -179,18 +184,7 @@ def test_random_scenes(backend, device, reference, case):
     """Random blocky tiles, cameras (one outside the tile) and goal spheres: ranges and goal bits match."""
     heights, cam = harness.cached(("raycast-inputs", case), lambda: _random_case(case))
     dirs = SMALL_CAMERA.directions()
-    ref = harness.cached(
-        ("raycast-ref", case),
-        lambda: reference.raycast(
-            reference.scene(heights, resolution=RES),
-            cam["tile"],
-            cam["origins"],
-            cam["rotations"],
-            dirs,
-            cam["goals"],
-            max_range=MAX_RANGE,
-        ),
-    )
+    ref = harness.cached(("raycast-ref", case), lambda: _reference_cast(reference, heights, cam, dirs))
     cand = cast(backend, device, heights, RES, cam, dirs)
     assert np.isfinite(ref[0]).any() and ref[1].any(), "the random scene should produce hits and goal hits"
     compare(reference, heights, RES, cam, dirs, cand, ref, context=f"case {case}")
@@ -200,15 +194,7 @@ def test_short_max_range_and_out(backend, device, reference):
     """A 1.5 m range clip, written into preallocated out= buffers, matches the reference."""
     heights, cam = harness.cached(("raycast-inputs", "a"), lambda: _random_case("a"))
     dirs = SMALL_CAMERA.directions()
-    ref = reference.raycast(
-        reference.scene(heights, resolution=RES),
-        cam["tile"],
-        cam["origins"],
-        cam["rotations"],
-        dirs,
-        cam["goals"],
-        max_range=1.5,
-    )
+    ref = _reference_cast(reference, heights, cam, dirs, max_range=1.5)
     shape = (len(cam["tile"]), len(dirs))
     out = (np.full(shape, np.nan, np.float32), np.zeros(shape, bool))
     cand = cast(backend, device, heights, RES, cam, dirs, max_range=1.5, out=out)
