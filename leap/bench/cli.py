@@ -158,6 +158,15 @@ def _agreement(a: np.ndarray, b: np.ndarray, rng: np.random.Generator, count: in
     return float(np.mean(both_inf | close))
 
 
+def _bvh_pass(cfg: RaycastBench, kind: str, heights, tile, origins, rot, dirs, wp_device: str):
+    """A mesh-BVH baseline's scene, its torch inputs and one (untimed) depth pass of it."""
+    from leap.bench import baseline
+
+    ms = baseline.build_mesh_scene(heights, cfg.resolution, kind=kind, device=wp_device)
+    inputs = _torch_inputs(cfg.device, tile, origins, rot, dirs)
+    return ms, inputs, baseline.bvh_raycast(ms, *inputs, max_range=C.CAMERA_MAX_RANGE)
+
+
 def _measure_mjwarp(cfg: RaycastBench, row: dict, heights, tile, origins, rot, dirs, wp_device: str):
     """Time mujoco_warp's full depth pass and its ``rays`` launch alone; return the ranges."""
     import warp as wp
@@ -248,12 +257,8 @@ def run_raycast(cfg: RaycastBench, progress) -> list[dict]:
                 )
                 progress.update(1)
                 continue
-            ms = baseline.build_mesh_scene(heights, cfg.resolution, kind=kind, device=wp_device)
-            t_in, o_in, r_in, d_in = _torch_inputs(cfg.device, tile, origins, rot, dirs)
-            out = baseline.bvh_raycast(ms, t_in, o_in, r_in, d_in, max_range=C.CAMERA_MAX_RANGE)
-            call = functools.partial(
-                baseline.bvh_raycast, ms, t_in, o_in, r_in, d_in, max_range=C.CAMERA_MAX_RANGE, out=out
-            )
+            ms, inputs, out = _bvh_pass(cfg, kind, heights, tile, origins, rot, dirs, wp_device)
+            call = functools.partial(baseline.bvh_raycast, ms, *inputs, max_range=C.CAMERA_MAX_RANGE, out=out)
             tm = measure(
                 call,
                 device=cfg.device,
@@ -271,11 +276,8 @@ def run_raycast(cfg: RaycastBench, progress) -> list[dict]:
         if "mjwarp" in base_out and cfg.check_rays:
             # mujoco_warp's hfield is the heightfield mesh's surface (leap/bench/mjwarp.py): compare to it.
             if "heightfield" not in base_out:
-                ms = baseline.build_mesh_scene(heights, cfg.resolution, kind="heightfield", device=wp_device)
-                t_in, o_in, r_in, d_in = _torch_inputs(cfg.device, tile, origins, rot, dirs)
-                base_out["heightfield"] = to_numpy(
-                    baseline.bvh_raycast(ms, t_in, o_in, r_in, d_in, max_range=C.CAMERA_MAX_RANGE)
-                )
+                _, _, hf = _bvh_pass(cfg, "heightfield", heights, tile, origins, rot, dirs, wp_device)
+                base_out["heightfield"] = to_numpy(hf)
             row["mjwarp_heightfield_agreement"] = _agreement(
                 base_out["heightfield"], base_out["mjwarp"], rng, cfg.check_rays
             )
