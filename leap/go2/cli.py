@@ -24,6 +24,7 @@ def train_loco(
     out: str | None = None,
     num_envs: int | None = None,
     sim: str | None = None,
+    device: str | None = None,
     seed: int = 0,
 ) -> None:
     """Train π_loco with PPO; resumes from <out>/checkpoint.pt if present.
@@ -37,6 +38,8 @@ def train_loco(
         sim: Override the simulator: cpu (mujoco.rollout threads; the smoke/cpu presets'), warp:cuda:0
             (MuJoCo Warp on CUDA; the gpu preset's), warp:cpu (MuJoCo Warp on Warp's CPU device, for
             debugging the GPU path without a GPU), warp (Warp's default device).
+        device: Override the torch device of the policy and the PPO update: cpu (the smoke/cpu presets'),
+            cuda (the gpu preset's), cuda:N.
         seed: Seed of the environment and torch.
     """
     from leap.go2.train import preset as make_preset
@@ -48,6 +51,8 @@ def train_loco(
         over["iterations"] = iterations
     if out is not None:
         over["out"] = out
+    if device is not None:
+        over["device"] = device
     env_over: dict = {"seed": seed}
     if num_envs:
         env_over["num_envs"] = num_envs

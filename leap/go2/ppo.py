@@ -188,7 +188,7 @@ class PPO:
         stats = {"policy_loss": 0.0, "value_loss": 0.0, "entropy": 0.0, "kl": 0.0}
         count = 0
         for _ in range(cfg.epochs):
-            perm = torch.randperm(total)
+            perm = torch.randperm(total, device=adv.device)
             for start in range(0, total, mb):
                 i = perm[start : start + mb]
                 dist = self.policy.dist(flat["obs"][i])

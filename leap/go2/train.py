@@ -50,6 +50,10 @@ class TrainConfig:
     """Run directory: checkpoint.pt, train_log.jsonl, policy.pt."""
     save_every: int = 10
     """Checkpoint period [iterations]."""
+    device: str = "cpu"
+    """Torch device of the policy, the rollout buffers and the PPO update ('cpu', 'cuda', 'cuda:N'). The
+    ``gpu`` preset puts them on CUDA next to the MuJoCo Warp simulator: on the CPU, one thread's update of
+    a 4096 × 24 rollout took ≈ 15 s of an 18 s iteration (H100 run, docs/benchmarks.md)."""
     torch_threads: int = 1
     """torch.set_num_threads (1: on the shared 2-core box a second torch thread made the update 10× slower)."""
     seed: int = 0
@@ -80,6 +84,8 @@ def preset(name: Literal["smoke", "cpu", "gpu"], **overrides: Any) -> TrainConfi
         cfg = TrainConfig(
             env=EnvConfig(num_envs=4096, device="warp:cuda:0", terrain=TerrainConfig(levels=10)),
             ppo=PPOConfig(),
+            device="cuda",
+            torch_threads=4,
             iterations=3000,
             save_every=50,
             out="out/go2/loco_gpu",
@@ -108,7 +114,7 @@ def export_policy(
             "act_dim": 12,
             "hidden": list(config.ppo.actor_hidden),
             "action_scale": config.env.action_scale,
-            "state_dict": {k: v.detach().clone() for k, v in actor.state_dict().items()},
+            "state_dict": {k: v.detach().cpu().clone() for k, v in actor.state_dict().items()},
             "record": record,
         },
     )
@@ -117,16 +123,19 @@ def export_policy(
 def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
     """Run (or resume) training; returns the last iteration's log record."""
     torch.set_num_threads(cfg.torch_threads)
+    device = torch.device(cfg.device)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device={cfg.device!r} needs CUDA, which this torch build/machine lacks; use 'cpu'")
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     ckpt_path, log_path = out / "checkpoint.pt", out / "train_log.jsonl"
     env = LocoEnv(cfg.env)
-    policy = ActorCritic(ACTOR_OBS_DIM, CRITIC_OBS_DIM, 12, cfg.ppo)
+    policy = ActorCritic(ACTOR_OBS_DIM, CRITIC_OBS_DIM, 12, cfg.ppo).to(device)
     ppo = PPO(policy, cfg.ppo)
     it, total_steps, wall = 0, 0, 0.0
     torch.manual_seed(cfg.seed)
     if ckpt_path.exists():
-        state = load_checkpoint(ckpt_path)
+        state = load_checkpoint(ckpt_path, map_location=device)
         policy.load_state_dict(state["policy"])
         ppo.optimizer.load_state_dict(state["optimizer"])
         ppo.lr = state["lr"]
@@ -134,13 +143,19 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
         if len(state["levels"]) == cfg.env.num_envs:
             env.level[:] = state["levels"]
         env.rng.bit_generator.state = state["np_rng"]
-        torch.set_rng_state(state["torch_rng"])
+        torch.set_rng_state(state["torch_rng"].cpu())
+        if device.type == "cuda" and state.get("cuda_rng") is not None:
+            torch.cuda.set_rng_state(state["cuda_rng"].cpu(), device)
         env.reset_envs(np.arange(cfg.env.num_envs))
         env.obs, env.critic_obs = env._observe()
     t_start = time.monotonic()
     record: dict[str, Any] = {}
     ep_stats: dict[str, list[float]] = {}
-    obs, cobs = torch.from_numpy(env.obs), torch.from_numpy(env.critic_obs)
+
+    def to_dev(x: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(x).to(device, non_blocking=True)
+
+    obs, cobs = to_dev(env.obs), to_dev(env.critic_obs)
 
     def checkpoint() -> None:
         save_checkpoint(
@@ -155,6 +170,7 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
                 "levels": env.level.copy(),
                 "np_rng": env.rng.bit_generator.state,
                 "torch_rng": torch.get_rng_state(),
+                "cuda_rng": torch.cuda.get_rng_state(device) if device.type == "cuda" else None,
                 "config": dataclasses.asdict(cfg),
             },
         )
@@ -172,9 +188,9 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
                 dist = policy.dist(obs)
                 action = dist.sample()
                 value = policy.value(cobs)
-                nobs, ncobs, reward, done, info = env.step(action.numpy())
-                reward_t = torch.from_numpy(reward).float()
-                time_out = torch.from_numpy(info["time_out"] & ~info["fall"]).float()
+                nobs, ncobs, reward, done, info = env.step(action.cpu().numpy())
+                reward_t = to_dev(reward).float()
+                time_out = to_dev(info["time_out"] & ~info["fall"]).float()
                 reward_t = reward_t + cfg.ppo.gamma * value * time_out  # bootstrap truncated episodes
                 for k, v in (
                     ("obs", obs),
@@ -185,7 +201,7 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
                     ("log_prob", dist.log_prob(action).sum(-1)),
                     ("values", value),
                     ("rewards", reward_t),
-                    ("dones", torch.from_numpy(done).float()),
+                    ("dones", to_dev(done).float()),
                 ):
                     buf[k].append(v)
                 b = info["base"]
@@ -197,7 +213,7 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
                 if "episode" in info:
                     for k, v in info["episode"].items():
                         ep_stats.setdefault(k, []).append(v)
-                obs, cobs = torch.from_numpy(nobs), torch.from_numpy(ncobs)
+                obs, cobs = to_dev(nobs), to_dev(ncobs)
             last_value = policy.value(cobs)
         batch = {k: torch.stack(v) for k, v in buf.items()} | {"last_value": last_value}
         stats = ppo.update(batch)

@@ -147,3 +147,19 @@ def test_gait_drawing_falls_back_to_a_trajectory_plot(tmp_path):
     }
     assert draw_gait({"traj": traj, "dt": 0.02, "model": None}, tmp_path / "g.png") == "trajectory-plot"
     assert (tmp_path / "g.png").stat().st_size > 0
+
+
+def test_gpu_preset_trains_on_cuda_and_refuses_without_it(tmp_path):
+    """The gpu preset puts policy and update on CUDA; without CUDA, train() names the device argument."""
+    cfg = preset("gpu")
+    assert cfg.device == "cuda" and cfg.env.device.startswith("warp:cuda")
+    if torch.cuda.is_available():
+        pytest.skip("this machine has CUDA")
+    small = dataclasses.replace(
+        preset("smoke", out=str(tmp_path / "run")),
+        device="cuda",
+        env=dataclasses.replace(preset("smoke").env, terrain=TINY_TERRAIN),
+    )
+    with pytest.raises(ValueError, match="device='cuda'"):
+        train(small)
+    assert not (tmp_path / "run" / "checkpoint.pt").exists()
