@@ -100,15 +100,15 @@ class EnvConfig:
             raise ValueError(
                 f"device must be 'cpu', 'warp' or 'warp:<warp device>' (e.g. 'warp:cuda:0'), got {self.device!r}"
             )
+        for name in ("friction_range", "mass_offset_range", "motor_strength_range"):
+            lo, hi = getattr(self, name)
+            if lo > hi:
+                raise ValueError(f"{name} must be (lo, hi) with lo ≤ hi, got {(lo, hi)}")
 
     @property
     def warp_device(self) -> str | None:
         """The Warp device of a 'warp…' simulator (None: Warp's default)."""
         return self.device[5:] if self.device.startswith("warp:") else None
-        for name in ("friction_range", "mass_offset_range", "motor_strength_range"):
-            lo, hi = getattr(self, name)
-            if lo > hi:
-                raise ValueError(f"{name} must be (lo, hi) with lo ≤ hi, got {(lo, hi)}")
 
 
 def quat_to_matrix(quat: np.ndarray) -> np.ndarray:

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from importlib import resources
-from typing import Final
+from typing import Any, Final
 
 import numpy as np
 
@@ -190,3 +190,24 @@ def stand_height(model=None) -> float:
     mujoco.mj_kinematics(m, d)
     feet = np.array([d.site(f"{leg}_foot").xpos[2] for leg in LEGS])
     return float(-feet.min() + FOOT_RADIUS)
+
+
+def height_at_torch(heights: Any, resolution: float, origin: tuple[float, float], x: Any, y: Any) -> Any:
+    """Torch twin of :meth:`HeightField.height_at`: a gather on a device copy of the map.
+
+    Args:
+        heights: ``HeightField.heights`` as a tensor, (H, W), on the device of ``x``/``y``.
+        resolution: Cell size r [m].
+        origin: World (x, y) of the map's corner [m].
+        x, y: World coordinates [m], tensors of matching shapes (float32 on the env's device).
+
+    Returns:
+        Column-model heights [m], same shape as ``x``, ``heights``' dtype (float32 cells of a float64
+        NumPy lookup agree except where a point lies within float32 rounding of a cell border).
+    """
+    import torch
+
+    h, w = heights.shape
+    ix = torch.floor((x - origin[0]) / resolution).clamp(0, w - 1).long()
+    iy = torch.floor((y - origin[1]) / resolution).clamp(0, h - 1).long()
+    return heights[iy, ix]

@@ -16,12 +16,12 @@ negative in pits, positive on steps up.
 
 from __future__ import annotations
 
-from typing import Final
+from typing import Any, Final
 
 import numpy as np
 
 from leap import constants as C
-from leap.go2.model import HeightField
+from leap.go2.model import HeightField, height_at_torch
 
 CRITIC_SHAPE: Final = C.LOCO_CRITIC_SCAN_SHAPE
 """Critic grid (nx, ny) (§13)."""
@@ -124,3 +124,76 @@ def height_scan(
     h = field.height_at(pts[..., 0], pts[..., 1])
     rel = h - (base_pos[:, 2:3] - nominal_height)
     return np.clip(rel, -SCAN_CLIP, SCAN_CLIP).astype(np.float32)
+
+
+# -- torch twins (device-resident environment, :mod:`leap.go2.env_torch`) ---------------------------
+def actor_pattern_torch(command: Any) -> Any:
+    """Torch twin of :func:`actor_pattern`: (N, 2) command tensor → (N, 19, 2) points [m], its dtype/device."""
+    import torch
+
+    if command.ndim != 2 or command.shape[1] != 2:
+        raise ValueError(f"command must have shape (N, 2) = (v, yaw rate), got {tuple(command.shape)}")
+    n = command.shape[0]
+    s = torch.as_tensor(STRIP_S, dtype=command.dtype, device=command.device)
+    v, w = command[:, 0], command[:, 1]
+    sign = torch.where(v < 0, -1.0, 1.0).to(command.dtype)
+    speed = v.abs().clamp(min=MIN_PATH_SPEED)
+    theta = w[:, None] / speed[:, None] * s[None, :]
+    small = theta.abs() < 1e-6
+    safe = torch.where(small, torch.ones_like(theta), theta)
+    sinc = torch.where(small, 1.0 - theta**2 / 6, torch.sin(safe) / safe)
+    cosc = torch.where(small, theta / 2, (1.0 - torch.cos(safe)) / safe)
+    strip = torch.stack([sign[:, None] * s * sinc, sign[:, None] * s * cosc], dim=-1)
+    bar_y = torch.as_tensor(BAR_Y, dtype=command.dtype, device=command.device)
+    bar = torch.stack([torch.zeros_like(bar_y), bar_y], dim=-1).expand(n, 7, 2)
+    return torch.cat([bar, strip], dim=1)
+
+
+def scan_points_torch(base_xy: Any, yaw: Any, pattern: Any) -> Any:
+    """Torch twin of :func:`scan_points`: base_xy (N, 2), yaw (N,), pattern (K, 2) or (N, K, 2) → (N, K, 2) [m]."""
+    import torch
+
+    n = base_xy.shape[0]
+    if base_xy.ndim != 2 or base_xy.shape[1] != 2:
+        raise ValueError(f"base_xy must have shape (N, 2), got {tuple(base_xy.shape)}")
+    if tuple(yaw.shape) != (n,):
+        raise ValueError(f"yaw must have shape ({n},), got {tuple(yaw.shape)}")
+    if pattern.ndim == 2:
+        pattern = pattern.expand(n, *pattern.shape)
+    if pattern.ndim != 3 or pattern.shape[0] != n or pattern.shape[2] != 2:
+        raise ValueError(f"pattern must have shape (K, 2) or (N, K, 2), got {tuple(pattern.shape)}")
+    c, s = torch.cos(yaw)[:, None], torch.sin(yaw)[:, None]
+    px, py = pattern[..., 0], pattern[..., 1]
+    return torch.stack([base_xy[:, None, 0] + c * px - s * py, base_xy[:, None, 1] + s * px + c * py], dim=-1)
+
+
+def height_scan_torch(
+    heights: Any,
+    resolution: float,
+    origin: tuple[float, float],
+    base_pos: Any,
+    yaw: Any,
+    pattern: Any,
+    *,
+    nominal_height: float,
+) -> Any:
+    """Torch twin of :func:`height_scan` on a device copy of the map.
+
+    Args:
+        heights: The heightmap ``HeightField.heights`` as a tensor, (H, W) [m], on the inputs' device.
+        resolution: Cell size [m].
+        origin: World (x, y) of the map's corner [m].
+        base_pos: Base position [m], (N, 3).
+        yaw: Base yaw [rad], (N,).
+        pattern: Yaw-frame offsets [m], (K, 2) or (N, K, 2).
+        nominal_height: Base height above the feet when standing [m].
+
+    Returns:
+        Relative heights [m], (N, K), in ``base_pos``' dtype.
+    """
+    if base_pos.ndim != 2 or base_pos.shape[1] != 3:
+        raise ValueError(f"base_pos must have shape (N, 3), got {tuple(base_pos.shape)}")
+    pts = scan_points_torch(base_pos[:, :2], yaw, pattern)
+    h = height_at_torch(heights, resolution, origin, pts[..., 0], pts[..., 1]).to(base_pos.dtype)
+    rel = h - (base_pos[:, 2:3] - nominal_height)
+    return rel.clamp(-SCAN_CLIP, SCAN_CLIP)

@@ -184,6 +184,12 @@ class WarpSim:
     device). :attr:`torch` exposes zero-copy views of the device arrays for a device-resident consumer
     (ordered with the physics when used on torch's default CUDA stream).
 
+    Device-resident interface (:class:`leap.go2.env_torch.TorchLocoEnv`): :meth:`step_torch` (ctrl and
+    sensordata as device tensors), :meth:`set_state_where` / :meth:`set_params_where` (masked writes
+    from device tensors, same meaning as :meth:`set_state` / :meth:`set_params`) and
+    :meth:`check_overflow` (buffer overflows are OR-ed into a device accumulator by ``step_torch``
+    and raised by this once-per-iteration check): none of them but the check synchronises the host.
+
     Attributes:
         torch: Zero-copy torch views (``wp.to_torch``) of the device Data arrays ``qpos`` (N, 19),
             ``qvel`` (N, 18), ``act``, ``qacc_warmstart``, ``ctrl`` (N, 12), ``time`` (N,),
@@ -276,8 +282,10 @@ class WarpSim:
             | mjw.OverflowType.HFIELD
         )
         self._host: dict[str, np.ndarray] = {}
+        self._overflow_acc = torch.zeros(num_envs, dtype=torch.int32, device=self._tdev)
         self._graph = graph
         self._out: dict[int, Any] = {}  # nstep → (nstep, N, 45) float32 device buffer
+        self._out_torch: dict[int, Any] = {}  # nstep → zero-copy torch view of that buffer
         self._graphs: dict[int, Any] = {}  # nstep → captured graph (None: capture failed)
 
     def _scope(self) -> Any:
@@ -386,10 +394,23 @@ class WarpSim:
         c = self._values("ctrl", ctrl, (n, nu))
         t = self.torch
         t["ctrl"].copy_(c)
+        out = self._launch(nstep)
+        overflow = (t["overflow"] & self._overflow_mask).cpu().numpy()
+        t["overflow"].zero_()
+        if overflow.any():
+            self._raise_overflow(overflow)
+        return self._wp.to_torch(out).permute(1, 0, 2).to("cpu", torch.float64).numpy()
+
+    def _launch(self, nstep: int) -> Any:
+        """Run ``nstep`` physics steps from the current ``ctrl`` (graph replay when enabled), no sync.
+
+        Returns:
+            The (nstep, N, 45) float32 Warp buffer of this ``nstep`` (reused by the next call).
+        """
         out = self._out.get(nstep)
         if out is None:
             out = self._out[nstep] = self._wp.empty(
-                (nstep, n, N_SENSORDATA), dtype=self._wp.float32, device=self.device
+                (nstep, self.num_envs, N_SENSORDATA), dtype=self._wp.float32, device=self.device
             )
         with self._scope():
             if not self._graph:
@@ -402,16 +423,144 @@ class WarpSim:
                 else:
                     self._wp.capture_launch(self._graphs[nstep])
         self._host.clear()
-        overflow = (t["overflow"] & self._overflow_mask).cpu().numpy()
-        if overflow.any():
-            t["overflow"].zero_()
-            worlds = np.flatnonzero(overflow)
-            raise RuntimeError(
-                f"mujoco_warp buffer overflow (OverflowType bits {int(overflow[worlds[0]])}) in worlds "
-                f"{worlds[:8].tolist()}: raise WarpSim's nconmax (now {self.nconmax}) / njmax (now {self.njmax})"
+        return out
+
+    def _raise_overflow(self, overflow: np.ndarray) -> None:
+        """Raise the buffer-overflow RuntimeError for the per-world OverflowType bits ``overflow`` (N,)."""
+        worlds = np.flatnonzero(overflow)
+        raise RuntimeError(
+            f"mujoco_warp buffer overflow (OverflowType bits {int(overflow[worlds[0]])}) in worlds "
+            f"{worlds[:8].tolist()}: raise WarpSim's nconmax (now {self.nconmax}) / njmax (now {self.njmax})"
+        )
+
+    # -- device-resident interface (torch tensors on the simulator's device; no host synchronisation) --
+    @property
+    def torch_device(self) -> Any:
+        """The torch device of the simulator's arrays (``cuda:k`` or ``cpu``)."""
+        return self._tdev
+
+    def step_torch(self, ctrl: Any, nstep: int) -> Any:
+        """Hold ``ctrl`` (N, 12) joint targets [rad] for ``nstep`` physics steps, all on the device.
+
+        The device twin of :meth:`step`: no upload, no download, no host synchronisation. Buffer
+        overflows are OR-ed into a device accumulator instead of raising here; call
+        :meth:`check_overflow` (one synchronisation) once in a while, e.g. once per PPO iteration.
+        ``ctrl`` is not checked for finiteness (that would synchronise).
+
+        Args:
+            ctrl: Joint targets [rad], tensor (N, 12) on :attr:`torch_device` (cast to float32).
+            nstep: Physics steps ≥ 1.
+
+        Returns:
+            Sensor data of every sub-step, tensor (nstep, N, 45), float32, on the device: a view of an
+            internal buffer that the next ``step_torch``/``step`` with the same ``nstep`` overwrites.
+        """
+        import torch
+
+        if nstep < 1:
+            raise ValueError(f"nstep must be ≥ 1, got {nstep}")
+        shape = (self.num_envs, self.base_model.nu)
+        if not isinstance(ctrl, torch.Tensor) or tuple(ctrl.shape) != shape:
+            raise ValueError(
+                f"ctrl must be a torch tensor of shape {shape}, got {getattr(ctrl, 'shape', ctrl)}"
             )
+        if ctrl.device != self._tdev:
+            raise ValueError(f"ctrl must be on {self._tdev}, got {ctrl.device}")
+        t = self.torch
+        t["ctrl"].copy_(ctrl)
+        out = self._launch(nstep)
+        self._overflow_acc.bitwise_or_(t["overflow"] & self._overflow_mask)
         t["overflow"].zero_()
-        return self._wp.to_torch(out).permute(1, 0, 2).to("cpu", torch.float64).numpy()
+        if nstep not in self._out_torch:
+            self._out_torch[nstep] = self._wp.to_torch(out)
+        return self._out_torch[nstep]
+
+    def check_overflow(self) -> None:
+        """Raise if any :meth:`step_torch` since the last check overflowed a buffer (one host sync).
+
+        Raises:
+            RuntimeError: As :meth:`step`, naming the worlds and nconmax/njmax; the accumulator is cleared.
+        """
+        overflow = self._overflow_acc.cpu().numpy().copy()  # (on a CPU device .numpy() shares memory)
+        self._overflow_acc.zero_()
+        if overflow.any():
+            self._raise_overflow(overflow)
+
+    def _mask(self, mask: Any) -> Any:
+        import torch
+
+        if (
+            not isinstance(mask, torch.Tensor)
+            or mask.dtype != torch.bool
+            or tuple(mask.shape) != (self.num_envs,)
+        ):
+            raise ValueError(
+                f"mask must be a bool tensor of shape ({self.num_envs},), got {getattr(mask, 'shape', mask)}"
+            )
+        if mask.device != self._tdev:
+            raise ValueError(f"mask must be on {self._tdev}, got {mask.device}")
+        return mask
+
+    def _tensor(self, name: str, x: Any, shape: tuple[int, ...]) -> Any:
+        import torch
+
+        if not isinstance(x, torch.Tensor) or tuple(x.shape) != shape:
+            raise ValueError(f"{name} must be a torch tensor of shape {shape}, got {getattr(x, 'shape', x)}")
+        return x.to(self._tdev, torch.float32)
+
+    def set_state_where(self, mask: Any, qpos: Any, qvel: Any) -> None:
+        """Masked :meth:`set_state`: worlds with ``mask`` take ``qpos``/``qvel``; the others keep theirs.
+
+        Same meaning as :meth:`set_state` for the selected worlds (time, activations and the solver warm
+        start → 0), written with ``torch.where`` over all worlds (no data-dependent shapes, no sync).
+
+        Args:
+            mask: Worlds to reset, bool tensor (N,) on :attr:`torch_device`.
+            qpos: New positions, tensor (N, 19) (rows of unselected worlds are ignored).
+            qvel: New velocities, tensor (N, 18).
+        """
+        import torch
+
+        m = self._mask(mask)
+        q = self._tensor("qpos", qpos, (self.num_envs, self.base_model.nq))
+        v = self._tensor("qvel", qvel, (self.num_envs, self.base_model.nv))
+        t = self.torch
+        t["qpos"].copy_(torch.where(m[:, None], q, t["qpos"]))
+        t["qvel"].copy_(torch.where(m[:, None], v, t["qvel"]))
+        t["time"].masked_fill_(m, 0.0)
+        t["act"].masked_fill_(m.view(-1, *([1] * (t["act"].ndim - 1))), 0.0)
+        t["qacc_warmstart"].masked_fill_(m[:, None], 0.0)
+        self._host.clear()
+
+    def set_params_where(self, mask: Any, *, friction: Any, mass_offset: Any, motor_strength: Any) -> None:
+        """Masked :meth:`set_params`: worlds with ``mask`` take the new values (N,) tensors; others keep theirs.
+
+        Args:
+            mask: Worlds to randomise, bool tensor (N,) on :attr:`torch_device`.
+            friction: Sliding friction of every geom, (N,).
+            mass_offset: Mass added to the trunk [kg], (N,).
+            motor_strength: Factor on the servo gains and torque limits, (N,).
+        """
+        import torch
+
+        m = self._mask(mask)
+        n = self.num_envs
+        f = self._tensor("friction", friction, (n,))
+        mo = self._tensor("mass_offset", mass_offset, (n,))
+        ms = self._tensor("motor_strength", motor_strength, (n,))
+        p, base = self._params, self._base
+        fr = p["geom_friction"]
+        fr[:, :, 0] = torch.where(m[:, None], f[:, None], fr[:, :, 0])
+        bm = p["body_mass"]
+        bm[:, 1] = torch.where(m, base["body_mass"][1] + mo, bm[:, 1])
+        g = p["actuator_gainprm"]
+        g[:, :, 0] = torch.where(m[:, None], base["actuator_gainprm"][None, :, 0] * ms[:, None], g[:, :, 0])
+        b = p["actuator_biasprm"]
+        b[:, :, 1:3] = torch.where(
+            m[:, None, None], base["actuator_biasprm"][None, :, 1:3] * ms[:, None, None], b[:, :, 1:3]
+        )
+        fr_ = p["actuator_forcerange"]
+        fr_.copy_(torch.where(m[:, None, None], base["actuator_forcerange"][None] * ms[:, None, None], fr_))
 
     def _advance(self, out: Any) -> None:
         """``out.shape[0]`` physics steps; sensordata of step k → ``out[k]`` (N, 45), all on the device."""

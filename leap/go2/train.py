@@ -10,15 +10,23 @@ to ``<out>/train_log.jsonl`` (steps, mean reward, episode reward terms, tracking
 Presets (:func:`preset`): ``smoke`` (4 envs, 1 iteration: CLI test), ``cpu`` (64 envs on the
 2-core box, [256, 128, 64] MLPs), ``gpu`` (4096 envs on MuJoCo Warp on CUDA, ``device='warp:cuda:0'``,
 rsl_rl's [512, 256, 128]).
+
+Environment: a 'warp…' simulator (``cfg.env.device``) means the device-resident
+:class:`leap.go2.env_torch.TorchLocoEnv` — observations, rewards and resets stay on the simulator's
+device, the rollout loop makes no host round trip (tracking errors, falls and episode statistics
+accumulate on the device and are read once per iteration, with the simulator's buffer-overflow
+check); the CPU simulator means the NumPy :class:`leap.go2.env.LocoEnv`, unchanged.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
 import os
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -27,6 +35,7 @@ import numpy as np
 import torch
 
 from leap.go2.env import ACTOR_OBS_DIM, CRITIC_OBS_DIM, EnvConfig, LocoEnv
+from leap.go2.env_torch import TorchLocoEnv
 from leap.go2.ppo import PPO, ActorCritic, PPOConfig
 from leap.go2.terrain import TerrainConfig
 from leap.learn.checkpoint import load_checkpoint, save_checkpoint
@@ -120,6 +129,17 @@ def export_policy(
     )
 
 
+@contextlib.contextmanager
+def _no_distribution_validation() -> Iterator[None]:
+    """torch.distributions without argument validation (its checks call ``.all()``: a host sync per call)."""
+    before = torch.distributions.Distribution._validate_args
+    torch.distributions.Distribution.set_default_validate_args(False)
+    try:
+        yield
+    finally:
+        torch.distributions.Distribution.set_default_validate_args(before)
+
+
 def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
     """Run (or resume) training; returns the last iteration's log record."""
     torch.set_num_threads(cfg.torch_threads)
@@ -129,7 +149,8 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     ckpt_path, log_path = out / "checkpoint.pt", out / "train_log.jsonl"
-    env = LocoEnv(cfg.env)
+    on_device = cfg.env.device.startswith("warp")
+    env: Any = TorchLocoEnv(cfg.env) if on_device else LocoEnv(cfg.env)
     policy = ActorCritic(ACTOR_OBS_DIM, CRITIC_OBS_DIM, 12, cfg.ppo).to(device)
     ppo = PPO(policy, cfg.ppo)
     it, total_steps, wall = 0, 0, 0.0
@@ -141,18 +162,29 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
         ppo.lr = state["lr"]
         it, total_steps, wall = state["iteration"], state["total_steps"], state["wall_s"]
         if len(state["levels"]) == cfg.env.num_envs:
-            env.level[:] = state["levels"]
-        env.rng.bit_generator.state = state["np_rng"]
+            if on_device:
+                env.level = torch.as_tensor(np.asarray(state["levels"]), dtype=torch.int64, device=env.device)
+            else:
+                env.level[:] = state["levels"]
+        if on_device:
+            if state.get("env_torch_rng") is not None:
+                env.generator.set_state(state["env_torch_rng"].cpu())
+            env.reset_envs(torch.ones(cfg.env.num_envs, dtype=torch.bool, device=env.device))
+        else:
+            if state.get("np_rng") is not None:
+                env.rng.bit_generator.state = state["np_rng"]
+            env.reset_envs(np.arange(cfg.env.num_envs))
         torch.set_rng_state(state["torch_rng"].cpu())
         if device.type == "cuda" and state.get("cuda_rng") is not None:
             torch.cuda.set_rng_state(state["cuda_rng"].cpu(), device)
-        env.reset_envs(np.arange(cfg.env.num_envs))
         env.obs, env.critic_obs = env._observe()
     t_start = time.monotonic()
     record: dict[str, Any] = {}
     ep_stats: dict[str, list[float]] = {}
 
-    def to_dev(x: np.ndarray) -> torch.Tensor:
+    def to_dev(x: np.ndarray | torch.Tensor) -> torch.Tensor:
+        if isinstance(x, torch.Tensor):
+            return x.to(device)  # no copy when the env already lives on `device`
         return torch.from_numpy(x).to(device, non_blocking=True)
 
     obs, cobs = to_dev(env.obs), to_dev(env.critic_obs)
@@ -167,8 +199,9 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
                 "iteration": it,
                 "total_steps": total_steps,
                 "wall_s": wall + time.monotonic() - t_start,
-                "levels": env.level.copy(),
-                "np_rng": env.rng.bit_generator.state,
+                "levels": env.level.cpu().numpy().copy() if on_device else env.level.copy(),
+                "np_rng": None if on_device else env.rng.bit_generator.state,
+                "env_torch_rng": env.generator.get_state() if on_device else None,
                 "torch_rng": torch.get_rng_state(),
                 "cuda_rng": torch.cuda.get_rng_state(device) if device.type == "cuda" else None,
                 "config": dataclasses.asdict(cfg),
@@ -183,12 +216,21 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
             for k in ("obs", "critic_obs", "actions", "mu", "sigma", "log_prob", "values", "rewards", "dones")
         }
         track_v, track_w, falls, dones_n = [], [], 0, 0
-        with torch.no_grad():
+        if (
+            on_device
+        ):  # device accumulators, read once after the rollout: Σ|e_v|, Σ|e_ψ̇|, n_alive, falls, dones
+            acc = torch.zeros(5, dtype=torch.float64, device=env.device)
+        # On the device path, no torch.distributions checks either (they synchronise every step).
+        no_check = _no_distribution_validation() if on_device else contextlib.nullcontext()
+        with torch.no_grad(), no_check:
             for _ in range(T):
                 dist = policy.dist(obs)
                 action = dist.sample()
                 value = policy.value(cobs)
-                nobs, ncobs, reward, done, info = env.step(action.cpu().numpy())
+                if on_device:
+                    nobs, ncobs, reward, done, info = env.step(action.to(env.device))
+                else:
+                    nobs, ncobs, reward, done, info = env.step(action.cpu().numpy())
                 reward_t = to_dev(reward).float()
                 time_out = to_dev(info["time_out"] & ~info["fall"]).float()
                 reward_t = reward_t + cfg.ppo.gamma * value * time_out  # bootstrap truncated episodes
@@ -205,16 +247,37 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
                 ):
                     buf[k].append(v)
                 b = info["base"]
-                cmd = env.command  # after reset the command of reset envs is new; use the pre-step one below
-                track_v.append(np.abs(info["base"]["v_body"][:, 0] - np.where(done, np.nan, cmd[:, 0])))
-                track_w.append(np.abs(b["omega"][:, 2] - np.where(done, np.nan, cmd[:, 1])))
-                falls += int(info["fall"].sum())
-                dones_n += int(done.sum())
-                if "episode" in info:
-                    for k, v in info["episode"].items():
-                        ep_stats.setdefault(k, []).append(v)
+                cmd = env.command  # after reset the command of reset envs is new; done envs are left out
+                if on_device:
+                    alive = (~done).double()
+                    acc += torch.stack(
+                        [
+                            ((b["v_body"][:, 0] - cmd[:, 0]).abs().double() * alive).sum(),
+                            ((b["omega"][:, 2] - cmd[:, 1]).abs().double() * alive).sum(),
+                            alive.sum(),
+                            info["fall"].double().sum(),
+                            done.double().sum(),
+                        ]
+                    )
+                else:
+                    track_v.append(np.abs(b["v_body"][:, 0] - np.where(done, np.nan, cmd[:, 0])))
+                    track_w.append(np.abs(b["omega"][:, 2] - np.where(done, np.nan, cmd[:, 1])))
+                    falls += int(info["fall"].sum())
+                    dones_n += int(done.sum())
+                    if "episode" in info:
+                        for k, v in info["episode"].items():
+                            ep_stats.setdefault(k, []).append(v)
                 obs, cobs = to_dev(nobs), to_dev(ncobs)
             last_value = policy.value(cobs)
+        if on_device:  # the iteration's one synchronisation of the environment
+            env.sim.check_overflow()
+            sv, sw, n_alive, n_fall, n_done = acc.tolist()
+            err_v = sv / n_alive if n_alive else math.nan
+            err_w = sw / n_alive if n_alive else math.nan
+            falls, dones_n = int(n_fall), int(n_done)
+            ep_stats = {k: [v] for k, v in env.pop_episode_stats().items()}
+        else:
+            err_v, err_w = float(np.nanmean(track_v)), float(np.nanmean(track_w))
         batch = {k: torch.stack(v) for k, v in buf.items()} | {"last_value": last_value}
         stats = ppo.update(batch)
         # Normaliser statistics are frozen during a rollout and its update (so the stored μ, σ and
@@ -229,11 +292,11 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
             "wall_s": round(wall + time.monotonic() - t_start, 1),
             "iter_s": round(time.monotonic() - t_iter, 2),
             "mean_step_reward": float(batch["rewards"].mean()),
-            "track_err_v": float(np.nanmean(track_v)),
-            "track_err_yaw_rate": float(np.nanmean(track_w)),
+            "track_err_v": err_v,
+            "track_err_yaw_rate": err_w,
             "falls_per_step": falls / (T * N),
             "episodes_done": dones_n,
-            "mean_level": float(env.level.mean()),
+            "mean_level": float(env.level.float().mean()) if on_device else float(env.level.mean()),
             **{k: round(v, 5) for k, v in stats.items()},
             **{f"ep/{k}": round(float(np.mean(v)), 5) for k, v in ep_stats.items()},
         }

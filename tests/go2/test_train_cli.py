@@ -163,3 +163,11 @@ def test_gpu_preset_trains_on_cuda_and_refuses_without_it(tmp_path):
     with pytest.raises(ValueError, match="device='cuda'"):
         train(small)
     assert not (tmp_path / "run" / "checkpoint.pt").exists()
+
+
+def test_env_config_rejects_inverted_randomisation_ranges():
+    """A domain-randomisation range with lo > hi is refused, naming the field."""
+    with pytest.raises(ValueError, match="friction_range"):
+        EnvConfig(friction_range=(1.0, 0.5))
+    with pytest.raises(ValueError, match="motor_strength_range"):
+        EnvConfig(motor_strength_range=(1.1, 0.9))
