@@ -162,3 +162,6 @@ LOCO_CRITIC_SCAN_SPACING: Final = 0.1
 """Critic height-scan spacing (§13) [m]."""
 LOCO_ACTOR_SCAN_POINTS: Final = 19
 """Points of the actor's T-shaped height scan (§13)."""
+LOCO_SCAN_GT_RADIUS: Final = 1.0
+"""Full-body evaluation: π_loco's height-scan points within this distance of the episode's spawn
+read ground truth instead of the fine belief map (§12) [m]."""

@@ -1,7 +1,9 @@
-"""``leap-go2``: train and evaluate the Go2 locomotion policy π_loco (§12, §13).
+"""``leap-go2``: train and evaluate the Go2 locomotion policy π_loco (§12, §13), and the full-body
+navigation evaluation (§12 "Full body", Table II).
 
     leap-go2 train-loco --preset cpu [--iterations N] [--time-budget-s S] [--out DIR]
     leap-go2 eval-loco --policy leap/go2/data/pi_loco.pt [--episodes K] [--out DIR]
+    leap-go2 eval-nav [--checkpoint shipped:active ...] [--loco-policy PATH] [--families islands ...]
 
 (``python -m leap.go2.cli`` until the console script is installed.)
 """
@@ -103,13 +105,80 @@ def eval_loco(
     print(json.dumps(result, indent=1))
 
 
+Family = Literal["islands", "crests", "pillars", "bridges", "decoys"]
+
+
+def eval_nav(
+    checkpoint: tuple[str, ...] = (),
+    loco_policy: str = "",
+    families: tuple[Family, ...] = ("islands", "crests", "pillars", "bridges", "decoys"),
+    layouts: int = 20,
+    episodes: int = 6,
+    eval_seed: int = 0,
+    max_steps: int | None = None,
+    backend: str | None = None,
+    nthread: int = 1,
+    threads: int = 1,
+    out: str = "out/go2/eval-nav",
+    quiet: bool = False,
+) -> None:
+    """Full-body evaluation (§12, Table II): navigation policies, unchanged, steering the Go2 in MuJoCo.
+
+    Each layout's episodes run as one batch of Go2s on that layout's MjModel; writes table.md and
+    results.json (every episode) to --out. A quick pipeline check on the 2-core box:
+    ``--checkpoint shipped:active --layouts 1 --episodes 2 --families islands --max-steps 100``.
+
+    Args:
+        checkpoint: Navigation policy files (leap-train checkpoints or policy files; shipped:<variant> for a
+            packaged one), one per variant and/or training seed; default: the four shipped policies.
+        loco_policy: π_loco policy file (default: the packaged leap/go2/data/pi_loco.pt).
+        families: Terrain families.
+        layouts: Held-out layouts per family (seeds 1_000_000 + k, as leap-eval's).
+        episodes: Episodes per layout (one batch of Go2s).
+        eval_seed: Base seed of the episode randomisation.
+        max_steps: Cap per episode [control steps, 0.1 s] for quick runs (capped episodes count as
+            timeouts); default: the §5 time budget alone.
+        backend: leap backend of raycast and belief maps (default: each policy's own).
+        nthread: MuJoCo rollout threads per batch.
+        threads: Torch intra-op threads (0: torch's default).
+        out: Output directory.
+        quiet: No progress lines.
+    """
+    import torch
+
+    from leap.go2.fullbody import FullBodyEvalConfig, main_eval_nav, markdown_table
+
+    if threads > 0:
+        torch.set_num_threads(threads)
+    cfg = FullBodyEvalConfig(
+        families=tuple(families),
+        layouts=layouts,
+        episodes=episodes,
+        eval_seed=eval_seed,
+        backend=backend,
+        max_steps=max_steps,
+        nthread=nthread,
+    )
+    try:
+        summary, paths = main_eval_nav(
+            checkpoints=list(checkpoint), loco_policy=loco_policy or None, config=cfg, out=out, quiet=quiet
+        )
+    except (ValueError, FileNotFoundError) as e:
+        print(f"leap-go2 eval-nav: error: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
+    print(markdown_table(summary, cfg.families, config=cfg))
+    for k, p in paths.items():
+        print(f"{k}: {p}")
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point of ``leap-go2``."""
     tyro.extras.subcommand_cli_from_dict(
-        {"train-loco": train_loco, "eval-loco": eval_loco},
+        {"train-loco": train_loco, "eval-loco": eval_loco, "eval-nav": eval_nav},
         args=sys.argv[1:] if argv is None else argv,
         prog="leap-go2",
-        description="Train and evaluate the Unitree Go2 locomotion policy π_loco (SPEC §12, §13).",
+        description="Train and evaluate the Unitree Go2 locomotion policy π_loco (SPEC §12, §13); "
+        "evaluate navigation policies steering the Go2 in MuJoCo (§12 full body, Table II).",
     )
 
 

@@ -9,7 +9,9 @@ One control step (dt = 0.1 s), for every environment at once:
 
 1. squash the raw action; scale and smooth the body channels (EMA); gimbal rates from the
    action (active/gt), the sweep script (sweep) or zero (passive); integrate and clip the gimbal;
-2. integrate the body (blocked and fall rules), foot height z_t, attitude from the footprint;
+2. advance the body (:meth:`NavEnv._advance_body`: the §6 kinematic body — blocked and fall
+   rules, foot height z_t, attitude from the footprint; a subclass may replace it, e.g. the
+   full-body Go2 of ``leap.go2.fullbody``);
 3. φ(x_t), reward, success / fall / timeout;
 4. render the depth image at the new pose, update both belief maps, build the observation;
 5. finished environments: update the curriculum, start a new episode in place (new tile, spawn,
@@ -21,6 +23,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -39,7 +42,35 @@ from leap.learn.env.reward import reward as step_reward
 from leap.learn.env.reward import success as is_success
 from leap.learn.env.tiles import TilePool
 
-__all__ = ["NavEnv"]
+__all__ = ["BodyAdvance", "NavEnv"]
+
+
+@dataclass(eq=False)
+class BodyAdvance:
+    """The body after one control step, as :meth:`NavEnv._advance_body` returns it (shapes (N,)
+    unless noted; everything the rest of the step reads from the body).
+
+    Attributes:
+        xy: Body-centre position [m], shape (N, 2), float32 (the fall point on a fall).
+        yaw: Heading ψ [rad], float32, in [−π, π).
+        z: Foot level z_t [m], float32: the camera sits at (xy, z) + rot · (0.3, 0, 0.4) (§6), and
+            the belief prior, the GT maps and the robot state read it.
+        rot: Body-to-world rotation, shape (N, 3, 3), float32 (columns = body x, y, z axes).
+        fall: The episode ends in a fall this step, bool.
+        out_of_tile: The fall is leaving the tile, bool (only meaningful where ``fall``).
+        speed: Signed speed actually travelled along the heading [m/s], float32 (robot state, §9).
+        yaw_rate: Yaw rate the step produced [rad/s], float32 (robot state, §9).
+    """
+
+    xy: torch.Tensor
+    yaw: torch.Tensor
+    z: torch.Tensor
+    rot: torch.Tensor
+    fall: torch.Tensor
+    out_of_tile: torch.Tensor
+    speed: torch.Tensor
+    yaw_rate: torch.Tensor
+
 
 _STATE_KEYS = (
     "tile",
@@ -214,18 +245,15 @@ class NavEnv:
         self.pan, self.tilt, self.gimbal_rates = integrate_gimbal(
             self.pan, self.tilt, rates[:, 0], rates[:, 1], cfg.dt
         )
-        body = integrate_body(pool, self.tile, self.xy, self.yaw, u[:, 0], u[:, 1], dt=cfg.dt)
-        self.xy, self.yaw = body.xy, body.yaw
-        z = pool.height_at(self.tile, self.xy)
-        self.z = torch.where(torch.isnan(z), self.z, z)  # off the tile (a fall): keep the last foot level
-        self.rot = body_attitude(pool, self.tile, self.xy, self.yaw)
+        body = self._advance_body(u)
+        self.xy, self.yaw, self.z, self.rot = body.xy, body.yaw, body.z, body.rot
         phi_prev, self.phi = self.phi, pool.phi_at(self.tile, self.xy)
         fall = body.fall
         success = is_success(self.phi) & ~fall
         rew = step_reward(phi_prev, self.phi, pool.phi_spawn[self.tile], fall)
         self.t = self.t + 1
         timeout = (self.t >= self.budget) & ~(success | fall)
-        new = torch.cat([actions, body.speed[:, None], u[:, 1:2]], dim=1)  # a_{t−1}, v_t, ψ̇_t
+        new = torch.cat([actions, body.speed[:, None], body.yaw_rate[:, None]], dim=1)  # a_{t−1}, v_t, ψ̇_t
         self.history = torch.cat([new[:, None], self.history[:, :-1]], dim=1)
         self.episode_return = self.episode_return + rew
 
@@ -252,6 +280,37 @@ class NavEnv:
         if idx.numel():
             obs = self._reset_done(done, idx, obs, success=success, fall=fall, timeout=timeout)
         return obs, rew, success | fall, timeout, info
+
+    def _advance_body(self, u: torch.Tensor) -> BodyAdvance:
+        """Move the body by one control step under the smoothed command ``u`` (the body model).
+
+        The hook that :meth:`_step` calls between the gimbal and the reward; everything after it
+        reads only the returned :class:`BodyAdvance`, so a subclass can put another body under
+        the same policy, camera, belief maps and reward (``leap.go2.fullbody``: the Go2 in MuJoCo).
+        It runs before ``self.xy``, ``self.yaw``, ``self.z`` and ``self.rot`` are overwritten (they
+        hold the previous step's pose) and must not overwrite them itself.
+
+        This default is the §6 kinematic body: the unicycle with the blocked and fall rules
+        (:func:`integrate_body`), z_t = h at the centre cell (off the tile, i.e. a fall, the last
+        foot level is kept), the attitude from the footprint-averaged normal
+        (:func:`body_attitude`), and the commanded ψ̇ as the yaw rate produced.
+
+        Args:
+            u: Smoothed body command (v [m/s], ψ̇ [rad/s]), shape (N, 2), float32.
+        """
+        pool = self.pool
+        body = integrate_body(pool, self.tile, self.xy, self.yaw, u[:, 0], u[:, 1], dt=self.cfg.dt)
+        z = pool.height_at(self.tile, body.xy)
+        return BodyAdvance(
+            xy=body.xy,
+            yaw=body.yaw,
+            z=torch.where(torch.isnan(z), self.z, z),  # off the tile (a fall): keep the last foot level
+            rot=body_attitude(pool, self.tile, body.xy, body.yaw),
+            fall=body.fall,
+            out_of_tile=body.out_of_tile,
+            speed=body.speed,
+            yaw_rate=u[:, 1],
+        )
 
     def _reset_done(
         self,
