@@ -1,0 +1,92 @@
+"""``leap-eval``: the paper's evaluation protocols on held-out layouts (SPEC §12; docs/evaluation.md).
+
+* **Main** (paper Table I): per run (one checkpoint = one training seed, or one seed of the scripted
+  planner baseline), ``episodes`` randomized episodes on each of ``layouts`` held-out layouts per
+  family at d = 1. Reported: success % per family and their mean, mean ± std over the seeds of a
+  row; fall, timeout and out-of-tile rates; median time to goal (successful episodes only).
+* **Robustness** (Fig. 5): success, fall and timeout rates against the spawn distance d.
+* **Gaze** (Fig. 6): dwell-time histogram of the camera direction (pan, tilt) over all main-protocol
+  episodes, one traced episode on a shared tile.
+* **Rollouts** (Fig. 4): trajectories on one held-out tile per family and an image strip of one
+  episode (depth, both belief maps, the gaze).
+
+Held-out layouts are the tile seeds ``HELDOUT_SEED_OFFSET + k`` (k = 0..layouts−1), disjoint from
+``TRAIN_SEEDS`` (§2); a checkpoint whose training tiles overlap them is refused.
+
+Every episode is seeded: a run's environment seed is derived from (eval seed, run seed, chunk), so
+two invocations with the same arguments produce identical outcomes, tables and JSON.
+
+Environment hooks: :class:`PinnedNavEnv` pins one tile per environment row (NavEnv's
+``tile_assignment``) and keeps the final pose of finished episodes (``info["final_xy"]``); the
+curriculum is frozen with ``initial_difficulty = d`` and ``curriculum_step = 0``.
+
+Modules (one concern each; every name below is re-exported here, and ``leap-eval`` is :func:`main`):
+
+* :mod:`.runs` — :class:`Run`, the controllers, :func:`planner_runs`, the loading of checkpoints and
+  shipped policies;
+* :mod:`.episodes` — :class:`PinnedNavEnv`, :class:`GazeHistogram`, :class:`EpisodeTrace`,
+  :func:`run_episodes`;
+* :mod:`.protocol` — held-out layouts, :class:`EvalConfig`, :class:`EvalResult`, :func:`evaluate`;
+* :mod:`.report` — :func:`summarize`, :func:`summarize_robustness`, :func:`markdown_table`, the JSON
+  document and the output files;
+* :mod:`.cli` — the argument parser and :func:`main`.
+"""
+
+# Names outside ``__all__`` are re-exported as ``X as X``: leap.go2.fullbody and the tests import them
+# from here (this package was one module, leap/learn/evaluate.py).
+from leap.learn.evaluate.cli import _parser as _parser
+from leap.learn.evaluate.cli import main
+from leap.learn.evaluate.episodes import PAN_BINS as PAN_BINS
+from leap.learn.evaluate.episodes import TILT_BINS as TILT_BINS
+from leap.learn.evaluate.episodes import EpisodeTrace, GazeHistogram, PinnedNavEnv, run_episodes
+from leap.learn.evaluate.episodes import _outcome_name as _outcome_name
+from leap.learn.evaluate.episodes import _record_step as _record_step
+from leap.learn.evaluate.protocol import (
+    ROBUSTNESS_DIFFICULTIES,
+    EvalConfig,
+    check_heldout,
+    evaluate,
+    heldout_seeds,
+    load_heldout_tiles,
+)
+from leap.learn.evaluate.protocol import EvalResult as EvalResult
+from leap.learn.evaluate.protocol import _rows as _rows
+from leap.learn.evaluate.report import VARIANT_ORDER, markdown_table, summarize, summarize_robustness
+from leap.learn.evaluate.report import _json_safe as _json_safe
+from leap.learn.evaluate.report import _label as _label
+from leap.learn.evaluate.report import _mean_std as _mean_std
+from leap.learn.evaluate.report import _pm as _pm
+from leap.learn.evaluate.report import _row_order as _row_order
+from leap.learn.evaluate.report import results_json as results_json
+from leap.learn.evaluate.report import write_outputs as write_outputs
+from leap.learn.evaluate.report import write_text_atomic as write_text_atomic
+from leap.learn.evaluate.runs import PLANNER_CAMERA as PLANNER_CAMERA
+from leap.learn.evaluate.runs import PLANNER_RESOLUTION as PLANNER_RESOLUTION
+from leap.learn.evaluate.runs import SHIPPED_PREFIX as SHIPPED_PREFIX
+from leap.learn.evaluate.runs import Controller, PolicyController, Run, load_policy_run, planner_runs
+from leap.learn.evaluate.runs import _train_config_from_repr as _train_config_from_repr
+from leap.learn.evaluate.runs import resolve_checkpoint as resolve_checkpoint
+from leap.learn.evaluate.runs import shipped_policies as shipped_policies
+
+__all__ = [
+    "ROBUSTNESS_DIFFICULTIES",
+    "VARIANT_ORDER",
+    "Controller",
+    "EpisodeTrace",
+    "EvalConfig",
+    "GazeHistogram",
+    "PinnedNavEnv",
+    "PolicyController",
+    "Run",
+    "check_heldout",
+    "evaluate",
+    "heldout_seeds",
+    "load_heldout_tiles",
+    "load_policy_run",
+    "main",
+    "markdown_table",
+    "planner_runs",
+    "run_episodes",
+    "summarize",
+    "summarize_robustness",
+]

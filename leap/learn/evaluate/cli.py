@@ -1,0 +1,146 @@
+"""The ``leap-eval`` command line (SPEC §12): the argument parser and :func:`main`."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+import torch
+
+from leap import constants as C
+from leap.learn.evaluate.protocol import ROBUSTNESS_DIFFICULTIES, EvalConfig, evaluate
+from leap.learn.evaluate.report import markdown_table, summarize, write_outputs
+from leap.learn.evaluate.runs import (
+    PLANNER_CAMERA,
+    PLANNER_RESOLUTION,
+    SHIPPED_PREFIX,
+    load_policy_run,
+    planner_runs,
+    shipped_policies,
+)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="leap-eval",
+        description="Evaluate LEAP checkpoints (or the scripted planner baseline) on held-out layouts "
+        "(SPEC §12): Table I, Fig. 4–6 and every episode's outcome as JSON.",
+    )
+    p.add_argument(
+        "--checkpoint",
+        action="append",
+        default=[],
+        metavar="PATH",
+        help="leap-train checkpoint or policy file (repeat: one per training seed and/or variant); "
+        "shipped:<variant> picks a policy shipped in the package",
+    )
+    p.add_argument(
+        "--shipped",
+        action="store_true",
+        help="evaluate every policy shipped in the package (leap/data/policies)",
+    )
+    p.add_argument("--planner", action="store_true", help="evaluate the scripted privileged planner baseline")
+    p.add_argument(
+        "--planner-gaze",
+        nargs="+",
+        default=["passive", "sweep", "active"],
+        choices=["passive", "sweep", "active"],
+        help="planner gaze modes (rows planner-<gaze>)",
+    )
+    p.add_argument(
+        "--seeds", nargs="+", type=int, default=[0], help="planner seeds (one run per gaze and seed)"
+    )
+    p.add_argument("--families", nargs="+", default=list(C.FAMILIES), choices=list(C.FAMILIES))
+    p.add_argument("--layouts", type=int, default=100, help="held-out layouts per family")
+    p.add_argument("--episodes", type=int, default=4, help="episodes per layout and run")
+    p.add_argument("--difficulty", type=float, default=1.0, help="spawn distance d of the main protocol")
+    p.add_argument(
+        "--robustness",
+        nargs="*",
+        type=float,
+        default=list(ROBUSTNESS_DIFFICULTIES),
+        help="spawn distances of Fig. 5 (none: skip)",
+    )
+    p.add_argument(
+        "--robustness-layouts",
+        type=int,
+        default=None,
+        help="layouts per family per robustness point (default min(10, layouts))",
+    )
+    p.add_argument(
+        "--robustness-episodes", type=int, default=2, help="episodes per layout per robustness point"
+    )
+    p.add_argument(
+        "--rollout-episodes",
+        type=int,
+        default=None,
+        help="trajectories per family in Fig. 4 (default: episodes)",
+    )
+    p.add_argument("--resolution", type=float, default=PLANNER_RESOLUTION, help="planner tile resolution [m]")
+    p.add_argument(
+        "--camera",
+        type=int,
+        nargs=2,
+        default=list(PLANNER_CAMERA),
+        metavar=("W", "H"),
+        help="planner image size [px] (D435 field of view)",
+    )
+    p.add_argument("--eval-seed", type=int, default=0)
+    p.add_argument("--batch-size", type=int, default=64, help="environments stepped at once")
+    p.add_argument(
+        "--backend", default=None, help="leap backend: numpy, taichi, warp (default: the checkpoint's)"
+    )
+    p.add_argument("--device", default="cpu", help="torch device (cpu, cuda, ...)")
+    p.add_argument(
+        "--max-steps", type=int, default=None, help="quick-run cap per episode [steps] (counts as timeout)"
+    )
+    p.add_argument("--threads", type=int, default=1, help="torch intra-op threads (0: torch's default)")
+    p.add_argument("--out", default="out/eval", help="output directory")
+    p.add_argument("--quiet", action="store_true")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Console entry point ``leap-eval``; returns the exit status."""
+    args = _parser().parse_args(argv)
+    if args.shipped:
+        shipped = shipped_policies()
+        if not shipped:
+            _parser().error("--shipped: this installation ships no policies (leap/data/policies is empty)")
+        args.checkpoint = [*args.checkpoint, *(f"{SHIPPED_PREFIX}{v}" for v in shipped)]
+    if not args.checkpoint and not args.planner:
+        _parser().error("give at least one --checkpoint PATH, --shipped, or --planner")
+    if args.threads > 0:
+        torch.set_num_threads(args.threads)
+    try:
+        cfg = EvalConfig(
+            families=tuple(args.families),
+            layouts=args.layouts,
+            episodes=args.episodes,
+            difficulty=args.difficulty,
+            robustness=tuple(args.robustness),
+            robustness_layouts=args.robustness_layouts or min(10, args.layouts),
+            robustness_episodes=args.robustness_episodes,
+            rollout_episodes=args.rollout_episodes or args.episodes,
+            eval_seed=args.eval_seed,
+            batch_size=args.batch_size,
+            backend=args.backend,
+            device=args.device,
+            max_steps=args.max_steps,
+        )
+        runs = [load_policy_run(p, device=args.device) for p in args.checkpoint]
+        if args.planner:
+            runs += planner_runs(
+                args.planner_gaze, args.seeds, resolution=args.resolution, camera=tuple(args.camera)
+            )
+        say = None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
+        result = evaluate(runs, cfg, progress=say)
+        paths = write_outputs(result, runs, args.out)
+    except (ValueError, FileNotFoundError) as e:
+        print(f"leap-eval: error: {e}", file=sys.stderr)
+        return 2
+    print(markdown_table(summarize(result.episodes, cfg.families), cfg.families, config=cfg))
+    for k, p in paths.items():
+        print(f"{k}: {p}")
+    return 0

@@ -1,0 +1,253 @@
+"""The episode runner (SPEC §12): :class:`PinnedNavEnv` (one pinned tile per environment row),
+the recorders (:class:`GazeHistogram`, :class:`EpisodeTrace`) and :func:`run_episodes`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import torch
+
+from leap import constants as C
+from leap.learn.env import NavEnv, TilePool
+from leap.learn.env.config import EnvConfig
+from leap.learn.evaluate.runs import Run
+
+PAN_BINS = 34
+"""Gaze histogram: pan bins over [−85°, 85°] (5° each)."""
+TILT_BINS = 24
+"""Gaze histogram: tilt bins over [−60°, 60°] (5° each)."""
+
+
+# -- the environment with pinned tiles ------------------------------------------------------------
+class PinnedNavEnv(NavEnv):
+    """A :class:`NavEnv` whose environment row i always plays tile ``pinned[i]`` of the pool.
+
+    Uses NavEnv's ``tile_assignment``; after every step :attr:`end_xy` and :attr:`end_phi` hold the
+    body position and φ before that step's in-place resets (``info["final_xy"]``, ``["final_phi"]``).
+
+    Args:
+        cfg, pool, backend, device, seed: As for :class:`NavEnv` (``pool`` must be a TilePool).
+        pinned: Tile index per environment row, shape (cfg.num_envs,), int64, in [0, T).
+    """
+
+    def __init__(
+        self,
+        cfg: EnvConfig,
+        pool: TilePool,
+        *,
+        pinned: torch.Tensor,
+        backend=None,
+        device: str | torch.device = "cpu",
+        seed: int = 0,
+    ) -> None:
+        pinned = torch.as_tensor(pinned, dtype=torch.int64, device=torch.device(device))
+        if pinned.shape != (cfg.num_envs,):
+            raise ValueError(f"pinned must have shape ({cfg.num_envs},), got {tuple(pinned.shape)}")
+        if bool((pinned < 0).any()) or bool((pinned >= pool.num_tiles).any()):
+            raise ValueError(f"pinned tile indices must lie in [0, {pool.num_tiles})")
+        super().__init__(cfg, pool, backend=backend, device=device, seed=seed, tile_assignment=pinned)
+        self.end_xy = self.xy.clone()
+        self.end_phi = self.phi.clone()
+
+    def step(self, actions: torch.Tensor):
+        out = super().step(actions)
+        self.end_xy, self.end_phi = out[4]["final_xy"], out[4]["final_phi"]
+        return out
+
+
+# -- recorders ------------------------------------------------------------------------------------
+class GazeHistogram:
+    """Dwell time of the camera direction (pan, tilt), accumulated per control step (§12, Fig. 6).
+
+    Bins: PAN_BINS × TILT_BINS over pan ∈ [−85°, 85°], tilt ∈ [−60°, 60°] (the gimbal range, §6).
+    """
+
+    def __init__(self) -> None:
+        self.counts = np.zeros((TILT_BINS, PAN_BINS), np.int64)
+        """Control steps spent per bin, shape (TILT_BINS, PAN_BINS) (row = tilt, low to high)."""
+
+    def add(self, pan: torch.Tensor, tilt: torch.Tensor) -> None:
+        """Count one control step for each (pan, tilt) [rad], shapes (M,)."""
+        p = pan.detach().cpu().numpy().astype(np.float64)
+        t = tilt.detach().cpu().numpy().astype(np.float64)
+        ip = np.clip(np.floor((p + C.PAN_LIMIT) / (2 * C.PAN_LIMIT) * PAN_BINS), 0, PAN_BINS - 1).astype(int)
+        it = np.clip(np.floor((t + C.TILT_LIMIT) / (2 * C.TILT_LIMIT) * TILT_BINS), 0, TILT_BINS - 1).astype(
+            int
+        )
+        np.add.at(self.counts, (it, ip), 1)
+
+    def merge(self, other: GazeHistogram) -> None:
+        self.counts += other.counts
+
+    def density(self) -> np.ndarray:
+        """Dwell-time fractions, shape (TILT_BINS, PAN_BINS), float64, summing to 1 (zeros if empty)."""
+        total = self.counts.sum()
+        return self.counts / total if total else np.zeros(self.counts.shape)
+
+
+@dataclass(kw_only=True)
+class EpisodeTrace:
+    """Per-step record of one episode (poses from the start to the step before the end)."""
+
+    family: str
+    layout: int
+    episode: int
+    tile: int
+    """Index of the episode's tile in the pool it ran on."""
+    xy: list = field(default_factory=list)
+    """Body centre per step [m], each (2,)."""
+    yaw: list = field(default_factory=list)
+    z: list = field(default_factory=list)
+    rot: list = field(default_factory=list)
+    """Body-to-world rotation per step, each (3, 3)."""
+    pan: list = field(default_factory=list)
+    tilt: list = field(default_factory=list)
+    bm_fine: list = field(default_factory=list)
+    """Fine belief (μ̂ [m], n_c) per step, each (2, 32, 32) (only when maps are recorded)."""
+    bm_coarse: list = field(default_factory=list)
+    """Coarse belief (μ̂ [m], n_c) per step, each (2, 32, 32) (only when maps are recorded)."""
+    marker_z: float = math.nan
+    """Goal-marker centre height [m] of the episode (§7)."""
+    end_xy: tuple[float, float] | None = None
+    """Final body position [m] (where a fall happened)."""
+    outcome: str = ""
+    """'success', 'fall' or 'timeout'."""
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The per-step lists as stacked arrays (T, ...)."""
+        out = {k: np.asarray(getattr(self, k), np.float32) for k in ("xy", "yaw", "z", "pan", "tilt")}
+        if self.rot:
+            out["rot"] = np.asarray(self.rot, np.float32)
+        return out
+
+
+# -- the episode runner ---------------------------------------------------------------------------
+def _outcome_name(success: bool, fall: bool, timeout: bool) -> str:
+    return "success" if success else "fall" if fall else "timeout" if timeout else "unfinished"
+
+
+def run_episodes(
+    run: Run,
+    pool: TilePool,
+    rows: Sequence[tuple[str, int, int, int]],
+    *,
+    difficulty: float,
+    eval_seed: int,
+    batch_size: int,
+    device: str,
+    max_steps: int | None = None,
+    gaze: GazeHistogram | None = None,
+    trace: Sequence[int] = (),
+    trace_maps: Sequence[int] = (),
+) -> tuple[list[dict], dict[int, EpisodeTrace]]:
+    """Run one episode per row to its end, in batches of environments.
+
+    Args:
+        run: The agent and its environment configuration.
+        pool: Tile pool holding every tile the rows name.
+        rows: (family, layout seed, episode index, pool tile index) per episode.
+        difficulty: Spawn distance d ∈ [0, 1] of every episode (the curriculum is frozen).
+        eval_seed: Base seed; batch b of this run uses SeedSequence([eval_seed, run.seed, b]).
+        batch_size: Environments stepped at once (≥ 1).
+        device: Torch device (the pool's; the pool's backend steps the environments).
+        max_steps: Optional cap [control steps] for quick runs: episodes still running then are
+            recorded as timeouts with ``capped = True``. None: the §5 budget alone.
+        gaze: Histogram to add every control step's (pan, tilt) of running episodes to.
+        trace: Row indices whose poses are recorded per step.
+        trace_maps: Row indices (a subset of ``trace``) whose belief maps are recorded too.
+
+    Returns:
+        ``(outcomes, traces)``: one dict per row (in row order; keys in docs/evaluation.md) and
+        the :class:`EpisodeTrace` of each traced row.
+    """
+    if not 0.0 <= difficulty <= 1.0:
+        raise ValueError(f"difficulty must be in [0, 1], got {difficulty}")
+    if int(batch_size) < 1:
+        raise ValueError(f"batch_size must be ≥ 1, got {batch_size}")
+    if max_steps is not None and int(max_steps) < 1:
+        raise ValueError(f"max_steps must be ≥ 1 or None, got {max_steps}")
+    outcomes: list[dict | None] = [None] * len(rows)
+    traces: dict[int, EpisodeTrace] = {}
+    trace, trace_maps = set(int(i) for i in trace), set(int(i) for i in trace_maps)
+    for b, lo in enumerate(range(0, len(rows), int(batch_size))):
+        chunk = list(range(lo, min(lo + int(batch_size), len(rows))))
+        n = len(chunk)
+        seed = int(np.random.SeedSequence([int(eval_seed), int(run.seed) % 2**32, b]).generate_state(1)[0])
+        cfg = replace(run.env, num_envs=n, initial_difficulty=float(difficulty), curriculum_step=0.0)
+        pinned = torch.tensor([rows[i][3] for i in chunk], dtype=torch.int64)
+        env = PinnedNavEnv(cfg, pool, pinned=pinned, device=device, seed=seed)
+        ctrl = run.make_controller()
+        obs = env.reset()
+        running = torch.ones(n, dtype=torch.bool, device=env.device)
+        ctrl.reset(env, running.clone())
+        spawn = env.xy.clone()
+        local = {
+            j: traces.setdefault(
+                i, EpisodeTrace(family=rows[i][0], layout=rows[i][1], episode=rows[i][2], tile=rows[i][3])
+            )
+            for j, i in enumerate(chunk)
+            if i in trace
+        }
+        steps = 0
+        while bool(running.any()):
+            if gaze is not None:
+                gaze.add(env.pan[running], env.tilt[running])
+            for j, tr in local.items():
+                if bool(running[j]):
+                    _record_step(tr, env, obs, j, maps=chunk[j] in trace_maps)
+            actions = ctrl.act(env, obs)
+            obs, _, _, _, info = env.step(actions)
+            steps += 1
+            done = info["done"] & running
+            capped = max_steps is not None and steps >= int(max_steps)
+            finish = running.clone() if capped else done
+            for j in finish.nonzero()[:, 0].tolist():
+                ended = bool(done[j])
+                end_xy = (env.end_xy[j] if ended else env.xy[j]).tolist()
+                s, f, t = (bool(info[k][j]) and ended for k in ("success", "fall", "timeout"))
+                if not ended:
+                    t = True
+                fam, layout, ep, _ = rows[chunk[j]]
+                outcomes[chunk[j]] = {
+                    "method": run.name,
+                    "seed": run.seed,
+                    "family": fam,
+                    "layout": layout,
+                    "episode": ep,
+                    "difficulty": float(difficulty),
+                    "outcome": _outcome_name(s, f, t),
+                    "success": s,
+                    "fall": f,
+                    "timeout": t,
+                    "out_of_tile": bool(info["out_of_tile"][j]) and ended and f,
+                    "capped": not ended,
+                    "steps": int(info["episode_length"][j]) if ended else steps,
+                    "time_to_goal": round(int(info["episode_length"][j]) * cfg.dt, 6) if s else None,
+                    "episode_return": float(info["episode_return"][j]) if ended else None,
+                    "spawn_xy": [round(v, 6) for v in spawn[j].tolist()],
+                    "end_xy": [round(v, 6) for v in end_xy],
+                }
+                if j in local:
+                    local[j].end_xy = tuple(end_xy)
+                    local[j].outcome = outcomes[chunk[j]]["outcome"]
+            running &= ~finish
+            ctrl.reset(env, info["done"])
+    return [o for o in outcomes if o is not None], traces
+
+
+def _record_step(tr: EpisodeTrace, env: NavEnv, obs: dict[str, torch.Tensor], j: int, *, maps: bool) -> None:
+    if not tr.xy:
+        tr.marker_z = float(env.marker_z[j])
+    tr.xy.append(env.xy[j].tolist())
+    tr.yaw.append(float(env.yaw[j]))
+    tr.z.append(float(env.z[j]))
+    tr.rot.append(env.rot[j].tolist())
+    tr.pan.append(float(env.pan[j]))
+    tr.tilt.append(float(env.tilt[j]))
+    if maps:
+        for key in ("bm_fine", "bm_coarse"):
+            getattr(tr, key).append(obs[key][j, [0, 2]].detach().cpu().numpy().astype(np.float32))

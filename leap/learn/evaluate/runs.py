@@ -1,0 +1,214 @@
+"""The evaluated agents (SPEC §12): :class:`Run`, the controllers that drive an environment, the
+scripted planner's runs and the loading of ``leap-train`` checkpoints and shipped policies.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Protocol
+
+import torch
+
+from leap import constants as C
+from leap.camera import Intrinsics
+from leap.learn.env import NavEnv
+from leap.learn.env.config import EnvConfig, Variant, cpu_test_config
+from leap.learn.planner import PLANNER_PREFIX, ChainPlanner, PlannerConfig
+
+PLANNER_RESOLUTION = 0.1
+"""Default tile resolution [m] of planner runs (coarse: quick CPU runs; a checkpoint uses its own)."""
+PLANNER_CAMERA = (40, 24)
+"""Default image (width, height) [px] of planner runs (``cpu_test_config``'s D435-FOV image)."""
+
+
+# -- controllers ----------------------------------------------------------------------------------
+class Controller(Protocol):
+    """What drives an evaluation environment: a trained policy or the scripted planner."""
+
+    def reset(self, env: NavEnv, mask: torch.Tensor) -> None:
+        """The environments in ``mask`` (N,) bool start new episodes."""
+
+    def act(self, env: NavEnv, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Raw actions, shape (N, 4), float32, on ``env.device``."""
+
+
+class PolicyController:
+    """Deterministic actor of a trained ``ActorCritic`` (the Gaussian mean, §10 deployment).
+
+    Args:
+        policy: The trained actor-critic (evaluation mode is set here).
+    """
+
+    def __init__(self, policy: torch.nn.Module) -> None:
+        self.policy = policy.eval()
+
+    def reset(self, env: NavEnv, mask: torch.Tensor) -> None:
+        """Stateless: nothing to forget."""
+
+    @torch.no_grad()
+    def act(self, env: NavEnv, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        return self.policy.act_deterministic(obs).float()
+
+
+@dataclass(frozen=True, kw_only=True)
+class Run:
+    """One evaluated agent: a checkpoint (one training seed) or one seed of the planner."""
+
+    name: str
+    """Table row: the variant ('passive', …, 'gt') of a checkpoint, ``planner-<gaze>`` of the planner."""
+    seed: int
+    """Training seed (checkpoint) or planner seed; episode randomization derives from it."""
+    env: EnvConfig
+    """Environment configuration (its num_envs, difficulty and curriculum step are replaced)."""
+    resolution: float
+    """Tile resolution [m] the layouts are solved at."""
+    make_controller: Callable[[], Controller] = field(repr=False, compare=False)
+    """Builds a fresh controller (called once per batch of environments)."""
+    source: str = ""
+    """Checkpoint path, or 'planner'."""
+    training_seeds: tuple[int, ...] = tuple(C.TRAIN_SEEDS)
+    """Tile seeds the agent was trained on (checked disjoint from the held-out layouts)."""
+    backend: str | None = None
+    """Backend the agent was trained with (used unless the evaluation names one)."""
+
+    @property
+    def variant(self) -> Variant:
+        return self.env.variant
+
+
+def planner_runs(
+    gazes: Sequence[str],
+    seeds: Sequence[int],
+    *,
+    resolution: float = PLANNER_RESOLUTION,
+    camera: tuple[int, int] = PLANNER_CAMERA,
+    planner: PlannerConfig | None = None,
+) -> list[Run]:
+    """Runs of the scripted chain planner (a privileged baseline, rows ``planner-<gaze>``).
+
+    Args:
+        gazes: Gaze modes among 'passive', 'sweep', 'active'.
+        seeds: Planner seeds (one run per gaze and seed; they randomize the episodes).
+        resolution: Tile resolution [m].
+        camera: Image (width, height) [px] with the D435 field of view.
+        planner: Planner gains (its ``gaze`` is replaced per run).
+    """
+    base = planner or PlannerConfig()
+    runs = []
+    for gaze in gazes:
+        pcfg = replace(base, gaze=gaze)
+        env = cpu_test_config(
+            variant=pcfg.gaze, camera=Intrinsics(width=int(camera[0]), height=int(camera[1]))
+        )
+        for s in seeds:
+            runs.append(
+                Run(
+                    name=f"{PLANNER_PREFIX}{pcfg.gaze.value}",
+                    seed=int(s),
+                    env=env,
+                    resolution=resolution,
+                    make_controller=lambda pcfg=pcfg: ChainPlanner(pcfg),
+                    source="planner",
+                )
+            )
+    return runs
+
+
+# -- checkpoints and shipped policies ----------------------------------------------------------
+def _train_config_from_repr(text: str):
+    """Rebuild the ``TrainConfig`` a checkpoint stores as ``repr(cfg)``.
+
+    Enum members print as ``<Variant.ACTIVE: 'active'>``; they are replaced by their value (the
+    configs accept the plain string). Evaluated with only the config classes in scope; the
+    checkpoint itself is a pickle of our own training output (``load_checkpoint``).
+    """
+    from leap.learn.config import TrainConfig
+    from leap.learn.policy import PolicyConfig
+
+    text = re.sub(r"<\w+\.\w+: ('[^']*')>", r"\1", text)
+    scope = {
+        "TrainConfig": TrainConfig,
+        "PolicyConfig": PolicyConfig,
+        "EnvConfig": EnvConfig,
+        "Intrinsics": Intrinsics,
+        "inf": math.inf,
+        "nan": math.nan,
+    }
+    cfg = eval(text, {"__builtins__": {}}, scope)
+    if not isinstance(cfg, TrainConfig):
+        raise ValueError("the checkpoint's 'config' is not a TrainConfig repr")
+    return cfg
+
+
+SHIPPED_PREFIX = "shipped:"
+"""``--checkpoint shipped:<variant>`` names a policy file shipped in the package (``leap/data/policies``)."""
+
+
+def shipped_policies() -> dict[str, Path]:
+    """The policy files shipped in the package, by variant (``leap/data/policies/<variant>.pt``;
+    their training budgets are in ``leap/data/policies/README.md`` and docs/results.md)."""
+    from importlib.resources import files
+
+    root = Path(str(files("leap") / "data" / "policies"))
+    if not root.is_dir():
+        return {}
+    return {p.stem: p for p in sorted(root.glob("*.pt"))}
+
+
+def resolve_checkpoint(path: str | os.PathLike) -> Path:
+    """``shipped:<variant>`` → the packaged policy file; any other string is a path.
+
+    Raises:
+        ValueError: ``shipped:<name>`` names no shipped policy (the message lists those that exist).
+    """
+    text = str(path)
+    if not text.startswith(SHIPPED_PREFIX):
+        return Path(path)
+    name = text[len(SHIPPED_PREFIX) :]
+    shipped = shipped_policies()
+    if name not in shipped:
+        raise ValueError(f"no shipped policy {name!r}; shipped: {sorted(shipped) or 'none'}")
+    return shipped[name]
+
+
+def load_policy_run(path: str | os.PathLike, *, device: str = "cpu") -> Run:
+    """A :class:`Run` from a ``leap-train`` checkpoint or policy file (policy weights + its saved config).
+
+    The environment (image size, variant, sweep parameters, ...) and the tile resolution are the
+    checkpoint's; the row name is its variant and the seed its training seed. ``path`` may be
+    ``shipped:<variant>`` (:func:`resolve_checkpoint`).
+
+    Raises:
+        FileNotFoundError, ValueError: not a readable leap checkpoint.
+    """
+    from leap.learn.checkpoint import load_checkpoint
+    from leap.learn.policy import ActorCritic
+
+    path = resolve_checkpoint(path)
+    state = load_checkpoint(path, map_location=device)
+    for key in ("config", "policy", "variant"):
+        if key not in state:
+            raise ValueError(f"checkpoint {str(path)!r} lacks {key!r}")
+    cfg = state.get("train_config", state["config"])
+    if isinstance(cfg, str):  # checkpoints written before "train_config" existed
+        cfg = _train_config_from_repr(cfg)
+    variant = str(state["variant"])
+    policy = ActorCritic(variant=variant, config=cfg.policy)
+    policy.load_state_dict(state["policy"])
+    policy.to(device)
+    env = replace(cfg.env_config(), variant=variant)
+    return Run(
+        name=variant,
+        seed=int(cfg.seed),
+        env=env,
+        resolution=float(cfg.tile_resolution),
+        make_controller=lambda: PolicyController(policy),
+        source=str(path),
+        training_seeds=tuple(int(s) for s in cfg.tile_seeds),
+        backend=cfg.backend,
+    )
