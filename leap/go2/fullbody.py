@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import functools
 import json
-import math
 import os
 import sys
 from collections.abc import Callable, Sequence
@@ -70,6 +69,7 @@ from leap.learn.env import NavEnv, TilePool
 from leap.learn.env.config import EnvConfig, Variant
 from leap.learn.env.dynamics import border_band, wrap_angle
 from leap.learn.env.env import BodyAdvance
+from leap.learn.evaluate.report import _json_safe, _label, _mean_std
 
 __all__ = [
     "OBSERVED_MIN_COUNT",
@@ -703,11 +703,6 @@ def evaluate_fullbody(
 
 
 # -- tables -------------------------------------------------------------------------------------------
-def _mean_std(values: Sequence[float]) -> tuple[float, float]:
-    v = np.asarray(values, np.float64)
-    return float(v.mean()), float(v.std())
-
-
 def summarize_fullbody(episodes: Sequence[dict], families: Sequence[str]) -> dict[str, dict[str, Any]]:
     """Table II statistics per row (variant) and family (§12).
 
@@ -764,12 +759,6 @@ def summarize_fullbody(episodes: Sequence[dict], families: Sequence[str]) -> dic
     return out
 
 
-def _label(name: str) -> str:
-    return {"passive": "Passive", "sweep": "Sweep", "active": "Active (**LEAP**)", "gt": "GT (oracle)"}.get(
-        name, name
-    )
-
-
 def markdown_table(
     summary: dict[str, dict[str, Any]], families: Sequence[str], *, config: FullBodyEvalConfig | None = None
 ) -> str:
@@ -812,16 +801,6 @@ def markdown_table(
         label = "*mean*" if g == "mean" else f"`{g}`"
         lines.append("| " + " | ".join([label, *cells]) + " |")
     return "\n".join(lines) + "\n"
-
-
-def _json_safe(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _json_safe(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_json_safe(v) for v in x]
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
 
 
 def write_outputs(
