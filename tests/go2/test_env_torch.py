@@ -368,6 +368,7 @@ def test_step_reads_nothing_back_to_the_host(monkeypatch):
 
 def test_masked_writes_equal_indexed_writes(flat_model):
     """WarpSim.set_state_where/set_params_where write exactly what set_state/set_params write (no step kernels)."""
+    pytest.importorskip("mujoco_warp")
     from leap.go2.sim import WarpSim
 
     a, b = WarpSim(flat_model, 3, device="cpu"), WarpSim(flat_model, 3, device="cpu")
