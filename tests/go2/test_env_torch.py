@@ -8,6 +8,7 @@ Warp's CPU device (first kernel compile ≈ 40 s per machine, cached in ~/.cache
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 
 import numpy as np
 import pytest
@@ -23,6 +24,11 @@ TINY_TERRAIN = TerrainConfig(levels=1, patch=4.0, resolution=0.1)
 FLAT_CENTRE = (2.0, 2.0, 0.3)
 """Spawn (x, y, yaw) at the centre of the tiny map's flat patch (column 0, row 0)."""
 F32 = {"atol": 1e-5, "rtol": 1e-5}
+
+
+needs_mujoco_warp = pytest.mark.skipif(
+    importlib.util.find_spec("mujoco_warp") is None, reason="needs mujoco_warp (the mujoco-warp extra)"
+)
 
 
 def _t(x: np.ndarray) -> torch.Tensor:
@@ -170,6 +176,7 @@ def _flip(env, i: int) -> None:
 
 
 @pytest.mark.heavy
+@needs_mujoco_warp
 def test_torch_env_equals_numpy_env_step_for_step():
     """Same obs, critic obs, rewards, dones and falls as LocoEnv over 10 steps with a forced fall and reset."""
     from leap.go2.env_torch import TorchLocoEnv
@@ -212,6 +219,7 @@ def test_torch_env_equals_numpy_env_step_for_step():
 
 
 @pytest.mark.heavy
+@needs_mujoco_warp
 def test_reset_writes_only_the_reset_worlds():
     """reset_envs(mask) changes the masked worlds' sim state, DR rows and env state; the others stay bit-identical."""
     from leap.go2.env_torch import TorchLocoEnv
@@ -258,6 +266,7 @@ def test_reset_writes_only_the_reset_worlds():
 
 
 @pytest.mark.heavy
+@needs_mujoco_warp
 def test_overflow_is_accumulated_and_raised_by_check():
     """step_torch never raises on a buffer overflow; check_overflow raises it once (naming njmax) and clears it."""
     from leap.go2.model import build_model
@@ -274,6 +283,7 @@ def test_overflow_is_accumulated_and_raised_by_check():
 
 
 @pytest.mark.heavy
+@needs_mujoco_warp
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA (sync debug mode)")
 def test_step_has_no_host_sync_on_cuda():
     """Under torch.cuda.set_sync_debug_mode('error'), TorchLocoEnv.step runs (no synchronising torch op)."""
@@ -292,6 +302,7 @@ def test_step_has_no_host_sync_on_cuda():
 
 
 @pytest.mark.heavy
+@needs_mujoco_warp
 def test_train_one_iteration_with_torch_env(tmp_path):
     """train() on warp:cpu uses TorchLocoEnv: one iteration, the usual log keys; resume restores levels and RNG."""
     from leap.go2.train import preset, train
@@ -316,6 +327,7 @@ def test_train_one_iteration_with_torch_env(tmp_path):
 
 
 @pytest.mark.heavy
+@needs_mujoco_warp
 def test_step_reads_nothing_back_to_the_host(monkeypatch):
     """TorchLocoEnv.step (with resets and resampling) calls no host-reading tensor method and no boolean-mask
     indexing: the CPU stand-in for CUDA's sync check (they raise here while step runs)."""
@@ -366,9 +378,9 @@ def test_step_reads_nothing_back_to_the_host(monkeypatch):
     env.close()
 
 
+@needs_mujoco_warp
 def test_masked_writes_equal_indexed_writes(flat_model):
     """WarpSim.set_state_where/set_params_where write exactly what set_state/set_params write (no step kernels)."""
-    pytest.importorskip("mujoco_warp")
     from leap.go2.sim import WarpSim
 
     a, b = WarpSim(flat_model, 3, device="cpu"), WarpSim(flat_model, 3, device="cpu")
