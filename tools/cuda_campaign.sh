@@ -10,10 +10,13 @@
 #   tiles    prefill the tile cache for the paper preset on the GPU (run once per fresh machine)
 #   train V  one slice (540 s) of `leap-train --preset paper --variant V --backend warp --compile`,
 #            resuming OUT_DIR/runs/V/checkpoint.pt when it exists; exports OUT_DIR/V.pt (policy file)
+#   go2      one slice of `leap-go2 train-loco --preset gpu` (TorchLocoEnv on MuJoCo Warp, PPO on CUDA;
+#            ≈ 2 min of kernel compile on a fresh machine, then 420 s of training), resuming
+#            OUT_DIR/go2/checkpoint.pt; writes OUT_DIR/go2/policy.pt and train_log.jsonl
 #
 # Run from the repository root with leap importable (pip install -e . or PYTHONPATH=$PWD).
 set -uo pipefail
-stage=${1:?stage: check | bench | tiles | train VARIANT}
+stage=${1:?stage: check | bench | tiles | train VARIANT | go2}
 out=${2:-out/cuda}
 [ "$stage" = train ] && { variant=${2:?train needs a variant}; out=${3:-out/cuda}; }
 mkdir -p "$out"
@@ -46,6 +49,9 @@ print(len(build_tiles(cfg, 'cuda')), 'tiles cached')"
     python -m leap.learn.train --preset paper --variant "$variant" --backend warp --device cuda \
       --compile --no-progress --time-budget-s 540 --log-dir "$out/runs/$variant" "${resume[@]}"
     python -m leap.learn.checkpoint "$ckpt" "$out/$variant.pt"
+    ;;
+  go2)
+    python -m leap.go2.cli train-loco --preset gpu --time-budget-s 420 --out "$out/go2"
     ;;
   *) echo "unknown stage $stage" >&2; exit 2 ;;
 esac
