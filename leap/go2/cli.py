@@ -27,6 +27,7 @@ def train_loco(
     num_envs: int | None = None,
     sim: str | None = None,
     device: str | None = None,
+    entropy_coef: float | None = None,
     seed: int = 0,
 ) -> None:
     """Train π_loco with PPO; resumes from <out>/checkpoint.pt if present.
@@ -42,6 +43,7 @@ def train_loco(
             debugging the GPU path without a GPU), warp (Warp's default device).
         device: Override the torch device of the policy and the PPO update: cpu (the smoke/cpu presets'),
             cuda (the gpu preset's), cuda:N.
+        entropy_coef: Override PPO's entropy bonus (rsl_rl's 0.01; docs/go2.md discusses lowering it).
         seed: Seed of the environment and torch.
     """
     from leap.go2.train import preset as make_preset
@@ -55,6 +57,10 @@ def train_loco(
         over["out"] = out
     if device is not None:
         over["device"] = device
+    if entropy_coef is not None:
+        if not entropy_coef >= 0:
+            raise ValueError(f"entropy_coef must be ≥ 0, got {entropy_coef}")
+        over["ppo"] = dataclasses.replace(cfg.ppo, entropy_coef=entropy_coef)
     env_over: dict = {"seed": seed}
     if num_envs:
         env_over["num_envs"] = num_envs
