@@ -112,15 +112,20 @@ class EnvConfig:
 
 
 def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
-    """Rotation matrices (world ← body) of unit quaternions (w, x, y, z), (N, 4) → (N, 3, 3)."""
+    """Rotation matrices (world ← body) of unit quaternions (w, x, y, z), (N, 4) → (N, 3, 3).
+
+    NumPy in, NumPy out; a torch tensor in, a tensor on its device out (one body for both, as the
+    reward terms of :mod:`leap.go2.rewards`).
+    """
+    xp = R._ns(quat)
     w, x, y, z = (quat[:, i] for i in range(4))
-    return np.stack(
+    return xp.stack(
         [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+            xp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            xp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            xp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
         ],
-        axis=1,
+        1,
     )
 
 
@@ -133,10 +138,11 @@ def is_fall(gravity_body: np.ndarray, base_force: np.ndarray, weight: np.ndarray
         weight: Body weight m·g [N], scalar or (N,).
 
     Returns:
-        (N,) bool.
+        (N,) bool: NumPy for NumPy inputs, a tensor for tensor inputs.
     """
     tilted = -gravity_body[:, 2] < math.cos(FALL_TILT)  # angle between body z and world z > 60°
-    return tilted | (base_force > FALL_FORCE_FRACTION * np.asarray(weight))
+    weight = weight if R._is_torch(weight) else np.asarray(weight)
+    return tilted | (base_force > FALL_FORCE_FRACTION * weight)
 
 
 class LocoEnv:

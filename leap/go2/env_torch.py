@@ -32,13 +32,7 @@ from torch import Tensor
 from leap import constants as C
 from leap.go2 import rewards as R
 from leap.go2 import scan
-from leap.go2.env import (
-    CONTACT_THRESHOLD,
-    FALL_FORCE_FRACTION,
-    FALL_TILT,
-    GRAVITY,
-    EnvConfig,
-)
+from leap.go2.env import CONTACT_THRESHOLD, GRAVITY, EnvConfig, is_fall, quat_to_matrix
 from leap.go2.model import (
     DECIMATION,
     FOOT_RADIUS,
@@ -57,31 +51,6 @@ from leap.go2.model import (
     stand_height,
 )
 from leap.go2.terrain import KINDS, LocoTerrain, make_terrain
-
-
-def quat_to_matrix_torch(quat: Tensor) -> Tensor:
-    """Torch twin of :func:`leap.go2.env.quat_to_matrix`: unit quaternions (w, x, y, z) (N, 4) → (N, 3, 3)."""
-    w, x, y, z = quat.unbind(-1)
-    return torch.stack(
-        [
-            torch.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-            torch.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-            torch.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        dim=1,
-    )
-
-
-def is_fall_torch(gravity_body: Tensor, base_force: Tensor, weight: Tensor) -> Tensor:
-    """Torch twin of :func:`leap.go2.env.is_fall` (§12): tilt > 60° or base force > 25 % of m·g; (N,) bool.
-
-    Args:
-        gravity_body: Unit gravity in the body frame, (N, 3).
-        base_force: Normal contact force on the trunk/head [N], (N,).
-        weight: Body weight m·g [N], (N,).
-    """
-    tilted = -gravity_body[:, 2] < math.cos(FALL_TILT)
-    return tilted | (base_force > FALL_FORCE_FRACTION * weight)
 
 
 class TorchLocoEnv:
@@ -274,7 +243,7 @@ class TorchLocoEnv:
     def base_frame(self) -> dict[str, Tensor]:
         """Base kinematics (copies, float32): pos (N, 3), rot (N, 3, 3), v_body, v_world, omega, gravity (N, 3), yaw (N,), q, qd (N, 12)."""
         qpos, qvel = self.sim.torch["qpos"].clone(), self.sim.torch["qvel"].clone()
-        rot = quat_to_matrix_torch(qpos[:, 3:7])
+        rot = quat_to_matrix(qpos[:, 3:7])
         v_body = torch.einsum("nji,nj->ni", rot, qvel[:, 0:3])
         return {
             "pos": qpos[:, 0:3],
@@ -387,7 +356,7 @@ class TorchLocoEnv:
             "stand_still": R.stand_still(b["q"], self._stand, self.command),
         }
         self.qd_prev = b["qd"]
-        fall = is_fall_torch(b["gravity"], base_force, self.base_weight)
+        fall = is_fall(b["gravity"], base_force, self.base_weight)
         # weight · term · dt of every term, plus the termination penalty (paid once, not per second)
         r = torch.cat(
             [

@@ -69,7 +69,8 @@ from leap.learn.env import NavEnv, TilePool
 from leap.learn.env.config import EnvConfig, Variant
 from leap.learn.env.dynamics import border_band, wrap_angle
 from leap.learn.env.env import BodyAdvance
-from leap.learn.evaluate.report import _json_safe, _label, _mean_std
+from leap.learn.evaluate.protocol import check_families
+from leap.learn.evaluate.report import _json_safe, _label, _mean_std, runs_json
 
 __all__ = [
     "OBSERVED_MIN_COUNT",
@@ -537,10 +538,7 @@ class FullBodyEvalConfig:
     """MuJoCo rollout threads per batch."""
 
     def __post_init__(self) -> None:
-        if not self.families or any(f not in C.FAMILIES for f in self.families):
-            raise ValueError(f"families must be a non-empty subset of {C.FAMILIES}, got {self.families}")
-        if len(set(self.families)) != len(self.families):
-            raise ValueError(f"families must not repeat, got {self.families}")
+        check_families(self.families)
         for name in ("layouts", "episodes"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be ≥ 1, got {getattr(self, name)}")
@@ -824,17 +822,7 @@ def write_outputs(
         "loco_action_scale": loco.action_scale,
         "standing_base_height_m": standing_base_height(),
         "seeds_per_variant": {n: s["seeds"] for n, s in summary.items()},
-        "runs": [
-            {
-                "name": r.name,
-                "seed": r.seed,
-                "source": r.source,
-                "variant": r.variant.value,
-                "resolution": r.resolution,
-                "camera": [r.env.camera.width, r.env.camera.height],
-            }
-            for r in runs
-        ],
+        "runs": runs_json(runs),
         "summary": summary,
         "episodes": list(episodes),
     }

@@ -134,17 +134,15 @@ def test_height_at_and_scans_torch_equal_numpy():
 
 
 def test_rotation_and_fall_torch_equal_numpy():
-    """quat_to_matrix_torch / is_fall_torch equal the NumPy ones (tilt and contact-force branches)."""
-    from leap.go2.env_torch import is_fall_torch, quat_to_matrix_torch
-
+    """quat_to_matrix / is_fall on tensors equal their NumPy results (tilt and contact-force branches)."""
     rng = np.random.default_rng(2)
     q = rng.normal(size=(6, 4))
     q /= np.linalg.norm(q, axis=1, keepdims=True)
-    np.testing.assert_allclose(_np(quat_to_matrix_torch(_t(q))), quat_to_matrix(q), **F32)
+    np.testing.assert_allclose(_np(quat_to_matrix(_t(q))), quat_to_matrix(q), **F32)
     g = -quat_to_matrix(q)[:, 2, :]
     force = np.array([0.0, 10.0, 50.0, 0.0, 100.0, 0.0])
     weight = np.full(6, 150.0)
-    assert _np(is_fall_torch(_t(g), _t(force), _t(weight))).tolist() == is_fall(g, force, weight).tolist()
+    assert _np(is_fall(_t(g), _t(force), _t(weight))).tolist() == is_fall(g, force, weight).tolist()
 
 
 def test_cpu_device_is_refused():

@@ -42,6 +42,14 @@ def check_heldout(seeds: Sequence[int], training_seeds: Sequence[int] = C.TRAIN_
         )
 
 
+def check_families(families: Sequence[str]) -> None:
+    """Raise ``ValueError`` unless ``families`` is a non-empty, repeat-free subset of ``C.FAMILIES`` (§2)."""
+    if not families or any(f not in C.FAMILIES for f in families):
+        raise ValueError(f"families must be a non-empty subset of {C.FAMILIES}, got {families}")
+    if len(set(families)) != len(families):
+        raise ValueError(f"families must not repeat, got {families}")
+
+
 def load_heldout_tiles(
     families: Sequence[str],
     layouts: int,
@@ -97,10 +105,7 @@ class EvalConfig:
     """Optional per-episode cap [control steps] for quick runs (capped episodes count as timeouts)."""
 
     def __post_init__(self) -> None:
-        if not self.families or any(f not in C.FAMILIES for f in self.families):
-            raise ValueError(f"families must be a non-empty subset of {C.FAMILIES}, got {self.families}")
-        if len(set(self.families)) != len(self.families):
-            raise ValueError(f"families must not repeat, got {self.families}")
+        check_families(self.families)
         for name in (
             "layouts",
             "episodes",

@@ -199,6 +199,22 @@ def _json_safe(x: Any) -> Any:
     return x
 
 
+def runs_json(runs: Sequence[Run]) -> list[dict[str, Any]]:
+    """What a results file records of each evaluated run: name, seed, source, variant, tile
+    resolution and image size."""
+    return [
+        {
+            "name": r.name,
+            "seed": r.seed,
+            "source": r.source,
+            "variant": r.variant.value,
+            "resolution": r.resolution,
+            "camera": [r.env.camera.width, r.env.camera.height],
+        }
+        for r in runs
+    ]
+
+
 def results_json(result: EvalResult, runs: Sequence[Run]) -> str:
     """The JSON document: settings, runs, summaries, gaze histograms and every episode's outcome."""
     cfg = result.config
@@ -206,17 +222,7 @@ def results_json(result: EvalResult, runs: Sequence[Run]) -> str:
         "protocol": "SPEC §12",
         "config": {k: getattr(cfg, k) for k in cfg.__dataclass_fields__},
         "heldout_seeds": heldout_seeds(cfg.layouts),
-        "runs": [
-            {
-                "name": r.name,
-                "seed": r.seed,
-                "source": r.source,
-                "variant": r.variant.value,
-                "resolution": r.resolution,
-                "camera": [r.env.camera.width, r.env.camera.height],
-            }
-            for r in runs
-        ],
+        "runs": runs_json(runs),
         "summary": summarize(result.episodes, cfg.families),
         "robustness_summary": {
             n: {str(d): v for d, v in s.items()} for n, s in summarize_robustness(result.robustness).items()
