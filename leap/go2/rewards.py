@@ -24,6 +24,10 @@ TRACKING_SIGMA2 = 0.25
 """σ² of the exponential tracking kernels [(m/s)², (rad/s)²] (IsaacLab/legged_gym std = 0.5)."""
 AIR_TIME_TARGET = 0.25
 """Swing duration rewarded by :func:`feet_air_time` [s] (trot at ≈ 2 Hz; IsaacLab Go2 flat: 0.5)."""
+AIR_TIME_MAX = 0.5
+"""Swing duration above which :func:`feet_air_time` pays no more [s] (mjlab's ``threshold_max``): with no
+cap, holding a foot up for seconds and putting it down once pays more than stepping (a three-legged
+stance; docs/go2.md)."""
 CLEARANCE_TARGET = 0.08
 """Swing-foot height above the terrain targeted by :func:`foot_clearance` [m] (mjlab: 0.1 for Go1)."""
 STRIDE_TIME = 0.5
@@ -53,13 +57,13 @@ class RewardWeights:
     undesired_contacts: float = -1.0
     """Number of thighs in contact (IsaacLab: −1.0)."""
     feet_air_time: float = 0.5
-    """Σ (t_air − target) at touchdown while moving (IsaacLab Go2 rough 0.01, flat 0.25)."""
+    """Σ (min(t_air, 0.5 s) − target) at touchdown while moving (IsaacLab Go2 rough 0.01, flat 0.25)."""
     foot_clearance: float = -1.0
     """Σ (z_foot − h − target)² · |v_foot,xy| (mjlab foot_clearance)."""
     stride: float = 0.5
     """Σ min(stride/target, 1) at touchdown while moving."""
     trot: float = 0.3
-    """Diagonal pairs in phase, lateral pairs out of phase, while moving."""
+    """1 while exactly one diagonal pair supports the body (trot stance phases), while moving."""
     stand_still: float = -0.5
     """Σ |q − q_stand| when the command is (near) zero (IsaacLab-style)."""
     termination: float = -5.0
@@ -159,16 +163,23 @@ def moving(command: np.ndarray, threshold: float = 0.1) -> np.ndarray:
 
 
 def feet_air_time(
-    first_contact: np.ndarray, air_time: np.ndarray, command: np.ndarray, target: float = AIR_TIME_TARGET
+    first_contact: np.ndarray,
+    air_time: np.ndarray,
+    command: np.ndarray,
+    target: float = AIR_TIME_TARGET,
+    cap: float = AIR_TIME_MAX,
 ) -> np.ndarray:
-    """Σ over feet touching down this step of (t_air − target) [s], zero without a motion command.
+    """Σ over feet touching down this step of (min(t_air, cap) − target) [s], zero without a motion command.
 
     Args:
         first_contact: Feet that touched down this step, (N, 4) bool.
         air_time: Duration of the swing that just ended [s], (N, 4).
         command: (v, ψ̇), (N, 2).
+        target: Swing duration that scores zero [s].
+        cap: Swing duration above which the term stops growing [s] (≥ target).
     """
-    return _ns(air_time).sum((air_time - target) * first_contact, axis=1) * moving(command)
+    capped = _min_scalar(air_time, cap)
+    return _ns(air_time).sum((capped - target) * first_contact, axis=1) * moving(command)
 
 
 def foot_clearance(
@@ -201,15 +212,17 @@ def stride(
 
 
 def trot(contact: np.ndarray, command: np.ndarray) -> np.ndarray:
-    """Trot phase reward in {0, ½, 1}, zero without a motion command.
+    """Trot stance reward in {0, 1}, zero without a motion command.
 
-    ½·([c_FL = c_RR] + [c_FR = c_RL]) if the left and right front feet differ, else 0: both diagonal
-    pairs move together and the two pairs alternate. Feet order FL, FR, RL, RR; contact (N, 4) bool.
+    1 when exactly one diagonal pair is on the ground: ``c_FL = c_RR``, ``c_FR = c_RL`` and
+    ``c_FL ≠ c_FR`` (the two stance phases of a trot), else 0. Partial credit is not given: an earlier
+    form paid ½ for one matching pair, which a three-legged stance with one front foot held up
+    collects without ever stepping (measured: docs/go2.md). Feet order FL, FR, RL, RR; contact (N, 4)
+    bool.
     """
     fl, fr, rl, rr = contact[:, 0], contact[:, 1], contact[:, 2], contact[:, 3]
     m = moving(command)
-    diag = 0.5 * (_as_float(fl == rr, m) + _as_float(fr == rl, m))
-    return diag * (fl != fr) * m
+    return _as_float((fl == rr) & (fr == rl) & (fl != fr), m) * m
 
 
 def stand_still(q: np.ndarray, q_stand: np.ndarray, command: np.ndarray) -> np.ndarray:

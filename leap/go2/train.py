@@ -84,7 +84,9 @@ def preset(name: Literal["smoke", "cpu", "gpu"], **overrides: Any) -> TrainConfi
     elif name == "cpu":
         cfg = TrainConfig(
             env=EnvConfig(num_envs=64, nthread=2, episode_s=10.0),
-            ppo=PPOConfig(actor_hidden=(256, 128, 64), critic_hidden=(256, 128, 64)),
+            # Entropy bonus ¼ of rsl_rl's: with 3 k-sample batches the noisy policy gradient lost to the
+            # (noise-free) entropy gradient and the action std rose 1.0 → 1.6 over 15 M samples (docs/go2.md).
+            ppo=PPOConfig(actor_hidden=(256, 128, 64), critic_hidden=(256, 128, 64), entropy_coef=0.0025),
             iterations=100000,
             save_every=5,
             out="out/go2/loco",

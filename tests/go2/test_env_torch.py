@@ -58,7 +58,7 @@ def test_reward_terms_torch_equal_numpy():
         "action_rate": (rng.normal(size=(n, 12)), rng.normal(size=(n, 12))),
         "orientation": (rng.normal(size=(n, 3)),),
         "undesired_contacts": (rng.uniform(0, 3, (n, 4)),),
-        "feet_air_time": (first, rng.uniform(0, 0.5, (n, 4)), cmd),
+        "feet_air_time": (first, rng.uniform(0, 1.0, (n, 4)), cmd),  # past AIR_TIME_MAX too
         "foot_clearance": (rng.uniform(0, 0.2, (n, 4)), rng.uniform(0, 2, (n, 4))),
         "stride": (first, rng.uniform(-0.3, 0.5, (n, 4)), cmd),
         "trot": (contact, cmd),

@@ -36,6 +36,9 @@ def test_air_time_and_stride_at_touchdown():
     air = np.array([[0.35, 9.0, 9.0, 0.15], [0.35, 0.35, 0.35, 0.35]])
     cmd = np.array([[1.0, 0.0], [0.0, 0.0]])
     assert np.allclose(R.feet_air_time(first, air, cmd), [(0.35 - 0.25) + (0.15 - 0.25), 0.0])
+    # swings longer than AIR_TIME_MAX pay no more than one of AIR_TIME_MAX (no reward for a held-up foot)
+    long = R.feet_air_time(np.ones((1, 4), bool), np.array([[0.5, 3.0, 9.0, 0.6]]), np.array([[1.0, 0.0]]))
+    assert long[0] == pytest.approx(4 * (R.AIR_TIME_MAX - 0.25))
     strides = np.array([[0.1, 9.0, 9.0, 0.5], [0.3, 0.3, 0.3, 0.3]])
     # target = 1.0 · 0.5 / 2 = 0.25 m: 0.1/0.25 + min(0.5/0.25, 1)
     assert np.allclose(R.stride(first, strides, cmd), [0.4 + 1.0, 0.0])
@@ -53,11 +56,14 @@ def test_foot_clearance():
 
 
 def test_trot_phase():
-    """Diagonal pairs together and alternating → 1; pronk (all down) → 0; pace (lateral pairs) → 0."""
-    c = np.array([[1, 0, 0, 1], [1, 1, 1, 1], [1, 0, 1, 0], [1, 0, 0, 0]], bool)  # FL FR RL RR
-    cmd = np.tile([0.5, 0.0], (4, 1))
-    assert np.allclose(R.trot(c, cmd), [1.0, 0.0, 0.0, 0.5])
-    assert np.allclose(R.trot(c, np.zeros((4, 2))), 0.0)
+    """Either diagonal pair alone on the ground → 1; pronk, pace, bound, flight, and every three- or
+    one-legged stance → 0 (a three-legged stance must not pay: it was the exploit of docs/go2.md)."""
+    c = np.array(list(np.ndindex(2, 2, 2, 2)), bool)  # all 16 contact states, FL FR RL RR
+    cmd = np.tile([0.5, 0.0], (16, 1))
+    trot_states = {(True, False, False, True), (False, True, True, False)}
+    expected = [1.0 if tuple(row) in trot_states else 0.0 for row in c.tolist()]
+    assert np.array_equal(R.trot(c, cmd), expected)
+    assert np.allclose(R.trot(c, np.zeros((16, 2))), 0.0)
 
 
 def test_stand_still():
