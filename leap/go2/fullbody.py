@@ -69,6 +69,7 @@ from leap.learn.env import NavEnv, TilePool
 from leap.learn.env.config import EnvConfig, Variant
 from leap.learn.env.dynamics import border_band, wrap_angle
 from leap.learn.env.env import BodyAdvance
+from leap.learn.evaluate.episodes import outcome_record
 from leap.learn.evaluate.protocol import check_families
 from leap.learn.evaluate.report import _json_safe, _label, _mean_std, runs_json
 
@@ -603,28 +604,18 @@ def run_layout(
             finish = running.clone() if capped else done
             for j in finish.nonzero()[:, 0].tolist():
                 ended = bool(done[j])
-                s, f, t = (bool(info[k][j]) and ended for k in ("success", "fall", "timeout"))
-                fam, layout, ep = rows[j]
-                end_xy = (env.end_xy[j] if ended else env.xy[j]).tolist()
-                outcomes[j] = {
-                    "method": run.name,
-                    "seed": run.seed,
-                    "family": fam,
-                    "layout": layout,
-                    "episode": ep,
-                    "difficulty": float(difficulty),
-                    "outcome": "success" if s else "fall" if f else "timeout",
-                    "success": s,
-                    "fall": f,
-                    "timeout": t or not ended,
-                    "out_of_tile": bool(info["out_of_tile"][j]) and f,
-                    "capped": not ended,
-                    "steps": int(info["episode_length"][j]) if ended else steps,
-                    "time_to_goal": round(int(info["episode_length"][j]) * cfg.dt, 6) if s else None,
-                    "episode_return": float(info["episode_return"][j]) if ended else None,
-                    "spawn_xy": [round(v, 6) for v in spawn[j].tolist()],
-                    "end_xy": [round(v, 6) for v in end_xy],
-                }
+                outcomes[j] = outcome_record(
+                    run,
+                    info,
+                    j,
+                    row=rows[j],
+                    difficulty=difficulty,
+                    dt=cfg.dt,
+                    ended=ended,
+                    steps=steps,
+                    spawn_xy=spawn[j].tolist(),
+                    end_xy=(env.end_xy[j] if ended else env.xy[j]).tolist(),
+                )
             running &= ~finish
             ctrl.reset(env, info["done"])
     finally:

@@ -130,6 +130,60 @@ def _outcome_name(success: bool, fall: bool, timeout: bool) -> str:
     return "success" if success else "fall" if fall else "timeout" if timeout else "unfinished"
 
 
+def outcome_record(
+    run: Run,
+    info: dict[str, torch.Tensor],
+    j: int,
+    *,
+    row: tuple[str, int, int],
+    difficulty: float,
+    dt: float,
+    ended: bool,
+    steps: int,
+    spawn_xy: Sequence[float],
+    end_xy: Sequence[float],
+) -> dict:
+    """The outcome dict of environment ``j`` when its episode finishes (keys in docs/evaluation.md).
+
+    Shared by ``leap-eval`` and the full-body evaluation (``leap.go2.fullbody``).
+
+    Args:
+        run: The agent (its ``name`` and ``seed`` label the record).
+        info: The ``info`` of the step that finished it (``success``, ``fall``, ``timeout``,
+            ``out_of_tile``, ``episode_length``, ``episode_return``: (N,) tensors).
+        j: Environment index in the batch.
+        row: (family, layout seed, episode index).
+        difficulty: Spawn distance d of the episode.
+        dt: Control period [s] (``time_to_goal`` = episode length · dt).
+        ended: False when the episode was cut by a step cap (recorded as a ``capped`` timeout).
+        steps: Control steps run so far in the batch (the length of a capped episode).
+        spawn_xy, end_xy: Spawn and final body positions [m].
+    """
+    s, f, t = (bool(info[k][j]) and ended for k in ("success", "fall", "timeout"))
+    t = t or not ended
+    fam, layout, ep = row
+    length = int(info["episode_length"][j])
+    return {
+        "method": run.name,
+        "seed": run.seed,
+        "family": fam,
+        "layout": layout,
+        "episode": ep,
+        "difficulty": float(difficulty),
+        "outcome": _outcome_name(s, f, t),
+        "success": s,
+        "fall": f,
+        "timeout": t,
+        "out_of_tile": bool(info["out_of_tile"][j]) and f,
+        "capped": not ended,
+        "steps": length if ended else int(steps),
+        "time_to_goal": round(length * dt, 6) if s else None,
+        "episode_return": float(info["episode_return"][j]) if ended else None,
+        "spawn_xy": [round(float(v), 6) for v in spawn_xy],
+        "end_xy": [round(float(v), 6) for v in end_xy],
+    }
+
+
 def run_episodes(
     run: Run,
     pool: TilePool,
@@ -208,29 +262,18 @@ def run_episodes(
             for j in finish.nonzero()[:, 0].tolist():
                 ended = bool(done[j])
                 end_xy = (env.end_xy[j] if ended else env.xy[j]).tolist()
-                s, f, t = (bool(info[k][j]) and ended for k in ("success", "fall", "timeout"))
-                if not ended:
-                    t = True
-                fam, layout, ep, _ = rows[chunk[j]]
-                outcomes[chunk[j]] = {
-                    "method": run.name,
-                    "seed": run.seed,
-                    "family": fam,
-                    "layout": layout,
-                    "episode": ep,
-                    "difficulty": float(difficulty),
-                    "outcome": _outcome_name(s, f, t),
-                    "success": s,
-                    "fall": f,
-                    "timeout": t,
-                    "out_of_tile": bool(info["out_of_tile"][j]) and ended and f,
-                    "capped": not ended,
-                    "steps": int(info["episode_length"][j]) if ended else steps,
-                    "time_to_goal": round(int(info["episode_length"][j]) * cfg.dt, 6) if s else None,
-                    "episode_return": float(info["episode_return"][j]) if ended else None,
-                    "spawn_xy": [round(v, 6) for v in spawn[j].tolist()],
-                    "end_xy": [round(v, 6) for v in end_xy],
-                }
+                outcomes[chunk[j]] = outcome_record(
+                    run,
+                    info,
+                    j,
+                    row=rows[chunk[j]][:3],
+                    difficulty=difficulty,
+                    dt=cfg.dt,
+                    ended=ended,
+                    steps=steps,
+                    spawn_xy=spawn[j].tolist(),
+                    end_xy=end_xy,
+                )
                 if j in local:
                     local[j].end_xy = tuple(end_xy)
                     local[j].outcome = outcomes[chunk[j]]["outcome"]
