@@ -120,6 +120,7 @@ def eval_nav(
     families: tuple[Family, ...] = ("islands", "crests", "pillars", "bridges", "decoys"),
     layouts: int = 20,
     episodes: int = 6,
+    difficulty: float = 1.0,
     eval_seed: int = 0,
     max_steps: int | None = None,
     backend: str | None = None,
@@ -141,6 +142,8 @@ def eval_nav(
         families: Terrain families.
         layouts: Held-out layouts per family (seeds 1_000_000 + k, as leap-eval's).
         episodes: Episodes per layout (one batch of Go2s).
+        difficulty: Spawn distance d ∈ [0, 1] along the waypoint chain (1: Table II's protocol; small
+            d starts next to the goal, as leap-eval's robustness sweep).
         eval_seed: Base seed of the episode randomisation.
         max_steps: Cap per episode [control steps, 0.1 s] for quick runs (capped episodes count as
             timeouts); default: the §5 time budget alone.
@@ -156,16 +159,17 @@ def eval_nav(
 
     if threads > 0:
         torch.set_num_threads(threads)
-    cfg = FullBodyEvalConfig(
-        families=tuple(families),
-        layouts=layouts,
-        episodes=episodes,
-        eval_seed=eval_seed,
-        backend=backend,
-        max_steps=max_steps,
-        nthread=nthread,
-    )
     try:
+        cfg = FullBodyEvalConfig(
+            families=tuple(families),
+            layouts=layouts,
+            episodes=episodes,
+            difficulty=difficulty,
+            eval_seed=eval_seed,
+            backend=backend,
+            max_steps=max_steps,
+            nthread=nthread,
+        )
         summary, paths = main_eval_nav(
             checkpoints=list(checkpoint), loco_policy=loco_policy or None, config=cfg, out=out, quiet=quiet
         )

@@ -264,15 +264,29 @@ def test_cli_tiny_eval_nav_writes_its_json(tmp_path, capsys):
             "islands",
             "--max-steps",
             "2",
+            "--difficulty",
+            "0.25",
             "--quiet",
             "--out",
             str(tmp_path),
         ]
     )
     doc = json.loads((tmp_path / "results.json").read_text())
+    assert doc["config"]["difficulty"] == 0.25
     assert doc["heldout_seeds"] == [C.HELDOUT_SEED_OFFSET]
     (ep,) = doc["episodes"]
     assert ep["method"] == "active" and ep["family"] == "islands" and ep["capped"] and ep["timeout"]
     assert ep["steps"] == 2
     assert doc["summary"]["active"]["families"]["islands"]["timeout"] == [100.0, 0.0]
     assert "| `islands` |" in (tmp_path / "table.md").read_text()
+
+
+def test_cli_eval_nav_rejects_a_difficulty_outside_0_1(tmp_path, capsys):
+    """A spawn distance outside [0, 1] is a clean CLI error (exit 2) naming the argument, and writes nothing."""
+    from leap.go2.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["eval-nav", "--difficulty", "1.5", "--layouts", "1", "--out", str(tmp_path / "o")])
+    assert e.value.code == 2
+    assert "difficulty must lie in [0, 1], got 1.5" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
