@@ -142,6 +142,62 @@ def _no_distribution_validation() -> Iterator[None]:
         torch.distributions.Distribution.set_default_validate_args(before)
 
 
+class _HostStats:
+    """Rollout statistics of the NumPy :class:`LocoEnv`, gathered on the host step by step."""
+
+    def __init__(self) -> None:
+        self.err_v: list[np.ndarray] = []
+        self.err_w: list[np.ndarray] = []
+        self.falls = self.dones = 0
+        self.episodes: dict[str, list[float]] = {}
+
+    def add(self, base: dict[str, Any], cmd: Any, done: Any, info: dict[str, Any]) -> None:
+        """One step: tracking errors of the envs still running (finished ones have a new command)."""
+        self.err_v.append(np.abs(base["v_body"][:, 0] - np.where(done, np.nan, cmd[:, 0])))
+        self.err_w.append(np.abs(base["omega"][:, 2] - np.where(done, np.nan, cmd[:, 1])))
+        self.falls += int(info["fall"].sum())
+        self.dones += int(done.sum())
+        for k, v in info.get("episode", {}).items():
+            self.episodes.setdefault(k, []).append(v)
+
+    def read(self, env: LocoEnv) -> tuple[float, float, int, int, dict[str, list[float]]]:
+        """(mean |v error|, mean |ψ̇ error|, falls, dones, episode sums) of the rollout."""
+        return (
+            float(np.nanmean(self.err_v)),
+            float(np.nanmean(self.err_w)),
+            self.falls,
+            self.dones,
+            self.episodes,
+        )
+
+
+class _DeviceStats:
+    """Rollout statistics of :class:`TorchLocoEnv`, summed on the device and read once (one sync)."""
+
+    def __init__(self, device: torch.device) -> None:
+        self.acc = torch.zeros(5, dtype=torch.float64, device=device)  # Σ|e_v|, Σ|e_ψ̇|, n_alive, falls, dones
+
+    def add(self, base: dict[str, Any], cmd: Any, done: Any, info: dict[str, Any]) -> None:
+        alive = (~done).double()
+        self.acc += torch.stack(
+            [
+                ((base["v_body"][:, 0] - cmd[:, 0]).abs().double() * alive).sum(),
+                ((base["omega"][:, 2] - cmd[:, 1]).abs().double() * alive).sum(),
+                alive.sum(),
+                info["fall"].double().sum(),
+                done.double().sum(),
+            ]
+        )
+
+    def read(self, env: TorchLocoEnv) -> tuple[float, float, int, int, dict[str, list[float]]]:
+        """As :meth:`_HostStats.read`; also checks the simulator's overflow bits (the same sync)."""
+        env.sim.check_overflow()
+        sv, sw, n_alive, n_fall, n_done = self.acc.tolist()
+        err_v = sv / n_alive if n_alive else math.nan
+        err_w = sw / n_alive if n_alive else math.nan
+        return err_v, err_w, int(n_fall), int(n_done), {k: [v] for k, v in env.pop_episode_stats().items()}
+
+
 def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
     """Run (or resume) training; returns the last iteration's log record."""
     torch.set_num_threads(cfg.torch_threads)
@@ -182,7 +238,6 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
         env.obs, env.critic_obs = env._observe()
     t_start = time.monotonic()
     record: dict[str, Any] = {}
-    ep_stats: dict[str, list[float]] = {}
 
     def to_dev(x: np.ndarray | torch.Tensor) -> torch.Tensor:
         if isinstance(x, torch.Tensor):
@@ -217,11 +272,7 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
             k: []
             for k in ("obs", "critic_obs", "actions", "mu", "sigma", "log_prob", "values", "rewards", "dones")
         }
-        track_v, track_w, falls, dones_n = [], [], 0, 0
-        if (
-            on_device
-        ):  # device accumulators, read once after the rollout: Σ|e_v|, Σ|e_ψ̇|, n_alive, falls, dones
-            acc = torch.zeros(5, dtype=torch.float64, device=env.device)
+        stats_acc = _DeviceStats(env.device) if on_device else _HostStats()
         # On the device path, no torch.distributions checks either (they synchronise every step).
         no_check = _no_distribution_validation() if on_device else contextlib.nullcontext()
         with torch.no_grad(), no_check:
@@ -248,38 +299,11 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
                     ("dones", to_dev(done).float()),
                 ):
                     buf[k].append(v)
-                b = info["base"]
-                cmd = env.command  # after reset the command of reset envs is new; done envs are left out
-                if on_device:
-                    alive = (~done).double()
-                    acc += torch.stack(
-                        [
-                            ((b["v_body"][:, 0] - cmd[:, 0]).abs().double() * alive).sum(),
-                            ((b["omega"][:, 2] - cmd[:, 1]).abs().double() * alive).sum(),
-                            alive.sum(),
-                            info["fall"].double().sum(),
-                            done.double().sum(),
-                        ]
-                    )
-                else:
-                    track_v.append(np.abs(b["v_body"][:, 0] - np.where(done, np.nan, cmd[:, 0])))
-                    track_w.append(np.abs(b["omega"][:, 2] - np.where(done, np.nan, cmd[:, 1])))
-                    falls += int(info["fall"].sum())
-                    dones_n += int(done.sum())
-                    if "episode" in info:
-                        for k, v in info["episode"].items():
-                            ep_stats.setdefault(k, []).append(v)
+                # after a reset the command of reset envs is new; done envs are left out
+                stats_acc.add(info["base"], env.command, done, info)
                 obs, cobs = to_dev(nobs), to_dev(ncobs)
             last_value = policy.value(cobs)
-        if on_device:  # the iteration's one synchronisation of the environment
-            env.sim.check_overflow()
-            sv, sw, n_alive, n_fall, n_done = acc.tolist()
-            err_v = sv / n_alive if n_alive else math.nan
-            err_w = sw / n_alive if n_alive else math.nan
-            falls, dones_n = int(n_fall), int(n_done)
-            ep_stats = {k: [v] for k, v in env.pop_episode_stats().items()}
-        else:
-            err_v, err_w = float(np.nanmean(track_v)), float(np.nanmean(track_w))
+        err_v, err_w, falls, dones_n, ep_stats = stats_acc.read(env)  # on the device: one sync
         batch = {k: torch.stack(v) for k, v in buf.items()} | {"last_value": last_value}
         stats = ppo.update(batch)
         # Normaliser statistics are frozen during a rollout and its update (so the stored μ, σ and
@@ -302,7 +326,6 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
             **{k: round(v, 5) for k, v in stats.items()},
             **{f"ep/{k}": round(float(np.mean(v)), 5) for k, v in ep_stats.items()},
         }
-        ep_stats = {}
         if log:
             _append_jsonl(log_path, record)
         if it % cfg.save_every == 0:
