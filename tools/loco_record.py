@@ -4,20 +4,20 @@
         --machine "..." --command "..." --preset "..." --verdict "..."
 
 RUN_DIR holds the run's ``train_log.jsonl``; EVAL_JSON is ``leap-go2 eval-loco``'s ``eval.json`` of the
-same policy. Log lines after the policy's own iteration (a run resumed after the export) are left out. The record keeps the whole-run summary (:func:`leap.go2.train.training_summary`), the
-learning curve every 100 iterations, the evaluation, and the stated verdict; it is written atomically.
+same policy. Log lines after the policy's own iteration (a run resumed after the export) are left
+out. The record keeps the run's summary up to the policy (:func:`leap.go2.train.summarize_records`),
+the learning curve every 100 iterations, the evaluation, and the stated verdict; it is written
+atomically.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import tempfile
 from pathlib import Path
 
-import torch
-
-from leap.go2.train import training_summary
+from leap.go2.evaluate import load_policy
+from leap.go2.train import summarize_records
 from leap.learn.evaluate import write_text_atomic
 
 CURVE_KEYS = (
@@ -45,13 +45,11 @@ def main() -> None:
     ap.add_argument("--verdict", required=True)
     ap.add_argument("--window", type=int, default=100, help="iterations averaged for first/last")
     a = ap.parse_args()
-    upto = int(torch.load(a.policy, map_location="cpu", weights_only=False)["record"]["iteration"])
+    upto = int(load_policy(a.policy)[1]["record"]["iteration"])
     lines = [json.loads(x) for x in (a.run_dir / "train_log.jsonl").read_text().splitlines() if x.strip()]
     lines = [r for r in lines if r["iteration"] <= upto]
     if not lines or lines[-1]["iteration"] != upto:
         raise SystemExit(f"{a.run_dir}/train_log.jsonl has no line for the policy's iteration {upto}")
-    log = Path(tempfile.mkdtemp()) / "train_log.jsonl"
-    log.write_text("".join(json.dumps(r) + "\n" for r in lines))
     curve = [
         {k: (round(r[k], 4) if isinstance(r.get(k), float) else r.get(k)) for k in CURVE_KEYS}
         for r in lines[::100] + lines[-1:]
@@ -61,7 +59,7 @@ def main() -> None:
         "machine": a.machine,
         "command": a.command,
         "preset": a.preset,
-        "training": training_summary(log, last=a.window),
+        "training": summarize_records(lines, last=a.window),
         "curve_every_100_iterations": curve,
         "evaluation": json.loads(a.eval_json.read_text()),
         "verdict": a.verdict,

@@ -338,15 +338,22 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
 
 
 def training_summary(log_path: str | os.PathLike, *, last: int = 50) -> dict[str, Any]:
-    """Summarise a ``train_log.jsonl``: totals, and means over the first and the last ``last`` iterations.
+    """Summarise a ``train_log.jsonl``: :func:`summarize_records` of its lines."""
+    lines = [json.loads(x) for x in Path(log_path).read_text().splitlines() if x.strip()]
+    if not lines:
+        raise ValueError(f"{str(log_path)!r} holds no training records")
+    return summarize_records(lines, last=last)
+
+
+def summarize_records(lines: list[dict[str, Any]], *, last: int = 50) -> dict[str, Any]:
+    """Totals of a run's log records, and means over the first and the last ``last`` iterations.
 
     Returns:
         ``iterations``, ``total_steps``, ``wall_s`` and, for ``mean_step_reward``, ``track_err_v``,
         ``track_err_yaw_rate``, ``falls_per_step`` and ``mean_level``, ``first`` and ``last`` means.
     """
-    lines = [json.loads(x) for x in Path(log_path).read_text().splitlines() if x.strip()]
     if not lines:
-        raise ValueError(f"{str(log_path)!r} holds no training records")
+        raise ValueError("lines must hold at least one training record")
     keys = ("mean_step_reward", "track_err_v", "track_err_yaw_rate", "falls_per_step", "mean_level")
     head, tail = lines[:last], lines[-last:]
     return {
