@@ -78,7 +78,8 @@ class EnvConfig:
     terrain: TerrainConfig = field(default_factory=TerrainConfig)
     """Map layout."""
     curriculum: bool = True
-    """Move an env up a difficulty row after walking out of its patch, down after walking < half the command."""
+    """Move an env up a difficulty row after walking most of the commanded distance across its patch, down
+    after walking less than half of it (:func:`curriculum_moves`)."""
     max_init_level: int = 1
     """Initial rows are drawn from 0 … max_init_level."""
     weights: R.RewardWeights = field(default_factory=R.RewardWeights)
@@ -127,6 +128,61 @@ def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
         ],
         1,
     )
+
+
+CURRICULUM_MIN_WALK = 1.0
+"""An env moves up a row only after walking at least this far from its spawn [m]: past the first pit
+ring, two step risers or onto a plank (every patch's feature starts ≤ 0.6 m from its centre)."""
+CURRICULUM_UP_FRACTION = 0.75
+"""… and at least this fraction of the distance its commands asked for (or half a patch)."""
+CURRICULUM_DOWN_FRACTION = 0.5
+"""An env moves down a row when it walked less than this fraction of the commanded distance."""
+
+
+def advance_command_odometry(odom: Any, command: Any, dt: float) -> Any:
+    """One control step of the pose a robot would reach by following its twist commands exactly.
+
+    The curriculum compares the distance walked with this, not with |v|·t: commands change every
+    ``command_resample_s`` and carry a yaw rate, so the commanded path is a chain of arcs whose end can
+    lie much closer to the spawn than its length (a 1 m/s, 1.5 rad/s command circles within 1.3 m).
+
+    Args:
+        odom: (N, 3) pose (x [m], y [m], θ [rad]) in the spawn frame (zeros at reset).
+        command: (N, 2) twist (v [m/s], ψ̇ [rad/s]).
+        dt: Control period [s].
+
+    Returns:
+        The next pose, (N, 3), exact for a command held over the step; NumPy in, NumPy out, a tensor
+        in, a tensor out.
+    """
+    xp = R._ns(odom)
+    v, w = command[:, 0], command[:, 1]
+    th = odom[:, 2] + 0.5 * w * dt  # the chord of an arc points along its mid heading …
+    chord = v * dt * xp.sinc(w * dt / (2 * math.pi))  # … and is 2 (v/ω) sin(ω dt / 2) long
+    return xp.stack(
+        [odom[:, 0] + chord * xp.cos(th), odom[:, 1] + chord * xp.sin(th), odom[:, 2] + w * dt], -1
+    )
+
+
+def curriculum_moves(walked: Any, commanded: Any, fell: Any, patch: float) -> tuple[Any, Any]:
+    """Row changes of finished episodes (IsaacLab's ``terrain_levels_vel`` rule, on commanded distance).
+
+    Args:
+        walked: (N,) distance of the base from its spawn at the episode's end [m].
+        commanded: (N,) distance of the command odometry's end from the spawn [m]
+            (:func:`advance_command_odometry`).
+        fell: (N,) bool, the episode ended in a fall.
+        patch: Patch side [m].
+
+    Returns:
+        ``(up, down)``, (N,) bool each, never both: up when the robot did not fall and walked
+        ≥ ``CURRICULUM_MIN_WALK`` and ≥ min(½ patch, ``CURRICULUM_UP_FRACTION`` · commanded); down when
+        it walked < ``CURRICULUM_DOWN_FRACTION`` · commanded.
+    """
+    target = (CURRICULUM_UP_FRACTION * commanded).clip(max=0.5 * patch)
+    up = ~fell & (walked >= CURRICULUM_MIN_WALK) & (walked >= target)
+    down = (walked < CURRICULUM_DOWN_FRACTION * commanded) & ~up
+    return up, down
 
 
 def is_fall(gravity_body: np.ndarray, base_force: np.ndarray, weight: np.ndarray | float) -> np.ndarray:
@@ -198,6 +254,8 @@ class LocoEnv:
         self.level = self.rng.integers(0, config.max_init_level + 1, n)
         self.kind = self.rng.integers(0, len(KINDS), n)
         self.spawn_xy = np.zeros((n, 2))
+        self.command_odom = np.zeros((n, 3))
+        self._fell = np.zeros(n, bool)
         self.params = np.zeros((n, 3))  # friction, mass offset, motor strength
         self.episode_sums = {k: np.zeros(n) for k in config.weights.names()}
         self._critic_pattern = scan.critic_pattern()
@@ -220,10 +278,8 @@ class LocoEnv:
         if self.loco_terrain is None or not self.cfg.curriculum or len(index) == 0:
             return
         walked = np.linalg.norm(self.sim.qpos[index, :2] - self.spawn_xy[index], axis=1)
-        patch = self.loco_terrain.config.patch
-        up = walked > 0.5 * patch
-        expected = np.abs(self.command[index, 0]) * self.step_count[index] * self.dt
-        down = (walked < 0.5 * expected) & ~up
+        commanded = np.linalg.norm(self.command_odom[index, :2], axis=1)
+        up, down = curriculum_moves(walked, commanded, self._fell[index], self.loco_terrain.config.patch)
         levels = self.loco_terrain.config.levels
         lv = self.level[index] + up.astype(int) - down.astype(int)
         over = lv >= levels
@@ -269,6 +325,8 @@ class LocoEnv:
         self.params[index] = np.stack([fr, mo, ms], axis=-1)
         self.base_weight[index] = (PUBLISHED_TOTAL_MASS + mo) * GRAVITY
         self.spawn_xy[index] = xy
+        self.command_odom[index] = 0
+        self._fell[index] = False
         self.liftoff_xy[index] = xy[:, None, :]
         self.step_count[index] = 0
         self.action[index] = 0
@@ -344,6 +402,7 @@ class LocoEnv:
         sd = self.sim.step(target, DECIMATION)
         self._sensordata = sd
         self.step_count += 1
+        self.command_odom = advance_command_odometry(self.command_odom, self.command, self.dt)
         b = self.base_frame()
         foot_force = sd[:, :, SENSOR_FOOT_TOUCH].max(axis=1)
         base_force = sd[:, :, SENSOR_BASE_TOUCH].max(axis=1)[:, 0]
@@ -423,6 +482,7 @@ class LocoEnv:
             idx = np.flatnonzero(done)
             info["episode"] = {k: float(v[idx].mean()) for k, v in self.episode_sums.items()}
             info["episode"]["length_s"] = float(self.step_count[idx].mean() * self.dt)
+            self._fell[idx] = fall[idx]
             self.reset_envs(idx)
         resample = (self.step_count % self.resample_steps == 0) & ~done & (self.step_count > 0)
         if resample.any():

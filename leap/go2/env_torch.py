@@ -32,7 +32,15 @@ from torch import Tensor
 from leap import constants as C
 from leap.go2 import rewards as R
 from leap.go2 import scan
-from leap.go2.env import CONTACT_THRESHOLD, GRAVITY, EnvConfig, is_fall, quat_to_matrix
+from leap.go2.env import (
+    CONTACT_THRESHOLD,
+    GRAVITY,
+    EnvConfig,
+    advance_command_odometry,
+    curriculum_moves,
+    is_fall,
+    quat_to_matrix,
+)
 from leap.go2.model import (
     DECIMATION,
     FOOT_RADIUS,
@@ -133,6 +141,8 @@ class TorchLocoEnv:
         self.level = self._randint(0, config.max_init_level + 1, (n,))
         self.kind = self._randint(0, len(KINDS), (n,))
         self.spawn_xy = torch.zeros((n, 2), device=dev)
+        self.command_odom = torch.zeros((n, 3), device=dev)
+        self._fell = torch.zeros(n, dtype=torch.bool, device=dev)
         self.params = torch.zeros((n, 3), device=dev)  # friction, mass offset, motor strength
         # Per-term weights · dt as one vector (the terms in RewardWeights order; termination last, per step).
         self._names = (*(k for k in config.weights.names() if k != "termination"), "termination")
@@ -175,10 +185,8 @@ class TorchLocoEnv:
         if self.loco_terrain is None or not self.cfg.curriculum:
             return
         walked = torch.linalg.vector_norm(self.sim.torch["qpos"][:, :2] - self.spawn_xy, dim=1)
-        patch = self.loco_terrain.config.patch
-        up = walked > 0.5 * patch
-        expected = self.command[:, 0].abs() * self.step_count * self.dt
-        down = (walked < 0.5 * expected) & ~up
+        commanded = torch.linalg.vector_norm(self.command_odom[:, :2], dim=1)
+        up, down = curriculum_moves(walked, commanded, self._fell, self.loco_terrain.config.patch)
         levels = self.loco_terrain.config.levels
         lv = self.level + up.long() - down.long()
         lv = torch.where(lv >= levels, self._randint(0, levels, lv.shape), lv)  # solved the top: anywhere
@@ -229,6 +237,8 @@ class TorchLocoEnv:
         self.params = torch.where(m1, torch.stack([fr, mo, ms], dim=-1), self.params)
         self.base_weight = torch.where(mask, (PUBLISHED_TOTAL_MASS + mo) * GRAVITY, self.base_weight)
         self.spawn_xy = torch.where(m1, xy, self.spawn_xy)
+        self.command_odom = self.command_odom.masked_fill(m1, 0.0)
+        self._fell = self._fell & ~mask
         self.liftoff_xy = torch.where(m2, xy[:, None, :], self.liftoff_xy)
         self.step_count = self.step_count.masked_fill(mask, 0)
         self.action = self.action.masked_fill(m1, 0.0)
@@ -312,6 +322,7 @@ class TorchLocoEnv:
         )
         sd = self.sim.step_torch(target.contiguous(), DECIMATION)  # (nstep, N, 45), a reused buffer
         self.step_count = self.step_count + 1
+        self.command_odom = advance_command_odometry(self.command_odom, self.command, self.dt)
         b = self.base_frame()
         foot_force = sd[:, :, SENSOR_FOOT_TOUCH].amax(dim=0)
         base_force = sd[:, :, SENSOR_BASE_TOUCH].amax(dim=0)[:, 0]
@@ -389,6 +400,7 @@ class TorchLocoEnv:
         self._ep_acc += (self._sums.double() * donef[:, None]).sum(dim=0)
         self._ep_len += (self.step_count.double() * donef).sum() * self.dt
         self._ep_count += done.sum()
+        self._fell = fall
         self.reset_envs(done)
         resample = (self.step_count % self.resample_steps == 0) & ~done & (self.step_count > 0)
         self._sample_commands(resample)

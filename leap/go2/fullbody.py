@@ -71,7 +71,7 @@ from leap.learn.env.dynamics import border_band, wrap_angle
 from leap.learn.env.env import BodyAdvance
 from leap.learn.evaluate.episodes import outcome_record
 from leap.learn.evaluate.protocol import check_families
-from leap.learn.evaluate.report import _json_safe, _label, _mean_std, runs_json
+from leap.learn.evaluate.report import json_safe, mean_std, row_label, runs_json
 
 __all__ = [
     "OBSERVED_MIN_COUNT",
@@ -739,7 +739,7 @@ def summarize_fullbody(episodes: Sequence[dict], families: Sequence[str]) -> dic
             "episodes": len(mine),
             "families": {
                 g: {
-                    **{k: _mean_std(per[g][k]) for k in ("success", "fall", "timeout")},
+                    **{k: mean_std(per[g][k]) for k in ("success", "fall", "timeout")},
                     "median_time_to_goal": float(np.mean(per[g]["ttg"])) if per[g]["ttg"] else None,
                 }
                 for g in (*families, "mean")
@@ -756,7 +756,7 @@ def markdown_table(
     names = list(summary)
     lines = []
     if config is not None:
-        seeds = ", ".join(f"{_label(n)} {len(summary[n]['seeds'])}" for n in names)
+        seeds = ", ".join(f"{row_label(n)} {len(summary[n]['seeds'])}" for n in names)
         lines += [
             f"Full-body transfer (Go2 in MuJoCo): goal-reach success (%, mean ± std over seeds) and, in "
             f"parentheses, the median time to goal (s) over successful episodes, averaged over seeds; "
@@ -764,7 +764,7 @@ def markdown_table(
             f"d = {config.difficulty:g}. Seeds: {seeds}.",
             "",
         ]
-    head = ["", *[_label(n) for n in names]]
+    head = ["", *[row_label(n) for n in names]]
     lines.append("| " + " | ".join(head) + " |")
     lines.append("|" + "|".join(["---"] + [":---:"] * len(names)) + "|")
 
@@ -819,7 +819,7 @@ def write_outputs(
     }
     return {
         "table": write_text_atomic(out / "table.md", markdown_table(summary, config.families, config=config)),
-        "json": write_text_atomic(out / "results.json", json.dumps(_json_safe(doc), indent=1) + "\n"),
+        "json": write_text_atomic(out / "results.json", json.dumps(json_safe(doc), indent=1) + "\n"),
     }
 
 

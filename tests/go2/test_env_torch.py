@@ -206,6 +206,7 @@ def test_torch_env_equals_numpy_env_step_for_step():
         for k, v in i1["terms"].items():
             np.testing.assert_allclose(_np(i2["terms"][k]), v, atol=1e-3, rtol=1e-3, err_msg=f"{k} step {t}")
         np.testing.assert_array_equal(_np(env.step_count), ref.step_count)
+        np.testing.assert_allclose(_np(env.command_odom), ref.command_odom, atol=1e-5)
         falls.append(i1["fall"].copy())
     assert np.array(falls)[:, 1].any() and not np.array(falls)[:, [0, 2]].any()  # the flip was a fall
     stats = env.pop_episode_stats()
@@ -239,6 +240,7 @@ def test_reset_writes_only_the_reset_worlds():
         "liftoff_xy",
         "params",
         "spawn_xy",
+        "command_odom",
     )
     env_before = {k: getattr(env, k).clone() for k in names}
     mask = torch.tensor([False, True, False, True])

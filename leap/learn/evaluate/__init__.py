@@ -52,12 +52,12 @@ from leap.learn.evaluate.protocol import (
 from leap.learn.evaluate.protocol import EvalResult as EvalResult
 from leap.learn.evaluate.protocol import _rows as _rows
 from leap.learn.evaluate.report import VARIANT_ORDER, markdown_table, summarize, summarize_robustness
-from leap.learn.evaluate.report import _json_safe as _json_safe
-from leap.learn.evaluate.report import _label as _label
-from leap.learn.evaluate.report import _mean_std as _mean_std
 from leap.learn.evaluate.report import _pm as _pm
 from leap.learn.evaluate.report import _row_order as _row_order
+from leap.learn.evaluate.report import json_safe as json_safe
+from leap.learn.evaluate.report import mean_std as mean_std
 from leap.learn.evaluate.report import results_json as results_json
+from leap.learn.evaluate.report import row_label as row_label
 from leap.learn.evaluate.report import write_outputs as write_outputs
 from leap.learn.evaluate.report import write_text_atomic as write_text_atomic
 from leap.learn.evaluate.runs import PLANNER_CAMERA as PLANNER_CAMERA

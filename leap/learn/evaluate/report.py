@@ -34,7 +34,7 @@ def _row_order(names: Sequence[str]) -> list[str]:
     return sorted(set(names), key=key)
 
 
-def _mean_std(values: Sequence[float]) -> tuple[float, float]:
+def mean_std(values: Sequence[float]) -> tuple[float, float]:
     """Mean and population standard deviation (ddof = 0, NumPy's default) over seeds."""
     v = np.asarray(values, np.float64)
     return float(v.mean()), float(v.std())
@@ -82,18 +82,16 @@ def summarize(episodes: Sequence[dict], families: Sequence[str]) -> dict[str, di
             "seeds": seeds,
             "per_seed": per_seed,
             "episodes": len(mine),
-            "success": {
-                k: _mean_std([per_seed[s]["success"][k] for s in seeds]) for k in (*families, "mean")
-            },
+            "success": {k: mean_std([per_seed[s]["success"][k] for s in seeds]) for k in (*families, "mean")},
         }
         for k in ("fall", "timeout", "out_of_tile"):
-            stats[k] = _mean_std([per_seed[s][k] for s in seeds])
+            stats[k] = mean_std([per_seed[s][k] for s in seeds])
         times = [
             per_seed[s]["median_time_to_goal"]
             for s in seeds
             if per_seed[s]["median_time_to_goal"] is not None
         ]
-        stats["median_time_to_goal"] = _mean_std(times) if times else None
+        stats["median_time_to_goal"] = mean_std(times) if times else None
         out[name] = stats
     return out
 
@@ -108,7 +106,7 @@ def summarize_robustness(episodes: Sequence[dict]) -> dict[str, dict[float, dict
             at = [e for e in mine if e["difficulty"] == d]
             seeds = sorted(set(e["seed"] for e in at))
             rates = {
-                k: _mean_std([100.0 * np.mean([e[k] for e in at if e["seed"] == s]) for s in seeds])
+                k: mean_std([100.0 * np.mean([e[k] for e in at if e["seed"] == s]) for s in seeds])
                 for k in ("success", "fall", "timeout")
             }
             out[name][d] = rates
@@ -119,7 +117,8 @@ def _pm(ms: tuple[float, float] | None, digits: int = 1) -> str:
     return "—" if ms is None else f"{ms[0]:.{digits}f} ± {ms[1]:.{digits}f}"
 
 
-def _label(name: str) -> str:
+def row_label(name: str) -> str:
+    """The table label of a run: the variant's display name, or the scripted planner's name."""
     labels = {"passive": "Passive", "sweep": "Sweep", "active": "Active (**LEAP**)", "gt": "GT (oracle)"}
     if name.startswith(PLANNER_PREFIX):
         return f"`{name}` (scripted baseline)"
@@ -144,7 +143,7 @@ def markdown_table(
     lines.append("|" + "|".join(["---"] + [":---:"] * (len(head) - 1)) + "|")
     for name, st in summary.items():
         cells = [
-            _label(name),
+            row_label(name),
             *[_pm(st["success"][f]) for f in families],
             _pm(st["success"]["mean"]),
             str(len(st["seeds"])),
@@ -160,7 +159,7 @@ def markdown_table(
     lines.append("|---|:---:|:---:|:---:|:---:|:---:|")
     for name, st in summary.items():
         lines.append(
-            f"| {_label(name)} | {_pm(st['fall'])} | {_pm(st['timeout'])} | {_pm(st['out_of_tile'])} | "
+            f"| {row_label(name)} | {_pm(st['fall'])} | {_pm(st['timeout'])} | {_pm(st['out_of_tile'])} | "
             f"{_pm(st['median_time_to_goal'])} | {st['episodes']} |"
         )
     if any(n.startswith(PLANNER_PREFIX) for n in summary):
@@ -189,11 +188,12 @@ def write_text_atomic(path: Path, text: str) -> Path:
     return path
 
 
-def _json_safe(x: Any) -> Any:
+def json_safe(x: Any) -> Any:
+    """``x`` with tuple → list, keys → str and NaN/±inf → None (strict JSON; nested dicts and lists)."""
     if isinstance(x, dict):
-        return {str(k): _json_safe(v) for k, v in x.items()}
+        return {str(k): json_safe(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_json_safe(v) for v in x]
+        return [json_safe(v) for v in x]
     if isinstance(x, float) and not math.isfinite(x):
         return None
     return x
@@ -238,7 +238,7 @@ def results_json(result: EvalResult, runs: Sequence[Run]) -> str:
         "episodes": result.episodes,
         "robustness_episodes": result.robustness,
     }
-    return json.dumps(_json_safe(doc), indent=1, sort_keys=False) + "\n"
+    return json.dumps(json_safe(doc), indent=1, sort_keys=False) + "\n"
 
 
 def write_outputs(result: EvalResult, runs: Sequence[Run], out_dir: str | os.PathLike) -> dict[str, Path]:

@@ -1,0 +1,132 @@
+"""The terrain curriculum: command odometry, the row-change rule, and its wiring in both environments."""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from leap.go2.env import (
+    CURRICULUM_MIN_WALK,
+    EnvConfig,
+    LocoEnv,
+    advance_command_odometry,
+    curriculum_moves,
+)
+from leap.go2.terrain import TerrainConfig
+
+needs_mujoco_warp = pytest.mark.skipif(
+    importlib.util.find_spec("mujoco_warp") is None, reason="needs mujoco_warp (the mujoco-warp extra)"
+)
+TERRAIN = TerrainConfig(levels=3, patch=4.0, resolution=0.1, jitter=0.0)
+
+
+def _integrate(command: np.ndarray, seconds: float, dt: float = 0.02) -> np.ndarray:
+    odom = np.zeros((len(command), 3))
+    for _ in range(round(seconds / dt)):
+        odom = advance_command_odometry(odom, command, dt)
+    return odom
+
+
+def test_command_odometry_straight_arc_and_circle():
+    """v t on a straight line; the exact chord 2 (v/ω) sin(ωt/2) on an arc; back at the start after 2π/ω."""
+    cmd = np.array([[1.0, 0.0], [1.0, 1.5], [-0.3, 0.0], [0.0, 1.0]])
+    t = 2.0
+    odom = _integrate(cmd, t)
+    np.testing.assert_allclose(odom[0], [2.0, 0.0, 0.0], atol=1e-12)
+    chord = 2 * (1.0 / 1.5) * math.sin(1.5 * t / 2)
+    assert np.linalg.norm(odom[1, :2]) == pytest.approx(chord, abs=1e-12)
+    assert odom[1, 2] == pytest.approx(3.0)
+    np.testing.assert_allclose(odom[2], [-0.6, 0.0, 0.0], atol=1e-12)  # backwards
+    np.testing.assert_allclose(odom[3], [0.0, 0.0, 2.0], atol=1e-12)  # turning on the spot goes nowhere
+    full = _integrate(np.array([[1.0, 2 * math.pi / 4.0]]), 4.0)  # one full circle
+    assert np.linalg.norm(full[0, :2]) < 1e-12
+    # the torch path computes the same
+    got = advance_command_odometry(torch.zeros(4, 3, dtype=torch.float64), torch.as_tensor(cmd), 0.02)
+    np.testing.assert_allclose(got.numpy(), advance_command_odometry(np.zeros((4, 3)), cmd, 0.02))
+
+
+def test_curriculum_moves_rule():
+    """Up: no fall, ≥ 1 m and ≥ min(½ patch, ¾ commanded); down: < ½ commanded; never both."""
+    patch = 6.0
+    walked = np.array([2.9, 3.1, 0.9, 2.0, 1.0, 0.5, 0.0, 3.5, 1.6])
+    commanded = np.array([4.0, 20.0, 1.0, 2.5, 2.5, 0.2, 0.0, 3.0, 4.0])
+    fell = np.array([False, False, False, False, False, False, False, True, False])
+    up, down = curriculum_moves(walked, commanded, fell, patch)
+    #         ¾·4=3>2.9  ½patch  <1 m   2≥1.875  1<1.25  <1 m   stand  fell   1.6<3, but ≥ 2
+    np.testing.assert_array_equal(up, [False, True, False, True, False, False, False, False, False])
+    np.testing.assert_array_equal(down, [False, False, False, False, True, False, False, False, True])
+    assert not (up & down).any()
+    u2, d2 = curriculum_moves(*(torch.as_tensor(x) for x in (walked, commanded, fell)), patch)
+    np.testing.assert_array_equal(u2.numpy(), up)
+    np.testing.assert_array_equal(d2.numpy(), down)
+
+
+def _walk_and_reset(env, walked: np.ndarray, commanded: np.ndarray, fell: np.ndarray) -> np.ndarray:
+    """Put each robot ``walked`` m from its spawn with ``commanded`` m of command odometry, then reset all."""
+    is_torch = isinstance(env.level, torch.Tensor)
+    if is_torch:
+        env.level = torch.full_like(env.level, 1)
+        spawn = env.spawn_xy.cpu().numpy()
+    else:
+        env.level[:] = 1
+        spawn = env.spawn_xy.copy()
+    q = env.sim.qpos.copy()
+    q[:, 0] = spawn[:, 0] + walked
+    q[:, 1] = spawn[:, 1]
+    env.sim.set_state(np.arange(len(walked)), q, np.zeros((len(walked), 18)))
+    odom = np.zeros((len(walked), 3))
+    odom[:, 1] = commanded
+    if is_torch:
+        env.command_odom = torch.as_tensor(odom, dtype=torch.float32, device=env.device)
+        env._fell = torch.as_tensor(fell, device=env.device)
+        env.reset_envs(torch.ones(len(walked), dtype=torch.bool, device=env.device))
+        level, odom_after = env.level.cpu().numpy(), env.command_odom.cpu().numpy()
+    else:
+        env.command_odom = odom
+        env._fell = fell.copy()
+        env.reset_envs(np.arange(len(walked)))
+        level, odom_after = env.level, env.command_odom
+    assert (odom_after == 0).all()
+    return level
+
+
+CASES = (
+    np.array([1.5, 0.2, 1.5, 0.6]),  # walked [m]
+    np.array([1.8, 1.8, 1.8, 0.4]),  # commanded [m]
+    np.array([False, False, True, False]),
+)
+EXPECTED = [2, 0, 1, 1]  # up; down; fell (neither: 1.5 ≥ 0.9); too short to count (neither)
+
+
+def test_loco_env_moves_rows_on_reset():
+    """LocoEnv: the rows of reset envs follow curriculum_moves; step() integrates the command odometry."""
+    env = LocoEnv(EnvConfig(num_envs=4, nthread=1, terrain=TERRAIN, seed=1))
+    try:
+        np.testing.assert_array_equal(_walk_and_reset(env, *CASES), EXPECTED)
+        assert CURRICULUM_MIN_WALK <= CASES[0][0]
+        cmd = env.command.copy()
+        env.step(np.zeros((4, 12)))
+        np.testing.assert_allclose(env.command_odom, advance_command_odometry(np.zeros((4, 3)), cmd, env.dt))
+    finally:
+        env.close()
+
+
+@pytest.mark.heavy
+@needs_mujoco_warp
+def test_torch_env_moves_rows_on_reset():
+    """TorchLocoEnv applies the same rule (warp:cpu)."""
+    from leap.go2.env_torch import TorchLocoEnv
+
+    env = TorchLocoEnv(EnvConfig(num_envs=4, device="warp:cpu", terrain=TERRAIN, seed=1))
+    try:
+        np.testing.assert_array_equal(_walk_and_reset(env, *CASES), EXPECTED)
+        cmd = env.command.clone()
+        env.step(torch.zeros(4, 12))
+        want = advance_command_odometry(torch.zeros(4, 3, device=env.device), cmd, env.dt)
+        torch.testing.assert_close(env.command_odom, want)
+    finally:
+        env.close()
