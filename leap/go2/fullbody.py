@@ -82,6 +82,7 @@ __all__ = [
     "body_from_base",
     "evaluate_fullbody",
     "fill_scan",
+    "level_spawn",
     "loco_proprio",
     "markdown_table",
     "observed_heights",
@@ -103,6 +104,10 @@ SPAWN_CLEARANCE = 0.02
 SPAWN_FOOTPRINT = 0.3
 """Half-side [m] of the square around the spawn whose highest cell sets the spawn height (the feet
 lie within ±0.2 m × ±0.15 m of the base)."""
+SPAWN_LEVEL_TOLERANCE = 0.05
+"""A spawn is *level* when the terrain under its footprint square spans at most this [m]."""
+SPAWN_SEARCH_RADIUS = 1.0
+"""How far [m] :func:`level_spawn` may move a spawn to find level ground."""
 
 
 # -- the Go2 as the navigation body -----------------------------------------------------------------
@@ -174,6 +179,63 @@ def base_from_body(xy: np.ndarray, yaw: np.ndarray, ground: np.ndarray, height: 
     out[:, 2] = ground + height
     out[:, 3] = np.cos(0.5 * yaw)
     out[:, 6] = np.sin(0.5 * yaw)
+    return out
+
+
+def level_spawn(
+    field: HeightField,
+    xy: np.ndarray,
+    *,
+    allowed: Callable[[np.ndarray], np.ndarray] | None = None,
+    footprint: float = SPAWN_FOOTPRINT,
+    tolerance: float = SPAWN_LEVEL_TOLERANCE,
+    search: float = SPAWN_SEARCH_RADIUS,
+) -> np.ndarray:
+    """The nearest level place to each spawn, where a standing Go2 has all four feet on one surface.
+
+    NavEnv spawns its point body at a chain point (§5), which can lie on the edge of a ledge; a Go2
+    placed there level at the highest cell stands with feet over the drop and falls at once (docs/go2.md,
+    "Full-body"). This moves each spawn to the closest cell centre within ``search`` whose footprint
+    square (±``footprint`` about it, any heading) spans at most ``tolerance`` in height and where
+    ``allowed`` holds; a spawn already level stays put, one with no level place in reach too.
+
+    Args:
+        field: The terrain.
+        xy: Spawn positions [m], shape (N, 2).
+        allowed: Optional predicate on candidate positions (M, 2) → (M,) bool (e.g. feasible, finite φ).
+        footprint: Half-side of the footprint square [m].
+        tolerance: Largest height span under the footprint [m].
+        search: Largest move [m].
+
+    Returns:
+        The spawns, shape (N, 2), float64.
+    """
+    xy = np.asarray(xy, np.float64)
+    if xy.ndim != 2 or xy.shape[1] != 2:
+        raise ValueError(f"xy must have shape (N, 2), got {xy.shape}")
+    for name, v in (("footprint", footprint), ("tolerance", tolerance), ("search", search)):
+        if not v >= 0:
+            raise ValueError(f"{name} must be ≥ 0 m, got {v}")
+    r = field.resolution
+    grid = np.arange(-search, search + 0.5 * r, r)
+    gx, gy = np.meshgrid(grid, grid, indexing="ij")
+    moves = np.stack([gx.ravel(), gy.ravel()], axis=-1)
+    dist = np.linalg.norm(moves, axis=1)
+    order = np.argsort(dist[dist <= search + 1e-9], kind="stable")
+    moves = np.concatenate([np.zeros((1, 2)), moves[dist <= search + 1e-9][order]])  # 0 first: stay put
+    foot = np.arange(-footprint, footprint + 0.5 * r, r)
+    fx, fy = np.meshgrid(foot, foot, indexing="ij")
+    foot = np.stack([fx.ravel(), fy.ravel()], axis=-1)
+    out = xy.copy()
+    for i, p in enumerate(xy):
+        cand = p + moves  # (M, 2)
+        h = field.height_at(cand[:, None, 0] + foot[:, 0], cand[:, None, 1] + foot[:, 1])  # (M, F)
+        ok = (h.max(axis=1) - h.min(axis=1)) <= tolerance
+        if allowed is not None:
+            ok &= np.asarray(allowed(cand), bool)
+        hit = np.flatnonzero(ok)
+        if hit.size:
+            out[i] = cand[hit[0]]
     return out
 
 
@@ -371,13 +433,14 @@ class FullBodyNavEnv(NavEnv):
         if abs(steps - round(steps)) > 1e-9 or round(steps) < 1:
             raise ValueError(f"cfg.dt must be a whole number of 50 Hz π_loco steps, got {cfg.dt} s")
         pinned = torch.full((cfg.num_envs,), int(tile), dtype=torch.int64)
+        self._spawn_cache: dict[tuple[float, ...], np.ndarray] = {}  # chain point → level spawn
+        self.field = HeightField(
+            heights=pool.heights[int(tile)].cpu().numpy().astype(np.float64), resolution=pool.resolution
+        )
         super().__init__(cfg, pool, device=device, seed=seed, tile_assignment=pinned.to(device))
         self.loco = loco
         self.loco_steps = round(steps)
         self.scan_from_truth = cfg.variant is Variant.GT if scan_from_truth is None else bool(scan_from_truth)
-        self.field = HeightField(
-            heights=pool.heights[int(tile)].cpu().numpy().astype(np.float64), resolution=pool.resolution
-        )
         self.model = build_model(self.field)
         self.sim = CpuSim(self.model, self.num_envs, nthread=nthread)
         self.base_height = standing_base_height() if base_height is None else float(base_height)
@@ -406,6 +469,28 @@ class FullBodyNavEnv(NavEnv):
         """The navigation body pose of every Go2 now: ``body_from_base`` of the MuJoCo base pose."""
         qpos = self.sim.qpos
         return body_from_base(qpos[:, :3], quat_to_matrix(qpos[:, 3:7]), self.base_height)
+
+    def _spawn_points(self, tile: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+        """NavEnv's chain points moved onto level ground for the Go2's footprint (:func:`level_spawn`),
+        among feasible cells of finite φ; the rows outside ``idx`` keep the chain point."""
+        xy = super()._spawn_points(tile, idx)
+        if idx.numel() == 0:
+            return xy
+        t = torch.full((1,), int(tile[idx[0]]), dtype=torch.int64, device=tile.device)  # one pinned tile
+
+        def allowed(cand: np.ndarray) -> np.ndarray:
+            c = torch.as_tensor(cand, dtype=torch.float32, device=xy.device)
+            tt = t.expand(len(cand))
+            return (self.pool.feasible_at(tt, c) & torch.isfinite(self.pool.phi_at(tt, c))).cpu().numpy()
+
+        rows = xy[idx].double().cpu().numpy()
+        moved = np.empty_like(rows)
+        for i, p in enumerate(rows):  # one tile and difficulty: few distinct chain points, searched once
+            key = tuple(p.round(6))
+            if key not in self._spawn_cache:
+                self._spawn_cache[key] = level_spawn(self.field, p[None], allowed=allowed)[0]
+            moved[i] = self._spawn_cache[key]
+        return xy.index_put((idx,), torch.as_tensor(moved, dtype=xy.dtype, device=xy.device))
 
     def _start_episodes(self, mask: torch.Tensor, idx: torch.Tensor) -> None:
         """NavEnv's new episodes (spawn, randomisation, first image), then the Go2s of ``idx`` are

@@ -18,6 +18,7 @@ from leap.go2.fullbody import (
     FullBodyNavEnv,
     LocoPolicy,
     body_from_base,
+    level_spawn,
     loco_proprio,
     run_layout,
     scan_heights,
@@ -31,7 +32,7 @@ from leap.learn.env.camera import camera_pose
 from leap.learn.evaluate import Run
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "learn" / "env"))
-from envtools import flat_heights, solved_tile
+from envtools import flat_heights, paint, solved_tile
 
 
 @pytest.fixture(autouse=True)
@@ -290,3 +291,45 @@ def test_cli_eval_nav_rejects_a_difficulty_outside_0_1(tmp_path, capsys):
     assert e.value.code == 2
     assert "difficulty must lie in [0, 1], got 1.5" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def _ledge_field() -> HeightField:
+    """4 m × 3 m at 0.05 m with a 0.29 m plateau for x ≥ 2 m (the islands spawn's ledge)."""
+    h = flat_heights()
+    paint(h, 2.0, 4.0, 0.0, 3.0, 0.29)
+    return HeightField(heights=h.astype(np.float64), resolution=0.05)
+
+
+def test_level_spawn_moves_off_a_ledge_edge_to_the_nearest_level_place():
+    """Footprint ±0.3 m: from x = 2.01 (on the edge) the nearest level places are x = 2.31 (plateau, 0.30 m)
+    and x = 1.66 (below, 0.35 m); level spawns stay, out-of-reach ones too; `allowed` is honoured."""
+    field = _ledge_field()
+    got = level_spawn(field, np.array([[2.01, 1.5], [1.0, 1.5], [3.0, 1.5]]))
+    np.testing.assert_allclose(got, [[2.31, 1.5], [1.0, 1.5], [3.0, 1.5]], atol=1e-9)
+    low = level_spawn(field, np.array([[2.01, 1.5]]), allowed=lambda c: c[:, 0] < 2.0)
+    np.testing.assert_allclose(low, [[1.66, 1.5]], atol=1e-9)
+    stay = level_spawn(field, np.array([[2.01, 1.5]]), search=0.2)
+    np.testing.assert_allclose(stay, [[2.01, 1.5]])
+    with pytest.raises(ValueError, match="xy must have shape"):
+        level_spawn(field, np.zeros(2))
+    with pytest.raises(ValueError, match="tolerance"):
+        level_spawn(field, np.zeros((1, 2)), tolerance=-1.0)
+
+
+def test_fullbody_env_spawns_the_go2_on_level_ground():
+    """A chain starting on the ledge edge: NavEnv's state (xy, z, φ0) and the Go2 start at the level place."""
+    h = flat_heights()
+    paint(h, 2.0, 4.0, 0.0, 3.0, 0.29)
+    tile = solved_tile(h, goal_xy=(3.5, 1.5), chain=[(2.01, 1.5), (3.5, 1.5)])
+    pool = TilePool.from_tiles([tile], backend="numpy")
+    env = _env(pool)
+    try:
+        env.reset()
+        xy = env.xy.double().numpy()
+        np.testing.assert_allclose(xy, [[2.31, 1.5]] * 2, atol=1e-5)
+        np.testing.assert_allclose(env.spawn_xy, xy)
+        np.testing.assert_allclose(env.z.numpy(), 0.29, atol=1e-6)
+        np.testing.assert_allclose(env.phi0.numpy(), pool.phi_at(env.tile, env.xy).numpy())
+        np.testing.assert_allclose(env.sim.qpos[:, :2], xy, atol=1e-6)
+    finally:
+        env.close()

@@ -337,6 +337,13 @@ class NavEnv:
         return obs
 
     # -- episodes -------------------------------------------------------------------------------
+    def _spawn_points(self, tile: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+        """Spawn positions [m], (N, 2), of new episodes on ``tile`` (N,): the chain point at the
+        curriculum's difficulty (§5). Only rows ``idx`` are used; a subclass may move them (the
+        full-body evaluation puts the Go2's footprint on level ground, :mod:`leap.go2.fullbody`).
+        """
+        return self.pool.chain_point(tile, self.curriculum.difficulty)
+
     def _start_episodes(self, mask: torch.Tensor, idx: torch.Tensor) -> None:
         """New episodes for the environments in ``mask`` (N,) bool, whose indices are ``idx``
         (K,) int64 (``mask.nonzero()``, which the caller has already read).
@@ -360,8 +367,7 @@ class NavEnv:
             return torch.where(m, new, old)
 
         self.tile = keep(tile, self.tile)
-        xy = pool.chain_point(self.tile, self.curriculum.difficulty)
-        self.xy = keep(xy, self.xy)
+        self.xy = keep(self._spawn_points(self.tile, idx), self.xy)
         self.yaw = keep(yaw, self.yaw)
         self.z = keep(pool.height_at(self.tile, self.xy, outside=0.0), self.z)
         self.rot = keep(body_attitude(pool, self.tile, self.xy, self.yaw), self.rot)
