@@ -65,6 +65,10 @@ class EnvConfig:
     """A new twist command is drawn every this many seconds [s]."""
     still_fraction: float = 0.1
     """Probability that a drawn command is zero (standing)."""
+    turn_fraction: float = 0.1
+    """Probability that a drawn command turns on the spot (v = 0, ψ̇ ~ U[±ψ̇_max]): the navigation
+    policy turns in place to face the goal, which the uniform draw asks for only rarely (|v| < 0.1 m/s
+    in 11 % of draws)."""
     action_scale: float = 0.25
     """Joint target = stand pose + action_scale · action [rad] (IsaacLab Go2: 0.25)."""
     action_clip: float = 5.0
@@ -95,6 +99,15 @@ class EnvConfig:
     def __post_init__(self) -> None:
         if self.num_envs < 1:
             raise ValueError(f"num_envs must be ≥ 1, got {self.num_envs}")
+        if not (
+            0 <= self.still_fraction
+            and 0 <= self.turn_fraction
+            and self.still_fraction + self.turn_fraction <= 1
+        ):
+            raise ValueError(
+                "still_fraction and turn_fraction must be ≥ 0 with a sum ≤ 1, got "
+                f"{self.still_fraction} and {self.turn_fraction}"
+            )
         if not self.episode_s > 0 or not self.command_resample_s > 0:
             raise ValueError("episode_s and command_resample_s must be > 0 s")
         if not (self.device in ("cpu", "warp") or (self.device.startswith("warp:") and len(self.device) > 5)):
@@ -271,8 +284,10 @@ class LocoEnv:
             return
         v = self.rng.uniform(C.V_MIN, C.V_MAX, k)
         w = self.rng.uniform(-C.YAW_RATE_MAX, C.YAW_RATE_MAX, k)
-        still = self.rng.random(k) < self.cfg.still_fraction
-        self.command[index] = np.stack([np.where(still, 0, v), np.where(still, 0, w)], axis=-1)
+        u = self.rng.random(k)
+        still = u < self.cfg.still_fraction
+        turn = ~still & (u < self.cfg.still_fraction + self.cfg.turn_fraction)
+        self.command[index] = np.stack([np.where(still | turn, 0, v), np.where(still, 0, w)], axis=-1)
 
     def _update_curriculum(self, index: np.ndarray) -> None:
         if self.loco_terrain is None or not self.cfg.curriculum or len(index) == 0:

@@ -165,15 +165,18 @@ class TorchLocoEnv:
 
     # -- episode management -------------------------------------------------------------------
     def _sample_commands(self, mask: Tensor) -> None:
-        """New commands where ``mask`` (N,) bool: v ~ U[V_MIN, V_MAX], ψ̇ ~ U[±YAW_RATE_MAX], zero w.p. still_fraction."""
+        """New commands where ``mask`` (N,) bool: v ~ U[V_MIN, V_MAX], ψ̇ ~ U[±YAW_RATE_MAX]; zero w.p.
+        still_fraction, v = 0 w.p. turn_fraction (LocoEnv's rule)."""
         n = self.cfg.num_envs
         if self._fixed_command is not None:
             new = self._fixed_command
         else:
             v = self._uniform(C.V_MIN, C.V_MAX, (n,))
             w = self._uniform(-C.YAW_RATE_MAX, C.YAW_RATE_MAX, (n,))
-            still = torch.rand(n, generator=self.generator, device=self.device) < self.cfg.still_fraction
-            new = torch.stack([v, w], dim=-1).masked_fill(still[:, None], 0.0)
+            u = torch.rand(n, generator=self.generator, device=self.device)
+            still = u < self.cfg.still_fraction
+            turn = ~still & (u < self.cfg.still_fraction + self.cfg.turn_fraction)
+            new = torch.stack([v.masked_fill(still | turn, 0.0), w.masked_fill(still, 0.0)], dim=-1)
         self.command = torch.where(mask[:, None], new, self.command)
 
     def _patch_centre(self, level: Tensor, kind: Tensor) -> Tensor:

@@ -1,4 +1,5 @@
-"""The terrain curriculum: command odometry, the row-change rule, and its wiring in both environments."""
+"""Episode rules of the π_loco environments: the command mix, the terrain curriculum (command odometry,
+the row-change rule) and their wiring in LocoEnv and TorchLocoEnv."""
 
 from __future__ import annotations
 
@@ -128,5 +129,52 @@ def test_torch_env_moves_rows_on_reset():
         env.step(torch.zeros(4, 12))
         want = advance_command_odometry(torch.zeros(4, 3, device=env.device), cmd, env.dt)
         torch.testing.assert_close(env.command_odom, want)
+    finally:
+        env.close()
+
+
+def _command_mix(env, draws: int) -> np.ndarray:
+    is_torch = isinstance(env.command, torch.Tensor)
+    out = []
+    for _ in range(draws):
+        if is_torch:
+            env._sample_commands(torch.ones(env.cfg.num_envs, dtype=torch.bool, device=env.device))
+            out.append(env.command.cpu().numpy().copy())
+        else:
+            env._sample_commands(np.arange(env.cfg.num_envs))
+            out.append(env.command.copy())
+    return np.concatenate(out)
+
+
+def _check_mix(cmd: np.ndarray) -> None:
+    still = (cmd == 0).all(axis=1)
+    turn = (cmd[:, 0] == 0) & (cmd[:, 1] != 0)
+    assert still.mean() == pytest.approx(0.1, abs=0.02) and turn.mean() == pytest.approx(0.1, abs=0.02)
+    moving = cmd[~still & ~turn]
+    assert moving[:, 0].min() >= -0.3 and moving[:, 0].max() <= 1.5 and np.abs(cmd[:, 1]).max() <= 1.5
+    assert np.abs(cmd[turn, 1]).mean() == pytest.approx(0.75, abs=0.1)  # ψ̇ ~ U[±1.5] on the spot too
+
+
+def test_command_mix_stands_turns_and_walks():
+    """10 % zero commands, 10 % turning on the spot (v = 0), the rest v ~ U[−0.3, 1.5], ψ̇ ~ U[±1.5]."""
+    env = LocoEnv(EnvConfig(num_envs=4, nthread=1, terrain=TERRAIN, seed=2))
+    try:
+        _check_mix(_command_mix(env, 1500))
+    finally:
+        env.close()
+    for bad in ({"still_fraction": -0.1}, {"still_fraction": 0.6, "turn_fraction": 0.5}):
+        with pytest.raises(ValueError, match="turn_fraction"):
+            EnvConfig(**bad)
+
+
+@pytest.mark.heavy
+@needs_mujoco_warp
+def test_torch_env_command_mix():
+    """TorchLocoEnv draws the same mix (warp:cpu)."""
+    from leap.go2.env_torch import TorchLocoEnv
+
+    env = TorchLocoEnv(EnvConfig(num_envs=64, device="warp:cpu", terrain=TERRAIN, seed=2))
+    try:
+        _check_mix(_command_mix(env, 100))
     finally:
         env.close()
