@@ -8,7 +8,8 @@ Sub-benchmarks (``leap-bench raycast --help`` etc.):
   ray-by-ray agreement checks (column-mesh baseline vs our depths, mjwarp vs the heightfield mesh);
 * ``eikonal`` — tiles/s of the cost-to-go solve at 640 × 400;
 * ``belief`` — env-updates/s of the two-scale belief update and views;
-* ``env`` — environment steps/s of :class:`leap.learn.env.NavEnv` with random actions.
+* ``env`` — environment steps/s of :class:`leap.learn.env.NavEnv` with random actions;
+* ``train`` — end-to-end training steps/s of ``leap-train`` (rollout with the policy + PPO update).
 
 Each case warms up, repeats, synchronises the device and reports the median and interquartile
 spread. Results go to stdout as a Markdown table and, with ``--json``, to a JSON file with the
@@ -125,6 +126,23 @@ class EnvBench(Common):
     """One training tile (seed 0) of each family is in the pool."""
     resolution: float = C.TILE_RESOLUTION
     """Tile resolution [m]; tiles are solved (or loaded from the cache) with the measured backend."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrainBench(Common):
+    """End-to-end training steps/s: ``leap-train`` iterations (rollout + PPO update), per backend."""
+
+    preset: Literal["paper", "cpu"] = "paper"
+    """``leap-train`` preset whose network, image, rollout, minibatches and bf16 are timed."""
+    variants: tuple[str, ...] = ("active",)
+    """Variants (§11; the gaze-less passive/sweep policies have fewer outputs, the same network)."""
+    envs: int = 4096
+    """Environments (replaces the preset's)."""
+    tile_seeds: int = 1
+    """Training tiles per family in the pool (the first seeds of the preset's; the pool's size costs
+    memory, not time)."""
+    compile: bool = False
+    """torch.compile the policy forward (``leap-train --compile``); the warm-up iterations compile."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -436,6 +454,72 @@ def run_env(cfg: EnvBench, progress) -> list[dict]:
     return rows
 
 
+def run_train(cfg: TrainBench, progress) -> list[dict]:
+    """``warmup + repeats`` iterations of :func:`leap.learn.train.train` per (backend, variant) in a
+    scratch log directory; per-iteration wall times from ``train``'s own clock (both phases end in a
+    host read-back, so the device work is included); the median and IQR of the timed iterations."""
+    import torch
+
+    from leap.learn.config import PRESETS
+    from leap.learn.train import train
+
+    if cfg.envs < 1:
+        raise ValueError(f"envs must be ≥ 1, got {cfg.envs}")
+    if cfg.tile_seeds < 1:
+        raise ValueError(f"tile_seeds must be ≥ 1, got {cfg.tile_seeds}")
+    if cfg.repeats < 1 or cfg.warmup < 0:
+        raise ValueError(f"repeats must be ≥ 1 and warmup ≥ 0, got {cfg.repeats} and {cfg.warmup}")
+    rows = []
+    for name in cfg.backends:
+        for variant in cfg.variants:
+            progress.set_description(f"train {name} {variant}")
+            base = PRESETS[cfg.preset](variant)
+            iterations = cfg.warmup + cfg.repeats
+            samples = base.rollout * cfg.envs
+            with tempfile.TemporaryDirectory(prefix="leap-bench-train-") as tmp:
+                tcfg = dataclasses.replace(
+                    base,
+                    backend=name,
+                    device=cfg.device,
+                    num_envs=cfg.envs,
+                    env=dataclasses.replace(base.env, num_envs=cfg.envs),
+                    total_steps=iterations * samples,
+                    minibatches=min(base.minibatches, samples),
+                    tile_seeds=base.tile_seeds[: cfg.tile_seeds],
+                    seed=cfg.seed,
+                    bf16=base.bf16 and not cfg.device.startswith("cpu"),
+                    compile=cfg.compile,
+                    checkpoint_every=10**9,  # one checkpoint, at the end
+                    stop_after=iterations,
+                    log_dir=tmp,
+                    progress=False,
+                )
+                stats: list[dict[str, float]] = []
+                train(tcfg, on_iteration=lambda _i, st, out=stats: out.append(st))
+            timed = stats[cfg.warmup :]
+            it_s = np.array([samples / st["steps_per_s"] for st in timed])
+            q25, q50, q75 = np.percentile(it_s, [25, 50, 75])
+            rows.append(
+                {
+                    "backend": name,
+                    "variant": variant,
+                    "preset": cfg.preset,
+                    "envs": cfg.envs,
+                    "rollout": base.rollout,
+                    "bf16": tcfg.bf16,
+                    "compile": cfg.compile,
+                    "s_per_iteration": float(q50),
+                    "s_per_iteration_iqr": float(q75 - q25),
+                    "rollout_s": float(np.median([st["rollout_s"] for st in timed])),
+                    "update_s": float(np.median([st["update_s"] for st in timed])),
+                    "train_steps_per_s": float(samples / q50),
+                    "torch_threads": torch.get_num_threads(),
+                }
+            )
+            progress.update(1)
+    return rows
+
+
 # ---------------------------------------------------------------------------------------------
 def _fmt(v) -> str:
     return f"{v:.4g}" if isinstance(v, float) else str(v)
@@ -490,12 +574,20 @@ def _write_atomic(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-_RUNNERS = {"raycast": run_raycast, "eikonal": run_eikonal, "belief": run_belief, "env": run_env}
+_RUNNERS = {
+    "raycast": run_raycast,
+    "eikonal": run_eikonal,
+    "belief": run_belief,
+    "env": run_env,
+    "train": run_train,
+}
 
 
 def _cases(kind: str, cfg) -> int:
     if kind == "raycast":
         return len(cfg.families) * (len(cfg.backends) + len(cfg.baselines))
+    if kind == "train":
+        return len(cfg.backends) * len(cfg.variants)
     return len(cfg.backends)
 
 
@@ -524,7 +616,13 @@ def run(kind: str, cfg: Common) -> dict:
 def main(argv: list[str] | None = None) -> None:
     import tyro
 
-    kinds = {"raycast": RaycastBench, "eikonal": EikonalBench, "belief": BeliefBench, "env": EnvBench}
+    kinds = {
+        "raycast": RaycastBench,
+        "eikonal": EikonalBench,
+        "belief": BeliefBench,
+        "env": EnvBench,
+        "train": TrainBench,
+    }
     cfg = tyro.extras.subcommand_cli_from_dict(kinds, args=argv, description=__doc__.split("\n\n")[0])
     kind = next(k for k, v in kinds.items() if type(cfg) is v)
     run(kind, cfg)

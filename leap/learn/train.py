@@ -144,6 +144,7 @@ def train(
     *,
     env_factory: EnvFactory | None = None,
     dist_info: D.DistInfo | None = None,
+    on_iteration: Callable[[int, dict[str, float]], None] | None = None,
 ) -> TrainResult:
     """Train (or resume training) a policy as described by ``cfg``.
 
@@ -151,6 +152,9 @@ def train(
         cfg: The run configuration.
         env_factory: Builds this process's environment; default :func:`navenv_factory`.
         dist_info: Process-group membership; default: read from torchrun's environment.
+        on_iteration: Called on rank 0 after every iteration with (iteration, the logged statistics:
+            losses, episode statistics, ``steps_per_s``, ``rollout_s``, ``update_s``); ``leap-bench
+            train`` times training with it.
 
     Returns:
         The final :class:`TrainResult`.
@@ -286,6 +290,8 @@ def train(
             )
             if metric_log is not None:
                 metric_log.log(stats, global_step)
+            if on_iteration is not None and info.is_main:
+                on_iteration(iteration, dict(stats))
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(

@@ -109,3 +109,21 @@ def test_env_tiny(tmp_path, monkeypatch):
     )
     (row,) = json.loads(out.read_text())["rows"]
     assert row["env_steps_per_s"] > 0 and row["envs"] == 2
+
+
+def test_train_tiny(tmp_path, monkeypatch):
+    """The train sub-benchmark runs leap-train's iterations (cpu preset, 4 envs) and reports steps/s."""
+    monkeypatch.setenv("LEAP_CACHE_DIR", str(tmp_path / "cache"))
+    out = tmp_path / "train.json"
+    main(
+        [
+            *("train", "--device", "cpu", "--backends", "numpy", "--preset", "cpu", "--envs", "4"),
+            *("--warmup", "1", "--repeats", "2", "--json", str(out)),
+        ]
+    )
+    (row,) = json.loads(out.read_text())["rows"]
+    assert row["backend"] == "numpy" and row["envs"] == 4 and row["rollout"] == 32
+    assert row["train_steps_per_s"] == pytest.approx(4 * 32 / row["s_per_iteration"])
+    assert row["rollout_s"] > 0 and row["update_s"] > 0 and not row["bf16"]
+    with pytest.raises(ValueError, match="envs must be"):
+        main(["train", "--device", "cpu", "--backends", "numpy", "--envs", "0"])
