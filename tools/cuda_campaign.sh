@@ -6,7 +6,8 @@
 # Stages:
 #   check    CUDA conformance + the backends' CUDA tests (pytest), then a 4096-env raycast profile
 #   bench    leap-bench raycast (taichi, warp, both BVH baselines, mujoco_warp if installed),
-#            belief, eikonal (64 tiles) and env (warp, taichi), JSON + Markdown into OUT_DIR
+#            belief, eikonal (64 tiles), env (warp, taichi) and train (paper preset, 4096 envs, warp),
+#            JSON + Markdown into OUT_DIR
 #   tiles    prefill the tile cache for the paper preset on the GPU (run once per fresh machine)
 #   train V  one slice (540 s) of `leap-train --preset paper --variant V --backend warp --compile`,
 #            resuming OUT_DIR/runs/V/checkpoint.pt when it exists; exports OUT_DIR/V.pt (policy file)
@@ -35,6 +36,8 @@ case "$stage" in
     python -m leap.bench.cli eikonal --device cuda --tiles 64 --warmup 1 --repeats 3 \
       --json "$out/eikonal.json" --markdown "$out/eikonal.md"
     python -m leap.bench.cli env --device cuda --json "$out/env.json" --markdown "$out/env.md"
+    python -m leap.bench.cli train --device cuda --backends warp --variants passive active --warmup 2 \
+      --repeats 5 --json "$out/train.json" --markdown "$out/train.md"
     ;;
   tiles)
     python -c "
