@@ -80,6 +80,7 @@ def eval_loco(
     speed: float = 0.8,
     seed: int = 0,
     render: bool = True,
+    course_difficulties: tuple[float, ...] = (),
 ) -> None:
     """Evaluate π_loco on CPU MuJoCo: tracking error, falls (§12), success over pits/planks/steps.
 
@@ -92,6 +93,8 @@ def eval_loco(
         seed: Seed.
         render: Draw the gait strip (rendered with MUJOCO_GL=egl, which is the default here; a matplotlib
             trajectory plot when no OpenGL context can be made).
+        course_difficulties: Also run the courses at these difficulties in [0, 1] (0: the easiest
+            training row, 1: the hardest; the courses proper are at 0.5).
     """
     import os
 
@@ -107,6 +110,7 @@ def eval_loco(
         speed=speed,
         seed=seed,
         render=render,
+        course_difficulties=course_difficulties,
     )
     print(json.dumps(result, indent=1))
 

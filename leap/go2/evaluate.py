@@ -10,7 +10,8 @@ with domain randomisation off (friction 1, nominal mass and motor strength):
    the centre facing +x with the command (``speed``, 0): success = the base crosses x = +2.3 m (past
    the features, ~2.5 m of travel) within ``duration_s`` without a fall and — on pits and planks —
    without dropping into a pit (the base never more than 0.2 m below its start height). The steps
-   course climbs (0.095 m risers, 0.30 m treads).
+   course climbs (0.095 m risers, 0.30 m treads). Each course also reports the tracking errors
+   on it; ``course_difficulties`` repeats the courses at other difficulties (``course_sweep``).
 
 A fall is the paper's (§12): base tilt > 60° or base–ground contact force > 25 % of the body weight
 (:func:`leap.go2.env.is_fall`). Results go to ``<out>/eval.json``; the gait is drawn to
@@ -253,6 +254,7 @@ def evaluate(
     render: bool = True,
     commands: tuple[tuple[float, float], ...] = TRACK_COMMANDS,
     courses: tuple[str, ...] = COURSES,
+    course_difficulties: tuple[float, ...] = (),
 ) -> dict[str, Any]:
     """Run the evaluation (see the module docstring) and write ``<out>/eval.json``.
 
@@ -266,6 +268,8 @@ def evaluate(
         render: Draw ``gait.png`` from the v = 1.0 m/s (or first) flat episode.
         commands: Flat-tracking commands.
         courses: Terrain kinds of the courses.
+        course_difficulties: Also run every course at these difficulties in [0, 1] (``course_sweep``
+            in the results: where between the training rows the policy stops crossing).
 
     Returns:
         The JSON-able results.
@@ -274,6 +278,8 @@ def evaluate(
         raise ValueError(f"episodes must be ≥ 1, got {episodes}")
     if not duration_s > TRANSIENT_S:
         raise ValueError(f"duration_s must be > {TRANSIENT_S} s, got {duration_s}")
+    if any(not 0.0 <= d <= 1.0 for d in course_difficulties):
+        raise ValueError(f"course_difficulties must lie in [0, 1], got {course_difficulties}")
     actor, meta = load_policy(policy)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -301,18 +307,27 @@ def evaluate(
                 "fall_rate": float(r["fell"].mean()),
             }
         )
-    course_results = {}
-    for kind in courses:
-        field = single_patch(kind, COURSE_DIFFICULTY)
+
+    def course(kind: str, difficulty: float) -> dict[str, float]:
+        field = single_patch(kind, difficulty)
         r = run_episodes(actor, field, (speed, 0.0), episodes=episodes, duration_s=duration_s, seed=seed)
         success = (r["final_xy"][:, 0] >= COURSE_GOAL_X) & ~r["fell"]
         if kind in ("pits", "planks"):
             success &= r["min_dz"] > -DROP_LIMIT
-        course_results[kind] = {
+        return {
             "success_rate": float(success.mean()),
             "fall_rate": float(r["fell"].mean()),
             "mean_progress_m": float(r["final_xy"][:, 0].mean()),
+            "v_err": float(r["v_err"].mean()),
+            "yaw_rate_err": float(r["w_err"].mean()),
         }
+
+    course_results = {kind: course(kind, COURSE_DIFFICULTY) for kind in courses}
+    sweep = [
+        {"kind": kind, "difficulty": float(d), **course(kind, d)}
+        for d in course_difficulties
+        for kind in courses
+    ]
     result: dict[str, Any] = {
         "policy": str(policy or DEFAULT_POLICY),
         "training_record": meta.get("record", {}),
@@ -326,6 +341,8 @@ def evaluate(
         "course_speed": speed,
         "course_difficulty": COURSE_DIFFICULTY,
     }
+    if sweep:
+        result["course_sweep"] = sweep
     if gait_result is not None:
         result["gait"] = {"command": list(gait_cmd), **gait_summary(gait_result["traj"], gait_result["dt"])}
         result["gait_image"] = str(out / "gait.png")

@@ -80,11 +80,17 @@ def test_cli_tiny_train_and_eval(tmp_path, capsys):
         out=tmp_path / "eval",
         commands=((0.5, 0.0),),
         courses=("steps",),
+        course_difficulties=(0.0,),
         render=False,
     )
     saved = json.loads((tmp_path / "eval" / "eval.json").read_text())
     assert saved["flat_tracking"][0]["command"] == [0.5, 0.0]
     assert set(saved["courses"]) == {"steps"} and 0.0 <= res["courses"]["steps"]["success_rate"] <= 1.0
+    assert res["courses"]["steps"]["v_err"] >= 0.0
+    (row,) = saved["course_sweep"]
+    assert row["kind"] == "steps" and row["difficulty"] == 0.0 and 0.0 <= row["fall_rate"] <= 1.0
+    with pytest.raises(ValueError, match="course_difficulties"):
+        evaluate(tmp_path / "run" / "policy.pt", out=tmp_path / "e2", course_difficulties=(1.5,))
 
 
 def test_eval_cli_smoke(tmp_path, capsys):
