@@ -94,19 +94,23 @@ def run_episodes(
     seed: int = 0,
     record_states: bool = False,
 ) -> dict[str, Any]:
-    """Roll out ``episodes`` parallel episodes of ``duration_s`` with a fixed command; no resets.
+    """Roll out ``episodes`` parallel episodes of ``duration_s`` with a fixed command.
+
+    An episode ends at its first fall or time-out (leaving the map counts as one); the environment
+    respawns it, but nothing after its end is recorded.
 
     Returns:
-        ``fell`` (E,) bool (a fall at any time), ``fall_step`` (E,) int (−1: none), ``v_err`` / ``w_err``
-        mean abs tracking errors of v_x and the body-frame ω_z [m/s], [rad/s] after the transient
-        (until the fall), ``final_xy`` (E, 2) [m] (last position before any fall), ``min_dz`` (E,) the
-        lowest base height relative to the start [m], and with ``record_states`` the base/feet
-        trajectories of episode 0.
+        ``fell`` (E,) bool (a fall before the end), ``fall_step`` (E,) int (−1: none), ``v_err`` /
+        ``w_err`` mean abs tracking errors of v_x and the body-frame ω_z [m/s], [rad/s] after the
+        transient (until the end), ``final_xy`` (E, 2) [m] (the last position before the end or a fall;
+        for an episode that left the map, where it left), ``min_dz`` (E,) the lowest base height
+        relative to the start [m], and with ``record_states`` the base/feet trajectories of episode 0.
     """
     env = LocoEnv(_eval_config(episodes, duration_s, seed), terrain=field, fixed_command=command, spawn=spawn)
     steps = round(duration_s / env.dt)
     skip = round(TRANSIENT_S / env.dt)
     fell = np.zeros(episodes, bool)
+    ended = np.zeros(episodes, bool)
     fall_step = np.full(episodes, -1)
     alive_pos = env.sim.qpos[:, :2].copy()
     v_err, w_err, count = np.zeros(episodes), np.zeros(episodes), np.zeros(episodes)
@@ -118,22 +122,24 @@ def run_episodes(
         for t in range(steps):
             action = actor(torch.from_numpy(obs)).numpy()
             obs, _, _, done, info = env.step(action)
-            b = info["base"]
-            new_fall = info["fall"] & ~fell
+            b = info["base"]  # the state this step reached, before any respawn
+            running = ~ended
+            new_fall = info["fall"] & running
             fall_step[new_fall] = t
-            fell |= info["fall"]
-            alive = ~fell & ~done
-            alive_pos[alive] = b["pos"][alive, :2]
-            min_dz[alive] = np.minimum(min_dz[alive], b["pos"][alive, 2] - z0[alive])
+            fell |= new_fall
+            ok = running & ~info["fall"]
+            alive_pos[ok] = b["pos"][ok, :2]
+            min_dz[ok] = np.minimum(min_dz[ok], b["pos"][ok, 2] - z0[ok])
             if t >= skip:
-                v_err += np.abs(b["v_body"][:, 0] - command[0]) * alive
-                w_err += np.abs(b["omega"][:, 2] - command[1]) * alive
-                count += alive
-            if record_states:
+                v_err += np.abs(b["v_body"][:, 0] - command[0]) * ok
+                w_err += np.abs(b["omega"][:, 2] - command[1]) * ok
+                count += ok
+            if record_states and running[0]:
                 traj["base"].append(b["pos"][0].copy())
                 traj["feet"].append(info["foot_pos"][0].copy())
                 traj["qpos"].append(env.sim.qpos[0].copy() if not done[0] else traj["qpos"][-1])
                 traj["contact"].append(info["contact"][0].copy())
+            ended |= done
     out: dict[str, Any] = {
         "fell": fell,
         "fall_step": fall_step,

@@ -187,3 +187,16 @@ def test_cli_entropy_override_reaches_the_run(tmp_path, capsys):
     assert preset("smoke").ppo.entropy_coef == 0.01
     with pytest.raises(ValueError, match="entropy_coef"):
         main(["train-loco", "--preset", "smoke", "--entropy-coef", "-1", "--out", str(tmp_path / "bad")])
+
+
+def test_episode_that_leaves_the_map_ends_where_it_left():
+    """The shipped π_loco walks off a 6 m flat patch (edge band at x = 2.5 m) in ≈ 3 s: a 4 s run
+    reports the exit point, not a position of the respawned robot walking again from the centre."""
+    from leap.go2.evaluate import run_episodes
+    from leap.go2.terrain import single_patch
+
+    actor, _ = load_policy()
+    r = run_episodes(actor, single_patch("flat", 0.0), (1.0, 0.0), episodes=1, duration_s=4.0)
+    assert not r["fell"][0]
+    assert r["final_xy"][0, 0] >= 2.4, r["final_xy"]
+    assert 0.0 <= r["v_err"][0] < 0.5
