@@ -102,7 +102,7 @@ def run_episodes(
     Returns:
         ``fell`` (E,) bool (a fall before the end), ``fall_step`` (E,) int (−1: none), ``v_err`` /
         ``w_err`` mean abs tracking errors of v_x and the body-frame ω_z [m/s], [rad/s] after the
-        transient (until the end), ``final_xy`` (E, 2) [m] (the last position before the end or a fall;
+        transient (until the end; NaN for an episode that ended within the transient), ``final_xy`` (E, 2) [m] (the last position before the end or a fall;
         for an episode that left the map, where it left), ``min_dz`` (E,) the lowest base height
         relative to the start [m], and with ``record_states`` the base/feet trajectories of episode 0.
     """
@@ -145,8 +145,8 @@ def run_episodes(
         "fall_step": fall_step,
         "final_xy": alive_pos,
         "min_dz": min_dz,
-        "v_err": v_err / np.maximum(count, 1),
-        "w_err": w_err / np.maximum(count, 1),
+        "v_err": np.where(count > 0, v_err / np.maximum(count, 1), np.nan),
+        "w_err": np.where(count > 0, w_err / np.maximum(count, 1), np.nan),
     }
     if record_states:
         out["traj"] = {k: np.array(v) for k, v in traj.items()}
@@ -154,6 +154,12 @@ def run_episodes(
         out["dt"] = env.dt
     env.close()
     return out
+
+
+def _mean(x: np.ndarray) -> float | None:
+    """Mean over the episodes that tracked at all (None if none did: strict JSON has no NaN)."""
+    x = np.asarray(x, np.float64)
+    return float(np.nanmean(x)) if np.isfinite(x).any() else None
 
 
 def gait_summary(traj: dict[str, np.ndarray], dt: float) -> dict[str, Any]:
@@ -308,8 +314,8 @@ def evaluate(
         tracking.append(
             {
                 "command": list(cmd),
-                "v_err": float(r["v_err"].mean()),
-                "yaw_rate_err": float(r["w_err"].mean()),
+                "v_err": _mean(r["v_err"]),
+                "yaw_rate_err": _mean(r["w_err"]),
                 "fall_rate": float(r["fell"].mean()),
             }
         )
@@ -324,8 +330,8 @@ def evaluate(
             "success_rate": float(success.mean()),
             "fall_rate": float(r["fell"].mean()),
             "mean_progress_m": float(r["final_xy"][:, 0].mean()),
-            "v_err": float(r["v_err"].mean()),
-            "yaw_rate_err": float(r["w_err"].mean()),
+            "v_err": _mean(r["v_err"]),
+            "yaw_rate_err": _mean(r["w_err"]),
         }
 
     course_results = {kind: course(kind, COURSE_DIFFICULTY) for kind in courses}
@@ -340,8 +346,10 @@ def evaluate(
         "episodes": episodes,
         "duration_s": duration_s,
         "flat_tracking": tracking,
-        "mean_v_err": float(np.mean([t["v_err"] for t in tracking])),
-        "mean_yaw_rate_err": float(np.mean([t["yaw_rate_err"] for t in tracking])),
+        "mean_v_err": _mean([np.nan if t["v_err"] is None else t["v_err"] for t in tracking]),
+        "mean_yaw_rate_err": _mean(
+            [np.nan if t["yaw_rate_err"] is None else t["yaw_rate_err"] for t in tracking]
+        ),
         "flat_fall_rate": float(np.mean([t["fall_rate"] for t in tracking])),
         "courses": course_results,
         "course_speed": speed,
