@@ -102,9 +102,10 @@ def run_episodes(
     Returns:
         ``fell`` (E,) bool (a fall before the end), ``fall_step`` (E,) int (−1: none), ``v_err`` /
         ``w_err`` mean abs tracking errors of v_x and the body-frame ω_z [m/s], [rad/s] after the
-        transient (until the end; NaN for an episode that ended within the transient), ``final_xy`` (E, 2) [m] (the last position before the end or a fall;
-        for an episode that left the map, where it left), ``min_dz`` (E,) the lowest base height
-        relative to the start [m], and with ``record_states`` the base/feet trajectories of episode 0.
+        transient (until the end; NaN for an episode that ended within the transient), ``final_xy``
+        (E, 2) [m] (the last position before the end or a fall; for an episode that left the map,
+        where it left), ``min_dz`` (E,) the lowest base height relative to the start [m], and with
+        ``record_states`` the base/feet trajectories of episode 0.
     """
     env = LocoEnv(_eval_config(episodes, duration_s, seed), terrain=field, fixed_command=command, spawn=spawn)
     steps = round(duration_s / env.dt)
@@ -156,9 +157,9 @@ def run_episodes(
     return out
 
 
-def _mean(x: np.ndarray) -> float | None:
-    """Mean over the episodes that tracked at all (None if none did: strict JSON has no NaN)."""
-    x = np.asarray(x, np.float64)
+def _mean(x: Any) -> float | None:
+    """Mean of the finite values, None and NaN left out (None if none is left: strict JSON has no NaN)."""
+    x = np.array([np.nan if v is None else v for v in x], np.float64)
     return float(np.nanmean(x)) if np.isfinite(x).any() else None
 
 
@@ -346,10 +347,8 @@ def evaluate(
         "episodes": episodes,
         "duration_s": duration_s,
         "flat_tracking": tracking,
-        "mean_v_err": _mean([np.nan if t["v_err"] is None else t["v_err"] for t in tracking]),
-        "mean_yaw_rate_err": _mean(
-            [np.nan if t["yaw_rate_err"] is None else t["yaw_rate_err"] for t in tracking]
-        ),
+        "mean_v_err": _mean([t["v_err"] for t in tracking]),
+        "mean_yaw_rate_err": _mean([t["yaw_rate_err"] for t in tracking]),
         "flat_fall_rate": float(np.mean([t["fall_rate"] for t in tracking])),
         "courses": course_results,
         "course_speed": speed,
