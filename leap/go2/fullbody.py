@@ -182,6 +182,13 @@ def base_from_body(xy: np.ndarray, yaw: np.ndarray, ground: np.ndarray, height: 
     return out
 
 
+def square_offsets(half: float, step: float) -> np.ndarray:
+    """Offsets [m] of a square grid of spacing ``step`` over [−half, half]², shape (K², 2)."""
+    a = np.arange(-half, half + 0.5 * step, step)
+    gx, gy = np.meshgrid(a, a, indexing="ij")
+    return np.stack([gx.ravel(), gy.ravel()], axis=-1)
+
+
 def level_spawn(
     field: HeightField,
     xy: np.ndarray,
@@ -217,15 +224,12 @@ def level_spawn(
         if not v >= 0:
             raise ValueError(f"{name} must be ≥ 0 m, got {v}")
     r = field.resolution
-    grid = np.arange(-search, search + 0.5 * r, r)
-    gx, gy = np.meshgrid(grid, grid, indexing="ij")
-    moves = np.stack([gx.ravel(), gy.ravel()], axis=-1)
+    moves = square_offsets(search, r)
     dist = np.linalg.norm(moves, axis=1)
-    order = np.argsort(dist[dist <= search + 1e-9], kind="stable")
-    moves = np.concatenate([np.zeros((1, 2)), moves[dist <= search + 1e-9][order]])  # 0 first: stay put
-    foot = np.arange(-footprint, footprint + 0.5 * r, r)
-    fx, fy = np.meshgrid(foot, foot, indexing="ij")
-    foot = np.stack([fx.ravel(), fy.ravel()], axis=-1)
+    inside = dist <= search + 1e-9
+    moves = moves[inside][np.argsort(dist[inside], kind="stable")]
+    moves = np.concatenate([np.zeros((1, 2)), moves])  # exactly 0 first: a level spawn stays put
+    foot = square_offsets(footprint, r)
     out = xy.copy()
     for i, p in enumerate(xy):
         cand = p + moves  # (M, 2)
@@ -502,10 +506,8 @@ class FullBodyNavEnv(NavEnv):
             return
         xy = self.xy[idx].double().cpu().numpy()
         yaw = self.yaw[idx].double().cpu().numpy()
-        r = self.field.resolution
-        offsets = np.arange(-SPAWN_FOOTPRINT, SPAWN_FOOTPRINT + 0.5 * r, r)
-        ox, oy = np.meshgrid(offsets, offsets, indexing="ij")
-        ground = self.field.height_at(xy[:, :1] + ox.ravel(), xy[:, 1:] + oy.ravel()).max(axis=1)
+        foot = square_offsets(SPAWN_FOOTPRINT, self.field.resolution)
+        ground = self.field.height_at(xy[:, :1] + foot[:, 0], xy[:, 1:] + foot[:, 1]).max(axis=1)
         qpos = np.zeros((rows.size, self.model.nq))
         qpos[:, :7] = base_from_body(xy, yaw, ground, self.nominal_height + SPAWN_CLEARANCE)
         qpos[:, 7:] = STAND_POSE
