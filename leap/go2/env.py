@@ -38,6 +38,7 @@ from leap.go2.model import (
     HeightField,
     build_model,
     stand_height,
+    support_field,
 )
 from leap.go2.terrain import KINDS, LocoTerrain, TerrainConfig, make_terrain
 
@@ -238,6 +239,8 @@ class LocoEnv:
         self.loco_terrain = terrain if isinstance(terrain, LocoTerrain) else None
         self.field: HeightField = terrain.field if isinstance(terrain, LocoTerrain) else terrain
         self.model = build_model(self.field)
+        self.support = support_field(self.field, R.CLEARANCE_SUPPORT_RADIUS)
+        """Ground of the foot-clearance reward: the highest cell within the support radius."""
         self.nominal_height = stand_height()
         if config.device == "cpu":
             from leap.go2.sim import CpuSim
@@ -438,8 +441,8 @@ class LocoEnv:
         stride_len = np.einsum("nkc,nc->nk", foot_pos[:, :, :2] - self.liftoff_xy, heading)
         self.air_time[contact] = 0.0
         self.contact = contact
-        ground = self.field.height_at(foot_pos[..., 0], foot_pos[..., 1])
-        foot_h = foot_pos[..., 2] - FOOT_RADIUS - ground
+        support = self.support.height_at(foot_pos[..., 0], foot_pos[..., 1])
+        foot_h = foot_pos[..., 2] - FOOT_RADIUS - support
         w = self.cfg.weights
         yaw_rate = (b["rot"] @ b["omega"][:, :, None])[:, 2, 0]  # world z component
         c, s = np.cos(b["yaw"]), np.sin(b["yaw"])

@@ -57,6 +57,7 @@ from leap.go2.model import (
     build_model,
     height_at_torch,
     stand_height,
+    support_field,
 )
 from leap.go2.terrain import KINDS, LocoTerrain, make_terrain
 
@@ -121,6 +122,7 @@ class TorchLocoEnv:
             return torch.as_tensor(np.asarray(x, np.float64), dtype=torch.float32, device=dev)
 
         self._heights = f32(self.field.heights)
+        self._support = f32(support_field(self.field, R.CLEARANCE_SUPPORT_RADIUS).heights)
         self._stand = f32(STAND_POSE)
         self._joint_lo = f32(self.model.jnt_range[1:, 0])
         self._joint_hi = f32(self.model.jnt_range[1:, 1])
@@ -346,8 +348,8 @@ class TorchLocoEnv:
         self.air_time = self.air_time.masked_fill(contact, 0.0)
         self.contact = contact
         f = self.field
-        ground = height_at_torch(self._heights, f.resolution, f.origin, foot_pos[..., 0], foot_pos[..., 1])
-        foot_h = foot_pos[..., 2] - FOOT_RADIUS - ground
+        support = height_at_torch(self._support, f.resolution, f.origin, foot_pos[..., 0], foot_pos[..., 1])
+        foot_h = foot_pos[..., 2] - FOOT_RADIUS - support
         w = self.cfg.weights
         yaw_rate = (b["rot"] @ b["omega"][:, :, None])[:, 2, 0]  # world z component
         c, s = torch.cos(b["yaw"]), torch.sin(b["yaw"])

@@ -120,6 +120,38 @@ class HeightField:
         return np.asarray(self.heights, np.float64)[iy, ix]
 
 
+def support_field(field: HeightField, radius: float) -> HeightField:
+    """The heightmap's maximum over a disc of ``radius`` around each cell: the surface a foot over a
+    gap narrower than 2·radius is stepping across (the gap's rim), instead of the gap's floor.
+
+    Used as the reference of the foot-clearance reward (:func:`leap.go2.rewards.foot_clearance`): measured
+    against the floor directly below, the clearance target sits inside every pit and beside every plank,
+    and the reward pulls swing feet down into the gaps the robot must step over (docs/go2.md).
+
+    Args:
+        field: The terrain.
+        radius: Disc radius [m] (≥ 0; 0 returns the heights unchanged). Cells whose centres lie within
+            ``radius`` of the cell's centre count; the map's border is extended by its edge cells.
+
+    Returns:
+        A :class:`HeightField` with the same shape, resolution and origin.
+    """
+    if not (np.isfinite(radius) and radius >= 0):
+        raise ValueError(f"radius must be a finite number ≥ 0 m, got {radius}")
+    h = np.asarray(field.heights, np.float64)
+    k = int(np.floor(radius / field.resolution + 1e-9))
+    if k == 0:
+        return HeightField(heights=h.copy(), resolution=field.resolution, origin=field.origin)
+    padded = np.pad(h, k, mode="edge")
+    out = h.copy()
+    rows, cols = h.shape
+    for dy in range(-k, k + 1):
+        for dx in range(-k, k + 1):
+            if dx * dx + dy * dy <= k * k + 1e-9:
+                np.maximum(out, padded[k + dy : k + dy + rows, k + dx : k + dx + cols], out=out)
+    return HeightField(heights=out, resolution=field.resolution, origin=field.origin)
+
+
 def build_model(terrain: HeightField | None = None, *, hfield_base: float = 1.0):
     """Compile the Go2 with a terrain: a height field, or a flat ground plane at z = 0.
 

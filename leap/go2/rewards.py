@@ -30,6 +30,10 @@ cap, holding a foot up for seconds and putting it down once pays more than stepp
 stance; docs/go2.md)."""
 CLEARANCE_TARGET = 0.08
 """Swing-foot height above the terrain targeted by :func:`foot_clearance` [m] (mjlab: 0.1 for Go1)."""
+CLEARANCE_SUPPORT_RADIUS = 0.2
+"""Radius of the disc whose highest cell is the ground of :func:`foot_clearance` [m]
+(:func:`leap.go2.model.support_field`): wider than half the widest training gap (0.30 m pits), so a
+foot swinging over a gap or past a plank's edge is held above the rim, not pulled down to the floor."""
 STRIDE_TIME = 0.5
 """Gait period used for the stride target ``|v_cmd| · STRIDE_TIME / 2`` [s]."""
 
@@ -188,7 +192,9 @@ def foot_clearance(
     """Σ (foot height above terrain − target)² · |v_foot,xy| (mjlab): swing feet should lift to ``target``.
 
     Args:
-        foot_height: Foot sphere bottom above the terrain below it [m], (N, 4).
+        foot_height: Foot sphere bottom above the support height around it [m], (N, 4): the environments
+            measure it against :func:`leap.go2.model.support_field` of radius
+            :data:`CLEARANCE_SUPPORT_RADIUS` (the floor directly below would put the target inside gaps).
         foot_speed_xy: Horizontal foot speed [m/s], (N, 4).
     """
     return _ns(foot_height).sum((foot_height - target) ** 2 * foot_speed_xy, axis=1)

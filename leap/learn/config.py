@@ -82,6 +82,12 @@ class TrainConfig:
     """Wrap the policy forward in torch.compile."""
     checkpoint_every: int = 50
     """Write ``<log_dir>/checkpoint.pt`` every this many iterations (and at the end)."""
+    exact_resume: bool = True
+    """Store every environment's episode state (belief grids, observations) in the checkpoint, so a
+    resume continues bit-exactly. At the paper preset's 4096 envs that is ≈ 0.6 GB per checkpoint, so
+    the paper preset turns it off: then a checkpoint holds the policy, optimiser, schedule position,
+    RNGs and each env's curriculum difficulty (≈ 10 MB), and a resume starts fresh episodes at the
+    saved difficulties (rsl_rl's practice)."""
     log_dir: str = "runs/leap"
     """Directory of the TensorBoard events (or metrics.jsonl fallback) and checkpoints."""
     resume: str | None = None
@@ -156,6 +162,7 @@ def paper(variant: Variant = "active", **overrides) -> TrainConfig:
         total_steps=PAPER_STEPS_GT if variant == "gt" else PAPER_STEPS,
         env=EnvConfig(variant=variant),
         bf16=True,
+        exact_resume=False,
     )
     return replace(cfg, **overrides)
 

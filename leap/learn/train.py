@@ -45,7 +45,7 @@ class Env(Protocol):
 
     def reset(self) -> dict[str, Tensor]: ...
     def step(self, actions: Tensor) -> tuple[dict[str, Tensor], Tensor, Tensor, Tensor, dict[str, Any]]: ...
-    def state_dict(self) -> dict: ...
+    def state_dict(self, *, episodes: bool = True) -> dict: ...
     def load_state_dict(self, state: dict) -> None: ...
 
 
@@ -220,8 +220,11 @@ def train(
         start, global_step = int(state["iteration"]), int(state["global_step"])
         mine = state["ranks"][info.rank]
         env.load_state_dict(mine["env"])
-        obs = {k: v.to(device) for k, v in mine["obs"].items()}
         ckpt.set_rng_state(mine["rng"], gens)
+        if "obs" in mine:  # exact resume: continue the episodes in flight
+            obs = {k: v.to(device) for k, v in mine["obs"].items()}
+        else:  # compact checkpoint (exact_resume=False): fresh episodes at the saved curriculum
+            obs = env.reset()
     else:
         obs = env.reset()
     validate_obs(obs, name="env.reset()")
@@ -240,7 +243,10 @@ def train(
         )
 
     def save(iteration: int) -> Path | None:
-        rank_state = _to_cpu({"env": env.state_dict(), "obs": obs, "rng": ckpt.rng_state(gens)})
+        rank_state = {"env": env.state_dict(episodes=cfg.exact_resume), "rng": ckpt.rng_state(gens)}
+        if cfg.exact_resume:
+            rank_state["obs"] = obs
+        rank_state = _to_cpu(rank_state)
         ranks = D.gather_objects(rank_state, info)
         path = None
         if info.is_main:

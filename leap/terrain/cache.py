@@ -175,6 +175,7 @@ def load_or_solve_many(
     backend: str | Backend | None = None,
     cache_dir: str | os.PathLike | None = None,
     device: str | None = None,
+    workers: int | None = None,
 ) -> list[SolvedTile]:
     """Solved tiles for many (family, seed) pairs; cache misses are solved in one batch and stored.
 
@@ -184,6 +185,8 @@ def load_or_solve_many(
         backend: Backend for the eikonal solve of the misses (name, instance or ``None``).
         cache_dir: Cache root (default :func:`default_cache_dir`).
         device: Torch device of the solve's inputs (see :func:`leap.terrain.solve.solve_tiles`).
+        workers: Processes for the per-tile CPU stages of the misses (see
+            :func:`~leap.terrain.solve.solve_tiles`).
 
     Returns:
         One :class:`~leap.terrain.tile.SolvedTile` per request, in order.
@@ -195,7 +198,9 @@ def load_or_solve_many(
     if missing:
         be = resolve_backend(backend)
         for i, solved in zip(
-            missing, solve_tiles([tiles[i] for i in missing], backend=be, device=device), strict=True
+            missing,
+            solve_tiles([tiles[i] for i in missing], backend=be, device=device, workers=workers),
+            strict=True,
         ):
             save(solved, paths[i], backend=be.name)
             out[i] = solved

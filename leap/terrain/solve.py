@@ -7,6 +7,7 @@ goal (T, H, W))``), so the accelerated backends solve a whole training set in on
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 
 import numpy as np
@@ -45,10 +46,59 @@ def solve_tile(tile: Tile, *, backend: str | Backend | None = None) -> SolvedTil
     return solve_tiles([tile], backend=backend)[0]
 
 
+def _fields(heights: np.ndarray, shape: tuple[int, int], goal_xy, r: float):
+    """Feasible mask (§3), cost fields a(x), s(x) (§4) and goal mask of one tile (a pool job)."""
+    f = cost_mod.feasible_mask(heights, resolution=r)
+    c, s = cost_mod.cost_fields(heights, f, resolution=r)
+    return f, c, s, cost_mod.goal_mask_for(shape, goal_xy, resolution=r)
+
+
+def _chain(phi: np.ndarray, cost: np.ndarray, slope: np.ndarray, r: float, start_xy) -> chain_mod.Chain:
+    """The waypoint chain of one solved tile (§5; a pool job)."""
+    return chain_mod.trace_chain(phi, cost, slope, resolution=r, start_xy=start_xy)
+
+
+def _default_workers(jobs: int) -> int:
+    """Processes for ``jobs`` per-tile CPU jobs: ``$LEAP_SOLVE_WORKERS`` if set, else one per core
+    (at most 32) once there are ≥ 8 jobs; serial below that (a spawned worker costs ≈ 1 s)."""
+    env = os.environ.get("LEAP_SOLVE_WORKERS", "").strip()
+    if env:
+        try:
+            n = int(env)
+        except ValueError:
+            raise ValueError(f"$LEAP_SOLVE_WORKERS must be an integer ≥ 1, got {env!r}") from None
+        if n < 1:
+            raise ValueError(f"$LEAP_SOLVE_WORKERS must be an integer ≥ 1, got {env!r}")
+        return min(n, jobs)
+    if jobs < 8:
+        return 1
+    return max(1, min(os.cpu_count() or 1, 32, jobs))
+
+
+def _map(fn, args: list[tuple], workers: int) -> list:
+    """``[fn(*a) for a in args]``, over a pool of ``workers`` spawned processes when > 1 (spawn, not
+    fork: the caller may hold CUDA, Taichi or Warp state that a forked child must not inherit)."""
+    if workers <= 1 or len(args) <= 1:
+        return [fn(*a) for a in args]
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+        return list(pool.map(fn, *zip(*args, strict=True), chunksize=max(1, len(args) // (4 * workers))))
+
+
 def solve_tiles(
-    tiles: Sequence[Tile], *, backend: str | Backend | None = None, device: str | None = None
+    tiles: Sequence[Tile],
+    *,
+    backend: str | Backend | None = None,
+    device: str | None = None,
+    workers: int | None = None,
 ) -> list[SolvedTile]:
     """Solve many tiles, batching the eikonal solve per (shape, resolution) group.
+
+    The per-tile CPU stages around the solve (feasibility and cost fields before it, the chain after
+    it: ≈ 0.9 s per 640 × 400 tile, mostly the chain's descent) run in ``workers`` processes, so a
+    500-tile training pool does not wait minutes on one core while the GPU idles.
 
     Args:
         tiles: Terrain instances (any mix of shapes and resolutions).
@@ -57,6 +107,9 @@ def solve_tiles(
             backends that take torch tensors; ``None`` passes NumPy arrays. A GPU training or
             evaluation process passes its device, so the solve runs there (and a backend with one
             arch per process, Taichi, starts on the right one).
+        workers: Processes for the per-tile CPU stages (1: in this process); ``None``:
+            ``$LEAP_SOLVE_WORKERS``, else one per core for ≥ 8 tiles and serial below. The result
+            does not depend on it.
 
     Returns:
         One :class:`~leap.terrain.tile.SolvedTile` per input tile, in order.
@@ -65,52 +118,56 @@ def solve_tiles(
     for i, t in enumerate(tiles):
         if not isinstance(t, Tile):
             raise TypeError(f"tiles[{i}] must be a leap.terrain.Tile, got {type(t).__name__}")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise ValueError(f"workers must be an integer ≥ 1 or None, got {workers!r}")
     be = resolve_backend(backend)
+    n_workers = workers if workers is not None else _default_workers(len(tiles))
     groups: dict[tuple[tuple[int, int], float], list[int]] = {}
     for i, t in enumerate(tiles):
         groups.setdefault((t.shape, t.resolution), []).append(i)
     out: list[SolvedTile | None] = [None] * len(tiles)
     for (_, r), idx in groups.items():
-        feas, costs, slopes, goals = [], [], [], []
-        for i in idx:
-            t = tiles[i]
-            f = cost_mod.feasible_mask(t.heights, resolution=r)
-            c, s = cost_mod.cost_fields(t.heights, f, resolution=r)
-            g = cost_mod.goal_mask_for(t.shape, t.goal_xy, resolution=r)
+        fields = _map(
+            _fields, [(tiles[i].heights, tiles[i].shape, tiles[i].goal_xy, r) for i in idx], n_workers
+        )
+        for i, (f, _, _, g) in zip(idx, fields, strict=True):
             if not f[g].all():
+                t = tiles[i]
                 raise ValueError(
                     f"{t.family} seed {t.seed}: the goal cell {t.goal_xy} is infeasible at r = {r:g} m"
                 )
-            feas.append(f)
-            costs.append(c)
-            slopes.append(s)
-            goals.append(g)
+        feas, costs, slopes, goals = (list(a) for a in zip(*fields, strict=True))
         inputs = [np.stack(costs), np.stack(slopes), np.stack(goals)]
         if device is not None and be.accepts_torch:
             import torch
 
             inputs = [torch.from_numpy(a).to(device) for a in inputs]
         res = be.eikonal_solve(*inputs, resolution=r)
-        phis = to_numpy(res.phi)
+        phis = [np.ascontiguousarray(p, dtype=np.float32) for p in to_numpy(res.phi)]
+        phi_spawns = []
         for k, i in enumerate(idx):
             t = tiles[i]
-            phi = np.ascontiguousarray(phis[k], dtype=np.float32)
             ix, iy = t.cell_of(t.spawn_xy)
-            phi_spawn = float(phi[iy, ix])
-            if not np.isfinite(phi_spawn):
+            phi_spawns.append(float(phis[k][iy, ix]))
+            if not np.isfinite(phi_spawns[-1]):
                 raise ValueError(
                     f"{t.family} seed {t.seed}: φ(x0*) is not finite at r = {r:g} m "
                     f"(the goal is unreachable from the spawn {t.spawn_xy})"
                 )
-            ch = chain_mod.trace_chain(phi, costs[k], slopes[k], resolution=r, start_xy=t.spawn_xy)
+        chains = _map(
+            _chain,
+            [(phis[k], costs[k], slopes[k], r, tiles[i].spawn_xy) for k, i in enumerate(idx)],
+            n_workers,
+        )
+        for k, i in enumerate(idx):
             out[i] = SolvedTile(
-                tile=t,
+                tile=tiles[i],
                 feasible=feas[k],
                 cost=costs[k],
                 slope=slopes[k],
-                phi=phi,
-                chain=ch,
-                phi_spawn=phi_spawn,
+                phi=phis[k],
+                chain=chains[k],
+                phi_spawn=phi_spawns[k],
                 sweeps=int(res.sweeps[k]),
                 residual=float(res.residual[k]),
             )

@@ -110,3 +110,28 @@ def test_heightfield_rejects_bad_input():
         M.HeightField(heights=np.full((3, 3), np.nan), resolution=0.1)
     with pytest.raises(ValueError, match="resolution"):
         M.HeightField(heights=np.zeros((3, 3)), resolution=0.0)
+
+
+def test_support_field_bridges_narrow_gaps_only():
+    """The max over a disc fills gaps narrower than 2·radius with the rim height, keeps the floor of
+    wider ones, uses a disc (not a square) footprint, extends the border and validates the radius."""
+    r = 0.05
+    h = np.zeros((40, 60))
+    h[:, 10:16] = -0.4  # a 0.30 m gap (6 cells)
+    h[:, 30:42] = -0.4  # a 0.60 m gap (12 cells)
+    field = M.HeightField(heights=h, resolution=r, origin=(1.0, -2.0))
+    sup = M.support_field(field, 0.2)
+    assert sup.heights.shape == h.shape and sup.resolution == r and sup.origin == (1.0, -2.0)
+    assert (sup.heights[:, :30] == 0.0).all()  # the narrow gap is bridged to the rim
+    assert (sup.heights[:, 35:37] == -0.4).all()  # the wide gap's middle keeps its floor
+    assert (sup.heights[:, 30:34] == 0.0).all() and (sup.heights[:, 34] == -0.4).all()  # rim within 4 cells
+    assert (sup.heights >= h).all()
+    np.testing.assert_array_equal(M.support_field(field, 0.0).heights, h)
+    # A single raised cell spreads over a disc of radius 4 cells: (3, 3) off it is 4.24 cells away.
+    bump = np.zeros((21, 21))
+    bump[10, 10] = 0.1
+    s = M.support_field(M.HeightField(heights=bump, resolution=r), 0.2).heights
+    assert s[10, 14] == s[14, 10] == s[13, 12] == 0.1
+    assert s[13, 13] == 0.0 and s[10, 15] == 0.0
+    with pytest.raises(ValueError, match="radius"):
+        M.support_field(field, -0.1)

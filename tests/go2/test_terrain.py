@@ -97,3 +97,21 @@ def test_terrain_is_deterministic():
     a = make_terrain(TerrainConfig(levels=1, patch=4.0, resolution=0.1)).field.heights
     b = make_terrain(TerrainConfig(levels=1, patch=4.0, resolution=0.1)).field.heights
     assert np.array_equal(a, b)
+
+
+def test_clearance_support_bridges_every_training_gap():
+    """The foot-clearance ground (support field of CLEARANCE_SUPPORT_RADIUS) spans every pit ring of the
+    default map, up to the widest gap, while the deep pit around the planks stays a pit."""
+    from leap.go2.model import support_field
+    from leap.go2.rewards import CLEARANCE_SUPPORT_RADIUS
+
+    t = make_terrain(TerrainConfig())
+    c = t.config
+    n = round(c.patch / c.resolution)
+    sup = support_field(t.field, CLEARANCE_SUPPORT_RADIUS).heights
+    pits, planks = KINDS.index("pits"), KINDS.index("planks")
+    for level in range(c.levels):
+        rows = slice(level * n, (level + 1) * n)
+        assert t.field.heights[rows, pits * n : (pits + 1) * n].min() < -0.35
+        assert sup[rows, pits * n : (pits + 1) * n].min() > -0.1
+        assert sup[rows, planks * n : (planks + 1) * n].min() < -0.35

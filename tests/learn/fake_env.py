@@ -104,20 +104,17 @@ class FakeNavEnv:
             info,
         )
 
-    def state_dict(self) -> dict:
-        return {
-            "gen": self.gen.get_state(),
-            "target": self.target.clone(),
-            "t": self.t.clone(),
-            "ret": self.ret.clone(),
-            "difficulty": self.difficulty.clone(),
-            "steps": self.steps,
-        }
+    def state_dict(self, *, episodes: bool = True) -> dict:
+        d = {"gen": self.gen.get_state(), "difficulty": self.difficulty.clone(), "steps": self.steps}
+        if episodes:
+            d |= {"target": self.target.clone(), "t": self.t.clone(), "ret": self.ret.clone()}
+        return d
 
     def load_state_dict(self, state: dict) -> None:
         self.gen.set_state(state["gen"])
-        self.target, self.t, self.ret = state["target"].clone(), state["t"].clone(), state["ret"].clone()
         self.difficulty, self.steps = state["difficulty"].clone(), state["steps"]
+        if "target" in state:
+            self.target, self.t, self.ret = state["target"].clone(), state["t"].clone(), state["ret"].clone()
 
 
 def fake_env_factory(cfg, device, env_seed, **kwargs):

@@ -80,6 +80,23 @@ def test_resume_continues_exactly(tmp_path, env_factory):
     assert torch.equal(_params(resumed.policy), _params(full.policy))
 
 
+def test_compact_checkpoint_resumes_at_the_saved_curriculum(tmp_path, env_factory):
+    """exact_resume=False stores no episode state and no observations; the resume restores the policy,
+    optimiser, schedule and curriculum, starts fresh episodes and runs to the end."""
+    part = T.train(tiny(tmp_path, stop_after=2, exact_resume=False), env_factory=env_factory)
+    state = ckpt.load_checkpoint(tmp_path / T.CHECKPOINT_NAME)
+    rank = state["ranks"][0]
+    assert "obs" not in rank and "target" not in rank["env"] and "difficulty" in rank["env"]
+    exact = T.train(tiny(tmp_path / "exact", stop_after=2), env_factory=env_factory)
+    assert torch.equal(_params(exact.policy), _params(part.policy))  # the flag changes only the file
+    assert "obs" in ckpt.load_checkpoint(tmp_path / "exact" / T.CHECKPOINT_NAME)["ranks"][0]
+    resumed = T.train(
+        tiny(tmp_path, exact_resume=False, resume=str(tmp_path / T.CHECKPOINT_NAME)), env_factory=env_factory
+    )
+    assert resumed.iteration == 4 and resumed.global_step == 64
+    assert not torch.equal(_params(resumed.policy), _params(part.policy))
+
+
 def test_time_budget_stops_after_the_iteration_that_spends_it(tmp_path, env_factory):
     """A budget already spent at the first check stops after iteration 1 with its checkpoint; the
     resumed run continues to the end."""
@@ -243,6 +260,29 @@ def test_leap_train_runs_the_real_navenv_and_resumes_exactly(tmp_path, monkeypat
     for k, v in full["policy"].items():
         assert torch.equal(v, part["policy"][k]), k
     assert torch.equal(full["ranks"][0]["env"]["xy"], part["ranks"][0]["env"]["xy"])
+
+
+def test_navenv_compact_state_restores_the_curriculum(tmp_path, monkeypatch):
+    """NavEnv.state_dict(episodes=False) holds the curriculum and generators only (no belief grids);
+    loading it into a fresh env and resetting spawns at the saved difficulties, like the original."""
+    from leap.learn.train import navenv_factory
+
+    monkeypatch.setenv("LEAP_CACHE_DIR", str(tmp_path / "tiles"))
+    cfg = replace(cpu(), num_envs=3, families=("pillars",), tile_seeds=(0,))
+    env = navenv_factory(cfg, torch.device("cpu"), 0)
+    env.reset()
+    env.curriculum.difficulty = torch.tensor([0.1, 0.5, 0.9])
+    compact, full = env.state_dict(episodes=False), env.state_dict()
+    assert "beliefs" not in compact and "beliefs" in full and compact["episodes"] is False
+    other = navenv_factory(cfg, torch.device("cpu"), 7)
+    other.load_state_dict(compact)
+    torch.testing.assert_close(other.curriculum.difficulty, torch.tensor([0.1, 0.5, 0.9]))
+    env.load_state_dict(compact)  # same generators in both: the resets draw the same episodes
+    a, b = env.reset(), other.reset()
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], msg=k)
+    with pytest.raises(ValueError, match="envs"):
+        navenv_factory(replace(cfg, num_envs=2), torch.device("cpu"), 0).load_state_dict(compact)
 
 
 # -- command line -----------------------------------------------------------------------------

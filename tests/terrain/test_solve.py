@@ -91,3 +91,21 @@ def test_bad_arguments():
         solve_tile(_corridor(False), backend="nope")
     with pytest.raises(TypeError, match="backend"):
         solve_tile(_corridor(False), backend=3)  # type: ignore[arg-type]
+
+
+def test_worker_processes_give_the_same_tiles_and_bad_counts_are_refused(monkeypatch):
+    """The per-tile CPU stages in 2 spawned processes give bit-identical tiles to the serial path;
+    workers and $LEAP_SOLVE_WORKERS are validated, naming them."""
+    tiles = [generate(f, 1, resolution=0.2) for f in ("islands", "pillars", "crests")]
+    serial = solve_tiles(tiles, backend="numpy", workers=1)
+    pooled = solve_tiles(tiles, backend="numpy", workers=2)
+    for a, b in zip(serial, pooled, strict=True):
+        for key in ("feasible", "cost", "slope", "phi"):
+            np.testing.assert_array_equal(getattr(a, key), getattr(b, key), err_msg=key)
+        np.testing.assert_array_equal(a.chain.points, b.chain.points)
+        assert a.phi_spawn == b.phi_spawn and a.tile is tiles[serial.index(a)]
+    with pytest.raises(ValueError, match="workers"):
+        solve_tiles(tiles, backend="numpy", workers=0)
+    monkeypatch.setenv("LEAP_SOLVE_WORKERS", "many")
+    with pytest.raises(ValueError, match="LEAP_SOLVE_WORKERS"):
+        solve_tiles(tiles, backend="numpy")

@@ -488,16 +488,29 @@ class NavEnv:
         return torch.from_numpy(np.asarray(view, np.float32)).to(self.device)
 
     # -- checkpointing --------------------------------------------------------------------------
-    def state_dict(self) -> dict[str, Any]:
-        """Everything needed to continue exactly: episode state, actuation, sweep phases,
-        curriculum, belief grids and both generators' states (all copies)."""
-        d: dict[str, Any] = {k: getattr(self, k).clone() for k in _STATE_KEYS}
-        d["num_envs"], d["num_tiles"] = self.num_envs, self.pool.num_tiles
-        d["actuation"] = self.actuation.state_dict()
-        d["sweep_phase"] = self.sweep.phase.clone()
+    def state_dict(self, *, episodes: bool = True) -> dict[str, Any]:
+        """The environment's state (all copies).
+
+        Args:
+            episodes: True: everything needed to continue exactly — episode state, actuation, sweep
+                phases, curriculum, belief grids and both generators' states (≈ 0.6 GB at 4096 envs of
+                the paper preset, mostly belief grids). False: only the curriculum (each env's
+                difficulty) and the generators, a few kB; after :meth:`load_state_dict` of such a state
+                the caller starts fresh episodes with :meth:`reset`, at the saved difficulties.
+        """
+        d: dict[str, Any] = {
+            "episodes": episodes,
+            "num_envs": self.num_envs,
+            "num_tiles": self.pool.num_tiles,
+        }
         d["curriculum"] = self.curriculum.state_dict()
         d["rng"] = self._rng.get_state().clone()
         d["noise_rng"] = self._noise_rng.get_state().clone()
+        if not episodes:
+            return d
+        d |= {k: getattr(self, k).clone() for k in _STATE_KEYS}
+        d["actuation"] = self.actuation.state_dict()
+        d["sweep_phase"] = self.sweep.phase.clone()
         d["beliefs"] = {
             name: {
                 "stats": torch.as_tensor(
@@ -512,12 +525,18 @@ class NavEnv:
         return d
 
     def load_state_dict(self, d: dict[str, Any]) -> None:
-        """Restore a :meth:`state_dict` (same config size and tile pool)."""
+        """Restore a :meth:`state_dict` (same config size and tile pool); after one taken with
+        ``episodes=False``, call :meth:`reset` before stepping."""
         if int(d["num_envs"]) != self.num_envs or int(d["num_tiles"]) != self.pool.num_tiles:
             raise ValueError(
                 f"state is for {d['num_envs']} envs on {d['num_tiles']} tiles; this environment "
                 f"has {self.num_envs} envs on {self.pool.num_tiles} tiles"
             )
+        self.curriculum.load_state_dict(d["curriculum"])
+        self._rng.set_state(d["rng"].clone())
+        self._noise_rng.set_state(d["noise_rng"].clone())
+        if not d.get("episodes", True):
+            return
         for k in _STATE_KEYS:
             cur = getattr(self, k)
             v = torch.as_tensor(d[k]).to(device=self.device, dtype=cur.dtype)
@@ -526,9 +545,6 @@ class NavEnv:
             setattr(self, k, v.clone())
         self.actuation.load_state_dict(d["actuation"])
         self.sweep.phase = torch.as_tensor(d["sweep_phase"]).to(self.device).clone()
-        self.curriculum.load_state_dict(d["curriculum"])
-        self._rng.set_state(d["rng"].clone())
-        self._noise_rng.set_state(d["noise_rng"].clone())
         for name, s in self.beliefs.items():
             for key in ("stats", "origin"):
                 v = d["beliefs"][name][key]
