@@ -14,9 +14,15 @@ import dataclasses
 import json
 import math
 import sys
-from typing import Literal
+from typing import Literal, NoReturn
 
 import tyro
+
+
+def _usage_error(command: str, message: str) -> NoReturn:
+    """Print ``leap-go2 <command>: error: <message>`` to stderr and exit with status 2 (argparse's)."""
+    print(f"leap-go2 {command}: error: {message}", file=sys.stderr)
+    raise SystemExit(2)
 
 
 def train_loco(
@@ -59,7 +65,7 @@ def train_loco(
         over["device"] = device
     if entropy_coef is not None:
         if not entropy_coef >= 0:
-            raise ValueError(f"entropy_coef must be ≥ 0, got {entropy_coef}")
+            _usage_error("train-loco", f"--entropy-coef must be ≥ 0, got {entropy_coef}")
         over["ppo"] = dataclasses.replace(cfg.ppo, entropy_coef=entropy_coef)
     env_over: dict = {"seed": seed}
     if num_envs:
@@ -100,7 +106,13 @@ def eval_loco(
 
     # Offscreen rendering needs an OpenGL platform chosen before MuJoCo is imported: EGL works headless.
     os.environ.setdefault("MUJOCO_GL", "egl")
-    from leap.go2.evaluate import evaluate
+    from leap.go2.evaluate import check_eval_args, evaluate, load_policy
+
+    try:  # argument and policy-file errors: one line and exit status 2, before any simulation
+        check_eval_args(episodes=episodes, duration_s=duration_s, course_difficulties=course_difficulties)
+        load_policy(policy or None)
+    except (ValueError, FileNotFoundError) as e:
+        _usage_error("eval-loco", str(e))
 
     result = evaluate(
         policy or None,
@@ -178,8 +190,7 @@ def eval_nav(
             checkpoints=list(checkpoint), loco_policy=loco_policy or None, config=cfg, out=out, quiet=quiet
         )
     except (ValueError, FileNotFoundError) as e:
-        print(f"leap-go2 eval-nav: error: {e}", file=sys.stderr)
-        raise SystemExit(2) from None
+        _usage_error("eval-nav", str(e))
     print(markdown_table(summary, cfg.families, config=cfg))
     for k, p in paths.items():
         print(f"{k}: {p}")

@@ -256,6 +256,16 @@ def draw_gait(result: dict[str, Any], path: Path, *, frames: int = 6) -> str:
     return kind
 
 
+def check_eval_args(*, episodes: int, duration_s: float, course_difficulties: tuple[float, ...]) -> None:
+    """Raise ``ValueError`` naming the first bad argument of :func:`evaluate` (before any work)."""
+    if episodes < 1:
+        raise ValueError(f"episodes must be ≥ 1, got {episodes}")
+    if not duration_s > TRANSIENT_S:
+        raise ValueError(f"duration_s must be > {TRANSIENT_S} s, got {duration_s}")
+    if any(not 0.0 <= d <= 1.0 for d in course_difficulties):
+        raise ValueError(f"course_difficulties must lie in [0, 1], got {course_difficulties}")
+
+
 def evaluate(
     policy: str | os.PathLike | None = None,
     *,
@@ -287,12 +297,7 @@ def evaluate(
     Returns:
         The JSON-able results.
     """
-    if episodes < 1:
-        raise ValueError(f"episodes must be ≥ 1, got {episodes}")
-    if not duration_s > TRANSIENT_S:
-        raise ValueError(f"duration_s must be > {TRANSIENT_S} s, got {duration_s}")
-    if any(not 0.0 <= d <= 1.0 for d in course_difficulties):
-        raise ValueError(f"course_difficulties must lie in [0, 1], got {course_difficulties}")
+    check_eval_args(episodes=episodes, duration_s=duration_s, course_difficulties=course_difficulties)
     actor, meta = load_policy(policy)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

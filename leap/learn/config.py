@@ -86,7 +86,7 @@ class TrainConfig:
     """Store every environment's episode state (belief grids, observations) in the checkpoint, so a
     resume continues bit-exactly. At the paper preset's 4096 envs that is ≈ 0.6 GB per checkpoint, so
     the paper preset turns it off: then a checkpoint holds the policy, optimiser, schedule position,
-    RNGs and each env's curriculum difficulty (≈ 10 MB), and a resume starts fresh episodes at the
+    RNGs and each env's curriculum difficulty (≈ 9 MB), and a resume starts fresh episodes at the
     saved difficulties (rsl_rl's practice)."""
     log_dir: str = "runs/leap"
     """Directory of the TensorBoard events (or metrics.jsonl fallback) and checkpoints."""

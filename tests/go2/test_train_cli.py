@@ -94,12 +94,23 @@ def test_cli_tiny_train_and_eval(tmp_path, capsys):
 
 
 def test_eval_cli_smoke(tmp_path, capsys):
-    """`eval-loco --help` works and a missing policy file is a clear error."""
+    """`eval-loco --help` works; a missing policy file, a course difficulty outside [0, 1] and a negative
+    entropy bonus exit with status 2 and one line naming the problem, and write nothing."""
     with pytest.raises(SystemExit):
         main(["eval-loco", "--help"])
     assert "--episodes" in capsys.readouterr().out
-    with pytest.raises(FileNotFoundError, match="policy"):
-        main(["eval-loco", "--policy", str(tmp_path / "nope.pt"), "--out", str(tmp_path)])
+    for argv, needle in (
+        (["eval-loco", "--policy", str(tmp_path / "nope.pt")], "policy"),
+        (["eval-loco", "--course-difficulties", "0.5", "1.5"], "course_difficulties"),
+        (["eval-loco", "--episodes", "0"], "episodes"),
+        (["train-loco", "--preset", "smoke", "--entropy-coef", "-1"], "--entropy-coef"),
+    ):
+        with pytest.raises(SystemExit) as e:
+            main([*argv, "--out", str(tmp_path / "out")])
+        assert e.value.code == 2, argv
+        err = capsys.readouterr().err
+        assert err.startswith(f"leap-go2 {argv[0]}: error:") and needle in err, err
+        assert not (tmp_path / "out").exists()
 
 
 def test_training_summary(tmp_path):
