@@ -191,13 +191,12 @@ def test_env_config_rejects_inverted_randomisation_ranges():
 
 
 def test_cli_entropy_override_reaches_the_run(tmp_path, capsys):
-    """`train-loco --entropy-coef 0` trains with that bonus (saved in the checkpoint's config); < 0 is refused."""
+    """`train-loco --entropy-coef 0` trains with that bonus (saved in the checkpoint's config); < 0 is
+    refused (test_eval_cli_smoke)."""
     main(["train-loco", "--preset", "smoke", "--entropy-coef", "0", "--out", str(tmp_path / "run")])
     ckpt = load_checkpoint(tmp_path / "run" / "checkpoint.pt")
     assert ckpt["config"]["ppo"]["entropy_coef"] == 0.0
     assert preset("smoke").ppo.entropy_coef == 0.01
-    with pytest.raises(ValueError, match="entropy_coef"):
-        main(["train-loco", "--preset", "smoke", "--entropy-coef", "-1", "--out", str(tmp_path / "bad")])
 
 
 def test_episode_that_leaves_the_map_ends_where_it_left():
