@@ -10,3 +10,11 @@ import pytest
 def rng() -> np.random.Generator:
     """A seeded generator, so a failing test fails the same way every run."""
     return np.random.default_rng(12345)
+
+
+@pytest.fixture(autouse=True)
+def _serial_tile_solves(monkeypatch):
+    """Tests that call a command's ``main`` in-process set ``$LEAP_SOLVE_WORKERS=auto``
+    (:func:`leap.terrain.solve.enable_solve_workers`); undo it after each test, so every test starts
+    with the library's serial default."""
+    monkeypatch.delenv("LEAP_SOLVE_WORKERS", raising=False)

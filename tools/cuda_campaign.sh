@@ -28,6 +28,7 @@ out=${2:-out/cuda}
 [ "$stage" = train ] && { variant=${2:?train needs a variant}; out=${3:-out/cuda}; }
 mkdir -p "$out"
 export PYTHONUNBUFFERED=1
+export LEAP_SOLVE_WORKERS=${LEAP_SOLVE_WORKERS:-auto}  # per-tile CPU stages on every core (docs/terrains.md)
 case "$stage" in
   check)
     python -m pytest -q conformance tests/backends/taichi/test_taichi_cuda.py \

@@ -616,6 +616,10 @@ def run(kind: str, cfg: Common) -> dict:
 def main(argv: list[str] | None = None) -> None:
     import tyro
 
+    from leap.terrain.solve import enable_solve_workers
+
+    enable_solve_workers()
+
     kinds = {
         "raycast": RaycastBench,
         "eikonal": EikonalBench,

@@ -198,6 +198,9 @@ def eval_nav(
 
 def main(argv: list[str] | None = None) -> None:
     """Entry point of ``leap-go2``."""
+    from leap.terrain.solve import enable_solve_workers
+
+    enable_solve_workers()
     tyro.extras.subcommand_cli_from_dict(
         {"train-loco": train_loco, "eval-loco": eval_loco, "eval-nav": eval_nav},
         args=sys.argv[1:] if argv is None else argv,

@@ -481,6 +481,9 @@ def parse_args(argv: Sequence[str] | None = None) -> TrainConfig:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Console entry point ``leap-train``; returns the process exit status."""
+    from leap.terrain.solve import enable_solve_workers
+
+    enable_solve_workers()
     cfg = parse_args(argv)
     info = D.init_distributed(cfg.device)
     try:

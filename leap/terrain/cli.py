@@ -74,6 +74,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``leap-terrains``; returns the process exit status."""
+    from leap.terrain.solve import enable_solve_workers
+
+    enable_solve_workers()
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -18,7 +18,7 @@ from leap.terrain import chain as chain_mod
 from leap.terrain import cost as cost_mod
 from leap.terrain.tile import SolvedTile, Tile
 
-__all__ = ["resolve_backend", "solve_tile", "solve_tiles"]
+__all__ = ["enable_solve_workers", "resolve_backend", "solve_tile", "solve_tiles"]
 
 
 def resolve_backend(backend: str | Backend | None) -> Backend:
@@ -58,33 +58,64 @@ def _chain(phi: np.ndarray, cost: np.ndarray, slope: np.ndarray, r: float, start
     return chain_mod.trace_chain(phi, cost, slope, resolution=r, start_xy=start_xy)
 
 
+WORKERS_ENV = "LEAP_SOLVE_WORKERS"
+"""Environment variable of the default worker count: an integer ≥ 1, or ``auto``."""
+
+
+def enable_solve_workers() -> None:
+    """Make ``auto`` the default worker count of this process (unless ``$LEAP_SOLVE_WORKERS`` is set).
+
+    The command-line entry points (``leap-train``, ``leap-eval``, ``leap-bench``, ``leap-terrains``,
+    ``leap-go2``) call it. A library caller keeps the serial default, because spawned workers re-import
+    the caller's main script, which must then guard its top level with ``if __name__ == "__main__":``.
+    Such a caller can opt in with ``workers=`` or the variable.
+    """
+    os.environ.setdefault(WORKERS_ENV, "auto")
+
+
 def _default_workers(jobs: int) -> int:
-    """Processes for ``jobs`` per-tile CPU jobs: ``$LEAP_SOLVE_WORKERS`` if set, else one per core
-    (at most 32) once there are ≥ 8 jobs; serial below that (a spawned worker costs ≈ 1 s)."""
-    env = os.environ.get("LEAP_SOLVE_WORKERS", "").strip()
-    if env:
-        try:
-            n = int(env)
-        except ValueError:
-            raise ValueError(f"$LEAP_SOLVE_WORKERS must be an integer ≥ 1, got {env!r}") from None
-        if n < 1:
-            raise ValueError(f"$LEAP_SOLVE_WORKERS must be an integer ≥ 1, got {env!r}")
-        return min(n, jobs)
-    if jobs < 8:
+    """Processes for ``jobs`` per-tile CPU jobs from ``$LEAP_SOLVE_WORKERS``: unset → 1; an integer
+    n → min(n, jobs); ``auto`` → one per core (at most 32) once there are ≥ 8 jobs, serial below that
+    (a spawned worker costs ≈ 1 s to start)."""
+    env = os.environ.get(WORKERS_ENV, "").strip().lower()
+    if not env:
         return 1
-    return max(1, min(os.cpu_count() or 1, 32, jobs))
+    if env == "auto":
+        return 1 if jobs < 8 else max(1, min(os.cpu_count() or 1, 32, jobs))
+    try:
+        n = int(env)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise ValueError(f"${WORKERS_ENV} must be an integer ≥ 1 or 'auto', got {env!r}")
+    return max(1, min(n, jobs))
 
 
-def _map(fn, args: list[tuple], workers: int) -> list:
-    """``[fn(*a) for a in args]``, over a pool of ``workers`` spawned processes when > 1 (spawn, not
-    fork: the caller may hold CUDA, Taichi or Warp state that a forked child must not inherit)."""
-    if workers <= 1 or len(args) <= 1:
-        return [fn(*a) for a in args]
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
+class _Pool:
+    """``map(fn, args) = [fn(*a) for a in args]``, in this process or over ``workers`` spawned processes
+    (spawn, not fork: the caller may hold CUDA, Taichi or Warp state that a forked child must not
+    inherit). The processes start on the first parallel map and serve every later one."""
 
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-        return list(pool.map(fn, *zip(*args, strict=True), chunksize=max(1, len(args) // (4 * workers))))
+    def __init__(self, workers: int) -> None:
+        self.workers, self._executor = workers, None
+
+    def map(self, fn, args: list[tuple]) -> list:
+        if self.workers <= 1 or len(args) <= 1:
+            return [fn(*a) for a in args]
+        if self._executor is None:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            self._executor = ProcessPoolExecutor(max_workers=self.workers, mp_context=mp.get_context("spawn"))
+        chunk = max(1, len(args) // (4 * self.workers))
+        return list(self._executor.map(fn, *zip(*args, strict=True), chunksize=chunk))
+
+    def __enter__(self) -> _Pool:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._executor is not None:
+            self._executor.shutdown()
 
 
 def solve_tiles(
@@ -108,8 +139,8 @@ def solve_tiles(
             evaluation process passes its device, so the solve runs there (and a backend with one
             arch per process, Taichi, starts on the right one).
         workers: Processes for the per-tile CPU stages (1: in this process); ``None``:
-            ``$LEAP_SOLVE_WORKERS``, else one per core for ≥ 8 tiles and serial below. The result
-            does not depend on it.
+            ``$LEAP_SOLVE_WORKERS`` (``auto``: one per core for ≥ 8 tiles; the command-line tools set
+            it, :func:`enable_solve_workers`), else 1. The result does not depend on it.
 
     Returns:
         One :class:`~leap.terrain.tile.SolvedTile` per input tile, in order.
@@ -126,49 +157,60 @@ def solve_tiles(
     for i, t in enumerate(tiles):
         groups.setdefault((t.shape, t.resolution), []).append(i)
     out: list[SolvedTile | None] = [None] * len(tiles)
-    for (_, r), idx in groups.items():
-        fields = _map(
-            _fields, [(tiles[i].heights, tiles[i].shape, tiles[i].goal_xy, r) for i in idx], n_workers
-        )
-        for i, (f, _, _, g) in zip(idx, fields, strict=True):
-            if not f[g].all():
-                t = tiles[i]
-                raise ValueError(
-                    f"{t.family} seed {t.seed}: the goal cell {t.goal_xy} is infeasible at r = {r:g} m"
-                )
-        feas, costs, slopes, goals = (list(a) for a in zip(*fields, strict=True))
-        inputs = [np.stack(costs), np.stack(slopes), np.stack(goals)]
-        if device is not None and be.accepts_torch:
-            import torch
-
-            inputs = [torch.from_numpy(a).to(device) for a in inputs]
-        res = be.eikonal_solve(*inputs, resolution=r)
-        phis = [np.ascontiguousarray(p, dtype=np.float32) for p in to_numpy(res.phi)]
-        phi_spawns = []
-        for k, i in enumerate(idx):
-            t = tiles[i]
-            ix, iy = t.cell_of(t.spawn_xy)
-            phi_spawns.append(float(phis[k][iy, ix]))
-            if not np.isfinite(phi_spawns[-1]):
-                raise ValueError(
-                    f"{t.family} seed {t.seed}: φ(x0*) is not finite at r = {r:g} m "
-                    f"(the goal is unreachable from the spawn {t.spawn_xy})"
-                )
-        chains = _map(
-            _chain,
-            [(phis[k], costs[k], slopes[k], r, tiles[i].spawn_xy) for k, i in enumerate(idx)],
-            n_workers,
-        )
-        for k, i in enumerate(idx):
-            out[i] = SolvedTile(
-                tile=tiles[i],
-                feasible=feas[k],
-                cost=costs[k],
-                slope=slopes[k],
-                phi=phis[k],
-                chain=chains[k],
-                phi_spawn=phi_spawns[k],
-                sweeps=int(res.sweeps[k]),
-                residual=float(res.residual[k]),
-            )
+    with _Pool(n_workers) as pool:
+        for (_, r), idx in groups.items():
+            _solve_group(tiles, idx, r, be, device, pool, out)
     return out  # type: ignore[return-value]
+
+
+def _solve_group(
+    tiles: list[Tile],
+    idx: list[int],
+    r: float,
+    be: Backend,
+    device: str | None,
+    pool: _Pool,
+    out: list[SolvedTile | None],
+) -> None:
+    """Solve the tiles ``idx`` (one shape, resolution ``r``) into ``out``."""
+    fields = pool.map(_fields, [(tiles[i].heights, tiles[i].shape, tiles[i].goal_xy, r) for i in idx])
+    for i, (f, _, _, g) in zip(idx, fields, strict=True):
+        if not f[g].all():
+            t = tiles[i]
+            raise ValueError(
+                f"{t.family} seed {t.seed}: the goal cell {t.goal_xy} is infeasible at r = {r:g} m"
+            )
+    feas, costs, slopes, goals = (list(a) for a in zip(*fields, strict=True))
+    inputs = [np.stack(costs), np.stack(slopes), np.stack(goals)]
+    if device is not None and be.accepts_torch:
+        import torch
+
+        inputs = [torch.from_numpy(a).to(device) for a in inputs]
+    res = be.eikonal_solve(*inputs, resolution=r)
+    phis = [np.ascontiguousarray(p, dtype=np.float32) for p in to_numpy(res.phi)]
+    phi_spawns = []
+    for k, i in enumerate(idx):
+        t = tiles[i]
+        ix, iy = t.cell_of(t.spawn_xy)
+        phi_spawns.append(float(phis[k][iy, ix]))
+        if not np.isfinite(phi_spawns[-1]):
+            raise ValueError(
+                f"{t.family} seed {t.seed}: φ(x0*) is not finite at r = {r:g} m "
+                f"(the goal is unreachable from the spawn {t.spawn_xy})"
+            )
+    chains = pool.map(
+        _chain,
+        [(phis[k], costs[k], slopes[k], r, tiles[i].spawn_xy) for k, i in enumerate(idx)],
+    )
+    for k, i in enumerate(idx):
+        out[i] = SolvedTile(
+            tile=tiles[i],
+            feasible=feas[k],
+            cost=costs[k],
+            slope=slopes[k],
+            phi=phis[k],
+            chain=chains[k],
+            phi_spawn=phi_spawns[k],
+            sweeps=int(res.sweeps[k]),
+            residual=float(res.residual[k]),
+        )

@@ -109,3 +109,23 @@ def test_worker_processes_give_the_same_tiles_and_bad_counts_are_refused(monkeyp
     monkeypatch.setenv("LEAP_SOLVE_WORKERS", "many")
     with pytest.raises(ValueError, match="LEAP_SOLVE_WORKERS"):
         solve_tiles(tiles, backend="numpy")
+
+
+def test_default_worker_count_follows_the_environment(monkeypatch):
+    """Unset: serial (library callers need no main guard); an integer: capped at the job count; auto:
+    serial below 8 tiles, else one per core; the command-line tools opt in with enable_solve_workers."""
+    import os
+
+    from leap.terrain import solve as S
+
+    assert "LEAP_SOLVE_WORKERS" not in os.environ and S._default_workers(100) == 1
+    monkeypatch.setenv("LEAP_SOLVE_WORKERS", "3")
+    assert S._default_workers(100) == 3 and S._default_workers(2) == 2
+    monkeypatch.setenv("LEAP_SOLVE_WORKERS", "auto")
+    assert S._default_workers(7) == 1 and S._default_workers(100) == min(os.cpu_count() or 1, 32)
+    monkeypatch.delenv("LEAP_SOLVE_WORKERS")
+    S.enable_solve_workers()
+    assert os.environ["LEAP_SOLVE_WORKERS"] == "auto"
+    monkeypatch.setenv("LEAP_SOLVE_WORKERS", "2")
+    S.enable_solve_workers()  # an explicit setting wins
+    assert os.environ["LEAP_SOLVE_WORKERS"] == "2"

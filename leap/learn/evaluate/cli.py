@@ -103,6 +103,9 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Console entry point ``leap-eval``; returns the exit status."""
+    from leap.terrain.solve import enable_solve_workers
+
+    enable_solve_workers()
     args = _parser().parse_args(argv)
     if args.shipped:
         shipped = shipped_policies()
