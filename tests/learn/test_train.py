@@ -304,6 +304,9 @@ def test_cli_presets_and_overrides():
     assert cfg == replace(cpu(), num_envs=8, lr=1e-3)
     assert cfg.env_config().num_envs == 8 and cfg.env_config().variant.value == "active"
     assert paper().total_steps == 900_000_000
+    assert not paper().exact_resume and cpu().exact_resume  # compact checkpoints at paper size
+    assert T.parse_args(["--preset", "paper", "--exact-resume"]).exact_resume
+    assert not T.parse_args(["--preset", "cpu", "--no-exact-resume"]).exact_resume
 
 
 def test_config_validation_names_the_field():
