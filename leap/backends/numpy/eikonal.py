@@ -54,6 +54,7 @@ each stops on its own.
 
 from __future__ import annotations
 
+import functools
 import warnings
 from typing import NamedTuple
 
@@ -94,14 +95,22 @@ class Stencil(NamedTuple):
     direction: np.ndarray
 
 
+@functools.lru_cache(maxsize=64)
 def stencil(resolution: float, samples: int) -> Stencil:
-    """The 8·K steps of the triangle update for cell size ``resolution`` [m] and K = ``samples``."""
+    """The 8·K steps of the triangle update for cell size ``resolution`` [m] and K = ``samples``.
+
+    Cached per (resolution, samples) — a traced chain asks for it at every step — so its arrays are
+    read-only.
+    """
     t = np.linspace(0.0, 1.0, samples)
     e = NEIGHBOURS.astype(np.float64)
     e_next = np.roll(e, -1, axis=0)  # e_{k+1}, with e_8 = e_0
     step = resolution * ((1.0 - t)[None, :, None] * e[:, None, :] + t[None, :, None] * e_next[:, None, :])
     length = np.linalg.norm(step, axis=-1)
-    return Stencil(t=t, step=step, length=length, direction=step / length[..., None])
+    out = Stencil(t=t, step=step, length=length, direction=step / length[..., None])
+    for a in out:
+        a.setflags(write=False)
+    return out
 
 
 def default_max_sweeps(height: int, width: int) -> int:
@@ -349,7 +358,9 @@ def best_step(
     Returns:
         A :class:`Step` with per-cell value, k, t and step vector.
     """
-    phi = np.asarray(phi, np.float64)
+    # Gather first, convert after: the fields are indexed at N cells and their 8 neighbours only, so
+    # a query costs O(N), not a float64 copy of the whole tile (a traced chain asks one cell per step).
+    phi = np.asarray(phi)
     h, w = phi.shape
     cells = np.asarray(cells, np.int64).reshape(-1, 2)
     n = cells.shape[0]
@@ -357,16 +368,16 @@ def best_step(
         raise ValueError(f"cells must be (ix, iy) indices inside the ({h}, {w}) tile")
     st = stencil(resolution, samples)
     ix, iy = cells[:, 0], cells[:, 1]
-    a = np.asarray(cost, np.float64)[iy, ix]  # (N,)
-    s = np.asarray(slope, np.float64)[iy, ix]  # (N, 2)
+    a = np.asarray(cost)[iy, ix].astype(np.float64)  # (N,)
+    s = np.asarray(slope)[iy, ix].astype(np.float64)  # (N, 2)
     # Running cost |p|·(a + (s·d)²) for every step: (8, K, N)
     s_dot_d = st.direction[..., None, 0] * s[:, 0] + st.direction[..., None, 1] * s[:, 1]
     run_cost = st.length[..., None] * (a + s_dot_d**2)
     # φ at the 8 neighbours with the sentinel for +inf and outside the tile: (8, N)
-    finite_phi = np.where(np.isfinite(phi), phi, C.EIKONAL_SENTINEL)
     nx, ny = ix + NEIGHBOURS[:, 0, None], iy + NEIGHBOURS[:, 1, None]
     inside = (nx >= 0) & (nx < w) & (ny >= 0) & (ny < h)
-    phi_nb = np.where(inside, finite_phi[np.clip(ny, 0, h - 1), np.clip(nx, 0, w - 1)], C.EIKONAL_SENTINEL)
+    phi_nb = phi[np.clip(ny, 0, h - 1), np.clip(nx, 0, w - 1)].astype(np.float64)
+    phi_nb = np.where(inside & np.isfinite(phi_nb), phi_nb, C.EIKONAL_SENTINEL)
     phi_a, phi_b = phi_nb[:, None, :], np.roll(phi_nb, -1, axis=0)[:, None, :]
     t = st.t[None, :, None]
     candidate = (run_cost + (1.0 - t) * phi_a + t * phi_b).reshape(8 * samples, n)  # (8·K, N)
