@@ -6,7 +6,9 @@
 * :func:`plot_rollouts` — Fig. 4: one held-out tile per family with trajectories, spawn, goal,
   falls;
 * :func:`plot_episode_strip` — frames of one episode: depth image, fine and coarse belief map
-  (μ̂ where observed) and the gaze on the heightmap.
+  (μ̂ where observed) and the gaze on the heightmap;
+* :func:`plot_training_curves` — curriculum difficulty, success, fall rate and return against
+  environment steps, one line per run (:func:`read_training_log` reads a ``leap-train`` log dir).
 
 Matplotlib is used through :class:`matplotlib.figure.Figure` with the Agg canvas (no pyplot
 state, no display), and every PNG is written atomically (temporary file + ``os.replace``).
@@ -31,7 +33,16 @@ from matplotlib.patches import Circle, Polygon
 
 from leap import constants as C
 
-__all__ = ["plot_episode_strip", "plot_gaze", "plot_robustness", "plot_rollouts", "render_depth", "save_png"]
+__all__ = [
+    "plot_episode_strip",
+    "plot_gaze",
+    "plot_robustness",
+    "plot_rollouts",
+    "plot_training_curves",
+    "read_training_log",
+    "render_depth",
+    "save_png",
+]
 
 _RED = ListedColormap(["red"])
 _OBSERVED = 0.1
@@ -405,3 +416,105 @@ def plot_episode_strip(
         fontsize=9,
     )
     return save_png(fig, path)
+
+
+# -- training curves ------------------------------------------------------------------------------
+CURVE_PANELS: tuple[tuple[str, str], ...] = (
+    ("difficulty", "curriculum difficulty d"),
+    ("success_rate", "success rate"),
+    ("fall_rate", "fall rate"),
+    ("episode_return", "episode return"),
+)
+"""(scalar, axis label) of the four panels of :func:`plot_training_curves`."""
+
+
+def read_training_log(log_dir: str | os.PathLike) -> dict[str, list[float]]:
+    """The scalars a ``leap-train`` run logged: ``{"step": [...], name: [...], ...}``, one entry per
+    iteration, in step order (a resumed run's iterations continue the lists).
+
+    Reads ``metrics.jsonl`` when present (written when tensorboard is not installed), else every
+    ``events.out.tfevents.*`` file of the directory (needs the ``tensorboard`` package).
+
+    Raises:
+        FileNotFoundError: the directory holds neither.
+        ImportError: only event files are there and tensorboard is not installed.
+    """
+    log_dir = Path(log_dir)
+    jsonl = log_dir / "metrics.jsonl"
+    rows: dict[int, dict[str, float]] = {}
+    if jsonl.is_file():
+        import json
+
+        for line in jsonl.read_text().splitlines():
+            if line.strip():
+                rec = json.loads(line)
+                rows.setdefault(int(rec.pop("step")), {}).update(rec)
+    else:
+        events = sorted(log_dir.glob("events.out.tfevents.*"))
+        if not events:
+            raise FileNotFoundError(f"{str(log_dir)!r} holds no metrics.jsonl and no TensorBoard event file")
+        try:
+            from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+        except ImportError as e:
+            raise ImportError(
+                f"reading the event files of {str(log_dir)!r} needs the tensorboard package"
+            ) from e
+        for path in events:
+            acc = EventAccumulator(str(path), size_guidance={"scalars": 0})
+            acc.Reload()
+            for tag in acc.Tags()["scalars"]:
+                for ev in acc.Scalars(tag):
+                    rows.setdefault(int(ev.step), {})[tag] = float(ev.value)
+    steps = sorted(rows)
+    names = sorted({k for r in rows.values() for k in r})
+    out: dict[str, list[float]] = {"step": [float(s) for s in steps]}
+    for k in names:
+        out[k] = [rows[s].get(k, math.nan) for s in steps]
+    return out
+
+
+def plot_training_curves(
+    runs: Mapping[str, Mapping[str, list[float]]], *, title: str | None = None, smooth: int = 1
+) -> Figure:
+    """Training curves of several runs (e.g. the four variants), one line per run in each of the
+    :data:`CURVE_PANELS`, against environment steps.
+
+    Args:
+        runs: Name → :func:`read_training_log` result (needs ``step``; a missing scalar leaves its
+            panel empty for that run).
+        title: Figure title.
+        smooth: Trailing moving-average window [iterations] (1: raw).
+
+    Returns:
+        The figure (save with :func:`save_png`).
+    """
+    if not runs:
+        raise ValueError("runs must name at least one run")
+    if smooth < 1:
+        raise ValueError(f"smooth must be ≥ 1 iteration, got {smooth}")
+    for name, log in runs.items():
+        if "step" not in log:
+            raise ValueError(f"runs[{name!r}] has no 'step' list")
+    top = max((max(log["step"], default=0.0) for log in runs.values()), default=0.0)
+    scale, unit = (1e6, "M") if top >= 1e6 else (1e3, "k")
+    fig = Figure(figsize=(11, 6.5), layout="constrained")
+    axes = fig.subplots(2, 2).ravel()
+    for k, (name, log) in enumerate(runs.items()):
+        steps = np.asarray(log["step"], np.float64)
+        for ax, (key, label) in zip(axes, CURVE_PANELS, strict=True):
+            if key not in log:
+                continue
+            y = np.asarray(log[key], np.float64)
+            if smooth > 1 and y.size:
+                kernel = np.ones(min(smooth, y.size))
+                num = np.convolve(np.nan_to_num(y), kernel)[: y.size]
+                den = np.convolve(np.isfinite(y).astype(np.float64), kernel)[: y.size]
+                y = np.where(den > 0, num / np.maximum(den, 1), np.nan)
+            ax.plot(steps / scale, y, color=_color(name, k), label=name, lw=1.5)
+            ax.set_ylabel(label)
+            ax.set_xlabel(f"environment steps [{unit}]")
+            ax.grid(alpha=0.3)
+    axes[0].legend(loc="best", fontsize=8)
+    if title:
+        fig.suptitle(title)
+    return fig

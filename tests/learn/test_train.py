@@ -317,3 +317,22 @@ def test_config_validation_names_the_field():
         TrainConfig(num_envs=2, rollout=2, minibatches=64)
     with pytest.raises(ValueError, match="families"):
         TrainConfig(families=("mountains",))
+
+
+def test_training_log_reads_back_and_plots(tmp_path, env_factory, monkeypatch):
+    """read_training_log returns what a run logged (metrics.jsonl, continued by a resume), and
+    plot_training_curves draws it; a directory without logs is a clear error."""
+    from leap.learn.figures import CURVE_PANELS, plot_training_curves, read_training_log, save_png
+
+    monkeypatch.setitem(sys.modules, "torch.utils.tensorboard", None)  # the jsonl fallback
+    T.train(tiny(tmp_path, stop_after=2), env_factory=env_factory)
+    T.train(tiny(tmp_path, resume=str(tmp_path / T.CHECKPOINT_NAME)), env_factory=env_factory)
+    log = read_training_log(tmp_path)
+    assert log["step"] == [16.0, 32.0, 48.0, 64.0]
+    assert all(len(log[k]) == 4 for k, _ in CURVE_PANELS)
+    fig = plot_training_curves({"active": log, "other": {"step": [0.0, 1.0]}}, title="t", smooth=2)
+    assert save_png(fig, tmp_path / "curves.png").stat().st_size > 0
+    with pytest.raises(FileNotFoundError, match=r"metrics\.jsonl"):
+        read_training_log(tmp_path / "empty")
+    with pytest.raises(ValueError, match="step"):
+        plot_training_curves({"x": {"success_rate": [1.0]}})

@@ -1,0 +1,46 @@
+"""Training curves of leap-train runs as one PNG (and the scalars as JSON).
+
+    python tools/training_curves.py --run passive=runs/passive --run active=runs/active \\
+        --out docs/measurements/curves.png [--json curves.json] [--smooth 5] [--title "..."]
+
+Each ``--run NAME=LOG_DIR`` reads the run's ``metrics.jsonl`` or TensorBoard event files
+(:func:`leap.learn.figures.read_training_log`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from leap.learn.figures import plot_training_curves, read_training_log, save_png
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--run", action="append", required=True, metavar="NAME=LOG_DIR")
+    p.add_argument("--out", required=True, help="PNG to write")
+    p.add_argument("--json", help="also write the scalars of every run as JSON")
+    p.add_argument("--smooth", type=int, default=1, help="moving-average window [iterations]")
+    p.add_argument("--title")
+    args = p.parse_args(argv)
+    runs = {}
+    for spec in args.run:
+        name, sep, path = spec.partition("=")
+        if not sep or not name or not path:
+            p.error(f"--run must be NAME=LOG_DIR, got {spec!r}")
+        try:
+            runs[name] = read_training_log(path)
+        except (FileNotFoundError, ImportError) as e:
+            print(f"training_curves: error: {e}", file=sys.stderr)
+            return 2
+    save_png(plot_training_curves(runs, title=args.title, smooth=args.smooth), args.out)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(runs, f)
+    print(args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
