@@ -22,7 +22,6 @@ import dataclasses
 import functools
 import json
 import math
-import os
 import sys
 import tempfile
 from dataclasses import dataclass, field
@@ -32,6 +31,7 @@ from typing import Literal
 import numpy as np
 
 from leap import constants as C
+from leap._io import write_text_atomic
 from leap.bench.timing import machine_info, measure
 
 
@@ -566,14 +566,6 @@ def _markdown(kind: str, rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
-
-
 _RUNNERS = {
     "raycast": run_raycast,
     "eikonal": run_eikonal,
@@ -607,9 +599,9 @@ def run(kind: str, cfg: Common) -> dict:
     print(f"machine: {json.dumps(result['machine'])}")
     print(md)
     if cfg.json is not None:
-        _write_atomic(cfg.json, json.dumps(result, indent=2, default=str))
+        write_text_atomic(cfg.json, json.dumps(result, indent=2, default=str))
     if cfg.markdown is not None:
-        _write_atomic(cfg.markdown, md)
+        write_text_atomic(cfg.markdown, md)
     return result
 
 

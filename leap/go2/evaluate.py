@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from leap._io import atomic_output, write_text_atomic
 from leap.go2.env import EnvConfig, LocoEnv
 from leap.go2.model import HeightField
 from leap.go2.ppo import Actor
@@ -249,10 +250,9 @@ def draw_gait(result: dict[str, Any], path: Path, *, frames: int = 6) -> str:
         axes[1].set_ylabel("foot z [m]")
         kind = "trajectory-plot"
     fig.tight_layout()
-    tmp = path.with_name(path.name + ".tmp.png")
-    fig.savefig(tmp, dpi=90)
+    with atomic_output(path, suffix=".tmp.png") as tmp:
+        fig.savefig(tmp, dpi=90)
     plt.close(fig)
-    os.replace(tmp, path)
     return kind
 
 
@@ -365,9 +365,7 @@ def evaluate(
         result["gait"] = {"command": list(gait_cmd), **gait_summary(gait_result["traj"], gait_result["dt"])}
         result["gait_image"] = str(out / "gait.png")
         result["gait_image_kind"] = draw_gait(gait_result, out / "gait.png")
-    tmp = out / "eval.json.tmp"
-    tmp.write_text(json.dumps(result, indent=1))
-    os.replace(tmp, out / "eval.json")
+    write_text_atomic(out / "eval.json", json.dumps(result, indent=1))
     return result
 
 

@@ -1,8 +1,8 @@
 """Atomic training checkpoints and RNG-state capture (exact resume, docs/training.md).
 
-A checkpoint is one ``torch.save`` file written to ``<path>.tmp.<pid>`` in the same directory,
-flushed and fsync'ed, then moved over ``path`` with ``os.replace`` (atomic on POSIX and Windows):
-a run killed mid-write leaves the previous checkpoint intact.
+A checkpoint is one ``torch.save`` file written to a temporary file in the same directory,
+fsync'ed, then moved over ``path`` with ``os.replace`` (:func:`leap._io.atomic_output`; atomic on
+POSIX and Windows): a run killed mid-write leaves the previous checkpoint intact.
 """
 
 from __future__ import annotations
@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 import torch
+
+from leap._io import atomic_output
 
 CHECKPOINT_VERSION = 1
 """Format version stored in every checkpoint; bumped on incompatible layout changes."""
@@ -30,17 +32,8 @@ def save_checkpoint(path: str | os.PathLike, state: dict[str, Any]) -> Path:
         The destination path.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f"{path.name}.tmp.{os.getpid()}")
-    try:
-        with open(tmp, "wb") as f:
-            torch.save({"version": CHECKPOINT_VERSION, **state}, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with atomic_output(path) as tmp:
+        torch.save({"version": CHECKPOINT_VERSION, **state}, tmp)
     return path
 
 

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -32,6 +31,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Polygon
 
 from leap import constants as C
+from leap._io import atomic_output
 
 __all__ = [
     "plot_episode_strip",
@@ -59,16 +59,9 @@ def _color(name: str, k: int) -> str:
 def save_png(fig: Figure, path: str | os.PathLike, *, dpi: int = 110) -> Path:
     """Render ``fig`` with Agg and write it to ``path`` atomically; returns the path."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     FigureCanvasAgg(fig)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp.png")
-    os.close(fd)
-    try:
+    with atomic_output(path, suffix=".tmp.png") as tmp:
         fig.savefig(tmp, dpi=dpi, format="png")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return path
 
 

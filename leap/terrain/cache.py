@@ -19,13 +19,13 @@ from __future__ import annotations
 import json
 import logging
 import os
-import tempfile
 import zipfile
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
+from leap._io import atomic_output
 from leap.api import Backend
 from leap.terrain.chain import Chain
 from leap.terrain.families import GENERATOR_VERSION, generate, validate_request
@@ -95,17 +95,8 @@ def save(solved: SolvedTile, path: str | os.PathLike, *, backend: str = "unknown
         "chain_arclength": solved.chain.arclength,
     }
     header = np.frombuffer(json.dumps(_header(solved, backend)).encode(), np.uint8)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.stem + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez_compressed(f, header=header, **arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600; entries are plain shared data
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_output(path) as tmp, open(tmp, "wb") as f:
+        np.savez_compressed(f, header=header, **arrays)
     return path
 
 

@@ -7,13 +7,13 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from leap._io import write_text_atomic
 from leap.learn.evaluate.protocol import EvalConfig, EvalResult, heldout_seeds
 from leap.learn.evaluate.runs import Run
 from leap.learn.planner import PLANNER_PREFIX
@@ -172,22 +172,6 @@ def markdown_table(
 
 
 # -- output ---------------------------------------------------------------------------------------
-def write_text_atomic(path: Path, text: str) -> Path:
-    """Write ``text`` to ``path`` via a temporary file in the same directory and ``os.replace``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
-
-
 def json_safe(x: Any) -> Any:
     """``x`` with tuple → list, keys → str and NaN/±inf → None (strict JSON; nested dicts and lists)."""
     if isinstance(x, dict):

@@ -1,0 +1,61 @@
+"""Atomic file output: every file leap writes (checkpoints, caches, tables, JSON, figures) appears
+whole or not at all.
+
+:func:`atomic_output` hands out a temporary path in the destination's directory; when the ``with``
+block ends normally the file is fsync'ed, given the permissions a plain ``open`` would have given it
+(``0o666`` less the umask: ``tempfile.mkstemp`` creates ``0o600``) and moved over the destination with
+``os.replace`` (atomic on POSIX and Windows). On an exception the temporary file is removed and the
+destination is left as it was.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+__all__ = ["atomic_output", "write_text_atomic"]
+
+
+def _default_mode() -> int:
+    """``0o666`` less the process umask (what ``open(path, "w")`` gives a new file)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
+@contextmanager
+def atomic_output(path: str | os.PathLike, *, suffix: str = ".tmp") -> Iterator[Path]:
+    """A temporary path to write ``path``'s new content to; it replaces ``path`` on success.
+
+    Args:
+        path: Destination; its directory is created if missing.
+        suffix: Suffix of the temporary name (e.g. ``.tmp.png``, for writers that pick the format from
+            the extension).
+
+    Yields:
+        The temporary file's path (an existing empty file).
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        yield tmp
+        with open(tmp, "rb+") as f:
+            os.fsync(f.fileno())
+        os.chmod(tmp, _default_mode())
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically; returns the path."""
+    path = Path(path)
+    with atomic_output(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+    return path
