@@ -427,6 +427,15 @@ def test_cli_two_checkpoints_make_one_row_with_two_seeds(tmp_path):
     assert math.isfinite(doc["summary"]["passive"]["timeout"][0])
 
 
+def test_cli_checkpoint_takes_several_paths_after_one_flag():
+    """``--checkpoint a b`` and ``--checkpoint a --checkpoint b`` name the same two runs."""
+    from leap.learn.evaluate.cli import _parser
+
+    one = _parser().parse_args(["--checkpoint", "a.pt", "b.pt", "--layouts", "1"])
+    two = _parser().parse_args(["--checkpoint", "a.pt", "--checkpoint", "b.pt"])
+    assert one.checkpoint == two.checkpoint == ["a.pt", "b.pt"] and one.layouts == 1
+
+
 def test_cli_evaluates_the_shipped_policies_out_of_the_box(tmp_path):
     """leap-eval --shipped runs all four packaged policies (one near-goal episode each) into one table."""
     out = tmp_path / "eval"

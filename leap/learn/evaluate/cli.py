@@ -29,11 +29,12 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--checkpoint",
-        action="append",
+        action="extend",
+        nargs="+",
         default=[],
         metavar="PATH",
-        help="leap-train checkpoint or policy file (repeat: one per training seed and/or variant); "
-        "shipped:<variant> picks a policy shipped in the package",
+        help="leap-train checkpoints or policy files, one per training seed and/or variant (several "
+        "after one flag, or the flag repeated); shipped:<variant> picks a policy shipped in the package",
     )
     p.add_argument(
         "--shipped",
