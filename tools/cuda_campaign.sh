@@ -6,7 +6,7 @@
 # Stages:
 #   check    CUDA conformance + the backends' CUDA tests (pytest), then a 4096-env raycast profile
 #   bench    leap-bench raycast (taichi, warp, both BVH baselines, mujoco_warp if installed),
-#            belief, eikonal (64 tiles), env (warp, taichi) and train (paper preset, 4096 envs, warp),
+#            tiles (100 whole solves, serial vs workers), belief, eikonal (64 tiles), env (warp, taichi) and train (paper preset, 4096 envs, warp),
 #            JSON + Markdown into OUT_DIR
 #   tiles    prefill the tile cache for the paper preset on the GPU (run once per fresh machine; the
 #            per-tile CPU stages run in one process per core, docs/terrains.md)
@@ -39,6 +39,8 @@ case "$stage" in
     python -c "import mujoco_warp" 2>/dev/null && baselines="$baselines mjwarp"
     python -m leap.bench.cli raycast --device cuda --baselines $baselines \
       --json "$out/raycast.json" --markdown "$out/raycast.md"
+    python -m leap.bench.cli tiles --device cuda --backends warp --tiles 100 \
+      --json "$out/tiles.json" --markdown "$out/tiles.md"
     python -m leap.bench.cli belief --device cuda --json "$out/belief.json" --markdown "$out/belief.md"
     python -m leap.bench.cli eikonal --device cuda --tiles 64 --warmup 1 --repeats 3 \
       --json "$out/eikonal.json" --markdown "$out/eikonal.md"

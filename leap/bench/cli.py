@@ -7,6 +7,7 @@ Sub-benchmarks (``leap-bench raycast --help`` etc.):
   and, with ``--baselines … mjwarp``, to MuJoCo Warp's ``rays`` on the same tiles as hfields, with
   ray-by-ray agreement checks (column-mesh baseline vs our depths, mjwarp vs the heightfield mesh);
 * ``eikonal`` — tiles/s of the cost-to-go solve at 640 × 400;
+* ``tiles`` — whole tile solves (feasibility, cost fields, φ, chains) serial and in worker processes;
 * ``belief`` — env-updates/s of the two-scale belief update and views;
 * ``env`` — environment steps/s of :class:`leap.learn.env.NavEnv` with random actions;
 * ``train`` — end-to-end training steps/s of ``leap-train`` (rollout with the policy + PPO update).
@@ -98,6 +99,22 @@ class EikonalBench(Common):
     """Distinct layouts (one per family, cycled) to keep input generation cheap."""
     resolution: float = C.TILE_RESOLUTION
     """Heightmap resolution [m] (0.025 → 640 × 400)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class TilesBench(Common):
+    """Whole tile solves (feasibility, cost fields, batched φ, chains), serial and in worker processes."""
+
+    tiles: int = 40
+    """Distinct tiles solved per call (the families cycled, seeds 0, 1, …)."""
+    resolution: float = C.TILE_RESOLUTION
+    """Heightmap resolution [m] (0.025 → 640 × 400)."""
+    workers: tuple[int, ...] = (1, 0)
+    """Worker-process counts of the per-tile CPU stages to compare (0: one per core)."""
+    repeats: int = 1
+    """Timed calls per case (a call solves every tile; no warm-up beyond the first backend call)."""
+    warmup: int = 0
+    """Untimed calls before timing."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -354,6 +371,48 @@ def run_eikonal(cfg: EikonalBench, progress) -> list[dict]:
     return rows
 
 
+def run_tiles(cfg: TilesBench, progress) -> list[dict]:
+    import os
+
+    from leap import get_backend
+    from leap._arrays import finite_checks
+    from leap.terrain.families import generate
+    from leap.terrain.solve import solve_tiles
+
+    tiles = [
+        generate(C.FAMILIES[k % len(C.FAMILIES)], k // len(C.FAMILIES), resolution=cfg.resolution)
+        for k in range(cfg.tiles)
+    ]
+    rows = []
+    for name in cfg.backends:
+        be = get_backend(name)
+        device = cfg.device if be.accepts_torch else None
+        with finite_checks(False):
+            solve_tiles(tiles[:1], backend=be, device=device, workers=1)  # compile the backend's kernels
+        for w in cfg.workers:
+            n = w if w > 0 else max(1, min(os.cpu_count() or 1, 32, cfg.tiles))
+            progress.set_description(f"tiles {name} workers={n}")
+
+            def solve():
+                with finite_checks(False):
+                    solve_tiles(tiles, backend=be, device=device, workers=n)  # noqa: B023
+
+            tm = measure(solve, device=cfg.device, warmup=cfg.warmup, repeats=cfg.repeats)
+            rows.append(
+                {
+                    "backend": name,
+                    "tiles": cfg.tiles,
+                    "H": tiles[0].shape[0],
+                    "W": tiles[0].shape[1],
+                    "workers": n,
+                    "s": tm.median_ms / 1e3,
+                    "tiles_per_s": cfg.tiles / tm.median_ms * 1e3,
+                }
+            )
+            progress.update(1)
+    return rows
+
+
 def _belief_step(be, states, agent_xy, points, point_mask, goal_points, goal_mask, yaw, foot_z) -> None:
     """One control step of both belief scales: update, then view."""
     for s in states:
@@ -569,6 +628,7 @@ def _markdown(kind: str, rows: list[dict]) -> str:
 _RUNNERS = {
     "raycast": run_raycast,
     "eikonal": run_eikonal,
+    "tiles": run_tiles,
     "belief": run_belief,
     "env": run_env,
     "train": run_train,
@@ -580,6 +640,8 @@ def _cases(kind: str, cfg) -> int:
         return len(cfg.families) * (len(cfg.backends) + len(cfg.baselines))
     if kind == "train":
         return len(cfg.backends) * len(cfg.variants)
+    if kind == "tiles":
+        return len(cfg.backends) * len(cfg.workers)
     return len(cfg.backends)
 
 
@@ -615,6 +677,7 @@ def main(argv: list[str] | None = None) -> None:
     kinds = {
         "raycast": RaycastBench,
         "eikonal": EikonalBench,
+        "tiles": TilesBench,
         "belief": BeliefBench,
         "env": EnvBench,
         "train": TrainBench,

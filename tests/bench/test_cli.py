@@ -75,6 +75,16 @@ def test_eikonal_and_belief_tiny(tmp_path):
     assert row["env_updates_per_s"] > 0
 
 
+def test_tiles_tiny(tmp_path):
+    """The tiles sub-benchmark solves whole tiles serially and in 2 worker processes, one row each."""
+    out = tmp_path / "t.json"
+    args = ["--backends", "numpy", "--tiles", "2", "--resolution", "0.2", "--workers", "1", "2"]
+    main(["tiles", "--device", "cpu", *args, "--json", str(out)])
+    rows = json.loads(out.read_text())["rows"]
+    assert [r["workers"] for r in rows] == [1, 2]
+    assert all(r["tiles"] == 2 and r["s"] > 0 and r["tiles_per_s"] > 0 for r in rows)
+
+
 def test_bad_subcommand_exits():
     """An unknown sub-benchmark is rejected by the CLI."""
     with pytest.raises(SystemExit):
