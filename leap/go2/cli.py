@@ -87,6 +87,7 @@ def eval_loco(
     seed: int = 0,
     render: bool = True,
     course_difficulties: tuple[float, ...] = (),
+    courses: tuple[Literal["pits", "planks", "steps"], ...] = ("pits", "planks", "steps"),
 ) -> None:
     """Evaluate π_loco on CPU MuJoCo: tracking error, falls (§12), success over pits/planks/steps.
 
@@ -101,6 +102,7 @@ def eval_loco(
             trajectory plot when no OpenGL context can be made).
         course_difficulties: Also run the courses at these difficulties in [0, 1] (0: the easiest
             training row, 1: the hardest; the courses proper are at 0.5).
+        courses: Terrain courses to run (all three by default).
     """
     import os
 
@@ -123,6 +125,7 @@ def eval_loco(
         seed=seed,
         render=render,
         course_difficulties=course_difficulties,
+        courses=tuple(courses),
     )
     print(json.dumps(result, indent=1))
 

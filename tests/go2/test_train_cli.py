@@ -103,6 +103,7 @@ def test_eval_cli_smoke(tmp_path, capsys):
         (["eval-loco", "--policy", str(tmp_path / "nope.pt")], "policy"),
         (["eval-loco", "--course-difficulties", "0.5", "1.5"], "course_difficulties"),
         (["eval-loco", "--episodes", "0"], "episodes"),
+        (["eval-loco", "--courses", "pits", "--duration-s", "0.5"], "duration_s"),
         (["train-loco", "--preset", "smoke", "--entropy-coef", "-1"], "--entropy-coef"),
     ):
         with pytest.raises(SystemExit) as e:
