@@ -6,20 +6,20 @@
 # Stages:
 #   check    CUDA conformance + the backends' CUDA tests (pytest), then a 4096-env raycast profile
 #   bench    leap-bench raycast (taichi, warp, both BVH baselines, mujoco_warp if installed),
-#            tiles (100 whole solves, serial vs workers), belief, eikonal (64 tiles), env (warp, taichi) and train (paper preset, 4096 envs, warp),
-#            JSON + Markdown into OUT_DIR
+#            tiles (100 whole solves, serial vs workers), belief, eikonal (64 tiles), env (warp,
+#            taichi) and train (paper preset, 4096 envs, warp), JSON + Markdown into OUT_DIR
 #   tiles    prefill the tile cache for the paper preset on the GPU (run once per fresh machine; the
 #            per-tile CPU stages run in one process per core, docs/terrains.md)
 #   train V  one slice (540 s) of `leap-train --preset paper --variant V --backend warp --compile`,
 #            resuming OUT_DIR/runs/V/checkpoint.pt when it exists; exports OUT_DIR/V.pt (policy file).
 #            The paper preset writes compact checkpoints (≈ 9 MB, docs/training.md), small enough to
 #            bring back after each slice and carry to the next machine.
-#
-# TILE_SEEDS="0 1 2 …" restricts the tile pool of `tiles` and `train` (default: the paper's 100 seeds
-# per family); SLICE_S sets the training slice length [s] (default 540).
 #   go2      one slice of `leap-go2 train-loco --preset gpu` (TorchLocoEnv on MuJoCo Warp, PPO on CUDA;
 #            ≈ 2 min of kernel compile on a fresh machine, then 420 s of training), resuming
 #            OUT_DIR/go2/checkpoint.pt; writes OUT_DIR/go2/policy.pt and train_log.jsonl
+#
+# TILE_SEEDS="0 1 2 …" restricts the tile pool of `tiles` and `train` (default: the paper's 100 seeds
+# per family); SLICE_S sets the training slice length [s] (default 540).
 #
 # Run from the repository root with leap importable (pip install -e . or PYTHONPATH=$PWD).
 set -uo pipefail

@@ -13,6 +13,8 @@ import argparse
 import json
 import sys
 
+from leap._io import write_text_atomic
+from leap.learn.evaluate.report import json_safe
 from leap.learn.figures import plot_training_curves, read_training_log, save_png
 
 
@@ -24,6 +26,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--smooth", type=int, default=1, help="moving-average window [iterations]")
     p.add_argument("--title")
     args = p.parse_args(argv)
+    if args.smooth < 1:
+        p.error(f"--smooth must be ≥ 1 iteration, got {args.smooth}")
     runs = {}
     for spec in args.run:
         name, sep, path = spec.partition("=")
@@ -35,9 +39,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"training_curves: error: {e}", file=sys.stderr)
             return 2
     save_png(plot_training_curves(runs, title=args.title, smooth=args.smooth), args.out)
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(runs, f)
+    if args.json:  # strict JSON: a scalar missing at an iteration (NaN) becomes null
+        write_text_atomic(args.json, json.dumps(json_safe(runs)))
     print(args.out)
     return 0
 

@@ -372,12 +372,10 @@ def run_eikonal(cfg: EikonalBench, progress) -> list[dict]:
 
 
 def run_tiles(cfg: TilesBench, progress) -> list[dict]:
-    import os
-
     from leap import get_backend
     from leap._arrays import finite_checks
     from leap.terrain.families import generate
-    from leap.terrain.solve import solve_tiles
+    from leap.terrain.solve import per_core_workers, solve_tiles
 
     tiles = [
         generate(C.FAMILIES[k % len(C.FAMILIES)], k // len(C.FAMILIES), resolution=cfg.resolution)
@@ -390,7 +388,7 @@ def run_tiles(cfg: TilesBench, progress) -> list[dict]:
         with finite_checks(False):
             solve_tiles(tiles[:1], backend=be, device=device, workers=1)  # compile the backend's kernels
         for w in cfg.workers:
-            n = w if w > 0 else max(1, min(os.cpu_count() or 1, 32, cfg.tiles))
+            n = w if w > 0 else per_core_workers(cfg.tiles)
             progress.set_description(f"tiles {name} workers={n}")
 
             def solve():

@@ -147,7 +147,7 @@ def support_field(field: HeightField, radius: float) -> HeightField:
     rows, cols = h.shape
     for dy in range(-k, k + 1):
         for dx in range(-k, k + 1):
-            if dx * dx + dy * dy <= k * k + 1e-9:
+            if dx * dx + dy * dy <= k * k:
                 np.maximum(out, padded[k + dy : k + dy + rows, k + dx : k + dx + cols], out=out)
     return HeightField(heights=out, resolution=field.resolution, origin=field.origin)
 

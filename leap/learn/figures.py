@@ -16,6 +16,7 @@ state, no display), and every PNG is written atomically (temporary file + ``os.r
 
 from __future__ import annotations
 
+import json
 import math
 import os
 from collections.abc import Mapping
@@ -436,8 +437,6 @@ def read_training_log(log_dir: str | os.PathLike) -> dict[str, list[float]]:
     jsonl = log_dir / "metrics.jsonl"
     rows: dict[int, dict[str, float]] = {}
     if jsonl.is_file():
-        import json
-
         for line in jsonl.read_text().splitlines():
             if line.strip():
                 rec = json.loads(line)

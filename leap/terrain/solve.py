@@ -18,7 +18,7 @@ from leap.terrain import chain as chain_mod
 from leap.terrain import cost as cost_mod
 from leap.terrain.tile import SolvedTile, Tile
 
-__all__ = ["enable_solve_workers", "resolve_backend", "solve_tile", "solve_tiles"]
+__all__ = ["enable_solve_workers", "per_core_workers", "resolve_backend", "solve_tile", "solve_tiles"]
 
 
 def resolve_backend(backend: str | Backend | None) -> Backend:
@@ -73,6 +73,11 @@ def enable_solve_workers() -> None:
     os.environ.setdefault(WORKERS_ENV, "auto")
 
 
+def per_core_workers(jobs: int) -> int:
+    """One worker process per CPU core, at most 32 and at most ``jobs`` (≥ 1)."""
+    return max(1, min(os.cpu_count() or 1, 32, jobs))
+
+
 def _default_workers(jobs: int) -> int:
     """Processes for ``jobs`` per-tile CPU jobs from ``$LEAP_SOLVE_WORKERS``: unset → 1; an integer
     n → min(n, jobs); ``auto`` → one per core (at most 32) once there are ≥ 8 jobs, serial below that
@@ -81,7 +86,7 @@ def _default_workers(jobs: int) -> int:
     if not env:
         return 1
     if env == "auto":
-        return 1 if jobs < 8 else max(1, min(os.cpu_count() or 1, 32, jobs))
+        return 1 if jobs < 8 else per_core_workers(jobs)
     try:
         n = int(env)
     except ValueError:
@@ -128,8 +133,8 @@ def solve_tiles(
     """Solve many tiles, batching the eikonal solve per (shape, resolution) group.
 
     The per-tile CPU stages around the solve (feasibility and cost fields before it, the chain after
-    it: ≈ 0.9 s per 640 × 400 tile, mostly the chain's descent) run in ``workers`` processes, so a
-    500-tile training pool does not wait minutes on one core while the GPU idles.
+    it: ≈ 0.3 s per 640 × 400 tile on the dev box, mostly the chain's descent) run in ``workers``
+    processes, so a 500-tile training pool does not wait minutes on one core while the GPU idles.
 
     Args:
         tiles: Terrain instances (any mix of shapes and resolutions).
