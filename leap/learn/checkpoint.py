@@ -87,6 +87,7 @@ POLICY_KIND = "policy"
 _POLICY_KEYS = (
     "iteration",
     "global_step",
+    "pretrained_steps",
     "world_size",
     "num_envs",
     "rollout",

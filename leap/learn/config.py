@@ -92,6 +92,10 @@ class TrainConfig:
     """Directory of the TensorBoard events (or metrics.jsonl fallback) and checkpoints."""
     resume: str | None = None
     """Checkpoint to continue from exactly (model, optimiser, schedule position, curriculum, RNG)."""
+    init_from: str | None = None
+    """Policy file (``leap-eval`` format) or training checkpoint whose policy weights start this run
+    (fine-tuning, warm start); the optimiser, schedules, curriculum and RNGs start fresh. Needs the
+    same variant and policy architecture; excludes ``resume``."""
     stop_after: int | None = None
     """Stop (with a checkpoint) after this many iterations of THIS invocation; for time-sliced jobs and tests."""
     time_budget_s: float | None = None
@@ -108,6 +112,11 @@ class TrainConfig:
         for name in ("num_envs", "total_steps", "rollout", "checkpoint_every"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be ≥ 1, got {getattr(self, name)}")
+        if self.init_from is not None and self.resume is not None:
+            raise ValueError(
+                "init_from and resume exclude each other: resume continues a run, init_from starts "
+                f"a new one from trained weights (got init_from={self.init_from!r}, resume={self.resume!r})"
+            )
         if self.threads < 0:
             raise ValueError(f"threads must be ≥ 0, got {self.threads}")
         if self.stop_after is not None and self.stop_after < 1:

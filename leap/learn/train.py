@@ -210,7 +210,9 @@ def train(
         "shuffle": torch.Generator().manual_seed(cfg.seed + 2 + info.rank),
     }
 
-    start, global_step = 0, 0
+    start, global_step, pretrained_steps = 0, 0, 0
+    if cfg.init_from is not None:
+        pretrained_steps = _init_weights(policy, cfg)
     if cfg.resume is not None:
         # Loaded on the CPU: RNG states must stay CPU tensors; load_state_dict moves the rest.
         state = ckpt.load_checkpoint(cfg.resume, map_location="cpu")
@@ -218,6 +220,7 @@ def train(
         policy.load_state_dict(state["policy"])
         ppo.load_state_dict(state["ppo"])
         start, global_step = int(state["iteration"]), int(state["global_step"])
+        pretrained_steps = int(state.get("pretrained_steps", 0))
         mine = state["ranks"][info.rank]
         env.load_state_dict(mine["env"])
         ckpt.set_rng_state(mine["rng"], gens)
@@ -255,6 +258,7 @@ def train(
                 {
                     "iteration": iteration,
                     "global_step": global_step,
+                    "pretrained_steps": pretrained_steps,
                     "world_size": info.world_size,
                     "num_envs": cfg.num_envs,
                     "rollout": cfg.rollout,
@@ -430,6 +434,33 @@ def _check_rollout(storage: RolloutStorage, iteration: int, info: D.DistInfo) ->
             found = f"non-finite rollout data on another rank in iteration {iteration}"
     if found is not None:
         raise NonFiniteRolloutError(found)
+
+
+def _init_weights(policy: ActorCritic, cfg: TrainConfig) -> int:
+    """Load the policy weights of ``cfg.init_from`` (a policy file or a training checkpoint) into
+    ``policy``; returns the environment steps those weights had been trained for (their own
+    ``global_step`` plus whatever they were warm-started from), recorded as ``pretrained_steps``."""
+    state = ckpt.load_checkpoint(cfg.init_from, map_location="cpu")
+    if "policy" not in state or "variant" not in state:
+        raise ValueError(
+            f"init_from={cfg.init_from!r} is not a leap-train checkpoint or policy file "
+            "(it has no policy weights and variant)"
+        )
+    if state["variant"] != cfg.variant:
+        raise ValueError(
+            f"init_from={cfg.init_from!r} holds a {state['variant']!r} policy, this run trains "
+            f"{cfg.variant!r}: the variants' observations differ"
+        )
+    src_cfg = state.get("train_config")
+    if isinstance(src_cfg, TrainConfig) and src_cfg.policy != cfg.policy:
+        raise ValueError(
+            f"init_from={cfg.init_from!r} has policy architecture {src_cfg.policy}, this run {cfg.policy}"
+        )
+    try:
+        policy.load_state_dict(state["policy"])
+    except RuntimeError as e:  # shapes or keys differ (e.g. a file without train_config)
+        raise ValueError(f"init_from={cfg.init_from!r} does not fit this policy: {e}") from None
+    return int(state.get("pretrained_steps", 0)) + int(state.get("global_step", 0))
 
 
 def _check_compatible(state: dict, cfg: TrainConfig, info: D.DistInfo) -> None:

@@ -97,6 +97,59 @@ def test_compact_checkpoint_resumes_at_the_saved_curriculum(tmp_path, env_factor
     assert not torch.equal(_params(resumed.policy), _params(part.policy))
 
 
+def test_init_from_starts_a_fresh_run_from_trained_weights(tmp_path, env_factory):
+    """init_from loads the weights of a policy file (or checkpoint) and nothing else: the run starts
+    at iteration 0 with a fresh optimiser, and records the steps the weights had seen."""
+    src = T.train(tiny(tmp_path / "src", stop_after=2), env_factory=env_factory)
+    policy_file = ckpt.export_policy(tmp_path / "src" / T.CHECKPOINT_NAME, tmp_path / "p.pt")
+    seen = []
+    run = T.train(
+        tiny(tmp_path / "ft", init_from=str(policy_file), stop_after=1, seed=5),
+        env_factory=env_factory,
+        on_iteration=lambda it, stats: seen.append(it),
+    )
+    assert seen == [1] and run.global_step == 16
+    state = ckpt.load_checkpoint(tmp_path / "ft" / T.CHECKPOINT_NAME)
+    assert state["pretrained_steps"] == src.global_step == 32
+    assert state["ppo"]["optimizer"]["state"] != {}  # its own Adam moments, from one update
+    # One update moves the weights a little from the source; the run's own seed would start far away.
+    fresh = T.train(tiny(tmp_path / "fresh", stop_after=1, seed=5), env_factory=env_factory)
+    d_src = (_params(run.policy) - _params(src.policy)).norm()
+    d_fresh = (_params(fresh.policy) - _params(src.policy)).norm()
+    assert d_src < 0.1 * d_fresh
+    # Chained: warm-starting from the fine-tuned checkpoint adds its steps, resume keeps the count.
+    again = tiny(tmp_path / "again", init_from=str(tmp_path / "ft" / T.CHECKPOINT_NAME), stop_after=1)
+    T.train(again, env_factory=env_factory)
+    assert ckpt.load_checkpoint(tmp_path / "again" / T.CHECKPOINT_NAME)["pretrained_steps"] == 48
+    T.train(
+        tiny(tmp_path / "again", resume=str(tmp_path / "again" / T.CHECKPOINT_NAME)), env_factory=env_factory
+    )
+    assert ckpt.load_checkpoint(tmp_path / "again" / T.CHECKPOINT_NAME)["pretrained_steps"] == 48
+    assert ckpt.load_checkpoint(policy_file)["pretrained_steps"] == 0
+
+
+def test_init_from_refuses_another_variant_or_architecture(tmp_path, env_factory):
+    """A policy of another variant or width is refused naming init_from; init_from with resume too."""
+    T.train(tiny(tmp_path / "src", stop_after=1), env_factory=env_factory)
+    path = str(tmp_path / "src" / T.CHECKPOINT_NAME)
+    with pytest.raises(ValueError, match=r"init_from=.*'active' policy.*'gt'"):
+        T.train(tiny(tmp_path / "a", variant="gt", init_from=path), env_factory=env_factory)
+    wide = PolicyConfig(width=32, heads=2, layers=1, mlp_ratio=1)
+    with pytest.raises(ValueError, match=r"init_from=.*architecture"):
+        T.train(tiny(tmp_path / "b", policy=wide, init_from=path), env_factory=env_factory)
+    state = ckpt.load_checkpoint(path)
+    del state["train_config"]
+    ckpt.save_checkpoint(tmp_path / "bare.pt", state)
+    with pytest.raises(ValueError, match=r"init_from=.*does not fit"):
+        T.train(
+            tiny(tmp_path / "c", policy=wide, init_from=str(tmp_path / "bare.pt")), env_factory=env_factory
+        )
+    with pytest.raises(ValueError, match="init_from and resume"):
+        tiny(tmp_path, init_from=path, resume=path)
+    with pytest.raises(FileNotFoundError):
+        T.train(tiny(tmp_path / "d", init_from=str(tmp_path / "nope.pt")), env_factory=env_factory)
+
+
 def test_time_budget_stops_after_the_iteration_that_spends_it(tmp_path, env_factory):
     """A budget already spent at the first check stops after iteration 1 with its checkpoint; the
     resumed run continues to the end."""
