@@ -10,10 +10,14 @@
 #            taichi) and train (paper preset, 4096 envs, warp), JSON + Markdown into OUT_DIR
 #   tiles    prefill the tile cache for the paper preset on the GPU (run once per fresh machine; the
 #            per-tile CPU stages run in one process per core, docs/terrains.md)
-#   train V  one slice (540 s) of `leap-train --preset paper --variant V --backend warp --compile`,
-#            resuming OUT_DIR/runs/V/checkpoint.pt when it exists; exports OUT_DIR/V.pt (policy file).
-#            The paper preset writes compact checkpoints (≈ 9 MB, docs/training.md), small enough to
-#            bring back after each slice and carry to the next machine.
+#   train V  one slice (540 s) of `leap-train --preset paper --variant V --backend warp --compile
+#            --exact-resume --compact-copy`. Resumes OUT_DIR/runs/V/checkpoint.pt (exact: episodes go on
+#            across the calls of one machine lease) when it exists, else $CARRY (a compact checkpoint
+#            brought from an earlier machine), else warm-starts from $INIT_FROM (a policy file) when
+#            set. Exports OUT_DIR/V.pt (policy file). Bring back OUT_DIR/runs/V/checkpoint.compact.pt
+#            (≈ 9 MB; the exact one is ≈ 0.6 GB) to carry to the next machine (docs/training.md).
+#            One training job per card: a paper-preset process takes 20–25 GB of GPU memory, and two
+#            at once ran at 9.2–9.5 k env-steps/s each (docs/benchmarks.md).
 #   go2      one slice of `leap-go2 train-loco --preset gpu` (TorchLocoEnv on MuJoCo Warp, PPO on CUDA;
 #            ≈ 2 min of kernel compile on a fresh machine, then 420 s of training), resuming
 #            OUT_DIR/go2/checkpoint.pt; writes OUT_DIR/go2/policy.pt and train_log.jsonl
@@ -58,11 +62,14 @@ cfg = paper('active', backend='warp', **({'tile_seeds': tuple(map(int, seeds))} 
 print(len(build_tiles(cfg, 'cuda')), 'tiles cached')"
     ;;
   train)
-    ckpt="$out/runs/$variant/checkpoint.pt"
-    resume=(); [ -f "$ckpt" ] && resume=(--resume "$ckpt")
+    dir="$out/runs/$variant"; ckpt="$dir/checkpoint.pt"
+    start=()
+    if [ -f "$ckpt" ]; then start=(--resume "$ckpt")
+    elif [ -n "${CARRY:-}" ]; then start=(--resume "$CARRY")
+    elif [ -n "${INIT_FROM:-}" ]; then start=(--init-from "$INIT_FROM"); fi
     python -m leap.learn.train --preset paper --variant "$variant" --backend warp --device cuda \
-      --compile --no-progress --time-budget-s "${SLICE_S:-540}" --log-dir "$out/runs/$variant" \
-      ${TILE_SEEDS:+--tile-seeds $TILE_SEEDS} "${resume[@]}"
+      --compile --no-progress --exact-resume --compact-copy --time-budget-s "${SLICE_S:-540}" \
+      --log-dir "$dir" ${TILE_SEEDS:+--tile-seeds $TILE_SEEDS} "${start[@]}"
     python -m leap.learn.checkpoint "$ckpt" "$out/$variant.pt"
     ;;
   go2)

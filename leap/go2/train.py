@@ -94,7 +94,10 @@ def preset(name: Literal["smoke", "cpu", "gpu"], **overrides: Any) -> TrainConfi
     elif name == "gpu":
         cfg = TrainConfig(
             env=EnvConfig(num_envs=4096, device="warp:cuda:0", terrain=TerrainConfig(levels=10)),
-            ppo=PPOConfig(),
+            # Entropy bonus ¼ of rsl_rl's here too: the first CUDA run (session 7, 97 M samples at 0.01)
+            # saw the action std rise 0.9 → 2.4 after 10 M samples and the mean step reward fall from
+            # its peak at 40 M (docs/go2.md).
+            ppo=PPOConfig(entropy_coef=0.0025),
             device="cuda",
             torch_threads=4,
             iterations=3000,

@@ -88,6 +88,10 @@ class TrainConfig:
     the paper preset turns it off: then a checkpoint holds the policy, optimiser, schedule position,
     RNGs and each env's curriculum difficulty (≈ 9 MB), and a resume starts fresh episodes at the
     saved difficulties (rsl_rl's practice)."""
+    compact_copy: bool = False
+    """With ``exact_resume``: also write ``<log_dir>/checkpoint.compact.pt`` at every checkpoint, the
+    compact form (≈ 9 MB at the paper size). For time-sliced GPU work: resume exactly from the large
+    checkpoint while the machine lasts, carry the compact one to the next machine."""
     log_dir: str = "runs/leap"
     """Directory of the TensorBoard events (or metrics.jsonl fallback) and checkpoints."""
     resume: str | None = None
@@ -117,6 +121,8 @@ class TrainConfig:
                 "init_from and resume exclude each other: resume continues a run, init_from starts "
                 f"a new one from trained weights (got init_from={self.init_from!r}, resume={self.resume!r})"
             )
+        if self.compact_copy and not self.exact_resume:
+            raise ValueError("compact_copy needs exact_resume: without it the checkpoint is compact already")
         if self.threads < 0:
             raise ValueError(f"threads must be ≥ 0, got {self.threads}")
         if self.stop_after is not None and self.stop_after < 1:

@@ -34,6 +34,8 @@ from leap.learn.storage import RolloutStorage
 RANK_SEED_OFFSET = 1000
 """Rank r's environments are seeded with ``seed + RANK_SEED_OFFSET · r``."""
 CHECKPOINT_NAME = "checkpoint.pt"
+COMPACT_CHECKPOINT_NAME = "checkpoint.compact.pt"
+"""Written next to an exact checkpoint when ``TrainConfig.compact_copy`` is set (docs/training.md)."""
 """File name of the rolling checkpoint inside ``log_dir``."""
 
 
@@ -246,30 +248,32 @@ def train(
         )
 
     def save(iteration: int) -> Path | None:
-        rank_state = {"env": env.state_dict(episodes=cfg.exact_resume), "rng": ckpt.rng_state(gens)}
-        if cfg.exact_resume:
-            rank_state["obs"] = obs
-        rank_state = _to_cpu(rank_state)
-        ranks = D.gather_objects(rank_state, info)
+        def gather_ranks(exact: bool) -> list | None:
+            rank_state = {"env": env.state_dict(episodes=exact), "rng": ckpt.rng_state(gens)}
+            if exact:
+                rank_state["obs"] = obs
+            return D.gather_objects(_to_cpu(rank_state), info)
+
+        ranks = gather_ranks(cfg.exact_resume)
+        compact_ranks = gather_ranks(False) if cfg.exact_resume and cfg.compact_copy else None
         path = None
         if info.is_main:
-            path = ckpt.save_checkpoint(
-                ckpt_path,
-                {
-                    "iteration": iteration,
-                    "global_step": global_step,
-                    "pretrained_steps": pretrained_steps,
-                    "world_size": info.world_size,
-                    "num_envs": cfg.num_envs,
-                    "rollout": cfg.rollout,
-                    "variant": cfg.variant,
-                    "config": repr(cfg),  # for people reading the file
-                    "train_config": cfg,  # the object itself, for leap-eval and tools
-                    "policy": policy.state_dict(),
-                    "ppo": ppo.state_dict(),
-                    "ranks": ranks,
-                },
-            )
+            state = {
+                "iteration": iteration,
+                "global_step": global_step,
+                "pretrained_steps": pretrained_steps,
+                "world_size": info.world_size,
+                "num_envs": cfg.num_envs,
+                "rollout": cfg.rollout,
+                "variant": cfg.variant,
+                "config": repr(cfg),  # for people reading the file
+                "train_config": cfg,  # the object itself, for leap-eval and tools
+                "policy": policy.state_dict(),
+                "ppo": ppo.state_dict(),
+            }
+            path = ckpt.save_checkpoint(ckpt_path, state | {"ranks": ranks})
+            if compact_ranks is not None:
+                ckpt.save_checkpoint(log_dir / COMPACT_CHECKPOINT_NAME, state | {"ranks": compact_ranks})
         D.barrier(info)
         return path
 

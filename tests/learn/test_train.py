@@ -97,6 +97,29 @@ def test_compact_checkpoint_resumes_at_the_saved_curriculum(tmp_path, env_factor
     assert not torch.equal(_params(resumed.policy), _params(part.policy))
 
 
+def test_compact_copy_writes_both_checkpoints(tmp_path, env_factory):
+    """compact_copy writes the compact form next to the exact checkpoint, with the same policy,
+    optimiser and progress; either one resumes."""
+    T.train(tiny(tmp_path, stop_after=2, compact_copy=True), env_factory=env_factory)
+    exact = ckpt.load_checkpoint(tmp_path / T.CHECKPOINT_NAME)
+    compact = ckpt.load_checkpoint(tmp_path / T.COMPACT_CHECKPOINT_NAME)
+    assert "obs" in exact["ranks"][0] and "obs" not in compact["ranks"][0]
+    assert "target" in exact["ranks"][0]["env"] and "target" not in compact["ranks"][0]["env"]
+    assert compact["iteration"] == exact["iteration"] == 2
+    assert _params_of(compact).equal(_params_of(exact))
+    assert compact["ranks"][0]["env"]["difficulty"].equal(exact["ranks"][0]["env"]["difficulty"])
+    resumed = T.train(
+        tiny(tmp_path / "next", resume=str(tmp_path / T.COMPACT_CHECKPOINT_NAME)), env_factory=env_factory
+    )
+    assert resumed.iteration == 4
+    with pytest.raises(ValueError, match="compact_copy needs exact_resume"):
+        tiny(tmp_path, compact_copy=True, exact_resume=False)
+
+
+def _params_of(state: dict) -> torch.Tensor:
+    return torch.cat([v.reshape(-1) for v in state["policy"].values()])
+
+
 def test_init_from_starts_a_fresh_run_from_trained_weights(tmp_path, env_factory):
     """init_from loads the weights of a policy file (or checkpoint) and nothing else: the run starts
     at iteration 0 with a fresh optimiser, and records the steps the weights had seen."""
