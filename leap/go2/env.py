@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
 
@@ -70,6 +70,11 @@ class EnvConfig:
     """Probability that a drawn command turns on the spot (v = 0, ψ̇ ~ U[±ψ̇_max]): the navigation
     policy turns in place to face the goal, which the uniform draw asks for only rarely (|v| < 0.1 m/s
     in 11 % of draws)."""
+    backward_fraction: float = 0.1
+    """Probability that a drawn command walks backwards, v ~ U[V_MIN, V_MIN/2] (−0.3 … −0.15 m/s),
+    ψ̇ ~ U[±ψ̇_max]. The uniform draw asks for v < −0.15 m/s in only 8 % of draws, and standing still
+    there loses only 30 % of the tracking reward (σ² = 0.25), so policies trained without it stood
+    still at −0.3 m/s (docs/go2.md)."""
     action_scale: float = 0.25
     """Joint target = stand pose + action_scale · action [rad] (IsaacLab Go2: 0.25)."""
     action_clip: float = 5.0
@@ -103,11 +108,12 @@ class EnvConfig:
         if not (
             0 <= self.still_fraction
             and 0 <= self.turn_fraction
-            and self.still_fraction + self.turn_fraction <= 1
+            and 0 <= self.backward_fraction
+            and self.still_fraction + self.turn_fraction + self.backward_fraction <= 1
         ):
             raise ValueError(
-                "still_fraction and turn_fraction must be ≥ 0 with a sum ≤ 1, got "
-                f"{self.still_fraction} and {self.turn_fraction}"
+                "still_fraction, turn_fraction and backward_fraction must be ≥ 0 with a sum ≤ 1, got "
+                f"{self.still_fraction}, {self.turn_fraction} and {self.backward_fraction}"
             )
         if not self.episode_s > 0 or not self.command_resample_s > 0:
             raise ValueError("episode_s and command_resample_s must be > 0 s")
@@ -151,6 +157,19 @@ CURRICULUM_UP_FRACTION = 0.75
 """… and at least this fraction of the distance its commands asked for (or half a patch)."""
 CURRICULUM_DOWN_FRACTION = 0.5
 """An env moves down a row when it walked less than this fraction of the commanded distance."""
+
+
+BACKWARD_SPAN: Final = (0.5 * C.V_MIN - C.V_MIN) / (C.V_MAX - C.V_MIN)
+"""Maps a U[V_MIN, V_MAX] draw onto U[V_MIN, V_MIN/2] for a backward command: V_MIN + (v − V_MIN)·span."""
+
+
+def command_kinds(u: Any, cfg: EnvConfig) -> tuple[Any, Any, Any]:
+    """Still / turn-on-the-spot / backward masks from one U[0, 1) draw per env (NumPy or torch):
+    consecutive bands of width still_fraction, turn_fraction, backward_fraction."""
+    a = cfg.still_fraction
+    b = a + cfg.turn_fraction
+    c = b + cfg.backward_fraction
+    return u < a, (u >= a) & (u < b), (u >= b) & (u < c)
 
 
 def advance_command_odometry(odom: Any, command: Any, dt: float) -> Any:
@@ -288,8 +307,8 @@ class LocoEnv:
         v = self.rng.uniform(C.V_MIN, C.V_MAX, k)
         w = self.rng.uniform(-C.YAW_RATE_MAX, C.YAW_RATE_MAX, k)
         u = self.rng.random(k)
-        still = u < self.cfg.still_fraction
-        turn = ~still & (u < self.cfg.still_fraction + self.cfg.turn_fraction)
+        still, turn, back = command_kinds(u, self.cfg)
+        v = np.where(back, C.V_MIN + (v - C.V_MIN) * BACKWARD_SPAN, v)
         self.command[index] = np.stack([np.where(still | turn, 0, v), np.where(still, 0, w)], axis=-1)
 
     def _update_curriculum(self, index: np.ndarray) -> None:

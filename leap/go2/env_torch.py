@@ -33,10 +33,12 @@ from leap import constants as C
 from leap.go2 import rewards as R
 from leap.go2 import scan
 from leap.go2.env import (
+    BACKWARD_SPAN,
     CONTACT_THRESHOLD,
     GRAVITY,
     EnvConfig,
     advance_command_odometry,
+    command_kinds,
     curriculum_moves,
     is_fall,
     quat_to_matrix,
@@ -168,7 +170,8 @@ class TorchLocoEnv:
     # -- episode management -------------------------------------------------------------------
     def _sample_commands(self, mask: Tensor) -> None:
         """New commands where ``mask`` (N,) bool: v ~ U[V_MIN, V_MAX], ψ̇ ~ U[±YAW_RATE_MAX]; zero w.p.
-        still_fraction, v = 0 w.p. turn_fraction (LocoEnv's rule)."""
+        still_fraction, v = 0 w.p. turn_fraction, v ~ U[V_MIN, V_MIN/2] w.p. backward_fraction (LocoEnv's
+        rule)."""
         n = self.cfg.num_envs
         if self._fixed_command is not None:
             new = self._fixed_command
@@ -176,8 +179,8 @@ class TorchLocoEnv:
             v = self._uniform(C.V_MIN, C.V_MAX, (n,))
             w = self._uniform(-C.YAW_RATE_MAX, C.YAW_RATE_MAX, (n,))
             u = torch.rand(n, generator=self.generator, device=self.device)
-            still = u < self.cfg.still_fraction
-            turn = ~still & (u < self.cfg.still_fraction + self.cfg.turn_fraction)
+            still, turn, back = command_kinds(u, self.cfg)
+            v = torch.where(back, C.V_MIN + (v - C.V_MIN) * BACKWARD_SPAN, v)
             new = torch.stack([v.masked_fill(still | turn, 0.0), w.masked_fill(still, 0.0)], dim=-1)
         self.command = torch.where(mask[:, None], new, self.command)
 

@@ -153,17 +153,30 @@ def _check_mix(cmd: np.ndarray) -> None:
     moving = cmd[~still & ~turn]
     assert moving[:, 0].min() >= -0.3 and moving[:, 0].max() <= 1.5 and np.abs(cmd[:, 1]).max() <= 1.5
     assert np.abs(cmd[turn, 1]).mean() == pytest.approx(0.75, abs=0.1)  # ψ̇ ~ U[±1.5] on the spot too
+    # 10 % backward draws on U[−0.3, −0.15] on top of the uniform draw's 8 % share of that band (70 %
+    # of draws are uniform over 1.8 m/s): 10 + 70 · 0.15 / 1.8 = 15.8 %; above −0.15 only the uniform.
+    band = (cmd[:, 0] >= -0.3) & (cmd[:, 0] <= -0.15)
+    assert band.mean() == pytest.approx(0.1 + 0.7 * 0.15 / 1.8, abs=0.02)
+    upper = (cmd[:, 0] > -0.15) & (cmd[:, 0] < 0)
+    assert upper.mean() == pytest.approx(0.7 * 0.15 / 1.8, abs=0.015)
+    assert np.abs(cmd[band, 1]).mean() == pytest.approx(0.75, abs=0.1)  # backwards with any yaw rate
 
 
 def test_command_mix_stands_turns_and_walks():
-    """10 % zero commands, 10 % turning on the spot (v = 0), the rest v ~ U[−0.3, 1.5], ψ̇ ~ U[±1.5]."""
+    """10 % zero commands, 10 % turning on the spot (v = 0), 10 % backwards (v ~ U[−0.3, −0.15]), the
+    rest v ~ U[−0.3, 1.5], all with ψ̇ ~ U[±1.5]."""
     env = LocoEnv(EnvConfig(num_envs=4, nthread=1, terrain=TERRAIN, seed=2))
     try:
         _check_mix(_command_mix(env, 1500))
     finally:
         env.close()
-    for bad in ({"still_fraction": -0.1}, {"still_fraction": 0.6, "turn_fraction": 0.5}):
-        with pytest.raises(ValueError, match="turn_fraction"):
+    for bad in (
+        {"still_fraction": -0.1},
+        {"still_fraction": 0.6, "turn_fraction": 0.5},
+        {"backward_fraction": -0.1},
+        {"still_fraction": 0.5, "turn_fraction": 0.3, "backward_fraction": 0.3},
+    ):
+        with pytest.raises(ValueError, match="backward_fraction"):
             EnvConfig(**bad)
 
 
