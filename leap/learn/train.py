@@ -17,7 +17,7 @@ import math
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -34,9 +34,9 @@ from leap.learn.storage import RolloutStorage
 RANK_SEED_OFFSET = 1000
 """Rank r's environments are seeded with ``seed + RANK_SEED_OFFSET · r``."""
 CHECKPOINT_NAME = "checkpoint.pt"
+"""File name of the rolling checkpoint inside ``log_dir``."""
 COMPACT_CHECKPOINT_NAME = "checkpoint.compact.pt"
 """Written next to an exact checkpoint when ``TrainConfig.compact_copy`` is set (docs/training.md)."""
-"""File name of the rolling checkpoint inside ``log_dir``."""
 
 
 class Env(Protocol):
@@ -456,7 +456,10 @@ def _init_weights(policy: ActorCritic, cfg: TrainConfig) -> int:
             f"{cfg.variant!r}: the variants' observations differ"
         )
     src_cfg = state.get("train_config")
-    if isinstance(src_cfg, TrainConfig) and src_cfg.policy != cfg.policy:
+    # The architecture must match; the initial log-std does not matter (the loaded weights hold it).
+    if isinstance(src_cfg, TrainConfig) and replace(src_cfg.policy, init_log_std=0.0) != replace(
+        cfg.policy, init_log_std=0.0
+    ):
         raise ValueError(
             f"init_from={cfg.init_from!r} has policy architecture {src_cfg.policy}, this run {cfg.policy}"
         )

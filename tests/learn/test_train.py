@@ -157,6 +157,9 @@ def test_init_from_refuses_another_variant_or_architecture(tmp_path, env_factory
     path = str(tmp_path / "src" / T.CHECKPOINT_NAME)
     with pytest.raises(ValueError, match=r"init_from=.*'active' policy.*'gt'"):
         T.train(tiny(tmp_path / "a", variant="gt", init_from=path), env_factory=env_factory)
+    # Another initial log-std is no architecture change: the loaded weights replace it.
+    other_std = PolicyConfig(width=16, heads=2, layers=1, mlp_ratio=1, init_log_std=-1.0)
+    T.train(tiny(tmp_path / "std", policy=other_std, init_from=path, stop_after=1), env_factory=env_factory)
     wide = PolicyConfig(width=32, heads=2, layers=1, mlp_ratio=1)
     with pytest.raises(ValueError, match=r"init_from=.*architecture"):
         T.train(tiny(tmp_path / "b", policy=wide, init_from=path), env_factory=env_factory)
