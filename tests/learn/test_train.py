@@ -362,6 +362,13 @@ def test_navenv_compact_state_restores_the_curriculum(tmp_path, monkeypatch):
         torch.testing.assert_close(a[k], b[k], msg=k)
     with pytest.raises(ValueError, match="envs"):
         navenv_factory(replace(cfg, num_envs=2), torch.device("cpu"), 0).load_state_dict(compact)
+    # Difficulties are per env, not per tile: a compact state also loads on a larger pool, an exact
+    # one (episodes on particular tiles) does not.
+    larger = navenv_factory(replace(cfg, tile_seeds=(0, 1)), torch.device("cpu"), 0)
+    larger.load_state_dict(compact)
+    torch.testing.assert_close(larger.curriculum.difficulty, torch.tensor([0.1, 0.5, 0.9]))
+    with pytest.raises(ValueError, match="tiles"):
+        larger.load_state_dict(full)
 
 
 # -- command line -----------------------------------------------------------------------------

@@ -525,9 +525,12 @@ class NavEnv:
         return d
 
     def load_state_dict(self, d: dict[str, Any]) -> None:
-        """Restore a :meth:`state_dict` (same config size and tile pool); after one taken with
-        ``episodes=False``, call :meth:`reset` before stepping."""
-        if int(d["num_envs"]) != self.num_envs or int(d["num_tiles"]) != self.pool.num_tiles:
+        """Restore a :meth:`state_dict` (same number of envs; an exact state also the same tile pool
+        size). After one taken with ``episodes=False``, call :meth:`reset` before stepping; such a
+        state holds per-env difficulties only, so it also loads into an env with another tile pool
+        (e.g. more seeds per family)."""
+        exact = d.get("episodes", True)
+        if int(d["num_envs"]) != self.num_envs or (exact and int(d["num_tiles"]) != self.pool.num_tiles):
             raise ValueError(
                 f"state is for {d['num_envs']} envs on {d['num_tiles']} tiles; this environment "
                 f"has {self.num_envs} envs on {self.pool.num_tiles} tiles"
@@ -535,7 +538,7 @@ class NavEnv:
         self.curriculum.load_state_dict(d["curriculum"])
         self._rng.set_state(d["rng"].clone())
         self._noise_rng.set_state(d["noise_rng"].clone())
-        if not d.get("episodes", True):
+        if not exact:
             return
         for k in _STATE_KEYS:
             cur = getattr(self, k)
