@@ -92,7 +92,7 @@ def eval_loco(
     """Evaluate π_loco on CPU MuJoCo: tracking error, falls (§12), success over pits/planks/steps.
 
     Args:
-        policy: Policy file (default: the packaged leap/go2/data/pi_loco.pt).
+        policy: Policy file, or a train-loco checkpoint.pt (default: the packaged leap/go2/data/pi_loco.pt).
         episodes: Episodes per test (flat tracking and each terrain).
         duration_s: Episode length [s].
         out: Directory for eval.json and the gait image.

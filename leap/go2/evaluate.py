@@ -35,7 +35,7 @@ from leap.go2.env import EnvConfig, LocoEnv
 from leap.go2.model import HeightField
 from leap.go2.ppo import Actor
 from leap.go2.terrain import TerrainConfig, single_patch
-from leap.go2.train import POLICY_FORMAT
+from leap.go2.train import ACTOR_OBS_DIM, POLICY_FORMAT
 
 DEFAULT_POLICY = resources.files("leap.go2") / "data" / "pi_loco.pt"
 """The policy checked into the package."""
@@ -52,7 +52,8 @@ DROP_LIMIT = 0.2
 
 
 def load_policy(path: str | os.PathLike | None = None) -> tuple[Actor, dict[str, Any]]:
-    """Load a policy file written by :func:`leap.go2.train.export_policy`.
+    """Load a policy file written by :func:`leap.go2.train.export_policy`, or the actor of a
+    ``train-loco`` training checkpoint (``<out>/checkpoint.pt``), read as if it had been exported.
 
     Returns:
         (actor in eval mode, the file's metadata incl. ``record``).
@@ -61,12 +62,29 @@ def load_policy(path: str | os.PathLike | None = None) -> tuple[Actor, dict[str,
     if not path.is_file():
         raise FileNotFoundError(f"policy file {str(path)!r} does not exist")
     state = torch.load(path, map_location="cpu", weights_only=False)
+    if isinstance(state, dict) and {"policy", "config", "iteration", "total_steps"} <= state.keys():
+        state = _checkpoint_as_policy(state)
     if not isinstance(state, dict) or state.get("format") != POLICY_FORMAT:
-        raise ValueError(f"{str(path)!r} is not a {POLICY_FORMAT} file")
+        raise ValueError(f"{str(path)!r} is neither a {POLICY_FORMAT} file nor a train-loco checkpoint")
     actor = Actor(state["obs_dim"], state["act_dim"], tuple(state["hidden"]))
     actor.load_state_dict(state["state_dict"])
     actor.eval()
     return actor, state
+
+
+def _checkpoint_as_policy(state: dict[str, Any]) -> dict[str, Any]:
+    """The policy-file dictionary :func:`leap.go2.train.export_policy` would write for a checkpoint."""
+    actor_sd = {k.removeprefix("actor."): v for k, v in state["policy"].items() if k.startswith("actor.")}
+    cfg = state["config"]
+    return {
+        "format": POLICY_FORMAT,
+        "obs_dim": ACTOR_OBS_DIM,
+        "act_dim": 12,
+        "hidden": list(cfg["ppo"]["actor_hidden"]),
+        "action_scale": cfg["env"]["action_scale"],
+        "state_dict": actor_sd,
+        "record": {"iteration": state["iteration"], "total_steps": state["total_steps"]},
+    }
 
 
 def _eval_config(n: int, duration_s: float, seed: int) -> EnvConfig:

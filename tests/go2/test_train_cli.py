@@ -56,6 +56,15 @@ def test_resume_round_trip(tmp_path):
     actor, meta = load_policy(tmp_path / "run" / "policy.pt")
     assert meta["record"]["iteration"] == 2
     assert actor(torch.zeros(1, ACTOR_OBS_DIM)).shape == (1, 12)
+    # The training checkpoint loads as the same actor (eval-loco --policy <out>/checkpoint.pt).
+    from_ckpt, meta_ckpt = load_policy(tmp_path / "run" / "checkpoint.pt")
+    assert meta_ckpt["record"] == {"iteration": 2, "total_steps": 2 * 4 * 8}
+    assert meta_ckpt["hidden"] == meta["hidden"] and meta_ckpt["action_scale"] == meta["action_scale"]
+    x = torch.randn(5, ACTOR_OBS_DIM)
+    assert torch.equal(from_ckpt(x), actor(x))
+    torch.save({"format": "something-else"}, tmp_path / "other.pt")
+    with pytest.raises(ValueError, match="neither"):
+        load_policy(tmp_path / "other.pt")
 
 
 def test_cli_help(capsys):
