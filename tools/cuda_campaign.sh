@@ -19,8 +19,9 @@
 #            One training job per card: a paper-preset process takes 20–25 GB of GPU memory, and two
 #            at once ran at 9.2–9.5 k env-steps/s each (docs/benchmarks.md).
 #   go2      one slice of `leap-go2 train-loco --preset gpu` (TorchLocoEnv on MuJoCo Warp, PPO on CUDA;
-#            ≈ 2 min of kernel compile on a fresh machine, then 420 s of training), resuming
-#            OUT_DIR/go2/checkpoint.pt; writes OUT_DIR/go2/policy.pt and train_log.jsonl
+#            ≈ 150 s of kernel compile and setup on a fresh machine, then 420 s of training, ≈ 75 M
+#            samples at session 7's 180 k samples/s on an H100 with the card to itself), resuming
+#            OUT_DIR/go2/checkpoint.pt (5.6 MB); writes OUT_DIR/go2/policy.pt and train_log.jsonl
 #
 # TILE_SEEDS="0 1 2 …" restricts the tile pool of `tiles` and `train` (default: the paper's 100 seeds
 # per family); SLICE_S sets the training slice length [s] (default 540).
