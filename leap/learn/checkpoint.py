@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import random
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +20,16 @@ from leap._io import atomic_output
 
 CHECKPOINT_VERSION = 1
 """Format version stored in every checkpoint; bumped on incompatible layout changes."""
+
+
+class CheckpointError(ValueError):
+    """A checkpoint or policy file that cannot be read, or cannot start or continue this run
+    (missing, not a leap checkpoint, another variant, size or architecture). ``leap-train`` reports it
+    in one line and exits with status 2."""
+
+
+class CheckpointNotFoundError(CheckpointError, FileNotFoundError):
+    """The checkpoint file does not exist."""
 
 
 def save_checkpoint(path: str | os.PathLike, state: dict[str, Any]) -> Path:
@@ -41,16 +52,18 @@ def load_checkpoint(path: str | os.PathLike, *, map_location: str | torch.device
     """Read a checkpoint written by :func:`save_checkpoint`.
 
     Raises:
-        FileNotFoundError: ``path`` does not exist.
-        ValueError: the file is not a leap checkpoint of a supported version.
+        CheckpointNotFoundError: ``path`` does not exist (a ``FileNotFoundError``).
+        CheckpointError: the file is not a leap checkpoint of a supported version (a ``ValueError``).
     """
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"resume checkpoint {str(path)!r} does not exist")
+        raise CheckpointNotFoundError(f"checkpoint {str(path)!r} does not exist")
     # weights_only=False: the file holds optimiser/RNG/curriculum state, and is our own output.
     state = torch.load(path, map_location=map_location, weights_only=False)
     if not isinstance(state, dict) or state.get("version") != CHECKPOINT_VERSION:
-        raise ValueError(f"{str(path)!r} is not a leap training checkpoint of version {CHECKPOINT_VERSION}")
+        raise CheckpointError(
+            f"{str(path)!r} is not a leap training checkpoint of version {CHECKPOINT_VERSION}"
+        )
     return state
 
 
@@ -114,13 +127,14 @@ def export_policy(src: str | os.PathLike, dst: str | os.PathLike) -> Path:
         The destination path.
 
     Raises:
-        FileNotFoundError: ``src`` does not exist.
-        ValueError: ``src`` is not a leap checkpoint or lacks the policy, variant or config.
+        CheckpointNotFoundError: ``src`` does not exist (a ``FileNotFoundError``).
+        CheckpointError: ``src`` is not a leap checkpoint or lacks the policy, variant or config (a
+            ``ValueError``).
     """
     state = load_checkpoint(src)
     missing = [k for k in ("policy", "variant", "config") if k not in state]
     if missing:
-        raise ValueError(f"checkpoint {str(src)!r} lacks {missing}: not a leap-train checkpoint")
+        raise CheckpointError(f"checkpoint {str(src)!r} lacks {missing}: not a leap-train checkpoint")
     out = {k: state[k] for k in _POLICY_KEYS if k in state}
     out["policy"] = {k: v.detach().cpu().clone() for k, v in state["policy"].items()}
     out["kind"] = POLICY_KIND
@@ -137,7 +151,11 @@ def _main(argv: list[str] | None = None) -> int:
     p.add_argument("src", help="leap-train checkpoint (e.g. runs/leap/checkpoint.pt)")
     p.add_argument("dst", help="policy file to write (e.g. active.pt)")
     args = p.parse_args(argv)
-    path = export_policy(args.src, args.dst)
+    try:
+        path = export_policy(args.src, args.dst)
+    except CheckpointError as e:
+        print(f"{p.prog}: error: {e}", file=sys.stderr)
+        return 2
     print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
     return 0
 

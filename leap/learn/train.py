@@ -189,6 +189,21 @@ def train(
         dist_info=info,
         autocast_dtype=autocast_dtype,
     )
+    # --init-from / --resume are read and checked before the environment is built (solving tiles can
+    # take minutes): a wrong file fails at once, before anything is written.
+    start, global_step, pretrained_steps = 0, 0, 0
+    resume_state = None
+    if cfg.init_from is not None:
+        pretrained_steps = _init_weights(policy, cfg)
+    if cfg.resume is not None:
+        # Loaded on the CPU: RNG states must stay CPU tensors; load_state_dict moves the rest.
+        resume_state = ckpt.load_checkpoint(cfg.resume, map_location="cpu")
+        _check_compatible(resume_state, cfg, info)
+        policy.load_state_dict(resume_state["policy"])
+        ppo.load_state_dict(resume_state["ppo"])
+        start, global_step = int(resume_state["iteration"]), int(resume_state["global_step"])
+        pretrained_steps = int(resume_state.get("pretrained_steps", 0))
+
     # Rank 0 builds its environment first (generating and solving tiles on a cache miss); the
     # other ranks then read the filled cache instead of solving the same tiles concurrently.
     if not info.is_main:
@@ -212,24 +227,15 @@ def train(
         "shuffle": torch.Generator().manual_seed(cfg.seed + 2 + info.rank),
     }
 
-    start, global_step, pretrained_steps = 0, 0, 0
-    if cfg.init_from is not None:
-        pretrained_steps = _init_weights(policy, cfg)
-    if cfg.resume is not None:
-        # Loaded on the CPU: RNG states must stay CPU tensors; load_state_dict moves the rest.
-        state = ckpt.load_checkpoint(cfg.resume, map_location="cpu")
-        _check_compatible(state, cfg, info)
-        policy.load_state_dict(state["policy"])
-        ppo.load_state_dict(state["ppo"])
-        start, global_step = int(state["iteration"]), int(state["global_step"])
-        pretrained_steps = int(state.get("pretrained_steps", 0))
-        mine = state["ranks"][info.rank]
+    if resume_state is not None:
+        mine = resume_state["ranks"][info.rank]
         env.load_state_dict(mine["env"])
         ckpt.set_rng_state(mine["rng"], gens)
         if "obs" in mine:  # exact resume: continue the episodes in flight
             obs = {k: v.to(device) for k, v in mine["obs"].items()}
         else:  # compact checkpoint (exact_resume=False): fresh episodes at the saved curriculum
             obs = env.reset()
+        del resume_state, mine
     else:
         obs = env.reset()
     validate_obs(obs, name="env.reset()")
@@ -446,12 +452,12 @@ def _init_weights(policy: ActorCritic, cfg: TrainConfig) -> int:
     ``global_step`` plus whatever they were warm-started from), recorded as ``pretrained_steps``."""
     state = ckpt.load_checkpoint(cfg.init_from, map_location="cpu")
     if "policy" not in state or "variant" not in state:
-        raise ValueError(
+        raise ckpt.CheckpointError(
             f"init_from={cfg.init_from!r} is not a leap-train checkpoint or policy file "
             "(it has no policy weights and variant)"
         )
     if state["variant"] != cfg.variant:
-        raise ValueError(
+        raise ckpt.CheckpointError(
             f"init_from={cfg.init_from!r} holds a {state['variant']!r} policy, this run trains "
             f"{cfg.variant!r}: the variants' observations differ"
         )
@@ -460,19 +466,19 @@ def _init_weights(policy: ActorCritic, cfg: TrainConfig) -> int:
     if isinstance(src_cfg, TrainConfig) and replace(src_cfg.policy, init_log_std=0.0) != replace(
         cfg.policy, init_log_std=0.0
     ):
-        raise ValueError(
+        raise ckpt.CheckpointError(
             f"init_from={cfg.init_from!r} has policy architecture {src_cfg.policy}, this run {cfg.policy}"
         )
     try:
         policy.load_state_dict(state["policy"])
     except RuntimeError as e:  # shapes or keys differ (e.g. a file without train_config)
-        raise ValueError(f"init_from={cfg.init_from!r} does not fit this policy: {e}") from None
+        raise ckpt.CheckpointError(f"init_from={cfg.init_from!r} does not fit this policy: {e}") from None
     return int(state.get("pretrained_steps", 0)) + int(state.get("global_step", 0))
 
 
 def _check_compatible(state: dict, cfg: TrainConfig, info: D.DistInfo) -> None:
     if state.get("kind") == ckpt.POLICY_KIND:
-        raise ValueError(
+        raise ckpt.CheckpointError(
             f"cannot resume from {cfg.resume!r}: it is a policy file (export_policy: weights and "
             "config only); resume from the training checkpoint it was exported from"
         )
@@ -483,7 +489,7 @@ def _check_compatible(state: dict, cfg: TrainConfig, info: D.DistInfo) -> None:
         ("variant", cfg.variant),
     ):
         if state[key] != want:
-            raise ValueError(
+            raise ckpt.CheckpointError(
                 f"cannot resume: the checkpoint has {key}={state[key]!r}, this run {key}={want!r}"
             )
 
@@ -527,6 +533,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         result = train(cfg, dist_info=info)
     except (NonFiniteLossError, NonFiniteRolloutError):
+        return 2
+    except ckpt.CheckpointError as e:  # --resume / --init-from: one line, nothing trained or written
+        print(f"leap-train: error: {e}", file=sys.stderr)
         return 2
     finally:
         D.shutdown(info)

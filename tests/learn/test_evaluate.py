@@ -369,6 +369,18 @@ def test_export_refuses_a_file_without_a_policy(tmp_path):
     assert not (tmp_path / "y.pt").exists()
 
 
+def test_export_cli_reports_a_bad_file_in_one_line(tmp_path, capsys):
+    """`python -m leap.learn.checkpoint` on a missing or policy-less file: status 2, one line."""
+    from leap.learn.checkpoint import _main, save_checkpoint
+
+    save_checkpoint(tmp_path / "x.pt", {"iteration": 3})
+    for src, want in ((tmp_path / "x.pt", "lacks"), (tmp_path / "nope.pt", "does not exist")):
+        assert _main([str(src), str(tmp_path / "y.pt")]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and want in err[0], err
+    assert not (tmp_path / "y.pt").exists()
+
+
 def test_shipped_prefix_resolves_or_names_what_is_shipped():
     """shipped:<name> of an unknown variant lists the shipped ones; plain paths pass through."""
     assert ev.resolve_checkpoint("runs/a.pt") == Path("runs/a.pt")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 import json
 import os
+import re
 import socket
 import sys
 from dataclasses import replace
@@ -339,6 +340,25 @@ def test_leap_train_runs_the_real_navenv_and_resumes_exactly(tmp_path, monkeypat
     for k, v in full["policy"].items():
         assert torch.equal(v, part["policy"][k]), k
     assert torch.equal(full["ranks"][0]["env"]["xy"], part["ranks"][0]["env"]["xy"])
+
+
+def test_leap_train_reports_a_bad_checkpoint_in_one_line(tmp_path, env_factory, capsys, monkeypatch):
+    """A wrong --init-from / --resume stops leap-train with status 2 and one line, before the
+    environment is built (no tile is solved) and before anything is written."""
+    monkeypatch.setenv("LEAP_CACHE_DIR", str(tmp_path / "tiles"))
+    T.train(tiny(tmp_path / "src", stop_after=1), env_factory=env_factory)
+    path = str(tmp_path / "src" / T.CHECKPOINT_NAME)
+    for extra, want in (
+        (["--variant", "gt", "--init-from", path], "init_from=.*'active' policy"),
+        (["--resume", str(tmp_path / "nope.pt")], "nope.pt' does not exist"),
+        (["--resume", path], "cannot resume: the checkpoint has num_envs=4"),
+    ):
+        capsys.readouterr()
+        assert T.main(_real_args(tmp_path / "run", *extra)) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("leap-train: error: ")
+        assert re.search(want, err[0]), err[0]
+        assert not (tmp_path / "run").exists() and not (tmp_path / "tiles").exists()
 
 
 def test_navenv_compact_state_restores_the_curriculum(tmp_path, monkeypatch):
