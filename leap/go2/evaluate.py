@@ -35,7 +35,7 @@ from leap.go2.env import EnvConfig, LocoEnv
 from leap.go2.model import HeightField
 from leap.go2.ppo import Actor
 from leap.go2.terrain import TerrainConfig, single_patch
-from leap.go2.train import ACTOR_OBS_DIM, POLICY_FORMAT
+from leap.go2.train import POLICY_FORMAT, policy_file_state
 
 DEFAULT_POLICY = resources.files("leap.go2") / "data" / "pi_loco.pt"
 """The policy checked into the package."""
@@ -74,17 +74,13 @@ def load_policy(path: str | os.PathLike | None = None) -> tuple[Actor, dict[str,
 
 def _checkpoint_as_policy(state: dict[str, Any]) -> dict[str, Any]:
     """The policy-file dictionary :func:`leap.go2.train.export_policy` would write for a checkpoint."""
-    actor_sd = {k.removeprefix("actor."): v for k, v in state["policy"].items() if k.startswith("actor.")}
-    cfg = state["config"]
-    return {
-        "format": POLICY_FORMAT,
-        "obs_dim": ACTOR_OBS_DIM,
-        "act_dim": 12,
-        "hidden": list(cfg["ppo"]["actor_hidden"]),
-        "action_scale": cfg["env"]["action_scale"],
-        "state_dict": actor_sd,
-        "record": {"iteration": state["iteration"], "total_steps": state["total_steps"]},
-    }
+    cfg = state["config"]  # dataclasses.asdict of the run's TrainConfig
+    return policy_file_state(
+        {k.removeprefix("actor."): v for k, v in state["policy"].items() if k.startswith("actor.")},
+        actor_hidden=cfg["ppo"]["actor_hidden"],
+        action_scale=cfg["env"]["action_scale"],
+        record={"iteration": state["iteration"], "total_steps": state["total_steps"]},
+    )
 
 
 def _eval_config(n: int, duration_s: float, seed: int) -> EnvConfig:

@@ -26,7 +26,7 @@ import json
 import math
 import os
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -115,22 +115,35 @@ def _append_jsonl(path: Path, record: dict[str, Any]) -> None:
         f.flush()
 
 
+def policy_file_state(
+    actor_state: dict[str, Any], *, actor_hidden: Sequence[int], action_scale: float, record: dict[str, Any]
+) -> dict[str, Any]:
+    """The content of a policy file: the actor's state dict (normaliser + MLP), its layout, the action
+    scale and the training record (:func:`export_policy`; ``leap.go2.evaluate.load_policy`` also builds
+    it from a training checkpoint)."""
+    return {
+        "format": POLICY_FORMAT,
+        "obs_dim": ACTOR_OBS_DIM,
+        "act_dim": 12,
+        "hidden": list(actor_hidden),
+        "action_scale": action_scale,
+        "state_dict": {k: v.detach().cpu().clone() for k, v in actor_state.items()},
+        "record": record,
+    }
+
+
 def export_policy(
     policy: ActorCritic, path: str | os.PathLike, *, config: TrainConfig, record: dict[str, Any]
 ) -> Path:
     """Write the deployable actor (normaliser + MLP, no critic/optimiser) with its training record, atomically."""
-    actor = policy.actor
     return save_checkpoint(
         path,
-        {
-            "format": POLICY_FORMAT,
-            "obs_dim": ACTOR_OBS_DIM,
-            "act_dim": 12,
-            "hidden": list(config.ppo.actor_hidden),
-            "action_scale": config.env.action_scale,
-            "state_dict": {k: v.detach().cpu().clone() for k, v in actor.state_dict().items()},
-            "record": record,
-        },
+        policy_file_state(
+            policy.actor.state_dict(),
+            actor_hidden=config.ppo.actor_hidden,
+            action_scale=config.env.action_scale,
+            record=record,
+        ),
     )
 
 
