@@ -10,13 +10,14 @@ destination is left as it was.
 
 from __future__ import annotations
 
+import json
 import os
 import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-__all__ = ["atomic_output", "write_text_atomic"]
+__all__ = ["atomic_output", "truncate_jsonl", "write_text_atomic"]
 
 
 def _default_mode() -> int:
@@ -59,3 +60,32 @@ def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
     with atomic_output(path) as tmp:
         tmp.write_text(text, encoding="utf-8")
     return path
+
+
+def truncate_jsonl(path: str | os.PathLike, key: str, last: int | float) -> int:
+    """Drop the records of a JSON-lines log whose ``key`` exceeds ``last``; returns how many it dropped.
+
+    A run killed between two checkpoints has logged iterations that its resume repeats; the resume
+    calls this with the checkpoint's iteration (or step) so the log holds each one once. The file is
+    rewritten atomically, and only when something is dropped; a missing file is left missing. A line
+    that is not a JSON object with a numeric ``key`` raises ``ValueError`` naming the file and line.
+    """
+    path = Path(path)
+    if not path.exists():
+        return 0
+    kept, dropped = [], 0
+    for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            value = json.loads(line)[key]
+            float(value)
+        except (ValueError, KeyError, TypeError) as e:
+            raise ValueError(f"{str(path)!r} line {n}: expected a JSON object with a numeric {key!r}") from e
+        if value > last:
+            dropped += 1
+        else:
+            kept.append(line + "\n")
+    if dropped:
+        write_text_atomic(path, "".join(kept))
+    return dropped

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import json
 import os
 import stat
 
 import pytest
 
-from leap._io import atomic_output, write_text_atomic
+from leap._io import atomic_output, truncate_jsonl, write_text_atomic
 
 
 def test_atomic_output_replaces_whole_with_umask_permissions(tmp_path):
@@ -36,3 +37,20 @@ def test_atomic_output_keeps_the_old_file_on_failure(tmp_path):
             raise RuntimeError("disk full")
     assert dest.read_bytes() == b"good"
     assert [p.name for p in tmp_path.iterdir()] == ["ckpt.pt"]
+
+
+def test_truncate_jsonl_drops_records_past_the_resume_point(tmp_path):
+    """Lines whose key exceeds `last` go (atomically, others kept in order); a missing file stays
+    missing; a line without the key is an error naming the file and line."""
+    log = tmp_path / "train_log.jsonl"
+    assert truncate_jsonl(log, "iteration", 3) == 0 and not log.exists()
+    log.write_text("".join(json.dumps({"iteration": i, "x": i * 0.5}) + "\n" for i in (1, 2, 3, 4, 5)) + "\n")
+    assert truncate_jsonl(log, "iteration", 3) == 2
+    assert [json.loads(x)["iteration"] for x in log.read_text().splitlines()] == [1, 2, 3]
+    before = log.stat().st_mtime_ns
+    assert truncate_jsonl(log, "iteration", 3) == 0 and log.stat().st_mtime_ns == before  # untouched
+    assert truncate_jsonl(log, "iteration", 0) == 3 and log.read_text() == ""
+    log.write_text('{"iteration": 1}\n{"step": 2}\n')
+    with pytest.raises(ValueError, match="line 2: expected a JSON object with a numeric 'iteration'"):
+        truncate_jsonl(log, "iteration", 0)
+    assert log.read_text() == '{"iteration": 1}\n{"step": 2}\n'

@@ -34,6 +34,7 @@ from typing import Any, Literal
 import numpy as np
 import torch
 
+from leap._io import truncate_jsonl
 from leap.go2.env import ACTOR_OBS_DIM, CRITIC_OBS_DIM, EnvConfig, LocoEnv
 from leap.go2.env_torch import TorchLocoEnv
 from leap.go2.ppo import PPO, ActorCritic, PPOConfig
@@ -252,6 +253,10 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
         if device.type == "cuda" and state.get("cuda_rng") is not None:
             torch.cuda.set_rng_state(state["cuda_rng"].cpu(), device)
         env.obs, env.critic_obs = env._observe()
+    # A run killed between two checkpoints logged iterations that this run repeats: keep each once.
+    dropped = truncate_jsonl(log_path, "iteration", it)
+    if dropped:
+        print(f"train-loco: dropped {dropped} lines of {log_path} past the checkpoint's iteration {it}")
     t_start = time.monotonic()
     record: dict[str, Any] = {}
 

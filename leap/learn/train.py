@@ -24,6 +24,7 @@ from typing import Any, Protocol
 import torch
 from torch import Tensor
 
+from leap._io import truncate_jsonl
 from leap.learn import checkpoint as ckpt
 from leap.learn import distributed as D
 from leap.learn.config import PRESETS, TrainConfig
@@ -101,12 +102,16 @@ class TrainResult:
 class _MetricLog:
     """TensorBoard scalars, or ``metrics.jsonl`` when tensorboard is not installed."""
 
-    def __init__(self, log_dir: Path) -> None:
+    def __init__(self, log_dir: Path, resumed_at: int | None = None) -> None:
+        """``resumed_at``: the resumed checkpoint's global step. A run killed between two checkpoints
+        logged steps past it that this run repeats; they are dropped (TensorBoard's ``purge_step``, or
+        the lines of ``metrics.jsonl``), so each step is in the log once."""
         log_dir.mkdir(parents=True, exist_ok=True)
         try:
             from torch.utils.tensorboard import SummaryWriter
 
-            self._tb = SummaryWriter(str(log_dir))
+            purge = None if resumed_at is None else resumed_at + 1
+            self._tb = SummaryWriter(str(log_dir), purge_step=purge)
             self._jsonl = None
         except ImportError:
             print(
@@ -114,6 +119,8 @@ class _MetricLog:
                 file=sys.stderr,
             )
             self._tb = None
+            if resumed_at is not None:
+                truncate_jsonl(log_dir / "metrics.jsonl", "step", resumed_at)
             self._jsonl = open(log_dir / "metrics.jsonl", "a")  # closed in close()
 
     def log(self, stats: dict[str, float], step: int) -> None:
@@ -240,7 +247,9 @@ def train(
         obs = env.reset()
     validate_obs(obs, name="env.reset()")
 
-    metric_log = _MetricLog(log_dir) if info.is_main else None
+    metric_log = (
+        _MetricLog(log_dir, global_step if cfg.resume is not None else None) if info.is_main else None
+    )
     bar = None
     if info.is_main and cfg.progress:
         from tqdm import tqdm

@@ -67,6 +67,26 @@ def test_resume_round_trip(tmp_path):
         load_policy(tmp_path / "other.pt")
 
 
+def test_resume_after_a_kill_logs_each_iteration_once(tmp_path, capsys):
+    """A run killed after logging iteration 2 but before checkpointing it resumes from iteration 1; the
+    repeated iteration replaces the lost one in train_log.jsonl instead of appearing twice."""
+    import shutil
+
+    cfg = dataclasses.replace(preset("smoke"), out=str(tmp_path / "run"))
+    cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, terrain=TINY_TERRAIN))
+    run = tmp_path / "run"
+    train(cfg)
+    shutil.copy(run / "checkpoint.pt", tmp_path / "at1.pt")
+    train(dataclasses.replace(cfg, iterations=2))
+    shutil.copy(tmp_path / "at1.pt", run / "checkpoint.pt")  # the kill: iteration 2 logged, not saved
+    capsys.readouterr()
+    rec = train(dataclasses.replace(cfg, iterations=2))
+    assert "dropped 1 lines" in capsys.readouterr().out
+    lines = [json.loads(x) for x in (run / "train_log.jsonl").read_text().splitlines()]
+    assert [r["iteration"] for r in lines] == [1, 2]
+    assert lines[1] == json.loads(json.dumps(rec))  # the resumed run's own record
+
+
 def test_cli_help(capsys):
     """`leap-go2 --help` lists both subcommands."""
     with pytest.raises(SystemExit) as e:

@@ -81,6 +81,40 @@ def test_resume_continues_exactly(tmp_path, env_factory):
     assert torch.equal(_params(resumed.policy), _params(full.policy))
 
 
+def test_resume_after_a_kill_logs_each_step_once(tmp_path, env_factory, monkeypatch):
+    """A run killed after logging iterations 3 and 4 but before checkpointing them resumes from
+    iteration 2: the steps it repeats replace the lost ones (metrics.jsonl lines; TensorBoard's
+    purge_step) instead of appearing twice."""
+    import shutil
+
+    monkeypatch.setitem(sys.modules, "torch.utils.tensorboard", None)  # the metrics.jsonl log
+    ck = tmp_path / T.CHECKPOINT_NAME
+    T.train(tiny(tmp_path, stop_after=2), env_factory=env_factory)
+    shutil.copy(ck, tmp_path / "at2.pt")
+    T.train(tiny(tmp_path, resume=str(ck)), env_factory=env_factory)
+    shutil.copy(tmp_path / "at2.pt", ck)  # the kill: steps 48 and 64 logged, their checkpoints lost
+    T.train(tiny(tmp_path, resume=str(ck)), env_factory=env_factory)
+    steps = [json.loads(x)["step"] for x in (tmp_path / "metrics.jsonl").read_text().splitlines()]
+    assert steps == [16, 32, 48, 64]
+
+
+def test_resume_purges_tensorboard_steps_past_the_checkpoint(tmp_path, monkeypatch):
+    """On resume the SummaryWriter is opened with purge_step = checkpoint step + 1; a fresh run gets none."""
+    pytest.importorskip("tensorboard")
+    import torch.utils.tensorboard as tb
+
+    seen = []
+
+    class Writer:
+        def __init__(self, log_dir, purge_step=None):
+            seen.append(purge_step)
+
+    monkeypatch.setattr(tb, "SummaryWriter", Writer)
+    T._MetricLog(tmp_path, 4096)
+    T._MetricLog(tmp_path)
+    assert seen == [4097, None]
+
+
 def test_compact_checkpoint_resumes_at_the_saved_curriculum(tmp_path, env_factory):
     """exact_resume=False stores no episode state and no observations; the resume restores the policy,
     optimiser, schedule and curriculum, starts fresh episodes and runs to the end."""
