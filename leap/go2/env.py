@@ -92,6 +92,12 @@ class EnvConfig:
     after walking less than half of it (:func:`curriculum_moves`)."""
     max_init_level: int = 1
     """Initial rows are drawn from 0 … max_init_level."""
+    fixed_kinds: bool = True
+    """Each env keeps one terrain kind (map column) for the whole run, env i → kind ⌊i · 4 / N⌋
+    (:func:`env_kinds`), so its curriculum row tracks its competence on that kind (IsaacLab's
+    ``terrain_types``). False: a random kind at every reset, with one row per env shared by all kinds
+    (how the shipped π_loco was trained): an env promoted by planks and steps then met pits rows beyond
+    what it could cross, and the policy learned to stop in front of the gaps (docs/go2.md)."""
     weights: R.RewardWeights = field(default_factory=R.RewardWeights)
     """Reward weights."""
     nthread: int = 2
@@ -197,6 +203,12 @@ def advance_command_odometry(odom: Any, command: Any, dt: float) -> Any:
     )
 
 
+def env_kinds(num_envs: int) -> np.ndarray:
+    """The fixed terrain kind of each env (``EnvConfig.fixed_kinds``): ⌊i · len(KINDS) / N⌋, (N,) int64 —
+    contiguous, equal-as-possible blocks, as IsaacLab's terrain-type assignment."""
+    return np.arange(num_envs, dtype=np.int64) * len(KINDS) // num_envs
+
+
 def curriculum_moves(walked: Any, commanded: Any, fell: Any, patch: float) -> tuple[Any, Any]:
     """Row changes of finished episodes (IsaacLab's ``terrain_levels_vel`` rule, on commanded distance).
 
@@ -287,7 +299,7 @@ class LocoEnv:
         self.liftoff_xy = np.zeros((n, 4, 2))
         self.qd_prev = np.zeros((n, 12))
         self.level = self.rng.integers(0, config.max_init_level + 1, n)
-        self.kind = self.rng.integers(0, len(KINDS), n)
+        self.kind = env_kinds(n) if config.fixed_kinds else self.rng.integers(0, len(KINDS), n)
         self.spawn_xy = np.zeros((n, 2))
         self.command_odom = np.zeros((n, 3))
         self._fell = np.zeros(n, bool)
@@ -333,7 +345,8 @@ class LocoEnv:
         if self.spawn is not None:
             xy, yaw = np.tile(self.spawn[:2], (k, 1)), np.full(k, self.spawn[2])
         elif self.loco_terrain is not None:
-            self.kind[index] = self.rng.integers(0, len(KINDS), k)
+            if not self.cfg.fixed_kinds:
+                self.kind[index] = self.rng.integers(0, len(KINDS), k)
             xy = self.loco_terrain.patch_centre(self.level[index], self.kind[index])
             xy = xy + self.rng.uniform(-0.2, 0.2, (k, 2))
             yaw = self.rng.uniform(-np.pi, np.pi, k)

@@ -40,6 +40,7 @@ from leap.go2.env import (
     advance_command_odometry,
     command_kinds,
     curriculum_moves,
+    env_kinds,
     is_fall,
     quat_to_matrix,
 )
@@ -143,7 +144,10 @@ class TorchLocoEnv:
         self.liftoff_xy = torch.zeros((n, 4, 2), device=dev)
         self.qd_prev = torch.zeros((n, 12), device=dev)
         self.level = self._randint(0, config.max_init_level + 1, (n,))
-        self.kind = self._randint(0, len(KINDS), (n,))
+        if config.fixed_kinds:
+            self.kind = torch.as_tensor(env_kinds(n), device=dev)
+        else:
+            self.kind = self._randint(0, len(KINDS), (n,))
         self.spawn_xy = torch.zeros((n, 2), device=dev)
         self.command_odom = torch.zeros((n, 3), device=dev)
         self._fell = torch.zeros(n, dtype=torch.bool, device=dev)
@@ -214,7 +218,8 @@ class TorchLocoEnv:
         if self._spawn_xy is not None:
             xy, yaw = self._spawn_xy, self._spawn_yaw
         elif self.loco_terrain is not None:
-            self.kind = torch.where(mask, self._randint(0, len(KINDS), (n,)), self.kind)
+            if not self.cfg.fixed_kinds:
+                self.kind = torch.where(mask, self._randint(0, len(KINDS), (n,)), self.kind)
             centre = self._patch_centre(self.level, self.kind)
             xy = centre + self._uniform(-0.2, 0.2, (n, 2))
             yaw = self._uniform(-math.pi, math.pi, (n,))

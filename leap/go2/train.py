@@ -38,7 +38,7 @@ from leap._io import truncate_jsonl
 from leap.go2.env import ACTOR_OBS_DIM, CRITIC_OBS_DIM, EnvConfig, LocoEnv
 from leap.go2.env_torch import TorchLocoEnv
 from leap.go2.ppo import PPO, ActorCritic, PPOConfig
-from leap.go2.terrain import TerrainConfig
+from leap.go2.terrain import KINDS, TerrainConfig
 from leap.learn.checkpoint import load_checkpoint, save_checkpoint
 
 POLICY_FORMAT = "leap-go2-policy-v1"
@@ -344,6 +344,7 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
             "falls_per_step": falls / (T * N),
             "episodes_done": dones_n,
             "mean_level": float(env.level.float().mean()) if on_device else float(env.level.mean()),
+            **kind_levels(env),
             **{k: round(v, 5) for k, v in stats.items()},
             **{f"ep/{k}": round(float(np.mean(v)), 5) for k, v in ep_stats.items()},
         }
@@ -356,6 +357,18 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
     export_policy(policy, out / "policy.pt", config=cfg, record=record)
     env.close()
     return record
+
+
+def kind_levels(env: LocoEnv | TorchLocoEnv) -> dict[str, float]:
+    """Mean curriculum row of the envs now on each terrain kind: ``{"level/<kind>": row}`` (kinds that no
+    env is on are left out). With ``EnvConfig.fixed_kinds`` this is the curriculum's state per kind."""
+    level = np.asarray(env.level.cpu() if isinstance(env.level, torch.Tensor) else env.level, np.float64)
+    kind = np.asarray(env.kind.cpu() if isinstance(env.kind, torch.Tensor) else env.kind)
+    return {
+        f"level/{k}": round(float(level[kind == i].mean()), 4)
+        for i, k in enumerate(KINDS)
+        if (kind == i).any()
+    }
 
 
 def training_summary(log_path: str | os.PathLike, *, last: int = 50) -> dict[str, Any]:

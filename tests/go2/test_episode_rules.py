@@ -16,8 +16,9 @@ from leap.go2.env import (
     LocoEnv,
     advance_command_odometry,
     curriculum_moves,
+    env_kinds,
 )
-from leap.go2.terrain import TerrainConfig
+from leap.go2.terrain import KINDS, TerrainConfig
 
 needs_mujoco_warp = pytest.mark.skipif(
     importlib.util.find_spec("mujoco_warp") is None, reason="needs mujoco_warp (the mujoco-warp extra)"
@@ -108,6 +109,7 @@ def test_loco_env_moves_rows_on_reset():
     env = LocoEnv(EnvConfig(num_envs=4, nthread=1, terrain=TERRAIN, seed=1))
     try:
         np.testing.assert_array_equal(_walk_and_reset(env, *CASES), EXPECTED)
+        np.testing.assert_array_equal(env.kind, env_kinds(4))  # fixed_kinds: the rows stay per kind
         assert CURRICULUM_MIN_WALK <= CASES[0][0]
         cmd = env.command.copy()
         env.step(np.zeros((4, 12)))
@@ -125,12 +127,44 @@ def test_torch_env_moves_rows_on_reset():
     env = TorchLocoEnv(EnvConfig(num_envs=4, device="warp:cpu", terrain=TERRAIN, seed=1))
     try:
         np.testing.assert_array_equal(_walk_and_reset(env, *CASES), EXPECTED)
+        np.testing.assert_array_equal(env.kind.cpu().numpy(), env_kinds(4))
         cmd = env.command.clone()
         env.step(torch.zeros(4, 12))
         want = advance_command_odometry(torch.zeros(4, 3, device=env.device), cmd, env.dt)
         torch.testing.assert_close(env.command_odom, want)
     finally:
         env.close()
+
+
+def test_env_kinds_are_contiguous_equal_blocks():
+    """Env i keeps kind ⌊i · 4 / N⌋: contiguous blocks whose sizes differ by at most one."""
+    np.testing.assert_array_equal(env_kinds(4), [0, 1, 2, 3])
+    np.testing.assert_array_equal(env_kinds(10), [0, 0, 0, 1, 1, 2, 2, 2, 3, 3])
+    for n in (1, 3, 7, 64, 4097):
+        k = env_kinds(n)
+        counts = np.bincount(k, minlength=len(KINDS))
+        assert (np.diff(k) >= 0).all() and counts.max() - counts.min() <= 1 and k.max() < len(KINDS)
+
+
+def test_mixed_kinds_draw_a_kind_at_every_reset():
+    """fixed_kinds=False (the shipped policy's training): each reset draws the kind anew."""
+    env = LocoEnv(EnvConfig(num_envs=8, nthread=1, terrain=TERRAIN, seed=2, fixed_kinds=False))
+    try:
+        seen = [env.kind.copy()]
+        for _ in range(5):
+            env.reset_envs(np.arange(8))
+            seen.append(env.kind.copy())
+        seen = np.stack(seen)
+        assert (seen != seen[0]).any(axis=0).sum() >= 6  # almost every env changed kind at some reset
+    finally:
+        env.close()
+    fixed = LocoEnv(EnvConfig(num_envs=8, nthread=1, terrain=TERRAIN, seed=2))
+    try:
+        for _ in range(5):
+            fixed.reset_envs(np.arange(8))
+        np.testing.assert_array_equal(fixed.kind, env_kinds(8))
+    finally:
+        fixed.close()
 
 
 def _command_mix(env, draws: int) -> np.ndarray:

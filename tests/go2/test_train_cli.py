@@ -12,7 +12,7 @@ import torch
 from leap.go2.cli import main
 from leap.go2.env import ACTOR_OBS_DIM, CRITIC_OBS_DIM, EnvConfig, LocoEnv
 from leap.go2.evaluate import evaluate, load_policy
-from leap.go2.terrain import TerrainConfig
+from leap.go2.terrain import KINDS, TerrainConfig
 from leap.go2.train import preset, train
 from leap.learn.checkpoint import load_checkpoint
 
@@ -48,6 +48,9 @@ def test_resume_round_trip(tmp_path):
     assert rec2["iteration"] == 2 and ckpt2["total_steps"] == 2 * 4 * 8
     lines = (tmp_path / "run" / "train_log.jsonl").read_text().splitlines()
     assert [json.loads(x)["iteration"] for x in lines] == [1, 2]
+    # one env per kind (smoke: 4 envs, fixed kinds): the per-kind rows are logged beside the mean
+    first = json.loads(lines[0])
+    assert [first[f"level/{k}"] for k in KINDS] == [float(x) for x in ckpt1["levels"]]
     # the second run's weights moved away from the first checkpoint's (it trained), from that start
     w1 = ckpt1["policy"]["actor.net.0.weight"]
     w2 = ckpt2["policy"]["actor.net.0.weight"]
