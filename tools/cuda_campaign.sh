@@ -18,10 +18,11 @@
 #            (≈ 9 MB; the exact one is ≈ 0.6 GB) to carry to the next machine (docs/training.md).
 #            One training job per card: a paper-preset process takes 20–25 GB of GPU memory, and two
 #            at once ran at 9.2–9.5 k env-steps/s each (docs/benchmarks.md).
-#   go2      one slice of `leap-go2 train-loco --preset gpu` (TorchLocoEnv on MuJoCo Warp, PPO on CUDA;
-#            ≈ 150 s of kernel compile and setup on a fresh machine, then 420 s of training, ≈ 75 M
-#            samples at session 7's 180 k samples/s on an H100 with the card to itself), resuming
-#            OUT_DIR/go2/checkpoint.pt (5.6 MB); writes OUT_DIR/go2/policy.pt and train_log.jsonl
+#   go2      one slice (SLICE_S, default 540 s, setup included) of `leap-go2 train-loco --preset gpu`
+#            (TorchLocoEnv on MuJoCo Warp, PPO on CUDA), resuming OUT_DIR/go2/checkpoint.pt (5.6 MB); writes
+#            OUT_DIR/go2/policy.pt and train_log.jsonl. Setup and kernel compile take ≈ 175 s on a fresh
+#            machine and ≈ 20 s once Warp's kernel cache is warm; then ≈ 170–180 k samples/s on an H100 or
+#            H200 with the card to itself (session 8: 223 M samples in three calls, docs/go2.md)
 #
 # TILE_SEEDS="0 1 2 …" restricts the tile pool of `tiles` and `train` (default: the paper's 100 seeds
 # per family); SLICE_S sets the training slice length [s] (default 540).
@@ -74,7 +75,7 @@ print(len(build_tiles(cfg, 'cuda')), 'tiles cached')"
     python -m leap.learn.checkpoint "$ckpt" "$out/$variant.pt"
     ;;
   go2)
-    python -m leap.go2.cli train-loco --preset gpu --time-budget-s 420 --out "$out/go2"
+    python -m leap.go2.cli train-loco --preset gpu --time-budget-s "${SLICE_S:-540}" --out "$out/go2"
     ;;
   *) echo "unknown stage $stage" >&2; exit 2 ;;
 esac

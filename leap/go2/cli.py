@@ -41,7 +41,8 @@ def train_loco(
     Args:
         preset: smoke (4 envs, 1 iteration), cpu (64 envs, 2 threads), gpu (4096 envs, MuJoCo Warp on CUDA).
         iterations: Total iterations of the run, counting resumed ones (default: the preset's).
-        time_budget_s: Stop after this much wall time in this invocation [s] (checkpoint first).
+        time_budget_s: Start no new iteration after this much wall time since launch, setup and kernel
+            compile included [s]; then checkpoint and export.
         out: Run directory (default: the preset's).
         num_envs: Override the number of parallel environments.
         sim: Override the simulator: cpu (mujoco.rollout threads; the smoke/cpu presets'), warp:cuda:0

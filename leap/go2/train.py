@@ -55,7 +55,9 @@ class TrainConfig:
     iterations: int = 1000
     """Total PPO iterations of the run (counting resumed ones)."""
     time_budget_s: float = math.inf
-    """Stop (after checkpointing) once this much wall time has passed in this invocation [s]."""
+    """Start no new iteration once this much wall time has passed since this invocation started [s],
+    setup and kernel compile included (as ``leap-train --time-budget-s``), then checkpoint and export:
+    a slice ends within one iteration plus the final save of its budget."""
     out: str = "out/go2/loco"
     """Run directory: checkpoint.pt, train_log.jsonl, policy.pt."""
     save_every: int = 10
@@ -217,6 +219,7 @@ class _DeviceStats:
 
 def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
     """Run (or resume) training; returns the last iteration's log record."""
+    t_invocation = time.monotonic()
     torch.set_num_threads(cfg.torch_threads)
     device = torch.device(cfg.device)
     if device.type == "cuda" and not torch.cuda.is_available():
@@ -286,7 +289,7 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
             },
         )
 
-    while it < cfg.iterations and time.monotonic() - t_start < cfg.time_budget_s:
+    while it < cfg.iterations and time.monotonic() - t_invocation < cfg.time_budget_s:
         t_iter = time.monotonic()
         T, N = cfg.ppo.steps_per_env, cfg.env.num_envs
         buf = {

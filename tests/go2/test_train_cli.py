@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 
 import numpy as np
 import pytest
@@ -68,6 +69,27 @@ def test_resume_round_trip(tmp_path):
     torch.save({"format": "something-else"}, tmp_path / "other.pt")
     with pytest.raises(ValueError, match="neither"):
         load_policy(tmp_path / "other.pt")
+
+
+def test_time_budget_counts_setup(tmp_path, monkeypatch):
+    """The budget runs from the call, setup included: a budget the environment build alone exceeds
+    trains no iteration, and the run still leaves a resumable checkpoint."""
+    import time
+
+    import leap.go2.train as loco_train
+
+    slow_env = loco_train.LocoEnv
+
+    def build(*a, **k):
+        time.sleep(0.3)  # a slow setup (kernel compile on a fresh GPU machine)
+        return slow_env(*a, **k)
+
+    monkeypatch.setattr(loco_train, "LocoEnv", build)
+    cfg = dataclasses.replace(preset("smoke"), out=str(tmp_path / "run"), iterations=3, time_budget_s=0.2)
+    cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, terrain=TINY_TERRAIN))
+    train(cfg)
+    assert load_checkpoint(tmp_path / "run" / "checkpoint.pt")["iteration"] == 0
+    assert train(dataclasses.replace(cfg, time_budget_s=math.inf))["iteration"] == 3
 
 
 def test_resume_after_a_kill_logs_each_iteration_once(tmp_path, capsys):
