@@ -97,7 +97,7 @@ class EnvConfig:
     (:func:`env_kinds`), so its curriculum row tracks its competence on that kind (IsaacLab's
     ``terrain_types``). False: a random kind at every reset, with one row per env shared by all kinds
     (how the shipped π_loco was trained): an env promoted by planks and steps then met pits rows beyond
-    what it could cross, and the policy learned to stop in front of the gaps (docs/go2.md)."""
+    what it could cross, and the shipped policy stops in front of gaps of 11 cm (docs/go2.md)."""
     weights: R.RewardWeights = field(default_factory=R.RewardWeights)
     """Reward weights."""
     nthread: int = 2
