@@ -3,6 +3,7 @@ navigation evaluation (§12 "Full body", Table II).
 
     leap-go2 train-loco --preset cpu [--iterations N] [--time-budget-s S] [--out DIR]
     leap-go2 eval-loco --policy leap/go2/data/pi_loco.pt [--episodes K] [--out DIR]
+    leap-go2 compare-loco run/checkpoint.pt leap/go2/data/pi_loco.pt [--episodes K] [--out DIR]
     leap-go2 eval-nav [--checkpoint shipped:active ...] [--loco-policy PATH] [--families islands ...]
 
 (``python -m leap.go2.cli`` until the console script is installed.)
@@ -131,6 +132,69 @@ def eval_loco(
     print(json.dumps(result, indent=1))
 
 
+def compare_loco(
+    policies: tyro.conf.Positional[tuple[str, ...]],
+    episodes: int = 6,
+    duration_s: float = 8.0,
+    out: str = "out/go2/compare",
+    speed: float = 0.8,
+    seed: int = 1,
+    course_difficulties: tuple[float, ...] = (0.0, 0.25, 0.75, 1.0),
+    courses: tuple[Literal["pits", "planks", "steps"], ...] = ("pits", "planks", "steps"),
+) -> None:
+    """Evaluate several π_loco policies on the same tests and write one comparison table.
+
+    Each policy (a policy file or a train-loco checkpoint.pt) runs ``eval-loco`` without the gait
+    image into <out>/<k>_<name>/eval.json; the table goes to <out>/comparison.md and stdout.
+
+    Args:
+        policies: Policy files or train-loco checkpoints, one row each (the first is usually the baseline).
+        episodes: Episodes per test (flat tracking and each terrain).
+        duration_s: Episode length [s].
+        out: Output directory.
+        speed: Forward command on the terrain courses [m/s].
+        seed: Seed (the same for every policy).
+        course_difficulties: Course difficulties in [0, 1] beside the courses proper at 0.5.
+        courses: Terrain courses to run.
+    """
+    from pathlib import Path
+
+    from leap._io import write_text_atomic
+    from leap.go2.evaluate import check_eval_args, comparison_table, evaluate, load_policy
+
+    try:  # every file is read before the first simulation, so a typo in the last one costs nothing
+        if not policies:
+            raise ValueError("policies: give at least one policy file or checkpoint")
+        check_eval_args(episodes=episodes, duration_s=duration_s, course_difficulties=course_difficulties)
+        for p in policies:
+            load_policy(p)
+    except (ValueError, FileNotFoundError) as e:
+        _usage_error("compare-loco", str(e))
+    rows = []
+    for k, p in enumerate(policies):
+        name = (
+            Path(p).stem
+            if Path(p).stem not in ("policy", "checkpoint")
+            else f"{Path(p).parent.name}/{Path(p).stem}"
+        )
+        r = evaluate(
+            p,
+            episodes=episodes,
+            duration_s=duration_s,
+            out=Path(out) / f"{k}_{Path(p).stem}",
+            speed=speed,
+            seed=seed,
+            render=False,
+            course_difficulties=course_difficulties,
+            courses=tuple(courses),
+        )
+        rows.append((name, r))
+        print(f"compare-loco: {k + 1}/{len(policies)} {p}", file=sys.stderr, flush=True)
+    table = comparison_table(rows)
+    write_text_atomic(Path(out) / "comparison.md", table)
+    print(table, end="")
+
+
 Family = Literal["islands", "crests", "pillars", "bridges", "decoys"]
 
 
@@ -206,7 +270,12 @@ def main(argv: list[str] | None = None) -> None:
 
     enable_solve_workers()
     tyro.extras.subcommand_cli_from_dict(
-        {"train-loco": train_loco, "eval-loco": eval_loco, "eval-nav": eval_nav},
+        {
+            "train-loco": train_loco,
+            "eval-loco": eval_loco,
+            "compare-loco": compare_loco,
+            "eval-nav": eval_nav,
+        },
         args=sys.argv[1:] if argv is None else argv,
         prog="leap-go2",
         description="Train and evaluate the Unitree Go2 locomotion policy π_loco (SPEC §12, §13); "

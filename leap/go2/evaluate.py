@@ -384,3 +384,67 @@ def evaluate(
 
 
 __all__ = ["draw_gait", "evaluate", "flat_field", "gait_summary", "load_policy", "run_episodes"]
+
+
+def _fmt(x: float | None, digits: int = 3) -> str:
+    return "—" if x is None or not np.isfinite(x) else f"{x:.{digits}f}"
+
+
+def comparison_table(results: list[tuple[str, dict[str, Any]]]) -> str:
+    """One Markdown row per evaluated policy (``leap-go2 compare-loco``): flat tracking, the spin and
+    backward commands, flat falls, and course success per kind and difficulty.
+
+    Args:
+        results: ``(name, evaluate(...) result)`` pairs; the courses proper (difficulty
+            ``COURSE_DIFFICULTY``) and any ``course_sweep`` rows are merged per kind.
+
+    Returns:
+        The table, with a legend line above it.
+    """
+    if not results:
+        raise ValueError("results must hold at least one (name, result) pair")
+    kinds: list[str] = []
+    diffs: set[float] = set()
+    success: list[dict[tuple[str, float], float]] = []
+    for _, r in results:
+        s = {(k, float(r["course_difficulty"])): v["success_rate"] for k, v in r["courses"].items()}
+        s.update({(x["kind"], float(x["difficulty"])): x["success_rate"] for x in r.get("course_sweep", [])})
+        success.append(s)
+        for k, d in s:
+            if k not in kinds:
+                kinds.append(k)
+            diffs.add(d)
+    ds = sorted(diffs)
+    head = [
+        "policy",
+        "samples",
+        "flat \\|v_x − v\\| [m/s]",
+        "flat \\|ω_z − ψ̇\\| [rad/s]",
+        "spin (0, 1.5)",
+        "back (−0.3, 0)",
+    ]
+    head += ["flat falls", "courses crossed"] + [f"{k} at {' / '.join(f'{d:g}' for d in ds)}" for k in kinds]
+    lines = [
+        "Success in % per course difficulty; spin = yaw-rate error at (0, 1.5), back = speed error at "
+        "(−0.3, 0); courses crossed = entries with success ≥ 50 %.",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+    ]
+    for (name, r), s in zip(results, success, strict=True):
+        flat = {tuple(t["command"]): t for t in r["flat_tracking"]}
+        spin, back = flat.get((0.0, 1.5)), flat.get((-0.3, 0.0))
+        steps = r.get("training_record", {}).get("total_steps")
+        row = [
+            name,
+            "—" if steps is None else f"{steps / 1e6:.1f} M",
+            _fmt(r["mean_v_err"]),
+            _fmt(r["mean_yaw_rate_err"]),
+            _fmt(None if spin is None else spin["yaw_rate_err"], 2),
+            _fmt(None if back is None else back["v_err"], 2),
+            f"{100 * r['flat_fall_rate']:.0f} %",
+            f"{sum(v >= 0.5 for v in s.values())} of {len(s)}",
+        ]
+        row += [" / ".join("—" if (k, d) not in s else f"{100 * s[(k, d)]:.0f}" for d in ds) for k in kinds]
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines) + "\n"

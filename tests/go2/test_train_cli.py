@@ -118,7 +118,7 @@ def test_cli_help(capsys):
         main(["--help"])
     assert e.value.code == 0
     out = capsys.readouterr().out
-    assert "train-loco" in out and "eval-loco" in out
+    assert "train-loco" in out and "eval-loco" in out and "compare-loco" in out
 
 
 def test_cli_tiny_train_and_eval(tmp_path, capsys):
@@ -166,6 +166,71 @@ def test_eval_cli_smoke(tmp_path, capsys):
         err = capsys.readouterr().err
         assert err.startswith(f"leap-go2 {argv[0]}: error:") and needle in err, err
         assert not (tmp_path / "out").exists()
+
+
+def test_comparison_table_rows_and_columns():
+    """One row per policy; the courses proper and the sweep merge per kind in difficulty order; a
+    missing test reads as a dash."""
+    from leap.go2.evaluate import comparison_table
+
+    def result(pits_sweep, back_err, steps=None):
+        return {
+            "training_record": {} if steps is None else {"total_steps": steps},
+            "mean_v_err": 0.034,
+            "mean_yaw_rate_err": 0.0336,
+            "flat_fall_rate": 0.0,
+            "flat_tracking": [
+                {"command": [0.0, 1.5], "v_err": 0.02, "yaw_rate_err": 0.047},
+                *(
+                    []
+                    if back_err is None
+                    else [{"command": [-0.3, 0.0], "v_err": back_err, "yaw_rate_err": 0.0}]
+                ),
+            ],
+            "course_difficulty": 0.5,
+            "courses": {"pits": {"success_rate": 0.0}},
+            "course_sweep": [{"kind": "pits", "difficulty": d, "success_rate": v} for d, v in pits_sweep],
+        }
+
+    table = comparison_table(
+        [("new", result([(0.0, 1.0), (1.0, 0.0)], 0.081, 147_161_088)), ("old", result([(0.0, 0.5)], None))]
+    )
+    rows = [line for line in table.splitlines() if line.startswith("| ")]
+    assert rows[0].split(" | ")[-1] == "pits at 0 / 0.5 / 1 |"
+    assert rows[1] == "| new | 147.2 M | 0.034 | 0.034 | 0.05 | 0.08 | 0 % | 1 of 3 | 100 / 0 / 0 |"
+    assert rows[2] == "| old | — | 0.034 | 0.034 | 0.05 | — | 0 % | 1 of 2 | 50 / 0 / — |"
+    with pytest.raises(ValueError, match="results"):
+        comparison_table([])
+
+
+def test_compare_loco_cli(tmp_path, capsys):
+    """`compare-loco A B` evaluates both on the same tests, writes each eval.json and comparison.md;
+    a missing file among them stops the run before any simulation, naming it."""
+    main(["train-loco", "--preset", "smoke", "--out", str(tmp_path / "run")])
+    policy = str(tmp_path / "run" / "policy.pt")
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as e:
+        main(["compare-loco", policy, str(tmp_path / "nope.pt"), "--out", str(tmp_path / "cmp")])
+    assert e.value.code == 2 and "nope.pt" in capsys.readouterr().err
+    assert not (tmp_path / "cmp").exists()
+    argv = ["--episodes", "1", "--duration-s", "1.2", "--courses", "steps", "--course-difficulties", "0"]
+    main(
+        [
+            "compare-loco",
+            policy,
+            str(tmp_path / "run" / "checkpoint.pt"),
+            *argv,
+            "--out",
+            str(tmp_path / "cmp"),
+        ]
+    )
+    table = (tmp_path / "cmp" / "comparison.md").read_text()
+    assert capsys.readouterr().out == table
+    rows = [line for line in table.splitlines() if line.startswith("| run/")]
+    assert [r.split(" | ")[0] for r in rows] == ["| run/policy", "| run/checkpoint"]
+    assert rows[0].split(" | ")[2:] == rows[1].split(" | ")[2:]  # the same actor, the same tests
+    assert (tmp_path / "cmp" / "0_policy" / "eval.json").is_file()
+    assert (tmp_path / "cmp" / "1_checkpoint" / "eval.json").is_file()
 
 
 def test_training_summary(tmp_path):
