@@ -98,21 +98,23 @@ def test_resume_after_a_kill_logs_each_step_once(tmp_path, env_factory, monkeypa
     assert steps == [16, 32, 48, 64]
 
 
-def test_resume_purges_tensorboard_steps_past_the_checkpoint(tmp_path, monkeypatch):
-    """On resume the SummaryWriter is opened with purge_step = checkpoint step + 1; a fresh run gets none."""
+def test_resume_purges_tensorboard_steps_past_the_checkpoint(tmp_path, env_factory):
+    """The same kill with TensorBoard: as TensorBoard reads the run directory back, each step is there
+    once, the resumed run's (the SummaryWriter opens with purge_step = checkpoint step + 1)."""
     pytest.importorskip("tensorboard")
-    import torch.utils.tensorboard as tb
+    import shutil
 
-    seen = []
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    class Writer:
-        def __init__(self, log_dir, purge_step=None):
-            seen.append(purge_step)
-
-    monkeypatch.setattr(tb, "SummaryWriter", Writer)
-    T._MetricLog(tmp_path, 4096)
-    T._MetricLog(tmp_path)
-    assert seen == [4097, None]
+    ck = tmp_path / T.CHECKPOINT_NAME
+    T.train(tiny(tmp_path, stop_after=2), env_factory=env_factory)
+    shutil.copy(ck, tmp_path / "at2.pt")
+    T.train(tiny(tmp_path, resume=str(ck)), env_factory=env_factory)
+    shutil.copy(tmp_path / "at2.pt", ck)
+    T.train(tiny(tmp_path, resume=str(ck)), env_factory=env_factory)
+    events = EventAccumulator(str(tmp_path))
+    events.Reload()
+    assert [e.step for e in events.Scalars("success_rate")] == [16, 32, 48, 64]
 
 
 def test_compact_checkpoint_resumes_at_the_saved_curriculum(tmp_path, env_factory):
