@@ -230,6 +230,17 @@ def curriculum_moves(walked: Any, commanded: Any, fell: Any, patch: float) -> tu
     return up, down
 
 
+def fall_parts(gravity_body: Any, base_force: Any, weight: Any) -> tuple[Any, Any]:
+    """The two conditions of the §12 fall, apart: ``(tilted, base_contact)``, (N,) bool each.
+
+    ``tilted``: the body z axis more than 60° from the world z axis; ``base_contact``: a normal contact
+    force on the trunk/head above 25 % of the body weight. Arguments as :func:`is_fall`.
+    """
+    tilted = -gravity_body[:, 2] < math.cos(FALL_TILT)  # angle between body z and world z > 60°
+    weight = weight if R._is_torch(weight) else np.asarray(weight)
+    return tilted, base_force > FALL_FORCE_FRACTION * weight
+
+
 def is_fall(gravity_body: np.ndarray, base_force: np.ndarray, weight: np.ndarray | float) -> np.ndarray:
     """The paper's fall (§12): tilt > 60° or base–ground contact force > 25 % of the body weight.
 
@@ -241,9 +252,8 @@ def is_fall(gravity_body: np.ndarray, base_force: np.ndarray, weight: np.ndarray
     Returns:
         (N,) bool: NumPy for NumPy inputs, a tensor for tensor inputs.
     """
-    tilted = -gravity_body[:, 2] < math.cos(FALL_TILT)  # angle between body z and world z > 60°
-    weight = weight if R._is_torch(weight) else np.asarray(weight)
-    return tilted | (base_force > FALL_FORCE_FRACTION * weight)
+    tilted, contact = fall_parts(gravity_body, base_force, weight)
+    return tilted | contact
 
 
 class LocoEnv:

@@ -53,7 +53,7 @@ import numpy as np
 import torch
 
 from leap import constants as C
-from leap.go2.env import GRAVITY, is_fall, quat_to_matrix
+from leap.go2.env import GRAVITY, fall_parts, quat_to_matrix
 from leap.go2.env import EnvConfig as LocoEnvConfig
 from leap.go2.model import (
     DECIMATION,
@@ -447,6 +447,7 @@ class FullBodyNavEnv(NavEnv):
         self.scan_from_truth = cfg.variant is Variant.GT if scan_from_truth is None else bool(scan_from_truth)
         self.model = build_model(self.field)
         self.sim = CpuSim(self.model, self.num_envs, nthread=nthread)
+        self.fall_cause: list[str | None] = [None] * self.num_envs  # of the last step (fall_cause)
         self.base_height = standing_base_height() if base_height is None else float(base_height)
         if not 0.0 < self.base_height < 1.0:
             raise ValueError(f"base_height must lie in (0, 1) m, got {self.base_height}")
@@ -558,7 +559,8 @@ class FullBodyNavEnv(NavEnv):
         fine = self.beliefs["fine"]
         belief = (_numpy(fine.stats), _numpy(fine.origin))
         foot_z = self.z.double().cpu().numpy()
-        fell = np.zeros(self.num_envs, bool)
+        tilted = np.zeros(self.num_envs, bool)
+        contact = np.zeros(self.num_envs, bool)
         for _ in range(self.loco_steps):
             obs = self.loco_observation(cmd, belief, foot_z)
             with torch.no_grad():
@@ -569,10 +571,12 @@ class FullBodyNavEnv(NavEnv):
             )
             sd = self.sim.step(target, DECIMATION)
             gravity = -quat_to_matrix(self.sim.qpos[:, 3:7])[:, 2, :]
-            fell |= is_fall(gravity, sd[:, :, SENSOR_BASE_TOUCH].max(axis=1)[:, 0], self.weight)
+            t, c = fall_parts(gravity, sd[:, :, SENSOR_BASE_TOUCH].max(axis=1)[:, 0], self.weight)
+            tilted |= t
+            contact |= c
         xyz, yaw, rot = self.body_pose()
         finite = np.isfinite(xyz).all(axis=1) & np.isfinite(rot).all(axis=(1, 2))
-        fell |= ~finite  # a diverged simulation counts as a fall (never seen; a guard)
+        fell = tilted | contact | ~finite  # a diverged simulation counts as a fall (never seen; a guard)
         last = torch.cat([self.xy, self.z[:, None]], dim=1).double().cpu().numpy()
         xyz = np.where(finite[:, None], xyz, last)
         rot = np.where(finite[:, None, None], rot, self.rot.double().cpu().numpy())
@@ -585,6 +589,11 @@ class FullBodyNavEnv(NavEnv):
         delta = xy_t - self.xy
         speed = (delta[:, 0] * torch.cos(mid) + delta[:, 1] * torch.sin(mid)) / self.cfg.dt
         out_of_tile = border_band(self.pool, xy_t)
+        off_tile = out_of_tile.cpu().numpy()
+        self.fall_cause = [
+            fall_cause(bool(t), bool(c), not bool(f), bool(o))
+            for t, c, f, o in zip(tilted, contact, finite, off_tile, strict=True)
+        ]
         return BodyAdvance(
             xy=xy_t,
             yaw=wrap_angle(yaw_t),
@@ -595,6 +604,18 @@ class FullBodyNavEnv(NavEnv):
             speed=speed,
             yaw_rate=wrap_angle(yaw_t - self.yaw) / self.cfg.dt,
         )
+
+
+def fall_cause(tilted: bool, base_contact: bool, diverged: bool, out_of_tile: bool) -> str | None:
+    """Why a full-body episode fell this step: ``"tilt"`` (> 60°), ``"base_contact"`` (trunk/head
+    force > 25 % of m·g), both joined by ``+`` when both happened within the step's π_loco steps,
+    ``"out_of_tile"``, ``"diverged"`` (non-finite MuJoCo state); None when it did not fall."""
+    parts = [name for name, on in (("tilt", tilted), ("base_contact", base_contact)) if on]
+    if diverged:
+        parts.append("diverged")
+    if out_of_tile and not parts:
+        parts.append("out_of_tile")
+    return "+".join(parts) or None
 
 
 def _numpy(x: Any) -> np.ndarray:
@@ -668,7 +689,8 @@ def run_layout(
     Returns:
         One outcome dict per row, in row order, with ``leap-eval``'s keys (method, seed, family,
         layout, episode, difficulty, outcome, success, fall, timeout, out_of_tile, capped, steps,
-        time_to_goal [s] or None, episode_return, spawn_xy, end_xy).
+        time_to_goal [s] or None, episode_return, spawn_xy, end_xy), plus ``fall_cause``
+        (:func:`fall_cause`; None unless the episode fell).
     """
     n = len(rows)
     if n < 1:
@@ -703,6 +725,7 @@ def run_layout(
                     spawn_xy=spawn[j].tolist(),
                     end_xy=(env.end_xy[j] if ended else env.xy[j]).tolist(),
                 )
+                outcomes[j]["fall_cause"] = env.fall_cause[j] if outcomes[j]["fall"] else None
             running &= ~finish
             ctrl.reset(env, info["done"])
     finally:

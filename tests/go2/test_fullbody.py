@@ -203,10 +203,24 @@ def test_flipped_robot_is_a_fall_that_ends_the_episode(flat_pool):
     assert info["fall"].tolist() == [False, True] and term.tolist() == [False, True]
     assert not info["out_of_tile"][1] and not info["success"][1]
     assert rew[1] < rew[0]  # the −2.5 fall penalty (§9)
+    assert env.fall_cause[0] is None and env.fall_cause[1].split("+")[0] == "tilt"
     assert env.t.tolist() == [1, 0]
     up = quat_to_matrix(env.sim.qpos[1:2, 3:7])[0, :, 2]
     assert up[2] == pytest.approx(1.0)  # respawned level
     assert env.sim.qpos[1, 2] == pytest.approx(0.0 + env.nominal_height + 0.02)
+
+
+def test_fall_cause_names_what_ended_the_episode():
+    """Tilt and base contact are named (both when both happened), a diverged state too; leaving the
+    tile is the cause only when nothing else was; no fall is None."""
+    from leap.go2.fullbody import fall_cause
+
+    assert fall_cause(False, False, False, False) is None
+    assert fall_cause(True, False, False, False) == "tilt"
+    assert fall_cause(False, True, False, True) == "base_contact"
+    assert fall_cause(True, True, False, False) == "tilt+base_contact"
+    assert fall_cause(False, False, False, True) == "out_of_tile"
+    assert fall_cause(False, False, True, False) == "diverged"
 
 
 def test_goal_next_to_the_spawn_ends_with_success():
@@ -277,7 +291,7 @@ def test_cli_tiny_eval_nav_writes_its_json(tmp_path, capsys):
     assert doc["heldout_seeds"] == [C.HELDOUT_SEED_OFFSET]
     (ep,) = doc["episodes"]
     assert ep["method"] == "active" and ep["family"] == "islands" and ep["capped"] and ep["timeout"]
-    assert ep["steps"] == 2
+    assert ep["steps"] == 2 and ep["fall_cause"] is None  # capped, not fallen
     assert doc["summary"]["active"]["families"]["islands"]["timeout"] == [100.0, 0.0]
     assert "| `islands` |" in (tmp_path / "table.md").read_text()
 
