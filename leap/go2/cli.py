@@ -204,7 +204,7 @@ def eval_nav(
     families: tuple[Family, ...] = ("islands", "crests", "pillars", "bridges", "decoys"),
     layouts: int = 20,
     episodes: int = 6,
-    difficulty: float = 1.0,
+    difficulty: tuple[float, ...] = (1.0,),
     eval_seed: int = 0,
     max_steps: int | None = None,
     backend: str | None = None,
@@ -227,7 +227,8 @@ def eval_nav(
         layouts: Held-out layouts per family (seeds 1_000_000 + k, as leap-eval's).
         episodes: Episodes per layout (one batch of Go2s).
         difficulty: Spawn distance d ∈ [0, 1] along the waypoint chain (1: Table II's protocol; small
-            d starts next to the goal, as leap-eval's robustness sweep).
+            d starts next to the goal, as leap-eval's robustness sweep). Several values run one after
+            the other into <out>/d<d>/, and <out>/robustness.md tabulates success against d.
         eval_seed: Base seed of the episode randomisation.
         max_steps: Cap per episode [control steps, 0.1 s] for quick runs (capped episodes count as
             timeouts); default: the §5 time budget alone.
@@ -237,31 +238,52 @@ def eval_nav(
         out: Output directory.
         quiet: No progress lines.
     """
+    from pathlib import Path
+
     import torch
 
-    from leap.go2.fullbody import FullBodyEvalConfig, main_eval_nav, markdown_table
+    from leap._io import write_text_atomic
+    from leap.go2.fullbody import FullBodyEvalConfig, main_eval_nav, markdown_table, robustness_table
 
     if threads > 0:
         torch.set_num_threads(threads)
-    try:
-        cfg = FullBodyEvalConfig(
-            families=tuple(families),
-            layouts=layouts,
-            episodes=episodes,
-            difficulty=difficulty,
-            eval_seed=eval_seed,
-            backend=backend,
-            max_steps=max_steps,
-            nthread=nthread,
-        )
-        summary, paths = main_eval_nav(
-            checkpoints=list(checkpoint), loco_policy=loco_policy or None, config=cfg, out=out, quiet=quiet
-        )
+    try:  # every difficulty is checked before the first episode
+        if not difficulty:
+            raise ValueError("difficulty: give at least one spawn distance in [0, 1]")
+        configs = [
+            FullBodyEvalConfig(
+                families=tuple(families),
+                layouts=layouts,
+                episodes=episodes,
+                difficulty=d,
+                eval_seed=eval_seed,
+                backend=backend,
+                max_steps=max_steps,
+                nthread=nthread,
+            )
+            for d in difficulty
+        ]
+        sweep = []
+        for cfg in configs:
+            where = Path(out) if len(configs) == 1 else Path(out) / f"d{cfg.difficulty:g}"
+            summary, paths = main_eval_nav(
+                checkpoints=list(checkpoint),
+                loco_policy=loco_policy or None,
+                config=cfg,
+                out=where,
+                quiet=quiet,
+            )
+            print(markdown_table(summary, cfg.families, config=cfg))
+            for k, p in paths.items():
+                print(f"{k}: {p}")
+            sweep.append((cfg.difficulty, summary))
     except (ValueError, FileNotFoundError) as e:
         _usage_error("eval-nav", str(e))
-    print(markdown_table(summary, cfg.families, config=cfg))
-    for k, p in paths.items():
-        print(f"{k}: {p}")
+    if len(sweep) > 1:
+        table = robustness_table(sweep)
+        write_text_atomic(Path(out) / "robustness.md", table)
+        print(table, end="")
+        print(f"robustness: {Path(out) / 'robustness.md'}")
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -858,6 +858,35 @@ def summarize_fullbody(episodes: Sequence[dict], families: Sequence[str]) -> dic
     return out
 
 
+def robustness_table(summaries: Sequence[tuple[float, dict[str, dict[str, Any]]]]) -> str:
+    """Success against spawn distance (the Fig. 5 protocol, full body): one row per difficulty d, one
+    column per variant, each cell the mean over families ``success (fall / timeout)`` in %.
+
+    Args:
+        summaries: ``(d, summarize_fullbody(...))`` per difficulty, in the order to print.
+    """
+    if not summaries:
+        raise ValueError("summaries must hold at least one (difficulty, summary) pair")
+    names = list(summaries[0][1])
+    lines = [
+        "Full-body success against spawn distance d: mean over families, success % (fall % / timeout %).",
+        "",
+        "| d | " + " | ".join(row_label(n) for n in names) + " |",
+        "|---|" + ":---:|" * len(names),
+    ]
+    for d, summary in summaries:
+        if list(summary) != names:
+            raise ValueError(
+                f"every difficulty needs the same variants {names}, d = {d:g} has {list(summary)}"
+            )
+        cells = []
+        for n in names:
+            m = summary[n]["families"]["mean"]
+            cells.append(f"{m['success'][0]:.0f} ({m['fall'][0]:.0f} / {m['timeout'][0]:.0f})")
+        lines.append(f"| {d:g} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def markdown_table(
     summary: dict[str, dict[str, Any]], families: Sequence[str], *, config: FullBodyEvalConfig | None = None
 ) -> str:

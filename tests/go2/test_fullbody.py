@@ -296,6 +296,38 @@ def test_cli_tiny_eval_nav_writes_its_json(tmp_path, capsys):
     assert "| `islands` |" in (tmp_path / "table.md").read_text()
 
 
+def test_cli_eval_nav_sweeps_difficulties(tmp_path, capsys):
+    """Several --difficulty values run into <out>/d<d>/ and robustness.md holds one row per d."""
+    from leap.go2.cli import main
+
+    argv = ["eval-nav", "--checkpoint", "shipped:active", "--layouts", "1", "--episodes", "1"]
+    argv += ["--families", "islands", "--max-steps", "2", "--quiet", "--out", str(tmp_path)]
+    main([*argv, "--difficulty", "0.1", "0.3"])
+    for d in ("0.1", "0.3"):
+        doc = json.loads((tmp_path / f"d{d}" / "results.json").read_text())
+        assert doc["config"]["difficulty"] == float(d)
+    rows = [r for r in (tmp_path / "robustness.md").read_text().splitlines() if r.startswith("| 0.")]
+    assert rows == ["| 0.1 | 0 (0 / 100) |", "| 0.3 | 0 (0 / 100) |"]  # capped at 2 steps: timeouts
+    assert "robustness:" in capsys.readouterr().out
+
+
+def test_robustness_table_needs_the_same_variants_at_every_d():
+    """One row per d with the mean success (fall / timeout); variants that differ between rows or
+    an empty sweep are refused."""
+    from leap.go2.fullbody import robustness_table
+
+    def summary(*names):
+        cell = {"success": [50.0, 0.0], "fall": [25.0, 0.0], "timeout": [25.0, 0.0]}
+        return {n: {"families": {"mean": cell}} for n in names}
+
+    table = robustness_table([(0.1, summary("passive", "active")), (0.2, summary("passive", "active"))])
+    assert "| 0.2 | 50 (25 / 25) | 50 (25 / 25) |" in table
+    with pytest.raises(ValueError, match="same variants"):
+        robustness_table([(0.1, summary("passive")), (0.2, summary("active"))])
+    with pytest.raises(ValueError, match="at least one"):
+        robustness_table([])
+
+
 def test_cli_eval_nav_rejects_a_difficulty_outside_0_1(tmp_path, capsys):
     """A spawn distance outside [0, 1] is a clean CLI error (exit 2) naming the argument, and writes nothing."""
     from leap.go2.cli import main
