@@ -19,7 +19,8 @@
 #            One training job per card: a paper-preset process takes 20–25 GB of GPU memory, and two
 #            at once ran at 9.2–9.5 k env-steps/s each (docs/benchmarks.md).
 #   go2      one slice (SLICE_S, default 540 s, setup included) of `leap-go2 train-loco --preset gpu`
-#            (TorchLocoEnv on MuJoCo Warp, PPO on CUDA), resuming OUT_DIR/go2/checkpoint.pt (5.6 MB); writes
+#            (TorchLocoEnv on MuJoCo Warp, PPO on CUDA), resuming OUT_DIR/go2/checkpoint.pt (5.6 MB; when it
+#            is missing, $CARRY, a checkpoint brought from an earlier machine, is copied there first); writes
 #            OUT_DIR/go2/policy.pt and train_log.jsonl. Setup and kernel compile take ≈ 175 s on a fresh
 #            machine and ≈ 20 s once Warp's kernel cache is warm; then ≈ 170–180 k samples/s on an H100 or
 #            H200 with the card to itself (session 8: 223 M samples in three calls, docs/go2.md)
@@ -75,6 +76,8 @@ print(len(build_tiles(cfg, 'cuda')), 'tiles cached')"
     python -m leap.learn.checkpoint "$ckpt" "$out/$variant.pt"
     ;;
   go2)
+    mkdir -p "$out/go2"
+    if [ ! -f "$out/go2/checkpoint.pt" ] && [ -n "${CARRY:-}" ]; then cp "$CARRY" "$out/go2/checkpoint.pt"; fi
     python -m leap.go2.cli train-loco --preset gpu --time-budget-s "${SLICE_S:-540}" --out "$out/go2"
     ;;
   *) echo "unknown stage $stage" >&2; exit 2 ;;
