@@ -15,7 +15,7 @@ import dataclasses
 import json
 import math
 import sys
-from typing import Literal, NoReturn
+from typing import Any, Literal, NoReturn
 
 import tyro
 
@@ -54,10 +54,33 @@ def train_loco(
         entropy_coef: Override PPO's entropy bonus (rsl_rl's 0.01; docs/go2.md discusses lowering it).
         seed: Seed of the environment and torch.
     """
+    from leap.go2.train import check_config, train
     from leap.go2.train import preset as make_preset
-    from leap.go2.train import train
 
-    cfg = make_preset(preset)
+    try:  # config errors: one line and exit status 2, before anything is built
+        cfg = _train_config(
+            make_preset(preset), iterations, time_budget_s, out, num_envs, sim, device, entropy_coef, seed
+        )
+        check_config(cfg)
+    except ValueError as e:
+        _usage_error("train-loco", str(e))
+    record = train(cfg)
+    print(json.dumps(record))
+
+
+def _train_config(
+    cfg: Any,
+    iterations: int | None,
+    time_budget_s: float,
+    out: str | None,
+    num_envs: int | None,
+    sim: str | None,
+    device: str | None,
+    entropy_coef: float | None,
+    seed: int,
+) -> Any:
+    """The preset ``cfg`` (a ``leap.go2.train.TrainConfig``) with train-loco's overrides applied;
+    ``ValueError`` naming the option on a bad one."""
     over: dict = {"time_budget_s": time_budget_s, "seed": seed}
     if iterations is not None:
         over["iterations"] = iterations
@@ -67,7 +90,7 @@ def train_loco(
         over["device"] = device
     if entropy_coef is not None:
         if not entropy_coef >= 0:
-            _usage_error("train-loco", f"--entropy-coef must be ≥ 0, got {entropy_coef}")
+            raise ValueError(f"--entropy-coef must be ≥ 0, got {entropy_coef}")
         over["ppo"] = dataclasses.replace(cfg.ppo, entropy_coef=entropy_coef)
     env_over: dict = {"seed": seed}
     if num_envs:
@@ -75,9 +98,7 @@ def train_loco(
     if sim is not None:
         env_over["device"] = sim
     env = dataclasses.replace(cfg.env, **env_over)
-    cfg = dataclasses.replace(cfg, env=env, **over)
-    record = train(cfg)
-    print(json.dumps(record))
+    return dataclasses.replace(cfg, env=env, **over)
 
 
 def eval_loco(

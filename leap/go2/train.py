@@ -217,13 +217,21 @@ class _DeviceStats:
         return err_v, err_w, int(n_fall), int(n_done), {k: [v] for k, v in env.pop_episode_stats().items()}
 
 
+def check_config(cfg: TrainConfig) -> None:
+    """Refuse a config that cannot run on this machine (``ValueError`` naming the field), before
+    anything is built or written: ``train`` calls it first, ``leap-go2 train-loco`` before that."""
+    if torch.device(cfg.device).type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device={cfg.device!r} needs CUDA, which this torch build/machine lacks; use 'cpu'")
+    if cfg.env.device.startswith("warp:cuda") and not torch.cuda.is_available():
+        raise ValueError(f"env.device={cfg.env.device!r} (--sim) needs CUDA, which this machine lacks")
+
+
 def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
     """Run (or resume) training; returns the last iteration's log record."""
     t_invocation = time.monotonic()
+    check_config(cfg)
     torch.set_num_threads(cfg.torch_threads)
     device = torch.device(cfg.device)
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"device={cfg.device!r} needs CUDA, which this torch build/machine lacks; use 'cpu'")
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     ckpt_path, log_path = out / "checkpoint.pt", out / "train_log.jsonl"

@@ -159,6 +159,8 @@ def test_eval_cli_smoke(tmp_path, capsys):
         (["eval-loco", "--episodes", "0"], "episodes"),
         (["eval-loco", "--courses", "pits", "--duration-s", "0.5"], "duration_s"),
         (["train-loco", "--preset", "smoke", "--entropy-coef", "-1"], "--entropy-coef"),
+        (["train-loco", "--preset", "smoke", "--num-envs", "-3"], "num_envs"),
+        *([(["train-loco", "--preset", "gpu"], "needs CUDA")] if not torch.cuda.is_available() else []),
     ):
         with pytest.raises(SystemExit) as e:
             main([*argv, "--out", str(tmp_path / "out")])
