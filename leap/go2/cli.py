@@ -231,6 +231,7 @@ def eval_nav(
     backend: str | None = None,
     nthread: int = 1,
     threads: int = 1,
+    workers: int = 1,
     out: str = "out/go2/eval-nav",
     quiet: bool = False,
 ) -> None:
@@ -256,6 +257,8 @@ def eval_nav(
         backend: leap backend of raycast and belief maps (default: each policy's own).
         nthread: MuJoCo rollout threads per batch.
         threads: Torch intra-op threads (0: torch's default).
+        workers: Processes running layout batches side by side (one per core; the outcomes do not
+            depend on it).
         out: Output directory.
         quiet: No progress lines.
     """
@@ -281,6 +284,7 @@ def eval_nav(
                 backend=backend,
                 max_steps=max_steps,
                 nthread=nthread,
+                workers=workers,
             )
             for d in difficulty
         ]

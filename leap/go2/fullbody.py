@@ -645,9 +645,13 @@ class FullBodyEvalConfig:
     """Optional cap per episode [control steps] for quick runs (capped episodes count as timeouts)."""
     nthread: int = 1
     """MuJoCo rollout threads per batch."""
+    workers: int = 1
+    """Processes running layout batches side by side (:func:`evaluate_fullbody`); same outcomes as 1."""
 
     def __post_init__(self) -> None:
         check_families(self.families)
+        if int(self.workers) < 1:
+            raise ValueError(f"workers must be ≥ 1, got {self.workers}")
         for name in ("layouts", "episodes"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be ≥ 1, got {getattr(self, name)}")
@@ -746,7 +750,10 @@ def evaluate_fullbody(
     Layouts, spawns and seeds are ``leap-eval``'s: the held-out tiles ``load_heldout_tiles`` (checked
     disjoint from the run's training tiles), NavEnv's spawn at the chain point of d with ψ0 ~ U[−π, π),
     and layout batch b (family-major) seeded SeedSequence([eval_seed, run.seed, b]) — the batches of
-    ``leap-eval --batch-size <episodes>``.
+    ``leap-eval --batch-size <episodes>``. Each batch depends on nothing but its seed, so with
+    ``config.workers`` > 1 the batches run in that many spawned processes (each loads the policies
+    from their files and the layouts from the tile cache, which this process fills first) and the
+    outcomes are the same as with one.
 
     Returns:
         Outcome dicts (:func:`run_layout`), runs in order, then families, layouts and episodes.
@@ -762,43 +769,117 @@ def evaluate_fullbody(
     seeds = heldout_seeds(cfg.layouts)
     tiles: dict[float, list] = {}
     pools: dict[tuple[float, str | None], TilePool] = {}
-    episodes: list[dict] = []
-    for run in runs:
+    jobs: list[_Batch] = []
+    for r, run in enumerate(runs):
         check_heldout(seeds, run.training_seeds)
         backend = cfg.backend if cfg.backend is not None else run.backend
-        if run.resolution not in tiles:
+        if run.resolution not in tiles:  # solves (and caches) the layouts once, before any worker starts
             tiles[run.resolution] = load_heldout_tiles(
                 cfg.families, cfg.layouts, resolution=run.resolution, backend=backend, device=cfg.device
             )
         key = (run.resolution, backend)
-        if key not in pools:
+        if cfg.workers == 1 and key not in pools:
             pools[key] = TilePool.from_tiles(tiles[run.resolution], backend=backend, device=cfg.device)
         for f, fam in enumerate(cfg.families):
-            if progress:
-                progress(
-                    f"leap-go2 eval-nav: {run.name} seed {run.seed}: {fam}, {cfg.layouts} layouts × "
-                    f"{cfg.episodes} episodes at d = {cfg.difficulty:g}"
-                )
             for k, layout in enumerate(seeds):
                 b = f * cfg.layouts + k
-                batch_seed = int(
-                    np.random.SeedSequence([int(cfg.eval_seed), int(run.seed) % 2**32, b]).generate_state(1)[
-                        0
-                    ]
+                state = np.random.SeedSequence([int(cfg.eval_seed), int(run.seed) % 2**32, b]).generate_state(
+                    1
                 )
-                episodes += run_layout(
-                    run,
-                    pools[key],
-                    b,
-                    [(fam, layout, e) for e in range(cfg.episodes)],
-                    loco=loco,
-                    seed=batch_seed,
-                    difficulty=cfg.difficulty,
-                    max_steps=cfg.max_steps,
-                    nthread=cfg.nthread,
-                    device=cfg.device,
-                )
+                jobs.append(_Batch(r, backend, b, fam, int(layout), int(state[0])))
+
+    def say(job: _Batch) -> None:
+        if progress and job.index % cfg.layouts == 0:
+            run = runs[job.run]
+            progress(
+                f"leap-go2 eval-nav: {run.name} seed {run.seed}: {job.family}, {cfg.layouts} layouts × "
+                f"{cfg.episodes} episodes at d = {cfg.difficulty:g}"
+            )
+
+    if cfg.workers == 1:
+        episodes: list[dict] = []
+        for job in jobs:
+            say(job)
+            run = runs[job.run]
+            episodes += _run_batch(run, pools[(run.resolution, job.backend)], job, cfg, loco)
+        return episodes
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    sources = [run.source for run in runs]
+    if not all(sources) or not loco.source:
+        raise ValueError("workers > 1 needs every policy loaded from a file (Run.source, LocoPolicy.source)")
+    with ProcessPoolExecutor(
+        max_workers=min(cfg.workers, len(jobs)),
+        mp_context=mp.get_context("spawn"),
+        initializer=_init_worker,
+        initargs=(sources, loco.source, cfg),
+    ) as pool:
+        futures = [pool.submit(_worker_batch, job) for job in jobs]
+        episodes = []
+        for job, fut in zip(jobs, futures, strict=True):
+            say(job)
+            episodes += fut.result()
     return episodes
+
+
+@dataclass(frozen=True)
+class _Batch:
+    """One layout batch of :func:`evaluate_fullbody`: run index, backend, pool index b, family,
+    layout seed and batch seed."""
+
+    run: int
+    backend: str | None
+    index: int
+    family: str
+    layout: int
+    seed: int
+
+
+def _run_batch(
+    run: Any, pool: TilePool, job: _Batch, cfg: FullBodyEvalConfig, loco: LocoPolicy
+) -> list[dict]:
+    return run_layout(
+        run,
+        pool,
+        job.index,
+        [(job.family, job.layout, e) for e in range(cfg.episodes)],
+        loco=loco,
+        seed=job.seed,
+        difficulty=cfg.difficulty,
+        max_steps=cfg.max_steps,
+        nthread=cfg.nthread,
+        device=cfg.device,
+    )
+
+
+_WORKER: dict[str, Any] = {}
+"""A worker process's policies, config and tile pools (:func:`_init_worker`)."""
+
+
+def _init_worker(sources: list[str], loco_source: str, cfg: FullBodyEvalConfig) -> None:
+    from leap.learn.evaluate import load_policy_run
+
+    torch.set_num_threads(1)
+    _WORKER.update(
+        runs=[load_policy_run(src, device=cfg.device) for src in sources],
+        loco=LocoPolicy.load(loco_source),
+        cfg=cfg,
+        pools={},
+    )
+
+
+def _worker_batch(job: _Batch) -> list[dict]:
+    from leap.learn.evaluate import load_heldout_tiles
+
+    run, cfg = _WORKER["runs"][job.run], _WORKER["cfg"]
+    key = (run.resolution, job.backend)
+    if key not in _WORKER["pools"]:  # read from the tile cache the parent filled
+        tiles = load_heldout_tiles(
+            cfg.families, cfg.layouts, resolution=run.resolution, backend=job.backend, device=cfg.device
+        )
+        _WORKER["pools"][key] = TilePool.from_tiles(tiles, backend=job.backend, device=cfg.device)
+    return _run_batch(run, _WORKER["pools"][key], job, cfg, _WORKER["loco"])
 
 
 # -- tables -------------------------------------------------------------------------------------------

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -309,6 +310,21 @@ def test_cli_eval_nav_sweeps_difficulties(tmp_path, capsys):
     rows = [r for r in (tmp_path / "robustness.md").read_text().splitlines() if r.startswith("| 0.")]
     assert rows == ["| 0.1 | 0 (0 / 100) |", "| 0.3 | 0 (0 / 100) |"]  # capped at 2 steps: timeouts
     assert "robustness:" in capsys.readouterr().out
+
+
+def test_workers_give_the_same_outcomes_as_one_process():
+    """Layout batches in 2 spawned processes give exactly the serial outcomes, in the same order."""
+    from leap.go2.fullbody import FullBodyEvalConfig, LocoPolicy, evaluate_fullbody
+    from leap.learn.evaluate import load_policy_run
+
+    runs = [load_policy_run("shipped:active"), load_policy_run("shipped:passive")]
+    loco = LocoPolicy.load()
+    cfg = FullBodyEvalConfig(families=("islands",), layouts=2, episodes=2, difficulty=0.1, max_steps=4)
+    serial = evaluate_fullbody(runs, cfg, loco=loco)
+    parallel = evaluate_fullbody(runs, replace(cfg, workers=2), loco=loco)
+    assert len(serial) == 8 and parallel == serial
+    with pytest.raises(ValueError, match="workers"):
+        FullBodyEvalConfig(workers=0)
 
 
 def test_robustness_table_needs_the_same_variants_at_every_d():
