@@ -243,6 +243,13 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
     torch.manual_seed(cfg.seed)
     if ckpt_path.exists():
         state = load_checkpoint(ckpt_path, map_location=device)
+        saved_kinds = bool(state.get("config", {}).get("env", {}).get("fixed_kinds", False))
+        if saved_kinds != cfg.env.fixed_kinds:  # checkpoints before session 8 trained with mixed kinds
+            print(
+                f"train-loco: resuming a run trained with fixed_kinds={saved_kinds} under "
+                f"fixed_kinds={cfg.env.fixed_kinds}: the curriculum rows now track "
+                f"{'one kind per env' if cfg.env.fixed_kinds else 'all kinds'} (docs/go2.md)"
+            )
         policy.load_state_dict(state["policy"])
         ppo.optimizer.load_state_dict(state["optimizer"])
         ppo.lr = state["lr"]

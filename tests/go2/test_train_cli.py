@@ -92,6 +92,18 @@ def test_time_budget_counts_setup(tmp_path, monkeypatch):
     assert train(dataclasses.replace(cfg, time_budget_s=math.inf))["iteration"] == 3
 
 
+def test_resume_says_when_the_kind_assignment_changes(tmp_path, capsys):
+    """A run trained with mixed kinds and resumed with fixed kinds (the default since session 8) says so."""
+    cfg = dataclasses.replace(preset("smoke"), out=str(tmp_path / "run"))
+    mixed = dataclasses.replace(cfg.env, terrain=TINY_TERRAIN, fixed_kinds=False)
+    train(dataclasses.replace(cfg, env=mixed))
+    capsys.readouterr()
+    train(dataclasses.replace(cfg, iterations=2, env=dataclasses.replace(mixed, fixed_kinds=True)))
+    assert "trained with fixed_kinds=False under fixed_kinds=True" in capsys.readouterr().out
+    train(dataclasses.replace(cfg, iterations=3, env=dataclasses.replace(mixed, fixed_kinds=True)))
+    assert "fixed_kinds" not in capsys.readouterr().out  # the checkpoint now records True
+
+
 def test_resume_after_a_kill_logs_each_iteration_once(tmp_path, capsys):
     """A run killed after logging iteration 2 but before checkpointing it resumes from iteration 1; the
     repeated iteration replaces the lost one in train_log.jsonl instead of appearing twice."""
