@@ -447,7 +447,8 @@ class FullBodyNavEnv(NavEnv):
         self.scan_from_truth = cfg.variant is Variant.GT if scan_from_truth is None else bool(scan_from_truth)
         self.model = build_model(self.field)
         self.sim = CpuSim(self.model, self.num_envs, nthread=nthread)
-        self.fall_cause: list[str | None] = [None] * self.num_envs  # of the last step (fall_cause)
+        # The last step's fall conditions per env: tilted, base contact, diverged, out of tile (fall_cause).
+        self._fall_flags = np.zeros((4, self.num_envs), bool)
         self.base_height = standing_base_height() if base_height is None else float(base_height)
         if not 0.0 < self.base_height < 1.0:
             raise ValueError(f"base_height must lie in (0, 1) m, got {self.base_height}")
@@ -549,6 +550,15 @@ class FullBodyNavEnv(NavEnv):
             np.float32
         )
 
+    def fall_cause_at(self, j: int) -> str | None:
+        """Why env ``j`` fell in the last step (:func:`fall_cause`; None: it did not)."""
+        return fall_cause(*(bool(x) for x in self._fall_flags[:, j]))
+
+    @property
+    def fall_cause(self) -> list[str | None]:
+        """Per env, why it fell in the last step (:meth:`fall_cause_at`)."""
+        return [self.fall_cause_at(j) for j in range(self.num_envs)]
+
     def _advance_body(self, u: torch.Tensor) -> BodyAdvance:
         """The Go2 body: 5 π_loco steps at 50 Hz tracking the clipped twist ``u`` (N, 2), the §12
         fall after each, then the body pose from MuJoCo (module docstring)."""
@@ -589,11 +599,7 @@ class FullBodyNavEnv(NavEnv):
         delta = xy_t - self.xy
         speed = (delta[:, 0] * torch.cos(mid) + delta[:, 1] * torch.sin(mid)) / self.cfg.dt
         out_of_tile = border_band(self.pool, xy_t)
-        off_tile = out_of_tile.cpu().numpy()
-        self.fall_cause = [
-            fall_cause(bool(t), bool(c), not bool(f), bool(o))
-            for t, c, f, o in zip(tilted, contact, finite, off_tile, strict=True)
-        ]
+        self._fall_flags = np.stack([tilted, contact, ~finite, out_of_tile.cpu().numpy()])
         return BodyAdvance(
             xy=xy_t,
             yaw=wrap_angle(yaw_t),
@@ -729,7 +735,7 @@ def run_layout(
                     spawn_xy=spawn[j].tolist(),
                     end_xy=(env.end_xy[j] if ended else env.xy[j]).tolist(),
                 )
-                outcomes[j]["fall_cause"] = env.fall_cause[j] if outcomes[j]["fall"] else None
+                outcomes[j]["fall_cause"] = env.fall_cause_at(j) if outcomes[j]["fall"] else None
             running &= ~finish
             ctrl.reset(env, info["done"])
     finally:
