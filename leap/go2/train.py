@@ -361,8 +361,7 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
             "track_err_yaw_rate": err_w,
             "falls_per_step": falls / (T * N),
             "episodes_done": dones_n,
-            "mean_level": float(env.level.float().mean()) if on_device else float(env.level.mean()),
-            **kind_levels(env),
+            **level_stats(env),
             **{k: round(v, 5) for k, v in stats.items()},
             **{f"ep/{k}": round(float(np.mean(v)), 5) for k, v in ep_stats.items()},
         }
@@ -377,12 +376,13 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
     return record
 
 
-def kind_levels(env: LocoEnv | TorchLocoEnv) -> dict[str, float]:
-    """Mean curriculum row of the envs now on each terrain kind: ``{"level/<kind>": row}`` (kinds that no
-    env is on are left out). With ``EnvConfig.fixed_kinds`` this is the curriculum's state per kind."""
+def level_stats(env: LocoEnv | TorchLocoEnv) -> dict[str, float]:
+    """The curriculum's state, from one host copy of the rows: ``mean_level`` over all envs, then
+    ``level/<kind>``, the mean row of the envs now on each terrain kind (kinds that no env is on are
+    left out; with ``EnvConfig.fixed_kinds`` this is the curriculum's state per kind)."""
     level = np.asarray(env.level.cpu() if isinstance(env.level, torch.Tensor) else env.level, np.float64)
     kind = np.asarray(env.kind.cpu() if isinstance(env.kind, torch.Tensor) else env.kind)
-    return {
+    return {"mean_level": float(level.mean())} | {
         f"level/{k}": round(float(level[kind == i].mean()), 4)
         for i, k in enumerate(KINDS)
         if (kind == i).any()
