@@ -24,6 +24,8 @@ PAPER_STEPS = 900_000_000
 """Paper training budget [env steps] for passive / sweep / active (§10)."""
 PAPER_STEPS_GT = 400_000_000
 """Paper training budget [env steps] for the gt oracle (§10)."""
+CURRICULUM_START = 0.1
+"""Both presets' initial difficulty d_i (§5): spawns a tenth of the chain from the goal."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -169,13 +171,17 @@ class TrainConfig:
 
 def paper(variant: Variant = "active", **overrides) -> TrainConfig:
     """The paper's run (§10, Table III): 4096 envs per GPU, rollout 64, 900 M steps (400 M for gt),
-    the 200 × 116 D435 image, all 5 families × 100 training seeds at r = 0.025 m, bf16 on CUDA."""
+    the 200 × 116 D435 image, all 5 families × 100 training seeds at r = 0.025 m, bf16 on CUDA,
+    curriculum from d = 0.1."""
     cfg = TrainConfig(
         variant=variant,
         device="cuda",
         num_envs=4096,
         total_steps=PAPER_STEPS_GT if variant == "gt" else PAPER_STEPS,
-        env=EnvConfig(variant=variant),
+        # §5 leaves d_i's start open. A reverse curriculum starts near the goal and moves out as the
+        # policy succeeds ("scales the difficulty as the policy improves"): from d = 1 the first
+        # millions of steps end almost only in falls and never see the goal (docs/training.md).
+        env=EnvConfig(variant=variant, initial_difficulty=CURRICULUM_START),
         bf16=True,
         exact_resume=False,
     )
@@ -203,7 +209,7 @@ def cpu(variant: Variant = "active", **overrides) -> TrainConfig:
         minibatches=8,
         policy=PolicyConfig(width=32, heads=4, layers=3, mlp_ratio=2),
         env=EnvConfig(
-            num_envs=32, variant=variant, camera=Intrinsics(width=40, height=24), initial_difficulty=0.1
+            num_envs=32, variant=variant, camera=Intrinsics(width=40, height=24), initial_difficulty=CURRICULUM_START
         ),
         families=("islands", "pillars"),
         tile_seeds=(0, 1, 2, 3),

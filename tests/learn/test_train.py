@@ -446,6 +446,8 @@ def test_cli_presets_and_overrides():
     assert cfg == replace(cpu(), num_envs=8, lr=1e-3)
     assert cfg.env_config().num_envs == 8 and cfg.env_config().variant.value == "active"
     assert paper().total_steps == 900_000_000
+    # both presets start the reverse curriculum near the goal, not at x0* (docs/training.md)
+    assert paper().env.initial_difficulty == cpu().env.initial_difficulty == 0.1
     assert not paper().exact_resume and cpu().exact_resume  # compact checkpoints at paper size
     assert T.parse_args(["--preset", "paper", "--exact-resume"]).exact_resume
     assert not T.parse_args(["--preset", "cpu", "--no-exact-resume"]).exact_resume
