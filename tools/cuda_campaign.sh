@@ -16,8 +16,12 @@
 #            brought from an earlier machine), else warm-starts from $INIT_FROM (a policy file) when
 #            set. Exports OUT_DIR/V.pt (policy file). Bring back OUT_DIR/runs/V/checkpoint.compact.pt
 #            (≈ 9 MB; the exact one is ≈ 0.6 GB) to carry to the next machine (docs/training.md).
-#            One training job per card: a paper-preset process takes 20–25 GB of GPU memory, and two
-#            at once ran at 9.2–9.5 k env-steps/s each (docs/benchmarks.md).
+#            V may be several variants in one word ("passive sweep active gt"): they train at once on
+#            the card, each for the same slice; then $CARRY_DIR/V.compact.pt and $INIT_DIR/V.pt take
+#            the places of $CARRY and $INIT_FROM. Each run's output goes to OUT_DIR/runs/V/stdout_<time>.log.
+#            A paper-preset process takes 20–27 GB of GPU memory: on an 80 GB H100 run one at a time
+#            (three at once ran out of memory); on a 143 GB H200 the four variants fit at once, and with
+#            --compile made 37 k env-steps/s together (session 9, docs/benchmarks.md).
 #   go2      one slice (SLICE_S, default 540 s, setup included) of `leap-go2 train-loco --preset gpu`
 #            (TorchLocoEnv on MuJoCo Warp, PPO on CUDA), resuming OUT_DIR/go2/checkpoint.pt (5.6 MB; when it
 #            is missing, $CARRY, a checkpoint brought from an earlier machine, is copied there first); writes
@@ -26,13 +30,14 @@
 #            H200 with the card to itself (session 8: 223 M samples in three calls, docs/go2.md)
 #
 # TILE_SEEDS="0 1 2 …" restricts the tile pool of `tiles` and `train` (default: the paper's 100 seeds
-# per family); SLICE_S sets the training slice length [s] (default 540).
+# per family); SLICE_S sets the training slice length [s] (default 540); THREADS the torch CPU threads
+# of each training process (default: torch's, 4 when several variants train at once).
 #
 # Run from the repository root with leap importable (pip install -e . or PYTHONPATH=$PWD).
 set -uo pipefail
 stage=${1:?stage: check | bench | tiles | train VARIANT | go2}
 out=${2:-out/cuda}
-[ "$stage" = train ] && { variant=${2:?train needs a variant}; out=${3:-out/cuda}; }
+[ "$stage" = train ] && { variant=${2:?train needs a variant (or several in one word)}; out=${3:-out/cuda}; }
 mkdir -p "$out"
 export PYTHONUNBUFFERED=1
 export LEAP_SOLVE_WORKERS=${LEAP_SOLVE_WORKERS:-auto}  # per-tile CPU stages on every core (docs/terrains.md)
@@ -65,15 +70,29 @@ cfg = paper('active', backend='warp', **({'tile_seeds': tuple(map(int, seeds))} 
 print(len(build_tiles(cfg, 'cuda')), 'tiles cached')"
     ;;
   train)
-    dir="$out/runs/$variant"; ckpt="$dir/checkpoint.pt"
-    start=()
-    if [ -f "$ckpt" ]; then start=(--resume "$ckpt")
-    elif [ -n "${CARRY:-}" ]; then start=(--resume "$CARRY")
-    elif [ -n "${INIT_FROM:-}" ]; then start=(--init-from "$INIT_FROM"); fi
-    python -m leap.learn.train --preset paper --variant "$variant" --backend warp --device cuda \
-      --compile --no-progress --exact-resume --compact-copy --time-budget-s "${SLICE_S:-540}" \
-      --log-dir "$dir" ${TILE_SEEDS:+--tile-seeds $TILE_SEEDS} "${start[@]}"
-    python -m leap.learn.checkpoint "$ckpt" "$out/$variant.pt"
+    read -r -a variants <<< "$variant"
+    [ ${#variants[@]} -eq 1 ] || export THREADS=${THREADS:-4}
+    for v in "${variants[@]}"; do
+      dir="$out/runs/$v"; ckpt="$dir/checkpoint.pt"
+      carry=${CARRY:-}; init=${INIT_FROM:-}
+      if [ ${#variants[@]} -gt 1 ]; then
+        carry=${CARRY_DIR:+$CARRY_DIR/$v.compact.pt}; init=${INIT_DIR:+$INIT_DIR/$v.pt}
+        [ -n "$carry" ] && [ ! -f "$carry" ] && carry=""
+        [ -n "$init" ] && [ ! -f "$init" ] && init=""
+      fi
+      start=()
+      if [ -f "$ckpt" ]; then start=(--resume "$ckpt")
+      elif [ -n "$carry" ]; then start=(--resume "$carry")
+      elif [ -n "$init" ]; then start=(--init-from "$init"); fi
+      mkdir -p "$dir"
+      ( python -m leap.learn.train --preset paper --variant "$v" --backend warp --device cuda \
+          --compile --no-progress --exact-resume --compact-copy --time-budget-s "${SLICE_S:-540}" \
+          ${THREADS:+--threads $THREADS} --log-dir "$dir" ${TILE_SEEDS:+--tile-seeds $TILE_SEEDS} \
+          "${start[@]}" > "$dir/stdout_$(date +%s).log" 2>&1
+        rc=$?; echo "train $v: exit $rc"; tail -n 1 "$dir"/stdout_*.log
+        [ $rc -eq 0 ] && python -m leap.learn.checkpoint "$ckpt" "$out/$v.pt" ) &
+    done
+    wait
     ;;
   go2)
     mkdir -p "$out/go2"

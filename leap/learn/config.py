@@ -209,7 +209,10 @@ def cpu(variant: Variant = "active", **overrides) -> TrainConfig:
         minibatches=8,
         policy=PolicyConfig(width=32, heads=4, layers=3, mlp_ratio=2),
         env=EnvConfig(
-            num_envs=32, variant=variant, camera=Intrinsics(width=40, height=24), initial_difficulty=CURRICULUM_START
+            num_envs=32,
+            variant=variant,
+            camera=Intrinsics(width=40, height=24),
+            initial_difficulty=CURRICULUM_START,
         ),
         families=("islands", "pillars"),
         tile_seeds=(0, 1, 2, 3),

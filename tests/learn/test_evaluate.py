@@ -390,6 +390,35 @@ def test_shipped_prefix_resolves_or_names_what_is_shipped():
         assert ev.resolve_checkpoint(f"shipped:{name}") == path and path.is_file()
 
 
+def test_shipped_sets_resolve_and_reject_unknown_names():
+    """shipped:paper/<variant> picks the paper set; an unknown set or variant is a ValueError naming it."""
+    for name, path in ev.shipped_policies("paper").items():
+        assert ev.resolve_checkpoint(f"shipped:paper/{name}") == path and path.parent.name == "paper"
+    with pytest.raises(ValueError, match="no shipped policy set 'gpu'"):
+        ev.resolve_checkpoint("shipped:gpu/active")
+    with pytest.raises(ValueError, match=r"no shipped policy 'paper/nope'.*paper set"):
+        ev.resolve_checkpoint("shipped:paper/nope")
+    with pytest.raises(ValueError, match="shipped policy set must be one of cpu, paper"):
+        ev.shipped_policies("gpu")
+    from leap.learn.evaluate.cli import _parser
+
+    assert _parser().parse_args(["--shipped"]).shipped == "cpu"
+    assert _parser().parse_args(["--shipped", "paper"]).shipped == "paper"
+    assert _parser().parse_args([]).shipped is None
+
+
+def test_shipped_paper_policies_are_the_paper_preset():
+    """The paper set holds the four variants at the paper's sensor and tile resolution, trained on
+    seeds disjoint from the held-out layouts; --shipped paper names them all."""
+    shipped = ev.shipped_policies("paper")
+    assert sorted(shipped) == sorted(v.value for v in Variant)
+    for name in shipped:
+        run = ev.load_policy_run(f"shipped:paper/{name}")
+        assert run.name == name and run.resolution == 0.025
+        assert (run.env.camera.width, run.env.camera.height) == (200, 116)
+        ev.check_heldout(ev.heldout_seeds(100), run.training_seeds)
+
+
 def test_shipped_policies_are_the_four_variants_and_load():
     """The package ships one policy file per variant; each loads as a run of that variant whose
     training tiles do not overlap the held-out seeds."""

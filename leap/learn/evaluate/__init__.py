@@ -63,6 +63,7 @@ from leap.learn.evaluate.report import write_text_atomic as write_text_atomic
 from leap.learn.evaluate.runs import PLANNER_CAMERA as PLANNER_CAMERA
 from leap.learn.evaluate.runs import PLANNER_RESOLUTION as PLANNER_RESOLUTION
 from leap.learn.evaluate.runs import SHIPPED_PREFIX as SHIPPED_PREFIX
+from leap.learn.evaluate.runs import SHIPPED_SETS as SHIPPED_SETS
 from leap.learn.evaluate.runs import Controller, PolicyController, Run, load_policy_run, planner_runs
 from leap.learn.evaluate.runs import _train_config_from_repr as _train_config_from_repr
 from leap.learn.evaluate.runs import resolve_checkpoint as resolve_checkpoint

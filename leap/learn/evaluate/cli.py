@@ -15,6 +15,7 @@ from leap.learn.evaluate.runs import (
     PLANNER_CAMERA,
     PLANNER_RESOLUTION,
     SHIPPED_PREFIX,
+    SHIPPED_SETS,
     load_policy_run,
     planner_runs,
     shipped_policies,
@@ -34,12 +35,17 @@ def _parser() -> argparse.ArgumentParser:
         default=[],
         metavar="PATH",
         help="leap-train checkpoints or policy files, one per training seed and/or variant (several "
-        "after one flag, or the flag repeated); shipped:<variant> picks a policy shipped in the package",
+        "after one flag, or the flag repeated); shipped:<variant> picks a policy shipped in the package, "
+        "shipped:paper/<variant> one of the GPU-trained paper-preset set",
     )
     p.add_argument(
         "--shipped",
-        action="store_true",
-        help="evaluate every policy shipped in the package (leap/data/policies)",
+        nargs="?",
+        const="cpu",
+        default=None,
+        choices=SHIPPED_SETS,
+        help="evaluate every policy of a set shipped in the package: cpu (default; the cpu preset, "
+        "leap/data/policies) or paper (the GPU-trained paper preset, leap/data/policies/paper)",
     )
     p.add_argument("--planner", action="store_true", help="evaluate the scripted privileged planner baseline")
     p.add_argument(
@@ -109,10 +115,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     enable_solve_workers()
     args = _parser().parse_args(argv)
     if args.shipped:
-        shipped = shipped_policies()
+        shipped = shipped_policies(args.shipped)
         if not shipped:
-            _parser().error("--shipped: this installation ships no policies (leap/data/policies is empty)")
-        args.checkpoint = [*args.checkpoint, *(f"{SHIPPED_PREFIX}{v}" for v in shipped)]
+            _parser().error(f"--shipped {args.shipped}: this installation ships no policies of that set")
+        prefix = SHIPPED_PREFIX if args.shipped == "cpu" else f"{SHIPPED_PREFIX}{args.shipped}/"
+        args.checkpoint = [*args.checkpoint, *(f"{prefix}{v}" for v in shipped)]
     if not args.checkpoint and not args.planner:
         _parser().error("give at least one --checkpoint PATH, --shipped, or --planner")
     if args.threads > 0:

@@ -146,34 +146,54 @@ def _train_config_from_repr(text: str):
 
 
 SHIPPED_PREFIX = "shipped:"
-"""``--checkpoint shipped:<variant>`` names a policy file shipped in the package (``leap/data/policies``)."""
+"""``--checkpoint shipped:<variant>`` names a policy file shipped in the package (``leap/data/policies``);
+``shipped:<set>/<variant>`` one of another shipped set (:data:`SHIPPED_SETS`)."""
+
+SHIPPED_SETS = ("cpu", "paper")
+"""The shipped policy sets: ``cpu`` (``leap/data/policies/<variant>.pt``, the `cpu` preset: a 40 × 24
+image, quick on a CPU) and ``paper`` (``leap/data/policies/paper/<variant>.pt``, the paper preset trained
+on the GPU: a 200 × 116 image, 0.025 m tiles). Budgets: each folder's README.md and docs/results.md."""
 
 
-def shipped_policies() -> dict[str, Path]:
-    """The policy files shipped in the package, by variant (``leap/data/policies/<variant>.pt``;
-    their training budgets are in ``leap/data/policies/README.md`` and docs/results.md)."""
+def shipped_policies(which: str = "cpu") -> dict[str, Path]:
+    """The policy files of one shipped set (:data:`SHIPPED_SETS`), by variant; ``{}`` if the
+    installation ships none of that set.
+
+    Raises:
+        ValueError: ``which`` is not a shipped set.
+    """
     from importlib.resources import files
 
+    if which not in SHIPPED_SETS:
+        raise ValueError(f"shipped policy set must be one of {', '.join(SHIPPED_SETS)}; got {which!r}")
     root = Path(str(files("leap") / "data" / "policies"))
+    if which != "cpu":
+        root = root / which
     if not root.is_dir():
         return {}
     return {p.stem: p for p in sorted(root.glob("*.pt"))}
 
 
 def resolve_checkpoint(path: str | os.PathLike) -> Path:
-    """``shipped:<variant>`` → the packaged policy file; any other string is a path.
+    """``shipped:<variant>`` (the ``cpu`` set) or ``shipped:<set>/<variant>`` → the packaged policy file;
+    any other string is a path.
 
     Raises:
-        ValueError: ``shipped:<name>`` names no shipped policy (the message lists those that exist).
+        ValueError: the name after ``shipped:`` names no shipped policy (the message lists those that exist).
     """
     text = str(path)
     if not text.startswith(SHIPPED_PREFIX):
         return Path(path)
     name = text[len(SHIPPED_PREFIX) :]
-    shipped = shipped_policies()
-    if name not in shipped:
-        raise ValueError(f"no shipped policy {name!r}; shipped: {sorted(shipped) or 'none'}")
-    return shipped[name]
+    which, sep, variant = name.rpartition("/")
+    which = which if sep else "cpu"
+    if which not in SHIPPED_SETS:
+        raise ValueError(f"no shipped policy set {which!r} in {text!r}; sets: {', '.join(SHIPPED_SETS)}")
+    shipped = shipped_policies(which)
+    if variant not in shipped:
+        have = [f"{which}/{v}" if which != "cpu" else v for v in sorted(shipped)]
+        raise ValueError(f"no shipped policy {name!r}; shipped ({which} set): {have or 'none'}")
+    return shipped[variant]
 
 
 def load_policy_run(path: str | os.PathLike, *, device: str = "cpu") -> Run:
