@@ -22,6 +22,11 @@
 #            A paper-preset process takes 20–27 GB of GPU memory: on an 80 GB H100 run one at a time
 #            (three at once ran out of memory); on a 143 GB H200 the four variants fit at once, and with
 #            --compile made 37 k env-steps/s together (session 9, docs/benchmarks.md).
+#   eval     the full held-out protocol (SPEC §12: 100 layouts × 4 episodes × 5 families at d = 1, and the
+#            robustness sweep d = 0.1 … 1.0 over 10 layouts × 2 episodes) of $CHECKPOINTS (default: the
+#            shipped paper set) with Warp on CUDA, 2000 environments at once; tables, figures and every
+#            episode into OUT_DIR/eval. The 500 held-out tiles are solved first (≈ 2.5 min on a fresh
+#            machine, like the training pool).
 #   go2      one slice (SLICE_S, default 540 s, setup included) of `leap-go2 train-loco --preset gpu`
 #            (TorchLocoEnv on MuJoCo Warp, PPO on CUDA), resuming OUT_DIR/go2/checkpoint.pt (5.6 MB; when it
 #            is missing, $CARRY, a checkpoint brought from an earlier machine, is copied there first); writes
@@ -35,7 +40,7 @@
 #
 # Run from the repository root with leap importable (pip install -e . or PYTHONPATH=$PWD).
 set -uo pipefail
-stage=${1:?stage: check | bench | tiles | train VARIANT | go2}
+stage=${1:?stage: check | bench | tiles | train VARIANT | eval | go2}
 out=${2:-out/cuda}
 [ "$stage" = train ] && { variant=${2:?train needs a variant (or several in one word)}; out=${3:-out/cuda}; }
 mkdir -p "$out"
@@ -93,6 +98,11 @@ print(len(build_tiles(cfg, 'cuda')), 'tiles cached')"
         [ $rc -eq 0 ] && python -m leap.learn.checkpoint "$ckpt" "$out/$v.pt" ) &
     done
     wait
+    ;;
+  eval)
+    if [ -n "${CHECKPOINTS:-}" ]; then src=(--checkpoint $CHECKPOINTS); else src=(--shipped paper); fi
+    python -m leap.learn.evaluate "${src[@]}" --backend warp --device cuda --batch-size 2000 \
+      --layouts 100 --episodes 4 --robustness-layouts 10 --robustness-episodes 2 --out "$out/eval"
     ;;
   go2)
     mkdir -p "$out/go2"
