@@ -30,6 +30,7 @@ from matplotlib.colors import ListedColormap, PowerNorm
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Polygon
+from matplotlib.ticker import FormatStrFormatter
 
 from leap import constants as C
 from leap._io import atomic_output
@@ -144,7 +145,12 @@ def plot_gaze(
             aspect="auto",
             interpolation="nearest",
         )
-        fig.colorbar(im, ax=ax, location="bottom", shrink=0.8, pad=0.02, label="dwell-time fraction per bin")
+        # Ticks evenly spaced on the square-root scale (matplotlib's linear ticks crowd at its top end).
+        cb = fig.colorbar(
+            im, ax=ax, location="bottom", shrink=0.8, pad=0.02, label="dwell-time fraction per bin"
+        )
+        cb.set_ticks(norm.vmax * np.linspace(0.0, 1.0, 5) ** 2, labels=None)
+        cb.ax.xaxis.set_major_formatter(FormatStrFormatter("%.2g"))
         tr = traces.get(name)
         if tr is not None and len(tr.pan):
             p, t = np.degrees(np.asarray(tr.pan)), np.degrees(np.asarray(tr.tilt))
