@@ -243,7 +243,8 @@ def eval_nav(
 
     Args:
         checkpoint: Navigation policy files (leap-train checkpoints or policy files; shipped:<variant> for a
-            packaged one), one per variant and/or training seed; default: the four shipped policies.
+            packaged one of the cpu set, shipped:paper/<variant> of the GPU-trained paper set), one per
+            variant and/or training seed; default: the four policies of the cpu set.
         loco_policy: π_loco policy file (default: the packaged leap/go2/data/pi_loco.pt).
         families: Terrain families.
         layouts: Held-out layouts per family (seeds 1_000_000 + k, as leap-eval's).
