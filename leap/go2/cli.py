@@ -193,16 +193,13 @@ def compare_loco(
         _usage_error("compare-loco", str(e))
     rows = []
     for k, p in enumerate(policies):
-        name = (
-            Path(p).stem
-            if Path(p).stem not in ("policy", "checkpoint")
-            else f"{Path(p).parent.name}/{Path(p).stem}"
-        )
+        path = Path(p)
+        name = path.stem if path.stem not in ("policy", "checkpoint") else f"{path.parent.name}/{path.stem}"
         r = evaluate(
             p,
             episodes=episodes,
             duration_s=duration_s,
-            out=Path(out) / f"{k}_{Path(p).stem}",
+            out=Path(out) / f"{k}_{path.stem}",
             speed=speed,
             seed=seed,
             render=False,

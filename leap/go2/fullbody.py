@@ -1069,14 +1069,14 @@ def main_eval_nav(
     Returns:
         ``(summary, paths)``.
     """
-    from leap.learn.evaluate import SHIPPED_PREFIX, load_policy_run, shipped_policies
+    from leap.learn.evaluate import load_policy_run, shipped_name, shipped_policies
 
     if not checkpoints:
         shipped = shipped_policies()
         if not shipped:
             raise ValueError("no --checkpoint given and this installation ships no navigation policies")
         order = {v: i for i, v in enumerate(("passive", "sweep", "active", "gt"))}
-        checkpoints = [f"{SHIPPED_PREFIX}{v}" for v in sorted(shipped, key=lambda v: (order.get(v, 9), v))]
+        checkpoints = [shipped_name(v) for v in sorted(shipped, key=lambda v: (order.get(v, 9), v))]
     runs = [load_policy_run(c, device=config.device) for c in checkpoints]
     loco = LocoPolicy.load(loco_policy)
     say = None if quiet else (lambda m: print(m, file=sys.stderr, flush=True))

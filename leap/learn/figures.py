@@ -149,7 +149,7 @@ def plot_gaze(
         cb = fig.colorbar(
             im, ax=ax, location="bottom", shrink=0.8, pad=0.02, label="dwell-time fraction per bin"
         )
-        cb.set_ticks(norm.vmax * np.linspace(0.0, 1.0, 5) ** 2, labels=None)
+        cb.set_ticks(norm.vmax * np.linspace(0.0, 1.0, 5) ** 2)
         cb.ax.xaxis.set_major_formatter(FormatStrFormatter("%.2g"))
         tr = traces.get(name)
         if tr is not None and len(tr.pan):

@@ -394,6 +394,8 @@ def test_shipped_sets_resolve_and_reject_unknown_names():
     """shipped:paper/<variant> picks the paper set; an unknown set or variant is a ValueError naming it."""
     for name, path in ev.shipped_policies("paper").items():
         assert ev.resolve_checkpoint(f"shipped:paper/{name}") == path and path.parent.name == "paper"
+        assert ev.shipped_name(name, "paper") == f"shipped:paper/{name}"
+    assert ev.shipped_name("active") == "shipped:active"
     with pytest.raises(ValueError, match="no shipped policy set 'gpu'"):
         ev.resolve_checkpoint("shipped:gpu/active")
     with pytest.raises(ValueError, match=r"no shipped policy 'paper/nope'.*paper set"):

@@ -67,6 +67,7 @@ from leap.learn.evaluate.runs import SHIPPED_SETS as SHIPPED_SETS
 from leap.learn.evaluate.runs import Controller, PolicyController, Run, load_policy_run, planner_runs
 from leap.learn.evaluate.runs import _train_config_from_repr as _train_config_from_repr
 from leap.learn.evaluate.runs import resolve_checkpoint as resolve_checkpoint
+from leap.learn.evaluate.runs import shipped_name as shipped_name
 from leap.learn.evaluate.runs import shipped_policies as shipped_policies
 
 __all__ = [

@@ -14,10 +14,10 @@ from leap.learn.evaluate.report import markdown_table, summarize, write_outputs
 from leap.learn.evaluate.runs import (
     PLANNER_CAMERA,
     PLANNER_RESOLUTION,
-    SHIPPED_PREFIX,
     SHIPPED_SETS,
     load_policy_run,
     planner_runs,
+    shipped_name,
     shipped_policies,
 )
 
@@ -118,8 +118,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         shipped = shipped_policies(args.shipped)
         if not shipped:
             _parser().error(f"--shipped {args.shipped}: this installation ships no policies of that set")
-        prefix = SHIPPED_PREFIX if args.shipped == "cpu" else f"{SHIPPED_PREFIX}{args.shipped}/"
-        args.checkpoint = [*args.checkpoint, *(f"{prefix}{v}" for v in shipped)]
+        args.checkpoint = [*args.checkpoint, *(shipped_name(v, args.shipped) for v in shipped)]
     if not args.checkpoint and not args.planner:
         _parser().error("give at least one --checkpoint PATH, --shipped, or --planner")
     if args.threads > 0:

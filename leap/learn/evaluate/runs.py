@@ -174,6 +174,12 @@ def shipped_policies(which: str = "cpu") -> dict[str, Path]:
     return {p.stem: p for p in sorted(root.glob("*.pt"))}
 
 
+def shipped_name(variant: str, which: str = "cpu") -> str:
+    """The ``--checkpoint`` name of a shipped policy: ``shipped:<variant>`` for the ``cpu`` set,
+    ``shipped:<set>/<variant>`` for another (:func:`resolve_checkpoint` reads it back)."""
+    return f"{SHIPPED_PREFIX}{variant}" if which == "cpu" else f"{SHIPPED_PREFIX}{which}/{variant}"
+
+
 def resolve_checkpoint(path: str | os.PathLike) -> Path:
     """``shipped:<variant>`` (the ``cpu`` set) or ``shipped:<set>/<variant>`` → the packaged policy file;
     any other string is a path.
@@ -191,7 +197,7 @@ def resolve_checkpoint(path: str | os.PathLike) -> Path:
         raise ValueError(f"no shipped policy set {which!r} in {text!r}; sets: {', '.join(SHIPPED_SETS)}")
     shipped = shipped_policies(which)
     if variant not in shipped:
-        have = [f"{which}/{v}" if which != "cpu" else v for v in sorted(shipped)]
+        have = [shipped_name(v, which)[len(SHIPPED_PREFIX) :] for v in sorted(shipped)]
         raise ValueError(f"no shipped policy {name!r}; shipped ({which} set): {have or 'none'}")
     return shipped[variant]
 
