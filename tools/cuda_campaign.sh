@@ -24,9 +24,14 @@
 #            --compile made 37 k env-steps/s together (session 9, docs/benchmarks.md).
 #   eval     the full held-out protocol (SPEC §12: 100 layouts × 4 episodes × 5 families at d = 1, and the
 #            robustness sweep d = 0.1 … 1.0 over 10 layouts × 2 episodes) of $CHECKPOINTS (default: the
-#            shipped paper set) with Warp on CUDA, 2000 environments at once; tables, figures and every
-#            episode into OUT_DIR/eval. The 500 held-out tiles are solved first (≈ 2.5 min on a fresh
-#            machine, like the training pool).
+#            shipped paper set) with Warp on CUDA: the held-out tiles are solved first (≈ 2.5 min on a
+#            fresh machine, like the training pool), then one leap-eval per checkpoint runs, all at once,
+#            into OUT_DIR/eval/shards/NAME (main protocol in one batch of 2000 environments, the sweep in
+#            another), and `leap-eval --merge` joins the finished shards into OUT_DIR/eval (table.md,
+#            results.json, robustness.png, gaze.png). LAYOUTS, EPISODES, ROBUSTNESS, ROB_LAYOUTS,
+#            ROB_EPISODES, BATCH, MAX_STEPS, DEVICE (cuda), BACKEND (warp) override the protocol's sizes
+#            for a smoke run; EVAL_TIMEOUT_S bounds each shard (an unfinished one is left out of the merge);
+#            RESUME=1 keeps the shards an earlier call finished in OUT_DIR and runs only the others.
 #   go2      one slice (SLICE_S, default 540 s, setup included) of `leap-go2 train-loco --preset gpu`
 #            (TorchLocoEnv on MuJoCo Warp, PPO on CUDA), resuming OUT_DIR/go2/checkpoint.pt (5.6 MB; when it
 #            is missing, $CARRY, a checkpoint brought from an earlier machine, is copied there first); writes
@@ -100,9 +105,34 @@ print(len(build_tiles(cfg, 'cuda')), 'tiles cached')"
     wait
     ;;
   eval)
-    if [ -n "${CHECKPOINTS:-}" ]; then src=(--checkpoint $CHECKPOINTS); else src=(--shipped paper); fi
-    python -m leap.learn.evaluate "${src[@]}" --backend warp --device cuda --batch-size 2000 \
-      --layouts 100 --episodes 4 --robustness-layouts 10 --robustness-episodes 2 --out "$out/eval"
+    # One leap-eval process per checkpoint, all at once on the card (each steps its whole main protocol
+    # in one batch and its robustness sweep in another), then `leap-eval --merge` joins the shards.
+    if [ -n "${CHECKPOINTS:-}" ]; then read -r -a ckpts <<< "$CHECKPOINTS"
+    else ckpts=(shipped:paper/passive shipped:paper/sweep shipped:paper/active shipped:paper/gt); fi
+    dev=${DEVICE:-cuda}; be=${BACKEND:-warp}; layouts=${LAYOUTS:-100}
+    python -c "
+import sys
+from leap import constants as C
+from leap.learn.evaluate import load_heldout_tiles, load_policy_run
+res = sorted({load_policy_run(c).resolution for c in sys.argv[1:]})
+for r in res:
+    print(len(load_heldout_tiles(C.FAMILIES, $layouts, resolution=r, backend='$be', device='$dev')), 'held-out tiles at', r, 'm')
+" "${ckpts[@]}"
+    shards=()
+    for c in "${ckpts[@]}"; do
+      name=$(basename "${c%.pt}"); [ "$name" = checkpoint ] && name=$(basename "$(dirname "$c")")
+      shard="$out/eval/shards/$name"; shards+=("$shard"); mkdir -p "$shard"
+      [ -n "${RESUME:-}" ] && [ -f "$shard/results.json" ] && { echo "eval $name: kept"; continue; }
+      ( timeout "${EVAL_TIMEOUT_S:-100000}" python -m leap.learn.evaluate --checkpoint "$c" --backend "$be" \
+          --device "$dev" --batch-size "${BATCH:-2000}" --layouts "$layouts" --episodes "${EPISODES:-4}" \
+          --robustness ${ROBUSTNESS:-0.1 0.2 0.3 0.4 0.5 0.6 0.7 0.8 0.9 1.0} --robustness-layouts "${ROB_LAYOUTS:-10}" \
+          --robustness-episodes "${ROB_EPISODES:-2}" ${MAX_STEPS:+--max-steps $MAX_STEPS} --out "$shard" \
+          > "$shard/stdout.log" 2>&1
+        echo "eval $name: exit $? after $SECONDS s" ) &
+    done
+    wait
+    done_shards=(); for s in "${shards[@]}"; do [ -f "$s/results.json" ] && done_shards+=("$s"); done
+    [ ${#done_shards[@]} -gt 0 ] && python -m leap.learn.evaluate --merge "${done_shards[@]}" --out "$out/eval"
     ;;
   go2)
     mkdir -p "$out/go2"

@@ -18,7 +18,8 @@ two invocations with the same arguments produce identical outcomes, tables and J
 
 Environment hooks: :class:`PinnedNavEnv` pins one tile per environment row (NavEnv's
 ``tile_assignment``) and keeps the final pose of finished episodes (``info["final_xy"]``); the
-curriculum is frozen with ``initial_difficulty = d`` and ``curriculum_step = 0``.
+curriculum is frozen (``curriculum_step = 0``) with each environment's d set before its reset; rows
+of several spawn distances share batches (the robustness sweep runs its points at once).
 
 Modules (one concern each; every name below is re-exported here, and ``leap-eval`` is :func:`main`):
 
@@ -29,6 +30,7 @@ Modules (one concern each; every name below is re-exported here, and ``leap-eval
 * :mod:`.protocol` — held-out layouts, :class:`EvalConfig`, :class:`EvalResult`, :func:`evaluate`;
 * :mod:`.report` — :func:`summarize`, :func:`summarize_robustness`, :func:`markdown_table`, the JSON
   document and the output files;
+* :mod:`.merge` — :func:`merge_results`, :func:`write_merged`: one protocol run in shards (``--merge``);
 * :mod:`.cli` — the argument parser and :func:`main`.
 """
 
@@ -41,6 +43,8 @@ from leap.learn.evaluate.episodes import TILT_BINS as TILT_BINS
 from leap.learn.evaluate.episodes import EpisodeTrace, GazeHistogram, PinnedNavEnv, run_episodes
 from leap.learn.evaluate.episodes import _outcome_name as _outcome_name
 from leap.learn.evaluate.episodes import _record_step as _record_step
+from leap.learn.evaluate.merge import PROTOCOL_FIELDS as PROTOCOL_FIELDS
+from leap.learn.evaluate.merge import load_results, merge_results, write_merged
 from leap.learn.evaluate.protocol import (
     ROBUSTNESS_DIFFICULTIES,
     EvalConfig,
@@ -85,10 +89,13 @@ __all__ = [
     "heldout_seeds",
     "load_heldout_tiles",
     "load_policy_run",
+    "load_results",
     "main",
     "markdown_table",
+    "merge_results",
     "planner_runs",
     "run_episodes",
     "summarize",
     "summarize_robustness",
+    "write_merged",
 ]

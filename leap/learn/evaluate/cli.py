@@ -9,6 +9,7 @@ from collections.abc import Sequence
 import torch
 
 from leap import constants as C
+from leap.learn.evaluate.merge import write_merged
 from leap.learn.evaluate.protocol import ROBUSTNESS_DIFFICULTIES, EvalConfig, evaluate
 from leap.learn.evaluate.report import markdown_table, summarize, write_outputs
 from leap.learn.evaluate.runs import (
@@ -48,6 +49,15 @@ def _parser() -> argparse.ArgumentParser:
         "leap/data/policies) or paper (the GPU-trained paper preset, leap/data/policies/paper)",
     )
     p.add_argument("--planner", action="store_true", help="evaluate the scripted privileged planner baseline")
+    p.add_argument(
+        "--merge",
+        nargs="+",
+        default=None,
+        metavar="RESULTS",
+        help="instead of evaluating: merge earlier leap-eval outputs (--out directories or their "
+        "results.json[.gz]) of one protocol, run in shards (other checkpoints, seeds or machines), into "
+        "one table, results.json, robustness and gaze figure in --out",
+    )
     p.add_argument(
         "--planner-gaze",
         nargs="+",
@@ -114,6 +124,18 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     enable_solve_workers()
     args = _parser().parse_args(argv)
+    if args.merge is not None:
+        if args.checkpoint or args.shipped or args.planner:
+            _parser().error("--merge combines earlier results: give no --checkpoint, --shipped or --planner")
+        try:
+            paths = write_merged(args.merge, args.out)
+        except (ValueError, FileNotFoundError) as e:
+            print(f"leap-eval: error: {e}", file=sys.stderr)
+            return 2
+        print(paths["table"].read_text(encoding="utf-8"), end="")
+        for k, p in paths.items():
+            print(f"{k}: {p}")
+        return 0
     if args.shipped:
         shipped = shipped_policies(args.shipped)
         if not shipped:

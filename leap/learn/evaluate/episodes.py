@@ -64,29 +64,40 @@ class GazeHistogram:
     """Dwell time of the camera direction (pan, tilt), accumulated per control step (§12, Fig. 6).
 
     Bins: PAN_BINS × TILT_BINS over pan ∈ [−85°, 85°], tilt ∈ [−60°, 60°] (the gimbal range, §6).
+    Counts accumulate on the device of the angles :meth:`add` is given (no host copy per control
+    step: on a GPU the episode loop stays asynchronous); :attr:`counts` reads them back.
     """
 
     def __init__(self) -> None:
-        self.counts = np.zeros((TILT_BINS, PAN_BINS), np.int64)
-        """Control steps spent per bin, shape (TILT_BINS, PAN_BINS) (row = tilt, low to high)."""
+        self._counts = np.zeros((TILT_BINS, PAN_BINS), np.int64)
+        self._device: torch.Tensor | None = None  # flat (TILT_BINS·PAN_BINS,) int64 on the angles' device
+
+    @property
+    def counts(self) -> np.ndarray:
+        """Control steps spent per bin, shape (TILT_BINS, PAN_BINS), int64 (row = tilt, low to high)."""
+        if self._device is not None:
+            self._counts = self._counts + self._device.view(TILT_BINS, PAN_BINS).cpu().numpy()
+            self._device = None
+        return self._counts
 
     def add(self, pan: torch.Tensor, tilt: torch.Tensor) -> None:
         """Count one control step for each (pan, tilt) [rad], shapes (M,)."""
-        p = pan.detach().cpu().numpy().astype(np.float64)
-        t = tilt.detach().cpu().numpy().astype(np.float64)
-        ip = np.clip(np.floor((p + C.PAN_LIMIT) / (2 * C.PAN_LIMIT) * PAN_BINS), 0, PAN_BINS - 1).astype(int)
-        it = np.clip(np.floor((t + C.TILT_LIMIT) / (2 * C.TILT_LIMIT) * TILT_BINS), 0, TILT_BINS - 1).astype(
-            int
-        )
-        np.add.at(self.counts, (it, ip), 1)
+        p, t = pan.detach().double(), tilt.detach().double()
+        ip = torch.floor((p + C.PAN_LIMIT) / (2 * C.PAN_LIMIT) * PAN_BINS).clamp(0, PAN_BINS - 1).long()
+        it = torch.floor((t + C.TILT_LIMIT) / (2 * C.TILT_LIMIT) * TILT_BINS).clamp(0, TILT_BINS - 1).long()
+        if self._device is None or self._device.device != p.device:
+            _ = self.counts  # fold counts from another device into the host copy
+            self._device = torch.zeros(TILT_BINS * PAN_BINS, dtype=torch.int64, device=p.device)
+        self._device.index_add_(0, it * PAN_BINS + ip, torch.ones_like(ip))
 
     def merge(self, other: GazeHistogram) -> None:
-        self.counts += other.counts
+        self._counts = self.counts + other.counts
 
     def density(self) -> np.ndarray:
         """Dwell-time fractions, shape (TILT_BINS, PAN_BINS), float64, summing to 1 (zeros if empty)."""
-        total = self.counts.sum()
-        return self.counts / total if total else np.zeros(self.counts.shape)
+        counts = self.counts
+        total = counts.sum()
+        return counts / total if total else np.zeros(counts.shape)
 
 
 @dataclass(kw_only=True)
@@ -189,7 +200,7 @@ def run_episodes(
     pool: TilePool,
     rows: Sequence[tuple[str, int, int, int]],
     *,
-    difficulty: float,
+    difficulty: float | Sequence[float],
     eval_seed: int,
     batch_size: int,
     device: str,
@@ -204,7 +215,9 @@ def run_episodes(
         run: The agent and its environment configuration.
         pool: Tile pool holding every tile the rows name.
         rows: (family, layout seed, episode index, pool tile index) per episode.
-        difficulty: Spawn distance d ∈ [0, 1] of every episode (the curriculum is frozen).
+        difficulty: Spawn distance d ∈ [0, 1] of every episode, or one per row (rows of several
+            distances then share batches, e.g. the whole robustness sweep in one); the curriculum
+            is frozen.
         eval_seed: Base seed; batch b of this run uses SeedSequence([eval_seed, run.seed, b]).
         batch_size: Environments stepped at once (≥ 1).
         device: Torch device (the pool's; the pool's backend steps the environments).
@@ -218,8 +231,15 @@ def run_episodes(
         ``(outcomes, traces)``: one dict per row (in row order; keys in docs/evaluation.md) and
         the :class:`EpisodeTrace` of each traced row.
     """
-    if not 0.0 <= difficulty <= 1.0:
-        raise ValueError(f"difficulty must be in [0, 1], got {difficulty}")
+    if isinstance(difficulty, (int, float)):
+        diffs = [float(difficulty)] * len(rows)
+    else:
+        diffs = [float(d) for d in difficulty]
+        if len(diffs) != len(rows):
+            raise ValueError(f"difficulty must be a float or one per row ({len(rows)}), got {len(diffs)}")
+    bad = [d for d in diffs if not 0.0 <= d <= 1.0]
+    if bad:
+        raise ValueError(f"difficulty must be in [0, 1], got {bad[0]}")
     if int(batch_size) < 1:
         raise ValueError(f"batch_size must be ≥ 1, got {batch_size}")
     if max_steps is not None and int(max_steps) < 1:
@@ -231,9 +251,11 @@ def run_episodes(
         chunk = list(range(lo, min(lo + int(batch_size), len(rows))))
         n = len(chunk)
         seed = int(np.random.SeedSequence([int(eval_seed), int(run.seed) % 2**32, b]).generate_state(1)[0])
-        cfg = replace(run.env, num_envs=n, initial_difficulty=float(difficulty), curriculum_step=0.0)
+        cfg = replace(run.env, num_envs=n, initial_difficulty=diffs[chunk[0]], curriculum_step=0.0)
         pinned = torch.tensor([rows[i][3] for i in chunk], dtype=torch.int64)
         env = PinnedNavEnv(cfg, pool, pinned=pinned, device=device, seed=seed)
+        # the spawns (and §5 time budgets) of reset() follow each row's d
+        env.curriculum.load_state_dict({"difficulty": torch.tensor([diffs[i] for i in chunk]), "step": 0.0})
         ctrl = run.make_controller()
         obs = env.reset()
         running = torch.ones(n, dtype=torch.bool, device=env.device)
@@ -267,7 +289,7 @@ def run_episodes(
                     info,
                     j,
                     row=rows[chunk[j]][:3],
-                    difficulty=difficulty,
+                    difficulty=diffs[chunk[j]],
                     dt=cfg.dt,
                     ended=ended,
                     steps=steps,

@@ -221,15 +221,20 @@ def evaluate(
         result.episodes += out
         if first_seed:
             result.traces[run.name] = {(tr.family, tr.episode): tr for tr in traces.values()}
-        for d in cfg.robustness:
+        if cfg.robustness:
+            # the whole sweep shares batches: one row per (distance, family, layout, episode), each
+            # with its own d (a GPU steps the 10 points at once instead of one after the other)
             rrows = _rows(cfg.families, cfg.robustness_layouts, cfg.robustness_episodes, cfg.layouts)
             if progress:
-                progress(f"leap-eval: {run.name} seed {run.seed}: robustness d = {d}, {len(rrows)} episodes")
+                progress(
+                    f"leap-eval: {run.name} seed {run.seed}: robustness d = {list(cfg.robustness)}, "
+                    f"{len(rrows)} episodes each"
+                )
             rob, _ = run_episodes(
                 run,
                 pool,
-                rrows,
-                difficulty=d,
+                rrows * len(cfg.robustness),
+                difficulty=[d for d in cfg.robustness for _ in rrows],
                 eval_seed=cfg.eval_seed + 1,
                 batch_size=cfg.batch_size,
                 device=cfg.device,

@@ -199,6 +199,23 @@ def runs_json(runs: Sequence[Run]) -> list[dict[str, Any]]:
     ]
 
 
+def gaze_traces_json(result: EvalResult) -> dict[str, dict[str, Any]]:
+    """The episode Fig. 6 overlays per row (the first family's first layout, episode 0): its
+    family, layout, episode and per-step pan and tilt [rad] (what ``leap-eval --merge`` redraws)."""
+    shared = (result.config.families[0], 0)
+    return {
+        n: {
+            "family": tr.family,
+            "layout": tr.layout,
+            "episode": tr.episode,
+            "pan": [round(float(v), 5) for v in tr.pan],
+            "tilt": [round(float(v), 5) for v in tr.tilt],
+        }
+        for n, t in result.traces.items()
+        if (tr := t.get(shared)) is not None
+    }
+
+
 def results_json(result: EvalResult, runs: Sequence[Run]) -> str:
     """The JSON document: settings, runs, summaries, gaze histograms and every episode's outcome."""
     cfg = result.config
@@ -219,6 +236,7 @@ def results_json(result: EvalResult, runs: Sequence[Run]) -> str:
             }
             for n, h in result.gaze.items()
         },
+        "gaze_trace": gaze_traces_json(result),
         "episodes": result.episodes,
         "robustness_episodes": result.robustness,
     }
