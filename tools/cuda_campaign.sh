@@ -123,6 +123,7 @@ for r in res:
       name=$(basename "${c%.pt}"); [ "$name" = checkpoint ] && name=$(basename "$(dirname "$c")")
       shard="$out/eval/shards/$name"; shards+=("$shard"); mkdir -p "$shard"
       [ -n "${RESUME:-}" ] && [ -f "$shard/results.json" ] && { echo "eval $name: kept"; continue; }
+      rm -f "$shard/results.json"  # a stale shard must not be merged if this run does not finish
       ( timeout "${EVAL_TIMEOUT_S:-100000}" python -m leap.learn.evaluate --checkpoint "$c" --backend "$be" \
           --device "$dev" --batch-size "${BATCH:-2000}" --layouts "$layouts" --episodes "${EPISODES:-4}" \
           --robustness ${ROBUSTNESS:-0.1 0.2 0.3 0.4 0.5 0.6 0.7 0.8 0.9 1.0} --robustness-layouts "${ROB_LAYOUTS:-10}" \
