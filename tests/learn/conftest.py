@@ -25,6 +25,14 @@ def single_thread():
     torch.set_num_threads(old)
 
 
+@pytest.fixture(scope="module")
+def heldout_tile_cache(tmp_path_factory):
+    """A private tile cache ($LEAP_CACHE_DIR) for one test module: its tiles are solved once per module."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("LEAP_CACHE_DIR", str(tmp_path_factory.mktemp("tiles")))
+        yield
+
+
 @pytest.fixture
 def fake_env() -> FakeNavEnv:
     """Four fake environments, seed 0."""

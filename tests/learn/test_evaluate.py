@@ -30,20 +30,8 @@ TINY = dict(
 )
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _tile_cache(tmp_path_factory):
-    """Held-out tiles are solved once into a private cache for this module."""
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("LEAP_CACHE_DIR", str(tmp_path_factory.mktemp("tiles")))
-        yield
+# one torch thread; held-out tiles solved once into a private cache for this module (conftest.py)
+pytestmark = pytest.mark.usefixtures("single_thread", "heldout_tile_cache")
 
 
 def _episode(method, seed, family, success=False, fall=False, timeout=False, out=False, steps=10):

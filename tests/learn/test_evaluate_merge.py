@@ -29,23 +29,12 @@ TINY = dict(
 )
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _tile_cache(tmp_path_factory):
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("LEAP_CACHE_DIR", str(tmp_path_factory.mktemp("tiles")))
-        yield
+# one torch thread; held-out tiles solved once into a private cache for this module (conftest.py)
+pytestmark = pytest.mark.usefixtures("single_thread", "heldout_tile_cache")
 
 
 @pytest.fixture(scope="module")
-def planner_pool():
+def planner_pool(heldout_tile_cache):
     cfg = ev.EvalConfig(**TINY)
     tiles = ev.load_heldout_tiles(cfg.families, cfg.layouts, resolution=0.1)
     return cfg, TilePool.from_tiles(tiles, backend="numpy")
@@ -97,6 +86,9 @@ def test_gaze_histogram_accumulates_on_the_angles_device():
     g.add(torch.zeros(1), torch.zeros(1))
     h.merge(g)
     assert h.counts[12, 17] == 5 and h.density().sum() == pytest.approx(1.0)
+    assert np.array_equal(ev.GazeHistogram.from_counts(h.counts.tolist()).density(), h.density())
+    with pytest.raises(ValueError, match="counts must have shape"):
+        ev.GazeHistogram.from_counts([[1, 2]])
 
 
 # -- merging shards -------------------------------------------------------------------------------
@@ -136,7 +128,7 @@ def _cli(out, *extra):
 
 
 @pytest.fixture(scope="module")
-def shards(tmp_path_factory):
+def shards(tmp_path_factory, heldout_tile_cache):
     """One evaluation of two rows, and the same two rows run as two shards."""
     root = tmp_path_factory.mktemp("shards")
     assert _cli(root / "joint", "--planner-gaze", "passive", "active") == 0

@@ -13,13 +13,7 @@ from leap.learn.env import NavEnv, TilePool, cpu_test_config
 from leap.learn.env.dynamics import squash_actions
 from leap.learn.planner import ChainPlanner, PlannerConfig, inverse_squash
 
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("single_thread")  # conftest.py
 
 
 @pytest.fixture(scope="module")

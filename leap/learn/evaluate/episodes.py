@@ -72,6 +72,17 @@ class GazeHistogram:
         self._counts = np.zeros((TILT_BINS, PAN_BINS), np.int64)
         self._device: torch.Tensor | None = None  # flat (TILT_BINS·PAN_BINS,) int64 on the angles' device
 
+    @classmethod
+    def from_counts(cls, counts) -> GazeHistogram:
+        """A histogram holding ``counts`` (TILT_BINS × PAN_BINS step counts, e.g. a results file's
+        ``counts_tilt_by_pan``)."""
+        h = cls()
+        c = np.asarray(counts, np.int64)
+        if c.shape != h._counts.shape:
+            raise ValueError(f"counts must have shape {h._counts.shape}, got {c.shape}")
+        h._counts = c.copy()
+        return h
+
     @property
     def counts(self) -> np.ndarray:
         """Control steps spent per bin, shape (TILT_BINS, PAN_BINS), int64 (row = tilt, low to high)."""

@@ -26,8 +26,9 @@ from typing import Any
 import numpy as np
 
 from leap._io import write_text_atomic
+from leap.learn.evaluate.episodes import GazeHistogram
 from leap.learn.evaluate.protocol import EvalConfig, heldout_seeds
-from leap.learn.evaluate.report import json_safe, markdown_table, summarize, summarize_robustness
+from leap.learn.evaluate.report import _row_order, json_safe, markdown_table, summarize, summarize_robustness
 
 __all__ = ["PROTOCOL_FIELDS", "load_results", "merge_results", "write_merged"]
 
@@ -145,7 +146,7 @@ def write_merged(paths: Sequence[str | os.PathLike], out_dir: str | os.PathLike)
     doc = merge_results(docs, [str(p) for p in paths])
     cfg = _config(doc)
     out = Path(out_dir)
-    table = markdown_table(summarize(doc["episodes"], cfg.families), cfg.families, config=cfg)
+    table = markdown_table(doc["summary"], cfg.families, config=cfg)
     written = {
         "table": write_text_atomic(out / "table.md", table),
         "json": write_text_atomic(out / "results.json", json.dumps(doc, indent=1) + "\n"),
@@ -154,13 +155,11 @@ def write_merged(paths: Sequence[str | os.PathLike], out_dir: str | os.PathLike)
         written["robustness"] = figures.plot_robustness(
             summarize_robustness(doc["robustness_episodes"]), out / "robustness.png"
         )
-    densities = {}
-    for n, h in doc["gaze_dwell"].items():
-        counts = np.asarray(h["counts_tilt_by_pan"], np.float64)
-        densities[n] = counts / counts.sum() if counts.sum() else counts
-    # Fig. 6 panels in Table I order, as leap-eval draws them
-    order = [n for n in summarize(doc["episodes"], cfg.families) if n in densities]
-    densities = {n: densities[n] for n in order + [n for n in densities if n not in order]}
+    # Fig. 6 panels in Table I order
+    dwell = doc["gaze_dwell"]
+    densities = {
+        n: GazeHistogram.from_counts(dwell[n]["counts_tilt_by_pan"]).density() for n in _row_order(dwell)
+    }
     # each trace: family, layout, episode, pan, tilt (what plot_gaze reads of an EpisodeTrace)
     traces = {n: SimpleNamespace(**t) for n, t in doc["gaze_trace"].items()}
     if densities:
