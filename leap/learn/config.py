@@ -41,7 +41,15 @@ class TrainConfig:
     num_envs: int = 4096
     """Environments per process (each torchrun rank steps its own); overrides ``env.num_envs``."""
     total_steps: int = PAPER_STEPS
-    """Training budget in environment steps summed over all processes; iterations = total_steps // (rollout · num_envs · world size)."""
+    """Training budget in environment steps summed over all processes, a warm start's steps included
+    (``init_from`` without ``restart_schedules``); iterations = total_steps // (rollout · num_envs · world size)."""
+    schedule_steps: int | None = None
+    """Budget [env steps] the linear lr and entropy schedules run over; None: ``total_steps`` (they
+    reach their final values at the run's last iteration). A longer value reproduces a run whose
+    schedules were laid over a budget it never trained (e.g. 900 M while training 20 M)."""
+    restart_schedules: bool = False
+    """With ``init_from``: start the schedules (and the step budget) at 0 instead of continuing from
+    the steps the loaded weights were trained for."""
     seed: int = 0
     """Seed of the policy init, action sampling and minibatch order; rank r's environments use seed + 1000·r."""
     rollout: int = 64
@@ -68,6 +76,10 @@ class TrainConfig:
     """Entropy coefficient at the first iteration (linear to ``entropy_coef_final``)."""
     entropy_coef_final: float = _PPO.entropy_coef_final
     """Entropy coefficient at the last iteration."""
+    lr_schedule: Literal["linear", "adaptive"] = "linear"
+    """'linear': ``lr`` → ``lr_final`` over the schedule (the paper's); 'adaptive': rsl_rl's KL-adaptive rate."""
+    desired_kl: float = 0.01
+    """Target approx-KL per minibatch of ``lr_schedule='adaptive'``."""
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     """Transformer architecture (§10)."""
     env: EnvConfig = field(default_factory=EnvConfig)
@@ -111,6 +123,22 @@ class TrainConfig:
     """Show a tqdm progress bar on rank 0."""
     threads: int = 0
     """torch intra-op CPU threads per process (torch.set_num_threads); 0 keeps torch's default."""
+    validate_every: int = 25
+    """Run the fixed-difficulty validation (:mod:`leap.learn.validation`) every this many iterations
+    (and after the last); 0 turns it off."""
+    validation_difficulties: tuple[float, ...] = (0.3, 0.6, 1.0)
+    """Spawn distances d of the validation episodes."""
+    validation_episodes: int = 256
+    """Validation episodes per spawn distance (and per action mode)."""
+    validation_layouts: int = 4
+    """Validation layouts per family: tile seeds VALIDATION_SEED_OFFSET + k, disjoint from the
+    training seeds and from the held-out layouts of ``leap-eval``."""
+    validation_sampled: bool = True
+    """Also validate the sampled policy (the behaviour PPO trains) beside the mean action."""
+
+    def __setstate__(self, state: dict) -> None:
+        # Configs pickled before a field existed get its legacy value (no validation ran then).
+        object.__setattr__(self, "__dict__", {**TRAIN_LEGACY, **state})
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -142,6 +170,23 @@ class TrainConfig:
             raise ValueError("tile_seeds must not be empty")
         if not (self.tile_resolution > 0 and math.isfinite(self.tile_resolution)):
             raise ValueError(f"tile_resolution must be > 0 m, got {self.tile_resolution}")
+        if self.schedule_steps is not None and self.schedule_steps < self.total_steps:
+            raise ValueError(
+                f"schedule_steps ({self.schedule_steps}) must be None or ≥ total_steps ({self.total_steps})"
+            )
+        if self.restart_schedules and self.init_from is None:
+            raise ValueError("restart_schedules only applies to init_from (a resume always continues)")
+        if self.validate_every < 0 or self.validation_episodes < 1 or self.validation_layouts < 1:
+            raise ValueError(
+                "validate_every must be ≥ 0, validation_episodes and validation_layouts ≥ 1; got "
+                f"{self.validate_every}, {self.validation_episodes}, {self.validation_layouts}"
+            )
+        if not self.validation_difficulties or any(
+            not 0.0 <= float(d) <= 1.0 for d in self.validation_difficulties
+        ):
+            raise ValueError(
+                f"validation_difficulties must be a non-empty tuple of d in [0, 1], got {self.validation_difficulties}"
+            )
         self.ppo()  # validates the PPO fields with PPOConfig's messages
 
     def ppo(self) -> PPOConfig:
@@ -158,15 +203,27 @@ class TrainConfig:
             max_grad_norm=self.max_grad_norm,
             entropy_coef=self.entropy_coef,
             entropy_coef_final=self.entropy_coef_final,
+            lr_schedule=self.lr_schedule,
+            desired_kl=self.desired_kl,
         )
 
     def env_config(self) -> EnvConfig:
         """``env`` with this config's ``num_envs`` and ``variant``."""
         return replace(self.env, num_envs=self.num_envs, variant=self.variant)
 
+    def steps_per_iteration(self, world_size: int = 1) -> int:
+        """Environment steps of one iteration over ``world_size`` processes."""
+        return self.rollout * self.num_envs * world_size
+
     def num_iterations(self, world_size: int = 1) -> int:
-        """Training iterations for ``world_size`` processes (at least 1)."""
-        return max(1, self.total_steps // (self.rollout * self.num_envs * world_size))
+        """Training iterations of the whole budget for ``world_size`` processes (at least 1)."""
+        return max(1, self.total_steps // self.steps_per_iteration(world_size))
+
+    def schedule_iterations(self, world_size: int = 1) -> int:
+        """Iterations the linear schedules run over (``schedule_steps``, else :meth:`num_iterations`)."""
+        if self.schedule_steps is None:
+            return self.num_iterations(world_size)
+        return max(1, self.schedule_steps // self.steps_per_iteration(world_size))
 
 
 def paper(variant: Variant = "active", **overrides) -> TrainConfig:
@@ -184,6 +241,7 @@ def paper(variant: Variant = "active", **overrides) -> TrainConfig:
         env=EnvConfig(variant=variant, initial_difficulty=CURRICULUM_START),
         bf16=True,
         exact_resume=False,
+        validation_episodes=128,
     )
     return replace(cfg, **overrides)
 
@@ -220,9 +278,26 @@ def cpu(variant: Variant = "active", **overrides) -> TrainConfig:
         checkpoint_every=10,
         log_dir="runs/leap-cpu",
         threads=1,
+        validate_every=50,
+        validation_difficulties=(0.1, 0.2, 0.3),
+        validation_episodes=16,
+        validation_layouts=2,
     )
     return replace(cfg, **overrides)
 
+
+TRAIN_LEGACY = {
+    "schedule_steps": None,
+    "restart_schedules": False,
+    "lr_schedule": "linear",
+    "desired_kl": 0.01,
+    "validate_every": 0,
+    "validation_difficulties": (0.3, 0.6, 1.0),
+    "validation_episodes": 256,
+    "validation_layouts": 4,
+    "validation_sampled": True,
+}
+"""Values of :class:`TrainConfig` fields for configs pickled before those fields existed."""
 
 PRESETS = {"paper": paper, "cpu": cpu}
 """Preset factories by name (``leap-train --preset NAME``)."""

@@ -30,8 +30,16 @@ small); ``tests/learn/test_policy.py`` checks this with ``torch.equal``. GT toke
 
 Belief-map inputs arrive RAW (§8): (μ̂ [m], σ̂ [m], n_c, n_g, n_v). The count channels are
 unbounded decayed sums, so the policy feeds ``log1p(count)`` to the patch projection (μ̂ and σ̂
-are metres of order 1 and pass unchanged). GT maps (height relative to foot [m], goal mask) pass
-unchanged.
+are metres of order 1). With ``PolicyConfig.normalize_obs`` every input is then standardised by
+running statistics (:class:`RunningNorm`: per feature for the robot state and the privileged
+vector, per channel for the maps), which training updates from its rollouts and which travel with
+the weights in ``state_dict`` (checkpoints and policy files), so evaluation and export apply the
+statistics the policy was trained with.
+
+The action distribution is a diagonal Gaussian over RAW actions that the environment squashes with
+tanh (§6). Its state-independent log-std is bounded to ``PolicyConfig.log_std_bounds``: the
+Gaussian's entropy grows without limit in σ while the squashed command saturates, so an unbounded
+σ lets the entropy bonus buy bang-bang control (docs/training.md, "The action distribution").
 """
 
 from __future__ import annotations
@@ -60,6 +68,8 @@ NUM_PATCHES: Final = (MAP_SIZE // PATCH) ** 2
 """Patches per map: 16."""
 BELIEF_COUNT_CHANNELS: Final = (2, 3, 4)
 """Indices of the count channels (n_c, n_g, n_v) in a raw belief map; scaled by log1p."""
+NORM_CLIP: Final = 5.0
+"""Normalised inputs are clipped to ±this many running standard deviations."""
 
 # Token layout (§10): 1 + 1 + 4 · 16 = 66 tokens.
 CLS: Final = 0
@@ -94,8 +104,20 @@ class PolicyConfig:
     """Pre-norm Transformer encoder layers."""
     mlp_ratio: int = 4
     """Hidden width of each layer's MLP as a multiple of ``width``."""
-    init_log_std: float = 0.0
-    """Initial value of the state-independent log standard deviation (std 1 in raw action units)."""
+    init_log_std: float = math.log(0.5)
+    """Initial value of the state-independent log standard deviation (σ = 0.5 in raw action units:
+    tanh stays near its linear range, docs/training.md)."""
+    log_std_bounds: tuple[float, float] | None = (math.log(0.05), math.log(1.0))
+    """(min, max) of the log standard deviation (σ ∈ [0.05, 1]); None: unbounded (checkpoints
+    written before the bound existed load with None)."""
+    normalize_obs: bool = True
+    """Standardise the network inputs by running statistics (:class:`RunningNorm`); checkpoints
+    written before normalisation existed load with False."""
+
+    def __setstate__(self, state: dict) -> None:
+        # A config pickled before a field existed is restored with that field's legacy value, so an
+        # old checkpoint builds the network it was trained as.
+        object.__setattr__(self, "__dict__", {**_POLICY_LEGACY, **state})
 
     def __post_init__(self) -> None:
         if self.width <= 0 or self.heads <= 0 or self.layers <= 0 or self.mlp_ratio <= 0:
@@ -107,6 +129,19 @@ class PolicyConfig:
             raise ValueError(f"heads ({self.heads}) must divide width ({self.width})")
         if not math.isfinite(self.init_log_std):
             raise ValueError(f"init_log_std must be finite, got {self.init_log_std}")
+        if self.log_std_bounds is not None:
+            lo, hi = (float(v) for v in self.log_std_bounds)
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+                raise ValueError(f"log_std_bounds must be finite (min, max) with min < max, got {self.log_std_bounds}")
+            if not lo <= self.init_log_std <= hi:
+                raise ValueError(
+                    f"init_log_std ({self.init_log_std:.4g}) must lie within log_std_bounds ({lo:.4g}, {hi:.4g})"
+                )
+            object.__setattr__(self, "log_std_bounds", (lo, hi))
+
+
+_POLICY_LEGACY: Final = {"init_log_std": 0.0, "log_std_bounds": None, "normalize_obs": False}
+"""Values of :class:`PolicyConfig` fields for configs pickled before those fields existed."""
 
 
 def attention_mask(variant: str) -> Tensor:
@@ -161,6 +196,65 @@ def scale_belief(bm: Tensor) -> Tensor:
     return torch.cat((bm[:, :2], counts), dim=1)
 
 
+class RunningNorm(nn.Module):
+    """Running mean and variance of a feature vector, and standardisation by them.
+
+    Statistics are kept per feature along ``dim`` of the inputs (1 for (B, F) vectors and for
+    (B, C, H, W) maps, whose H·W cells all count as samples of their channel) and merged batch by
+    batch with the parallel variance formula (Chan et al. 1979); the running values are float64. The buffers are part of
+    ``state_dict``. Before the first update the mean is 0 and the variance 1 (identity).
+
+    Args:
+        features: Number of features F (or channels C).
+        eps: Added to the variance before the square root (a floor on the divisor).
+    """
+
+    def __init__(self, features: int, *, eps: float = 1e-4) -> None:
+        super().__init__()
+        self.eps = eps
+        self.register_buffer("mean", torch.zeros(features, dtype=torch.float64))
+        self.register_buffer("var", torch.ones(features, dtype=torch.float64))
+        self.register_buffer("count", torch.zeros((), dtype=torch.float64))
+
+    @staticmethod
+    def _moments(x: Tensor) -> tuple[Tensor, Tensor, float]:
+        """Per-feature mean and (biased) variance of a batch, and its sample count per feature."""
+        dims = [d for d in range(x.dim()) if d != 1]
+        var, mean = torch.var_mean(x.float(), dim=dims, correction=0)
+        return mean.double(), var.double(), x.numel() / x.shape[1]
+
+    @torch.no_grad()
+    def update(self, x: Tensor, reduce=None) -> None:
+        """Merge the statistics of a batch ``x`` (B, F) or (B, C, H, W) into the running ones.
+
+        Args:
+            x: Batch of raw (already ``log1p``-scaled, for belief maps) inputs.
+            reduce: Optional callable averaging a float64 tensor over processes (torchrun): the
+                batch moments are averaged before merging, so every rank keeps the same statistics.
+        """
+        mean, var, n = self._moments(x)
+        if reduce is not None:
+            second = reduce(torch.stack((mean, var + mean.square())))
+            mean, var = second[0], (second[1] - second[0].square()).clamp_min(0.0)
+        total = self.count + n
+        delta = mean - self.mean
+        m2 = self.var * self.count + var * n + delta.square() * self.count * n / total
+        self.mean += delta * n / total
+        self.var.copy_(m2 / total)
+        self.count.copy_(total)
+
+    def forward(self, x: Tensor) -> Tensor:
+        """``clip((x − mean)/sqrt(var + eps), ±NORM_CLIP)`` in ``x``'s dtype."""
+        shape = (1, -1) + (1,) * (x.dim() - 2)
+        mean = self.mean.to(x.dtype).reshape(shape)
+        inv = torch.rsqrt(self.var + self.eps).to(x.dtype).reshape(shape)
+        return ((x - mean) * inv).clamp(-NORM_CLIP, NORM_CLIP)
+
+
+_NORMALIZED: Final = ("robot", "privileged", "bm_fine", "bm_coarse", "gt_fine", "gt_coarse")
+"""Observation entries standardised by :class:`RunningNorm` when ``normalize_obs`` is on."""
+
+
 class _EncoderLayer(nn.Module):
     """Pre-norm Transformer layer: x += MHA(LN(x), mask); x += MLP(LN(x))."""
 
@@ -211,6 +305,9 @@ class ActorCritic(nn.Module):
         self.actor_head = nn.Linear(w, ACTION_DIM)
         self.critic_head = nn.Linear(w, 1)
         self.log_std = nn.Parameter(torch.full((ACTION_DIM,), cfg.init_log_std))
+        self.obs_norm = (
+            nn.ModuleDict({k: RunningNorm(OBS_SHAPES[k][0]) for k in _NORMALIZED}) if cfg.normalize_obs else None
+        )
         self.register_buffer("attn_mask", attention_mask(variant), persistent=False)
         self.register_buffer("action_mask", action_mask(variant), persistent=False)
         # Small actor output at init: actions start near 0 (mid-range after squashing).
@@ -231,22 +328,52 @@ class ActorCritic(nn.Module):
         patches = x.reshape(b, c, h // p, p, w // p, p).permute(0, 2, 4, 1, 3, 5).reshape(b, -1, c * p * p)
         return F.linear(patches, conv.weight.reshape(conv.out_channels, -1), conv.bias)
 
+    # -- inputs -----------------------------------------------------------------------------------
+    @staticmethod
+    def scaled(obs: dict[str, Tensor]) -> dict[str, Tensor]:
+        """The entries of ``obs`` the network reads, belief maps ``log1p``-scaled (:func:`scale_belief`)."""
+        return {
+            k: scale_belief(v) if k in ("bm_fine", "bm_coarse") else v for k, v in obs.items() if k in OBS_SHAPES
+        }
+
+    def inputs(self, obs: dict[str, Tensor]) -> dict[str, Tensor]:
+        """The network inputs of ``obs``: :meth:`scaled`, then standardised when ``normalize_obs``."""
+        x = self.scaled(obs)
+        if self.obs_norm is not None:
+            x = {k: self.obs_norm[k](v) for k, v in x.items()}
+        return x
+
+    @torch.no_grad()
+    def update_normalization(self, obs: dict[str, Tensor], reduce=None) -> None:
+        """Merge a batch of observations into the running input statistics (no-op without
+        ``normalize_obs``). Training calls it once per rollout step, before the forward pass.
+
+        Args:
+            obs: Observation dict (entries of :data:`OBS_SHAPES`; others are ignored).
+            reduce: See :meth:`RunningNorm.update` (averaging over torchrun processes).
+        """
+        if self.obs_norm is None:
+            return
+        for k, v in self.scaled(obs).items():
+            self.obs_norm[k].update(v.float(), reduce)
+
     def tokens(self, obs: dict[str, Tensor]) -> Tensor:
         """Embed an observation into the (B, 66, width) token sequence (layout: module docstring)."""
+        x = self.inputs(obs)
         patches = (
             torch.cat(
                 (
-                    self._patches(self.embed_bm_fine, scale_belief(obs["bm_fine"])),
-                    self._patches(self.embed_bm_coarse, scale_belief(obs["bm_coarse"])),
-                    self._patches(self.embed_gt_fine, obs["gt_fine"]),
-                    self._patches(self.embed_gt_coarse, obs["gt_coarse"]),
+                    self._patches(self.embed_bm_fine, x["bm_fine"]),
+                    self._patches(self.embed_bm_coarse, x["bm_coarse"]),
+                    self._patches(self.embed_gt_fine, x["gt_fine"]),
+                    self._patches(self.embed_gt_coarse, x["gt_coarse"]),
                 ),
                 dim=1,
             )
             + self.pos_embed
         )
-        cls = self.embed_robot(obs["robot"])[:, None]
-        critic = self.embed_privileged(obs["privileged"])[:, None]
+        cls = self.embed_robot(x["robot"])[:, None]
+        critic = self.embed_privileged(x["privileged"])[:, None]
         return torch.cat((cls, critic, patches), dim=1)
 
     def forward(self, obs: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
@@ -269,9 +396,24 @@ class ActorCritic(nn.Module):
         return mean, value
 
     # -- distribution ---------------------------------------------------------------------------
+    def effective_log_std(self) -> Tensor:
+        """The log standard deviation in use, shape (4,), float32: ``log_std`` clamped to
+        ``log_std_bounds`` (unchanged when the config has none)."""
+        log_std = self.log_std.float()
+        bounds = self.config.log_std_bounds
+        return log_std if bounds is None else log_std.clamp(bounds[0], bounds[1])
+
+    @torch.no_grad()
+    def project_log_std_(self) -> None:
+        """Clamp the ``log_std`` parameter into ``log_std_bounds`` in place (after an optimiser step),
+        so the parameter never drifts past the bound where its gradient is cut."""
+        bounds = self.config.log_std_bounds
+        if bounds is not None:
+            self.log_std.clamp_(bounds[0], bounds[1])
+
     def std(self) -> Tensor:
         """Standard deviation of the Gaussian, shape (4,), float32 (state-independent)."""
-        return self.log_std.float().exp()
+        return self.effective_log_std().exp()
 
     def log_prob_entropy(self, mean: Tensor, actions: Tensor) -> tuple[Tensor, Tensor]:
         """Log-probability of ``actions`` and entropy, both summed over controlled channels only.
@@ -283,7 +425,7 @@ class ActorCritic(nn.Module):
         Returns:
             ``(log_prob, entropy)``, each shape (B,), float32.
         """
-        log_std = self.log_std.float()
+        log_std = self.effective_log_std()
         m = self.action_mask.to(mean.dtype)
         z = (actions - mean) * torch.exp(-log_std)
         lp = -0.5 * z.square() - log_std - 0.5 * math.log(2.0 * math.pi)
@@ -305,15 +447,17 @@ class ActorCritic(nn.Module):
         Returns:
             Mean action, shape (B, 4), float32.
         """
-        cls = self.embed_robot(obs["robot"])[:, None]
+        keys = ("robot", "bm_fine", "bm_coarse") + (("gt_fine", "gt_coarse") if self.variant == "gt" else ())
+        x = self.inputs({k: obs[k] for k in keys})
+        cls = self.embed_robot(x["robot"])[:, None]
         parts = [
-            self._patches(self.embed_bm_fine, scale_belief(obs["bm_fine"])),
-            self._patches(self.embed_bm_coarse, scale_belief(obs["bm_coarse"])),
+            self._patches(self.embed_bm_fine, x["bm_fine"]),
+            self._patches(self.embed_bm_coarse, x["bm_coarse"]),
         ]
         if self.variant == "gt":
             parts += [
-                self._patches(self.embed_gt_fine, obs["gt_fine"]),
-                self._patches(self.embed_gt_coarse, obs["gt_coarse"]),
+                self._patches(self.embed_gt_fine, x["gt_fine"]),
+                self._patches(self.embed_gt_coarse, x["gt_coarse"]),
             ]
         patches = torch.cat(parts, dim=1) + self.pos_embed[: len(parts) * NUM_PATCHES]
         x = torch.cat((cls, patches), dim=1)  # all actor tokens attend each other freely

@@ -16,7 +16,14 @@ with r = π(a|s)/π_old(a|s) and per-minibatch normalised advantages Â::
 
 Adam with gradient-norm clip 0.2. Schedules are linear in the training progress
 p = iteration / (num_iterations − 1) ∈ [0, 1], so the first iteration uses the start value and
-the last exactly the end value: lr 5e-4 → 0, entropy coefficient 0.01 → −0.005.
+the last exactly the end value: lr 5e-4 → 0, entropy coefficient 0.01 → −0.005. The iteration
+counts over the whole budget the run trains (``leap-train --total-steps``), a warm start's steps
+included (docs/training.md, "Schedules"). ``lr_schedule = "adaptive"`` replaces the linear learning
+rate by rsl_rl's KL-adaptive rule: after each minibatch, lr ÷ 1.5 when its approx-KL exceeds
+2·``desired_kl`` and lr × 1.5 when it is under ``desired_kl``/2, within [1e-5, 1e-2].
+
+After every optimiser step the policy's log-std is projected into its bounds
+(``ActorCritic.project_log_std_``).
 
 Diagnostics: approx-KL = mean((r − 1) − log r) (an unbiased, non-negative estimator of
 KL(π_old‖π), Schulman 2020, as in CleanRL), clip fraction = mean(|r − 1| > ε) and the explained
@@ -33,7 +40,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
-from leap.learn.distributed import DistInfo, all_reduce_gradients
+from leap.learn.distributed import DistInfo, all_reduce_gradients, all_reduce_mean
 from leap.learn.policy import ActorCritic
 from leap.learn.storage import RolloutStorage
 
@@ -66,6 +73,10 @@ class PPOConfig:
     """Entropy coefficient at the last iteration (linear schedule; negative = sharpen)."""
     normalize_advantages: bool = True
     """Normalise advantages to zero mean, unit std per minibatch."""
+    lr_schedule: str = "linear"
+    """'linear' (lr → lr_final over the budget, the paper's) or 'adaptive' (KL-adaptive, rsl_rl's rule)."""
+    desired_kl: float = 0.01
+    """Target approx-KL per minibatch of the adaptive learning rate."""
 
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.minibatches < 1:
@@ -76,6 +87,16 @@ class PPOConfig:
             raise ValueError(f"lr must be > 0 and lr_final ≥ 0, got {self.lr}, {self.lr_final}")
         if not (self.clip > 0 and self.max_grad_norm > 0 and self.value_coef >= 0):
             raise ValueError("clip and max_grad_norm must be > 0, value_coef ≥ 0")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
+        if not self.desired_kl > 0:
+            raise ValueError(f"desired_kl must be > 0, got {self.desired_kl}")
+
+
+LR_SCHEDULES = ("linear", "adaptive")
+"""Learning-rate schedules of :class:`PPOConfig`."""
+ADAPTIVE_LR_RANGE = (1e-5, 1e-2)
+"""Bounds of the KL-adaptive learning rate (rsl_rl's)."""
 
 
 def linear_schedule(start: float, end: float, iteration: int, num_iterations: int) -> float:
@@ -140,14 +161,28 @@ class PPO:
         self.autocast_dtype = autocast_dtype
         self.params = [p for p in policy.parameters() if p.requires_grad]
         self.optimizer = torch.optim.Adam(self.params, lr=config.lr)
+        self.adaptive_lr = config.lr
+        """The KL-adaptive learning rate (``lr_schedule = "adaptive"``), carried across iterations."""
 
     def schedules(self, iteration: int) -> tuple[float, float]:
-        """``(learning rate, entropy coefficient)`` used at ``iteration``."""
+        """``(learning rate, entropy coefficient)`` at the start of ``iteration``."""
         c = self.config
-        return (
-            linear_schedule(c.lr, c.lr_final, iteration, self.num_iterations),
-            linear_schedule(c.entropy_coef, c.entropy_coef_final, iteration, self.num_iterations),
+        lr = (
+            self.adaptive_lr
+            if c.lr_schedule == "adaptive"
+            else linear_schedule(c.lr, c.lr_final, iteration, self.num_iterations)
         )
+        return lr, linear_schedule(c.entropy_coef, c.entropy_coef_final, iteration, self.num_iterations)
+
+    def _adapt_lr(self, approx_kl: float) -> None:
+        """rsl_rl's KL-adaptive step of the learning rate after one minibatch."""
+        kl, target = approx_kl, self.config.desired_kl
+        if kl > 2.0 * target:
+            self.adaptive_lr = max(ADAPTIVE_LR_RANGE[0], self.adaptive_lr / 1.5)
+        elif 0.0 < kl < 0.5 * target:
+            self.adaptive_lr = min(ADAPTIVE_LR_RANGE[1], self.adaptive_lr * 1.5)
+        for group in self.optimizer.param_groups:
+            group["lr"] = self.adaptive_lr
 
     def autocast(self) -> contextlib.AbstractContextManager:
         """Autocast context for the forward pass (no-op when ``autocast_dtype`` is None)."""
@@ -226,20 +261,33 @@ class PPO:
                     term = ("surrogate loss", "value loss", "entropy", "gradient norm")[k]
                     raise NonFiniteLossError(term, iteration, epoch, mb, float(checked[k]))
                 self.optimizer.step()
+                self.policy.project_log_std_()
+                if c.lr_schedule == "adaptive":
+                    kl = terms["approx_kl"]
+                    if self.dist_info.enabled:
+                        kl = all_reduce_mean(kl.detach().float().reshape(1), self.dist_info)[0]
+                    self._adapt_lr(float(kl))
                 sums += torch.stack([terms[n].detach().float() for n in names[:-1]] + [grad_norm.float()])
                 count += 1
         stats = dict(zip(names, (sums / count).tolist(), strict=True))
+        mask = self.policy.action_mask
+        with torch.no_grad():
+            action_std = float(self.policy.std()[mask].mean())
         stats.update(
             lr=lr,
+            lr_end=float(self.optimizer.param_groups[0]["lr"]),
             entropy_coef=ent_coef,
+            action_std=action_std,
             explained_variance=explained_variance(storage.values, storage.returns),
         )
         return stats
 
     def state_dict(self) -> dict:
-        """Optimiser state (the schedule position is the iteration, saved by the trainer)."""
-        return {"optimizer": self.optimizer.state_dict()}
+        """Optimiser state and the adaptive learning rate (the linear schedules' position is the
+        iteration, saved by the trainer)."""
+        return {"optimizer": self.optimizer.state_dict(), "adaptive_lr": self.adaptive_lr}
 
     def load_state_dict(self, state: dict) -> None:
-        """Restore :meth:`state_dict`."""
+        """Restore :meth:`state_dict` (a checkpoint without ``adaptive_lr`` keeps the start value)."""
         self.optimizer.load_state_dict(state["optimizer"])
+        self.adaptive_lr = float(state.get("adaptive_lr", self.config.lr))

@@ -36,6 +36,8 @@ RANK_SEED_OFFSET = 1000
 """Rank r's environments are seeded with ``seed + RANK_SEED_OFFSET · r``."""
 CHECKPOINT_NAME = "checkpoint.pt"
 """File name of the rolling checkpoint inside ``log_dir``."""
+VALIDATION_LOG_NAME = "validation.jsonl"
+"""The validation results of a run (:mod:`leap.learn.validation`) inside ``log_dir``."""
 COMPACT_CHECKPOINT_NAME = "checkpoint.compact.pt"
 """Written next to an exact checkpoint when ``TrainConfig.compact_copy`` is set (docs/training.md)."""
 
@@ -97,6 +99,25 @@ class TrainResult:
     """Metrics of the last iteration."""
     checkpoint: Path | None
     """The last checkpoint written (rank 0), if any."""
+
+
+class _ValidationLog:
+    """``<log_dir>/validation.jsonl``: one line per validation (step, iteration and the ``val/`` scalars),
+    written whether or not TensorBoard is installed; a resume drops lines past its checkpoint."""
+
+    def __init__(self, log_dir: Path, resumed_at: int | None = None) -> None:
+        log_dir.mkdir(parents=True, exist_ok=True)
+        path = log_dir / VALIDATION_LOG_NAME
+        if resumed_at is not None:
+            truncate_jsonl(path, "step", resumed_at)
+        self._file = open(path, "a")  # closed in close()
+
+    def log(self, stats: dict[str, float], step: int, iteration: int) -> None:
+        self._file.write(json.dumps({"step": step, "iteration": iteration, **stats}) + "\n")
+        self._file.flush()
+
+    def close(self) -> None:
+        self._file.close()
 
 
 class _MetricLog:
@@ -191,7 +212,7 @@ def train(
     ppo = PPO(
         policy,
         cfg.ppo(),
-        num_iterations=num_iterations,
+        num_iterations=cfg.schedule_iterations(info.world_size),
         forward=forward,
         dist_info=info,
         autocast_dtype=autocast_dtype,
@@ -202,6 +223,17 @@ def train(
     resume_state = None
     if cfg.init_from is not None:
         pretrained_steps = _init_weights(policy, cfg)
+        if not cfg.restart_schedules:
+            # A warm start continues the schedules (and the budget) where its weights left them.
+            start = pretrained_steps // cfg.steps_per_iteration(info.world_size)
+            if start >= num_iterations:
+                raise ckpt.CheckpointError(
+                    f"init_from={cfg.init_from!r} was trained for {pretrained_steps} steps, the whole "
+                    f"budget total_steps={cfg.total_steps}: raise --total-steps, or pass "
+                    "--restart-schedules to start the schedules again"
+                )
+            # The run continues the loaded one: its steps count in global_step, not as a warm start.
+            global_step, pretrained_steps = pretrained_steps, 0
     if cfg.resume is not None:
         # Loaded on the CPU: RNG states must stay CPU tensors; load_state_dict moves the rest.
         resume_state = ckpt.load_checkpoint(cfg.resume, map_location="cpu")
@@ -262,6 +294,22 @@ def train(
             desc=f"leap-train {cfg.variant}",
         )
 
+    validator = None
+    if cfg.validate_every and info.is_main:
+        from leap.learn.validation import Validator
+
+        validator = Validator(cfg, device, seed=cfg.seed)
+    val_log = _ValidationLog(log_dir, global_step if cfg.resume is not None else None) if validator else None
+
+    def validate(iteration: int) -> dict[str, float]:
+        if validator is None:
+            D.barrier(info)
+            return {}
+        out = validator.run(policy, forward, ppo.autocast)
+        val_log.log(out, global_step, iteration)
+        D.barrier(info)
+        return out
+
     def save(iteration: int) -> Path | None:
         def gather_ranks(exact: bool) -> list | None:
             rank_state = {"env": env.state_dict(episodes=exact), "rng": ckpt.rng_state(gens)}
@@ -292,6 +340,7 @@ def train(
         D.barrier(info)
         return path
 
+    norm_reduce = (lambda t: D.all_reduce_mean(t, info)) if info.enabled else None
     stats: dict[str, float] = {}
     last_ckpt: Path | None = None
     iteration = start
@@ -299,7 +348,7 @@ def train(
         while iteration < num_iterations:
             t0 = time.perf_counter()
             obs, episode = _rollout(
-                env, forward, policy, storage, obs, cfg, gens["sample"], ppo.autocast, device
+                env, forward, policy, storage, obs, cfg, gens["sample"], ppo.autocast, device, norm_reduce
             )
             with torch.no_grad(), ppo.autocast():
                 last_values = forward(obs)[1].float()
@@ -317,6 +366,9 @@ def train(
                 rollout_s=t1 - t0,
                 update_s=t2 - t1,
             )
+            last = iteration == num_iterations
+            if cfg.validate_every and (iteration % cfg.validate_every == 0 or last):
+                stats.update(validate(iteration))
             if metric_log is not None:
                 metric_log.log(stats, global_step)
             if on_iteration is not None and info.is_main:
@@ -350,6 +402,8 @@ def train(
             bar.close()
         if metric_log is not None:
             metric_log.close()
+        if val_log is not None:
+            val_log.close()
     return TrainResult(
         iteration=iteration, global_step=global_step, policy=policy, stats=stats, checkpoint=last_ckpt
     )
@@ -379,14 +433,20 @@ def _to_cpu(obj: Any) -> Any:
     return obj
 
 
-def _rollout(env, forward, policy, storage, obs, cfg, generator, autocast, device):
-    """Collect ``cfg.rollout`` steps into ``storage``; returns the next obs and episode tallies."""
+def _rollout(env, forward, policy, storage, obs, cfg, generator, autocast, device, norm_reduce=None):
+    """Collect ``cfg.rollout`` steps into ``storage``; returns the next obs and episode tallies.
+
+    Every step's observation is merged into the policy's running input statistics (when it
+    normalises) before the forward pass that acts on it; the stored observations are raw, so the
+    PPO update standardises them with the statistics of the end of the rollout."""
     n = cfg.num_envs
-    # Tallies (tensors, no host sync): episodes ended, successes, falls, timeouts, return, length.
-    tally = torch.zeros(6, device=device)
+    # Tallies (tensors, no host sync): episodes ended, successes, falls, timeouts, return, length,
+    # summed length of the episodes that timed out.
+    tally = torch.zeros(7, device=device)
     difficulty = torch.zeros((), device=device)
     with torch.no_grad():
         for _ in range(cfg.rollout):
+            policy.update_normalization(obs, norm_reduce)
             with autocast():
                 mean, value = forward(obs)
             mean = mean.float()
@@ -407,6 +467,7 @@ def _rollout(env, forward, policy, storage, obs, cfg, generator, autocast, devic
                     (info["timeout"].float() * done).sum(),
                     (info["episode_return"].float() * done).sum(),
                     (info["episode_length"].float() * done).sum(),
+                    (info["episode_length"].float() * info["timeout"].float() * done).sum(),
                 ]
             )
             difficulty += info["difficulty"].float().mean()
@@ -418,9 +479,12 @@ def _episode_stats(episode: dict, info: D.DistInfo) -> dict[str, float]:
     packed = torch.cat([episode["tally"], episode["difficulty"][None]])
     if info.enabled:
         packed = D.all_reduce_mean(packed, info)  # means of sums: ratios below are unaffected
-    ended, success, fall, timeout, ret, length, difficulty = packed.tolist()
+    ended, success, fall, timeout, ret, length, timeout_length, difficulty = packed.tolist()
     rate = (lambda x: x / ended) if ended > 0 else (lambda x: math.nan)
     return {
+        # Of the steps of the episodes that ended this iteration, the share spent in episodes that
+        # timed out (an estimate of the samples spent on episodes that never finish).
+        "timeout_step_share": timeout_length / length if length > 0 else math.nan,
         "episodes": ended * info.world_size,
         "success_rate": rate(success),
         "fall_rate": rate(fall),

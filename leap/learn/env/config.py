@@ -14,7 +14,7 @@ from dataclasses import dataclass, field, replace
 from leap import constants as C
 from leap.camera import Intrinsics
 
-__all__ = ["EnvConfig", "Variant", "cpu_test_config", "default_config"]
+__all__ = ["ENV_LEGACY", "HISTORY_ACTIONS", "EnvConfig", "Variant", "cpu_test_config", "default_config"]
 
 
 class Variant(enum.StrEnum):
@@ -66,6 +66,19 @@ class EnvConfig:
     """Sweep tilt amplitude [rad] (§11: 30°, so tilt spans [−60°, 0°])."""
     sweep_tilt_period: float = 7.4
     """Sweep tilt period [s] (§11)."""
+    history_action: str = "command"
+    """What the robot state's action history holds (§9): 'command', the executed command after the
+    tanh squash (v [m/s], ψ̇, pan rate, tilt rate [rad/s]; bounded, whatever the policy's σ), or
+    'raw', the unbounded pre-squash action (configs pickled before this field load with 'raw')."""
+    stall_timeout_s: float | None = None
+    """Training-only truncation: an episode whose φ has not dropped below its best value for this
+    long [s] ends as a timeout (bootstrapped, and a struggling failure for the curriculum). None:
+    only the §5 time budget ends an episode (the paper's rule; evaluation always uses None)."""
+
+    def __setstate__(self, state: dict) -> None:
+        # A config pickled before a field existed gets the field's legacy value: an old checkpoint
+        # evaluates in the environment it was trained in.
+        object.__setattr__(self, "__dict__", {**ENV_LEGACY, **state})
 
     def __post_init__(self) -> None:
         if int(self.num_envs) < 1:
@@ -93,6 +106,18 @@ class EnvConfig:
             raise ValueError("gt_height_clip and phi_ratio_clip must be > 0")
         if not (self.sweep_pan_period > 0 and self.sweep_tilt_period > 0):
             raise ValueError("sweep periods must be > 0 s")
+        if self.history_action not in HISTORY_ACTIONS:
+            raise ValueError(f"history_action must be one of {HISTORY_ACTIONS}, got {self.history_action!r}")
+        if self.stall_timeout_s is not None and not (
+            math.isfinite(self.stall_timeout_s) and self.stall_timeout_s > self.dt
+        ):
+            raise ValueError(f"stall_timeout_s must be None or a finite time > dt [s], got {self.stall_timeout_s}")
+
+
+HISTORY_ACTIONS = ("command", "raw")
+"""Values of :attr:`EnvConfig.history_action`."""
+ENV_LEGACY = {"history_action": "raw", "stall_timeout_s": None}
+"""Values of :class:`EnvConfig` fields for configs pickled before those fields existed."""
 
 
 def default_config(**overrides) -> EnvConfig:

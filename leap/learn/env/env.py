@@ -88,7 +88,14 @@ _STATE_KEYS = (
     "phi0",
     "marker_z",
     "episode_return",
+    "phi_best",
+    "stall_t",
 )
+_OPTIONAL_STATE = ("phi_best", "stall_t")
+"""State keys added after the first exact-state layout: a state without them loads with fresh values."""
+STALL_PROGRESS = 0.05
+"""φ must drop this much [m] below its best value of the episode to count as progress (the
+training-only stall truncation, ``EnvConfig.stall_timeout_s``)."""
 
 
 class NavEnv:
@@ -179,6 +186,11 @@ class NavEnv:
         self.phi0 = torch.zeros(n, **f32)
         self.marker_z = torch.zeros(n, **f32)
         self.episode_return = torch.zeros(n, **f32)
+        self.phi_best = torch.zeros(n, **f32)
+        self.stall_t = torch.zeros(n, dtype=torch.int64, device=dev)
+        self._stall_steps = (
+            None if cfg.stall_timeout_s is None else max(1, math.ceil(cfg.stall_timeout_s / cfg.dt - 1e-6))
+        )
 
     # -- interface ------------------------------------------------------------------------------
     @property
@@ -253,7 +265,11 @@ class NavEnv:
         rew = step_reward(phi_prev, self.phi, pool.phi_spawn[self.tile], fall)
         self.t = self.t + 1
         timeout = (self.t >= self.budget) & ~(success | fall)
-        new = torch.cat([actions, body.speed[:, None], body.yaw_rate[:, None]], dim=1)  # a_{t−1}, v_t, ψ̇_t
+        stalled = self._stalled(success | fall)
+        if stalled is not None:
+            timeout = timeout | stalled
+        executed = torch.cat([cmd[:, :2], rates], dim=1) if cfg.history_action == "command" else actions
+        new = torch.cat([executed, body.speed[:, None], body.yaw_rate[:, None]], dim=1)  # a_{t−1}, v_t, ψ̇_t
         self.history = torch.cat([new[:, None], self.history[:, :-1]], dim=1)
         self.episode_return = self.episode_return + rew
 
@@ -272,14 +288,28 @@ class NavEnv:
             "episode_return": self.episode_return.clone(),
             "final_xy": self.xy.clone(),
             "final_phi": self.phi.clone(),
+            "stalled": stalled if stalled is not None else torch.zeros_like(done),
         }
         # The step's one host sync (docs/environment.md "Step cost"): the finished environments
         # are re-rendered and re-integrated as a subset, whose size the host must know. It
         # replaces a separate `done.any()` read; a step where no episode ends costs just this.
         idx = done.nonzero()[:, 0]
         if idx.numel():
-            obs = self._reset_done(done, idx, obs, success=success, fall=fall, timeout=timeout)
+            obs = self._reset_done(
+                done, idx, obs, success=success, fall=fall, timeout=timeout, stalled=info["stalled"]
+            )
         return obs, rew, success | fall, timeout, info
+
+    def _stalled(self, ended: torch.Tensor) -> torch.Tensor | None:
+        """The training-only stall rule (``EnvConfig.stall_timeout_s``): episodes, not otherwise
+        ``ended``, whose φ has not dropped :data:`STALL_PROGRESS` below its best for the stall time.
+        Updates the best φ and the stall counters; None when the rule is off."""
+        if self._stall_steps is None:
+            return None
+        better = self.phi < self.phi_best - STALL_PROGRESS
+        self.phi_best = torch.where(better, self.phi, self.phi_best)
+        self.stall_t = torch.where(better, 0, self.stall_t + 1)
+        return (self.stall_t >= self._stall_steps) & ~ended
 
     def _advance_body(self, u: torch.Tensor) -> BodyAdvance:
         """Move the body by one control step under the smoothed command ``u`` (the body model).
@@ -321,13 +351,15 @@ class NavEnv:
         success: torch.Tensor,
         fall: torch.Tensor,
         timeout: torch.Tensor,
+        stalled: torch.Tensor,
     ) -> dict[str, torch.Tensor]:
         """Curriculum update and in-place restart of the finished environments ``idx`` (= the
-        indices of ``done``); returns a copy of ``obs`` with their rows replaced."""
+        indices of ``done``); returns a copy of ``obs`` with their rows replaced. A stalled episode
+        (training-only truncation) counts as a struggling failure."""
         self.curriculum.update(
             done,
             success=success,
-            struggle=struggling(fall=fall, timeout=timeout, phi_end=self.phi, phi0=self.phi0),
+            struggle=struggling(fall=fall, timeout=timeout, phi_end=self.phi, phi0=self.phi0) | stalled,
         )
         self._start_episodes(done, idx)
         fresh = self._observe(idx)
@@ -387,6 +419,8 @@ class NavEnv:
         phi = pool.phi_at(self.tile, self.xy)
         self.phi = keep(phi, self.phi)
         self.phi0 = keep(phi, self.phi0)
+        self.phi_best = keep(phi, self.phi_best)
+        self.stall_t = keep(0, self.stall_t)
         phi_star = pool.phi_spawn[self.tile]
         phi_budget = torch.where(torch.isfinite(self.phi0), self.phi0, phi_star)  # guard a spawn in F
         self.budget = keep(time_budget_steps(phi_budget, phi_star, cfg.dt), self.budget)
@@ -542,6 +576,8 @@ class NavEnv:
             return
         for k in _STATE_KEYS:
             cur = getattr(self, k)
+            if k in _OPTIONAL_STATE and k not in d:
+                continue
             v = torch.as_tensor(d[k]).to(device=self.device, dtype=cur.dtype)
             if v.shape != cur.shape:
                 raise ValueError(f"state[{k!r}] must have shape {tuple(cur.shape)}, got {tuple(v.shape)}")

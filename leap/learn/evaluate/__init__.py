@@ -23,8 +23,8 @@ of several spawn distances share batches (the robustness sweep runs its points a
 
 Modules (one concern each; every name below is re-exported here, and ``leap-eval`` is :func:`main`):
 
-* :mod:`.runs` — :class:`Run`, the controllers, :func:`planner_runs`, the loading of checkpoints and
-  shipped policies;
+* :mod:`.runs` — :class:`Run`, the controllers (a policy's mean or sampled actions, :func:`with_action`),
+  :func:`planner_runs`, the loading of checkpoints and shipped policies;
 * :mod:`.episodes` — :class:`PinnedNavEnv`, :class:`GazeHistogram`, :class:`EpisodeTrace`,
   :func:`run_episodes`;
 * :mod:`.protocol` — held-out layouts, :class:`EvalConfig`, :class:`EvalResult`, :func:`evaluate`;
@@ -46,8 +46,10 @@ from leap.learn.evaluate.episodes import _record_step as _record_step
 from leap.learn.evaluate.merge import PROTOCOL_FIELDS as PROTOCOL_FIELDS
 from leap.learn.evaluate.merge import load_results, merge_results, write_merged
 from leap.learn.evaluate.protocol import (
+    EVAL_ACTIONS,
     ROBUSTNESS_DIFFICULTIES,
     EvalConfig,
+    action_runs,
     check_heldout,
     evaluate,
     heldout_seeds,
@@ -64,17 +66,27 @@ from leap.learn.evaluate.report import results_json as results_json
 from leap.learn.evaluate.report import row_label as row_label
 from leap.learn.evaluate.report import write_outputs as write_outputs
 from leap.learn.evaluate.report import write_text_atomic as write_text_atomic
+from leap.learn.evaluate.runs import ACTIONS as ACTIONS
 from leap.learn.evaluate.runs import PLANNER_CAMERA as PLANNER_CAMERA
 from leap.learn.evaluate.runs import PLANNER_RESOLUTION as PLANNER_RESOLUTION
+from leap.learn.evaluate.runs import SAMPLED_SUFFIX as SAMPLED_SUFFIX
 from leap.learn.evaluate.runs import SHIPPED_PREFIX as SHIPPED_PREFIX
 from leap.learn.evaluate.runs import SHIPPED_SETS as SHIPPED_SETS
-from leap.learn.evaluate.runs import Controller, PolicyController, Run, load_policy_run, planner_runs
+from leap.learn.evaluate.runs import (
+    Controller,
+    PolicyController,
+    Run,
+    load_policy_run,
+    planner_runs,
+    with_action,
+)
 from leap.learn.evaluate.runs import _train_config_from_repr as _train_config_from_repr
 from leap.learn.evaluate.runs import resolve_checkpoint as resolve_checkpoint
 from leap.learn.evaluate.runs import shipped_name as shipped_name
 from leap.learn.evaluate.runs import shipped_policies as shipped_policies
 
 __all__ = [
+    "EVAL_ACTIONS",
     "ROBUSTNESS_DIFFICULTIES",
     "VARIANT_ORDER",
     "Controller",
@@ -84,6 +96,7 @@ __all__ = [
     "PinnedNavEnv",
     "PolicyController",
     "Run",
+    "action_runs",
     "check_heldout",
     "evaluate",
     "heldout_seeds",
@@ -97,5 +110,6 @@ __all__ = [
     "run_episodes",
     "summarize",
     "summarize_robustness",
+    "with_action",
     "write_merged",
 ]

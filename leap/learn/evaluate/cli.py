@@ -10,7 +10,7 @@ import torch
 
 from leap import constants as C
 from leap.learn.evaluate.merge import write_merged
-from leap.learn.evaluate.protocol import ROBUSTNESS_DIFFICULTIES, EvalConfig, evaluate
+from leap.learn.evaluate.protocol import EVAL_ACTIONS, ROBUSTNESS_DIFFICULTIES, EvalConfig, evaluate
 from leap.learn.evaluate.report import markdown_table, summarize, write_outputs
 from leap.learn.evaluate.runs import (
     PLANNER_CAMERA,
@@ -103,6 +103,14 @@ def _parser() -> argparse.ArgumentParser:
         metavar=("W", "H"),
         help="planner image size [px] (D435 field of view)",
     )
+    p.add_argument(
+        "--action",
+        default="mean",
+        choices=list(EVAL_ACTIONS),
+        help="how checkpoints act: mean (the Gaussian mean, deployment; default), sample (mean + "
+        "std · N(0, 1) as in training; rows <variant>+sampled) or both (each checkpoint twice, paired "
+        "episodes, side by side); the planner is evaluated once",
+    )
     p.add_argument("--eval-seed", type=int, default=0)
     p.add_argument("--batch-size", type=int, default=64, help="environments stepped at once")
     p.add_argument(
@@ -160,6 +168,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             backend=args.backend,
             device=args.device,
             max_steps=args.max_steps,
+            action=args.action,
         )
         runs = [load_policy_run(p, device=args.device) for p in args.checkpoint]
         if args.planner:
@@ -168,7 +177,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             )
         say = None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
         result = evaluate(runs, cfg, progress=say)
-        paths = write_outputs(result, runs, args.out)
+        paths = write_outputs(result, result.runs, args.out)
     except (ValueError, FileNotFoundError) as e:
         print(f"leap-eval: error: {e}", file=sys.stderr)
         return 2

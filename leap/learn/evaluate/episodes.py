@@ -268,6 +268,8 @@ def run_episodes(
         # the spawns (and §5 time budgets) of reset() follow each row's d
         env.curriculum.load_state_dict({"difficulty": torch.tensor([diffs[i] for i in chunk]), "step": 0.0})
         ctrl = run.make_controller()
+        if hasattr(ctrl, "seed_batch"):  # a stochastic controller's noise follows the batch (runs.py)
+            ctrl.seed_batch(seed)
         obs = env.reset()
         running = torch.ones(n, dtype=torch.bool, device=env.device)
         ctrl.reset(env, running.clone())

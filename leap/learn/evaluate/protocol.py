@@ -5,15 +5,19 @@ and :func:`evaluate` (the main protocol and the robustness sweep for every run).
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from leap import constants as C
 from leap.learn.env import TilePool
 from leap.learn.evaluate.episodes import EpisodeTrace, GazeHistogram, run_episodes
-from leap.learn.evaluate.runs import Run
+from leap.learn.evaluate.runs import Run, with_action
 
 ROBUSTNESS_DIFFICULTIES = tuple(round(0.1 * k, 1) for k in range(1, 11))
 """Spawn distances d of Fig. 5 (§12): 0.1, 0.2, …, 1.0."""
+
+EVAL_ACTIONS = ("mean", "sample", "both")
+"""Values of :attr:`EvalConfig.action`: checkpoints act with the Gaussian mean, a sample of it, or
+both (every checkpoint run evaluated twice, the sampled rows named ``<variant>+sampled``)."""
 
 
 # -- held-out layouts -----------------------------------------------------------------------------
@@ -103,8 +107,16 @@ class EvalConfig:
     """Torch device of environments and policies."""
     max_steps: int | None = None
     """Optional per-episode cap [control steps] for quick runs (capped episodes count as timeouts)."""
+    action: str = "mean"
+    """How checkpoint runs act (:data:`EVAL_ACTIONS`): 'mean' (the Gaussian mean, deployment §10),
+    'sample' (mean + std · N(0, 1) as in PPO's rollouts; rows ``<variant>+sampled``) or 'both' (each
+    checkpoint run twice, paired: same run seed, same spawns). Planner runs are evaluated once."""
 
     def __post_init__(self) -> None:
+        if self.action not in EVAL_ACTIONS:
+            raise ValueError(
+                f"action must be one of {', '.join(map(repr, EVAL_ACTIONS))}; got {self.action!r}"
+            )
         check_families(self.families)
         for name in (
             "layouts",
@@ -142,6 +154,31 @@ class EvalResult:
     """Per row name (first seed): traces keyed by (family, episode) on each family's first layout."""
     tiles: dict[float, list]
     """Held-out solved tiles per resolution, family-major."""
+    runs: list[Run] = field(default_factory=list)
+    """The runs evaluated, in order (:func:`action_runs` of the given ones: sampled twins included)."""
+
+
+def action_runs(runs: Sequence[Run], action: str) -> list[Run]:
+    """The runs an evaluation with ``EvalConfig.action = action`` evaluates.
+
+    'mean': ``runs`` as given; 'sample': each checkpoint run replaced by its sampling twin
+    (:func:`~leap.learn.evaluate.runs.with_action`, row ``<name>+sampled``, same seed); 'both': each
+    checkpoint run followed by its twin. Planner runs appear once, unchanged, in every mode.
+
+    Raises:
+        ValueError: ``action`` is not one of :data:`EVAL_ACTIONS`.
+    """
+    if action not in EVAL_ACTIONS:
+        raise ValueError(f"action must be one of {', '.join(map(repr, EVAL_ACTIONS))}; got {action!r}")
+    out: list[Run] = []
+    for r in runs:
+        if r.policy is None or action == "mean":
+            out.append(r)
+        elif action == "sample":
+            out.append(with_action(r, "sample"))
+        else:
+            out += [r, with_action(r, "sample")]
+    return out
 
 
 def _rows(
@@ -162,15 +199,18 @@ def evaluate(
     """Run the main protocol (and the robustness sweep) for every run (§12).
 
     Args:
-        runs: The agents; rows of the same name are seeds of one table row.
-        config: Sizes, seeds, backend and device.
+        runs: The agents; rows of the same name are seeds of one table row. ``config.action``
+            decides how checkpoint runs act (:func:`action_runs`: with 'both', each is evaluated
+            with the mean and, as row ``<name>+sampled`` with the same seed, with sampled actions).
+        config: Sizes, seeds, backend, device and action mode.
         progress: Called with a one-line message before each run and protocol (e.g. ``print``).
 
     Returns:
-        The :class:`EvalResult`.
+        The :class:`EvalResult` (its ``runs``: the runs evaluated).
     """
     if not runs:
         raise ValueError("runs must hold at least one run (a checkpoint or the planner)")
+    runs = action_runs(runs, config.action)
     keys = [(r.name, r.seed) for r in runs]
     if len(set(keys)) != len(keys):
         raise ValueError(
@@ -180,7 +220,7 @@ def evaluate(
     seeds = heldout_seeds(cfg.layouts)
     tiles: dict[float, list] = {}
     pools: dict[tuple[float, str | None], TilePool] = {}
-    result = EvalResult(config=cfg, episodes=[], robustness=[], gaze={}, traces={}, tiles=tiles)
+    result = EvalResult(config=cfg, episodes=[], robustness=[], gaze={}, traces={}, tiles=tiles, runs=runs)
     for run in runs:
         check_heldout(seeds, run.training_seeds)
         backend = cfg.backend if cfg.backend is not None else run.backend

@@ -15,21 +15,28 @@ import numpy as np
 
 from leap._io import write_text_atomic
 from leap.learn.evaluate.protocol import EvalConfig, EvalResult, heldout_seeds
-from leap.learn.evaluate.runs import Run
+from leap.learn.evaluate.runs import SAMPLED_SUFFIX, Run
 from leap.learn.planner import PLANNER_PREFIX
 
 VARIANT_ORDER = ("passive", "sweep", "active", "gt")
 """Row order of the paper's Table I (§11)."""
 
+_SHOWN = ("active", f"active{SAMPLED_SUFFIX}", "gt", f"gt{SAMPLED_SUFFIX}")
+"""Rows Fig. 4 and the episode strip prefer, in order (then the planner's active gaze, else the first)."""
+
 
 # -- summaries ------------------------------------------------------------------------------------
 def _row_order(names: Sequence[str]) -> list[str]:
-    """Rows in Table I order: passive, sweep, active, gt; then the planner rows in the same gaze order."""
+    """Rows in Table I order: passive, sweep, active, gt (each ``<variant>+sampled`` row right after
+    its mean row); then the planner rows in the same gaze order."""
 
-    def key(name: str) -> tuple[int, int, str]:
-        base = name[len(PLANNER_PREFIX) :] if name.startswith(PLANNER_PREFIX) else name
+    def key(name: str) -> tuple[int, int, str, int]:
+        sampled = name.endswith(SAMPLED_SUFFIX)
+        unsuffixed = name[: -len(SAMPLED_SUFFIX)] if sampled else name
+        planner = unsuffixed.startswith(PLANNER_PREFIX)
+        base = unsuffixed[len(PLANNER_PREFIX) :] if planner else unsuffixed
         idx = VARIANT_ORDER.index(base) if base in VARIANT_ORDER else len(VARIANT_ORDER)
-        return (int(name.startswith(PLANNER_PREFIX)), idx, name)
+        return (int(planner), idx, unsuffixed, int(sampled))
 
     return sorted(set(names), key=key)
 
@@ -122,6 +129,9 @@ def row_label(name: str) -> str:
     labels = {"passive": "Passive", "sweep": "Sweep", "active": "Active (**LEAP**)", "gt": "GT (oracle)"}
     if name.startswith(PLANNER_PREFIX):
         return f"`{name}` (scripted baseline)"
+    if name.endswith(SAMPLED_SUFFIX):
+        base = name[: -len(SAMPLED_SUFFIX)]
+        return f"{labels.get(base, base)}, sampled actions"
     return labels.get(name, name)
 
 
@@ -162,6 +172,13 @@ def markdown_table(
             f"| {row_label(name)} | {_pm(st['fall'])} | {_pm(st['timeout'])} | {_pm(st['out_of_tile'])} | "
             f"{_pm(st['median_time_to_goal'])} | {st['episodes']} |"
         )
+    if any(n.endswith(SAMPLED_SUFFIX) for n in summary):
+        lines += [
+            "",
+            f"*Sampled actions* (`<variant>{SAMPLED_SUFFIX}` rows): actions drawn from the policy's "
+            "Gaussian (mean + std · N(0, 1), as in training); the other checkpoint rows act with its "
+            "mean (deployment). A mean row and its sampled row ran the same episodes (seeds, spawns).",
+        ]
     if any(n.startswith(PLANNER_PREFIX) for n in summary):
         lines += [
             "",
@@ -184,14 +201,15 @@ def json_safe(x: Any) -> Any:
 
 
 def runs_json(runs: Sequence[Run]) -> list[dict[str, Any]]:
-    """What a results file records of each evaluated run: name, seed, source, variant, tile
-    resolution and image size."""
+    """What a results file records of each evaluated run: name, seed, source, variant, action mode
+    ('mean' or 'sample'; None for the scripted planner), tile resolution and image size."""
     return [
         {
             "name": r.name,
             "seed": r.seed,
             "source": r.source,
             "variant": r.variant.value,
+            "action": None if r.source == "planner" else r.action,
             "resolution": r.resolution,
             "camera": [r.env.camera.width, r.env.camera.height],
         }
@@ -217,8 +235,12 @@ def gaze_traces_json(result: EvalResult) -> dict[str, dict[str, Any]]:
 
 
 def results_json(result: EvalResult, runs: Sequence[Run]) -> str:
-    """The JSON document: settings, runs, summaries, gaze histograms and every episode's outcome."""
+    """The JSON document: settings, runs, summaries, gaze histograms and every episode's outcome.
+
+    ``runs`` are the runs given to :func:`evaluate`; where set, ``result.runs`` (what it evaluated,
+    sampled twins included) is recorded instead."""
     cfg = result.config
+    runs = result.runs or runs
     doc = {
         "protocol": "SPEC §12",
         "config": {k: getattr(cfg, k) for k in cfg.__dataclass_fields__},
@@ -249,6 +271,7 @@ def write_outputs(result: EvalResult, runs: Sequence[Run], out_dir: str | os.Pat
 
     out = Path(out_dir)
     cfg = result.config
+    runs = result.runs or runs
     paths = {
         "table": write_text_atomic(
             out / "table.md",
@@ -268,7 +291,7 @@ def write_outputs(result: EvalResult, runs: Sequence[Run], out_dir: str | os.Pat
     )
     # Fig. 4 and the strip show one row: the learned gaze if present, else the planner's active gaze.
     shown = next(
-        (n for n in ("active", "gt", f"{PLANNER_PREFIX}active") if n in result.traces),
+        (n for n in (*_SHOWN, f"{PLANNER_PREFIX}active") if n in result.traces),
         next(iter(result.traces)),
     )
     run = next(r for r in runs if r.name == shown)

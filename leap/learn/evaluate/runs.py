@@ -12,6 +12,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Protocol
 
+import numpy as np
 import torch
 
 from leap import constants as C
@@ -28,7 +29,12 @@ PLANNER_CAMERA = (40, 24)
 
 # -- controllers ----------------------------------------------------------------------------------
 class Controller(Protocol):
-    """What drives an evaluation environment: a trained policy or the scripted planner."""
+    """What drives an evaluation environment: a trained policy or the scripted planner.
+
+    A controller may also define ``seed_batch(seed: int)``: :func:`~leap.learn.evaluate.run_episodes`
+    calls it (where present) with the batch's environment seed before the batch's first reset, so a
+    stochastic controller draws its own noise reproducibly per batch (:class:`PolicyController`).
+    """
 
     def reset(self, env: NavEnv, mask: torch.Tensor) -> None:
         """The environments in ``mask`` (N,) bool start new episodes."""
@@ -37,22 +43,69 @@ class Controller(Protocol):
         """Raw actions, shape (N, 4), float32, on ``env.device``."""
 
 
+ACTIONS = ("mean", "sample")
+"""How a policy acts in an evaluation: the Gaussian's mean (deployment, §10) or a sample of it (as in
+PPO's rollouts)."""
+
+SAMPLED_SUFFIX = "+sampled"
+"""Row-name suffix of a checkpoint evaluated with sampled actions (``active+sampled``)."""
+
+_NOISE_KEY = 0x5A3D
+"""Extra SeedSequence entry of the action noise: its stream is independent of the environment's."""
+
+
 class PolicyController:
-    """Deterministic actor of a trained ``ActorCritic`` (the Gaussian mean, §10 deployment).
+    """Actor of a trained ``ActorCritic``: the Gaussian mean (§10 deployment) or a sample of it.
+
+    ``action="mean"`` returns ``policy.act_deterministic(obs)`` (the default, and the only behaviour
+    before sampled evaluation existed). ``action="sample"`` returns ``policy.sample(mean, g)``: mean +
+    std · N(0, 1), masked by ``policy.action_mask`` — the actions PPO trained with — drawn from a
+    private ``torch.Generator`` on the mean's device seeded from ``SeedSequence([seed, batch seed,
+    key])``; the batch seed is the environment seed :func:`run_episodes` passes to :meth:`seed_batch`
+    (itself derived from the eval seed, the run seed and the batch), so evaluations are reproducible
+    and neither the global RNG nor the environment's streams are touched.
 
     Args:
         policy: The trained actor-critic (evaluation mode is set here).
+        action: 'mean' or 'sample' (:data:`ACTIONS`).
+        seed: Base seed of the action noise (a checkpoint's run seed); unused by 'mean'.
+
+    Raises:
+        ValueError: ``action`` is not one of :data:`ACTIONS`.
     """
 
-    def __init__(self, policy: torch.nn.Module) -> None:
+    def __init__(self, policy: torch.nn.Module, *, action: str = "mean", seed: int = 0) -> None:
+        if action not in ACTIONS:
+            raise ValueError(f"action must be one of {', '.join(map(repr, ACTIONS))}; got {action!r}")
         self.policy = policy.eval()
+        self.action = action
+        self.seed = int(seed)
+        self._batch_seed: int | None = None
+        self._generator: torch.Generator | None = None
+
+    def seed_batch(self, seed: int) -> None:
+        """Seed the action noise of the batch whose environment seed is ``seed`` (sampled mode)."""
+        self._batch_seed = int(seed)
+        self._generator = None
 
     def reset(self, env: NavEnv, mask: torch.Tensor) -> None:
-        """Stateless: nothing to forget."""
+        """Stateless policy: nothing to forget (the noise stream runs on across episodes)."""
+
+    def _noise(self, device: torch.device) -> torch.Generator:
+        if self._generator is None or self._generator.device != device:
+            entropy = [self.seed % 2**32, _NOISE_KEY]
+            if self._batch_seed is not None:
+                entropy.insert(1, self._batch_seed % 2**32)
+            state = int(np.random.SeedSequence(entropy).generate_state(1, np.uint64)[0] % 2**63)
+            self._generator = torch.Generator(device=device).manual_seed(state)
+        return self._generator
 
     @torch.no_grad()
     def act(self, env: NavEnv, obs: dict[str, torch.Tensor]) -> torch.Tensor:
-        return self.policy.act_deterministic(obs).float()
+        mean = self.policy.act_deterministic(obs).float()
+        if self.action == "mean":
+            return mean
+        return self.policy.sample(mean, self._noise(mean.device)).float()
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -75,10 +128,45 @@ class Run:
     """Tile seeds the agent was trained on (checked disjoint from the held-out layouts)."""
     backend: str | None = None
     """Backend the agent was trained with (used unless the evaluation names one)."""
+    policy: torch.nn.Module | None = field(default=None, repr=False, compare=False)
+    """The trained actor-critic of a checkpoint run (None: the planner); :func:`with_action` reads it."""
+    action: str = "mean"
+    """How a checkpoint run acts: 'mean' or 'sample' (:data:`ACTIONS`); planner runs keep 'mean'."""
+
+    def __post_init__(self) -> None:
+        if self.action not in ACTIONS:
+            raise ValueError(f"action must be one of {', '.join(map(repr, ACTIONS))}; got {self.action!r}")
 
     @property
     def variant(self) -> Variant:
         return self.env.variant
+
+
+def with_action(run: Run, action: str) -> Run:
+    """``run`` acting with ``action`` ('mean' or 'sample', :data:`ACTIONS`).
+
+    A checkpoint run (``run.policy`` set) with 'sample' becomes the row ``<name>+sampled``
+    (:data:`SAMPLED_SUFFIX`) with the same seed — so its episodes get the same environment seeds, and
+    hence the same spawns, as the mean row's — and a :class:`PolicyController` drawing actions seeded
+    from that seed. 'mean' returns a checkpoint run unchanged; planner runs (no policy) are returned
+    unchanged in both modes.
+
+    Raises:
+        ValueError: ``action`` is not one of :data:`ACTIONS`, or 'mean' is asked of a sampling run.
+    """
+    if action not in ACTIONS:
+        raise ValueError(f"action must be one of {', '.join(map(repr, ACTIONS))}; got {action!r}")
+    if run.policy is None or action == run.action:
+        return run
+    if run.action != "mean":
+        raise ValueError(f"run {run.name!r} already acts with {run.action!r}")
+    policy, seed = run.policy, run.seed
+    return replace(
+        run,
+        name=f"{run.name}{SAMPLED_SUFFIX}",
+        action=action,
+        make_controller=lambda: PolicyController(policy, action=action, seed=seed),
+    )
 
 
 def planner_runs(
@@ -206,7 +294,8 @@ def load_policy_run(path: str | os.PathLike, *, device: str = "cpu") -> Run:
     """A :class:`Run` from a ``leap-train`` checkpoint or policy file (policy weights + its saved config).
 
     The environment (image size, variant, sweep parameters, ...) and the tile resolution are the
-    checkpoint's; the row name is its variant and the seed its training seed. ``path`` may be
+    checkpoint's; the row name is its variant and the seed its training seed; the run acts with the
+    Gaussian mean (:func:`with_action` makes its sampling twin). ``path`` may be
     ``shipped:<variant>`` (:func:`resolve_checkpoint`).
 
     Raises:
@@ -237,4 +326,5 @@ def load_policy_run(path: str | os.PathLike, *, device: str = "cpu") -> Run:
         source=str(path),
         training_seeds=tuple(int(s) for s in cfg.tile_seeds),
         backend=cfg.backend,
+        policy=policy,
     )
