@@ -8,7 +8,9 @@
 * :func:`plot_episode_strip` — frames of one episode: depth image, fine and coarse belief map
   (μ̂ where observed) and the gaze on the heightmap;
 * :func:`plot_training_curves` — curriculum difficulty, success, fall rate and return against
-  environment steps, one line per run (:func:`read_training_log` reads a ``leap-train`` log dir).
+  environment steps, one line per run (:func:`read_training_log` reads a ``leap-train`` log dir),
+  plus the periodic fixed-d validation (:mod:`leap.learn.curves`), action σ and the timed-out
+  step share where the runs logged them.
 
 Matplotlib is used through :class:`matplotlib.figure.Figure` with the Agg canvas (no pyplot
 state, no display), and every PNG is written atomically (temporary file + ``os.replace``).
@@ -34,6 +36,7 @@ from matplotlib.ticker import FormatStrFormatter
 
 from leap import constants as C
 from leap._io import atomic_output
+from leap.learn.curves import std_error, validation_distances, validation_table
 
 __all__ = [
     "plot_episode_strip",
@@ -471,17 +474,75 @@ def read_training_log(log_dir: str | os.PathLike) -> dict[str, list[float]]:
     return out
 
 
+EXTRA_CURVE_PANELS: tuple[tuple[str, str], ...] = (
+    ("action_std", "action σ (mean of controlled channels)"),
+    ("timeout_step_share", "step share of timed-out episodes"),
+)
+"""(scalar, axis label) of the panels :func:`plot_training_curves` adds when some run logged them."""
+VALIDATION_PANEL = "validation success (fixed d, mean action; ±1 s.e.)"
+"""Title of the validation panel of :func:`plot_training_curves` (drawn when some run logged
+``val/d{d}/success``, :mod:`leap.learn.curves`)."""
+_VAL_STYLES = (("-", "o"), ("--", "s"), (":", "^"), ("-.", "D"), ((0, (5, 1, 1, 1)), "v"))
+
+
+def _smoothed(y: np.ndarray, smooth: int) -> np.ndarray:
+    """Trailing moving average over ``smooth`` iterations that skips NaN (1: ``y`` itself)."""
+    if smooth <= 1 or not y.size:
+        return y
+    kernel = np.ones(min(smooth, y.size))
+    num = np.convolve(np.nan_to_num(y), kernel)[: y.size]
+    den = np.convolve(np.isfinite(y).astype(np.float64), kernel)[: y.size]
+    return np.where(den > 0, num / np.maximum(den, 1), np.nan)
+
+
+def _plot_validation(ax, runs: Mapping[str, Mapping[str, list[float]]], scale: float, unit: str) -> None:
+    """Validation success against env steps: one colour per run, one line style per d, markers at
+    the logged points only (joined across the iterations without validation), ±1 s.e. band."""
+    labels = sorted({lb for log in runs.values() for lb in validation_distances(log)}, key=float)
+    style = {lb: _VAL_STYLES[i % len(_VAL_STYLES)] for i, lb in enumerate(labels)}
+    for k, (name, log) in enumerate(runs.items()):
+        rows = validation_table(log)
+        c = _color(name, k)
+        for lb in labels:
+            mine = [r for r in rows if r["d"] == float(lb)]
+            if not mine:
+                continue
+            x = np.array([r["step"] for r in mine], np.float64) / scale
+            p = np.array([r["success"] for r in mine], np.float64)
+            se = np.array([std_error(r["success"], r["episodes"]) for r in mine], np.float64)
+            ls, marker = style[lb]
+            ax.plot(x, p, ls=ls, marker=marker, ms=4, lw=1.3, color=c, alpha=0.9)
+            if np.isfinite(se).any():
+                ax.fill_between(x, p - se, p + se, color=c, alpha=0.15, lw=0)
+    handles = [
+        Line2D([], [], color="k", ls=style[lb][0], marker=style[lb][1], ms=4, label=f"d = {lb}")
+        for lb in labels
+    ]
+    ax.legend(handles=handles, loc="best", fontsize=8, title="spawn distance", title_fontsize=8)
+    ax.set_title(VALIDATION_PANEL, fontsize=9)
+    ax.set_ylabel("validation success rate")
+    ax.set_ylim(-0.03, 1.03)
+    ax.set_xlabel(f"environment steps [{unit}]")
+    ax.grid(alpha=0.3)
+
+
 def plot_training_curves(
     runs: Mapping[str, Mapping[str, list[float]]], *, title: str | None = None, smooth: int = 1
 ) -> Figure:
     """Training curves of several runs (e.g. the four variants), one line per run in each of the
     :data:`CURVE_PANELS`, against environment steps.
 
+    Runs that logged more get more panels (3 or 4 columns, after the four): the periodic validation
+    (:mod:`leap.learn.curves`; success per fixed spawn distance d, next to the curriculum
+    difficulty, unsmoothed) when some run has ``val/d{d}/success`` keys, and each of the
+    :data:`EXTRA_CURVE_PANELS` that some run logged. A set of runs with none of these draws the
+    four panels in 2 × 2.
+
     Args:
         runs: Name → :func:`read_training_log` result (needs ``step``; a missing scalar leaves its
             panel empty for that run).
         title: Figure title.
-        smooth: Trailing moving-average window [iterations] (1: raw).
+        smooth: Trailing moving-average window [iterations] (1: raw) of the per-iteration scalars.
 
     Returns:
         The figure (save with :func:`save_png`).
@@ -495,23 +556,31 @@ def plot_training_curves(
             raise ValueError(f"runs[{name!r}] has no 'step' list")
     top = max((max(log["step"], default=0.0) for log in runs.values()), default=0.0)
     scale, unit = (1e6, "M") if top >= 1e6 else (1e3, "k")
-    fig = Figure(figsize=(11, 6.5), layout="constrained")
-    axes = fig.subplots(2, 2).ravel()
+    panels: list[tuple[str, str] | None] = list(CURVE_PANELS)
+    if any(validation_distances(log) for log in runs.values()):
+        panels.insert(1, None)  # the validation panel, beside the difficulty
+    panels += [p for p in EXTRA_CURVE_PANELS if any(p[0] in log for log in runs.values())]
+    cols = 2 if len(panels) == 4 else 3 if len(panels) <= 6 else 4
+    rows = math.ceil(len(panels) / cols)
+    fig = Figure(figsize=(5.5 * cols - 0.5 * (cols - 2), 3.25 * rows), layout="constrained")
+    axes = fig.subplots(rows, cols, squeeze=False).ravel()
+    for ax in axes[len(panels) :]:
+        ax.axis("off")
     for k, (name, log) in enumerate(runs.items()):
         steps = np.asarray(log["step"], np.float64)
-        for ax, (key, label) in zip(axes, CURVE_PANELS, strict=True):
-            if key not in log:
+        for ax, panel in zip(axes, panels, strict=False):
+            if panel is None or panel[0] not in log:
                 continue
-            y = np.asarray(log[key], np.float64)
-            if smooth > 1 and y.size:
-                kernel = np.ones(min(smooth, y.size))
-                num = np.convolve(np.nan_to_num(y), kernel)[: y.size]
-                den = np.convolve(np.isfinite(y).astype(np.float64), kernel)[: y.size]
-                y = np.where(den > 0, num / np.maximum(den, 1), np.nan)
-            ax.plot(steps / scale, y, color=_color(name, k), label=name, lw=1.5)
+            key, label = panel
+            x, y = steps / scale, _smoothed(np.asarray(log[key], np.float64), smooth)
+            if panel in EXTRA_CURVE_PANELS:  # may be missing at some iterations: join the logged ones
+                x, y = x[np.isfinite(y)], y[np.isfinite(y)]
+            ax.plot(x, y, color=_color(name, k), label=name, lw=1.5)
             ax.set_ylabel(label)
             ax.set_xlabel(f"environment steps [{unit}]")
             ax.grid(alpha=0.3)
+    if None in panels:
+        _plot_validation(axes[panels.index(None)], runs, scale, unit)
     axes[0].legend(loc="best", fontsize=8)
     if title:
         fig.suptitle(title)

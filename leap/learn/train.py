@@ -535,10 +535,12 @@ def _init_weights(policy: ActorCritic, cfg: TrainConfig) -> int:
             f"{cfg.variant!r}: the variants' observations differ"
         )
     src_cfg = state.get("train_config")
-    # The architecture must match; the initial log-std does not matter (the loaded weights hold it).
-    if isinstance(src_cfg, TrainConfig) and replace(src_cfg.policy, init_log_std=0.0) != replace(
-        cfg.policy, init_log_std=0.0
-    ):
+    # The architecture must match; the initial log-std and its bounds do not matter (the loaded
+    # weights hold the log-std, and this run's bounds apply from its first step).
+    def arch(p):
+        return replace(p, init_log_std=0.0, log_std_bounds=None)
+
+    if isinstance(src_cfg, TrainConfig) and arch(src_cfg.policy) != arch(cfg.policy):
         raise ckpt.CheckpointError(
             f"init_from={cfg.init_from!r} has policy architecture {src_cfg.policy}, this run {cfg.policy}"
         )

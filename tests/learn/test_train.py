@@ -38,6 +38,7 @@ def tiny(log_dir, **overrides) -> TrainConfig:
         log_dir=str(log_dir),
         checkpoint_every=1,
         progress=False,
+        validate_every=0,
     )
     return replace(cfg, **overrides)
 
@@ -158,13 +159,13 @@ def _params_of(state: dict) -> torch.Tensor:
 
 
 def test_init_from_starts_a_fresh_run_from_trained_weights(tmp_path, env_factory):
-    """init_from loads the weights of a policy file (or checkpoint) and nothing else: the run starts
-    at iteration 0 with a fresh optimiser, and records the steps the weights had seen."""
+    """init_from with restart_schedules loads the weights of a policy file (or checkpoint) and nothing
+    else: the run starts at iteration 0 with a fresh optimiser, and records the steps the weights had seen."""
     src = T.train(tiny(tmp_path / "src", stop_after=2), env_factory=env_factory)
     policy_file = ckpt.export_policy(tmp_path / "src" / T.CHECKPOINT_NAME, tmp_path / "p.pt")
     seen = []
     run = T.train(
-        tiny(tmp_path / "ft", init_from=str(policy_file), stop_after=1, seed=5),
+        tiny(tmp_path / "ft", init_from=str(policy_file), restart_schedules=True, stop_after=1, seed=5),
         env_factory=env_factory,
         on_iteration=lambda it, stats: seen.append(it),
     )
@@ -178,7 +179,12 @@ def test_init_from_starts_a_fresh_run_from_trained_weights(tmp_path, env_factory
     d_fresh = (_params(fresh.policy) - _params(src.policy)).norm()
     assert d_src < 0.1 * d_fresh
     # Chained: warm-starting from the fine-tuned checkpoint adds its steps, resume keeps the count.
-    again = tiny(tmp_path / "again", init_from=str(tmp_path / "ft" / T.CHECKPOINT_NAME), stop_after=1)
+    again = tiny(
+        tmp_path / "again",
+        init_from=str(tmp_path / "ft" / T.CHECKPOINT_NAME),
+        restart_schedules=True,
+        stop_after=1,
+    )
     T.train(again, env_factory=env_factory)
     assert ckpt.load_checkpoint(tmp_path / "again" / T.CHECKPOINT_NAME)["pretrained_steps"] == 48
     T.train(
@@ -360,7 +366,7 @@ def _real_args(log_dir, *extra: str) -> list[str]:
     return [
         "--preset", "cpu", "--num-envs", "2", "--rollout", "4", "--minibatches", "2", "--epochs", "1",
         "--total-steps", "16", "--families", "pillars", "--tile-seeds", "0", "--log-dir", str(log_dir),
-        "--no-progress", "--policy.width", "16", "--policy.layers", "1", *extra,
+        "--no-progress", "--policy.width", "16", "--policy.layers", "1", "--validate-every", "0", *extra,
     ]  # fmt: skip
 
 

@@ -12,6 +12,7 @@ from envtools import make_env, set_pose
 
 from leap import constants as C
 from leap.learn.env import TilePool
+from leap.learn.env.config import EnvConfig
 
 
 @pytest.fixture(scope="module")
@@ -54,9 +55,18 @@ def test_unobserved_cells_read_the_prior(flat_tile):
     assert obs["bm_fine"][:, 2].sum() > 0  # the first image did land somewhere ahead
 
 
-def test_robot_state_layout_by_hand(flat_tile):
-    """Robot state = 4 × (raw a, produced v, ψ̇) newest first | cam dir | gimbal rates | z | gravity."""
-    env = make_env([flat_tile], num_envs=1, variant="active")
+@pytest.mark.parametrize("history_action", ["command", "raw"])
+def test_robot_state_layout_by_hand(flat_tile, history_action):
+    """Robot state = 4 × (a, produced v, ψ̇) newest first | cam dir | gimbal rates | z | gravity; a is
+    the executed command (v, ψ̇, pan, tilt rates after the squash) or, with 'raw', the raw action."""
+    env = make_env([flat_tile], num_envs=1, variant="active", history_action=history_action)
+
+    def executed(raw):
+        if history_action == "raw":
+            return raw[0].tolist()
+        t = torch.tanh(raw[0])
+        return [-0.3 + 1.8 * (float(t[0]) + 1) / 2, 1.5 * float(t[1]), 0.9 * float(t[2]), 0.9 * float(t[3])]
+
     env.reset()
     set_pose(env, (1.0, 1.5), 0.0)
     env.actuation.speed_scale[:] = 0.8
@@ -66,7 +76,7 @@ def test_robot_state_layout_by_hand(flat_tile):
     obs, *_ = env.step(a1)
     s = obs["robot"][0]
     v1, w1 = 0.25 * 0.8 * 0.6, 0.25 * 0.5 * 0.3
-    torch.testing.assert_close(s[:6], torch.tensor([*a1[0].tolist(), v1, w1]))
+    torch.testing.assert_close(s[:6], torch.tensor([*executed(a1), v1, w1]))
     assert torch.equal(s[6:24], torch.zeros(18))
     pan = 0.045
     torch.testing.assert_close(s[24:27], torch.tensor([math.cos(pan), math.sin(pan), 0.0]))
@@ -76,10 +86,10 @@ def test_robot_state_layout_by_hand(flat_tile):
     a2 = torch.tensor([[3.0, -1.0, 0.0, -2.0]])
     obs, *_ = env.step(a2)
     s = obs["robot"][0]
-    torch.testing.assert_close(s[6:12], torch.tensor([*a1[0].tolist(), v1, w1]))
+    torch.testing.assert_close(s[6:12], torch.tensor([*executed(a1), v1, w1]))
     v2 = 0.25 * 0.8 * (-0.3 + 1.8 * (math.tanh(3.0) + 1) / 2) + 0.75 * v1
     torch.testing.assert_close(
-        s[:6], torch.tensor([*a2[0].tolist(), v2, 0.25 * 0.5 * 1.5 * math.tanh(-1.0) + 0.75 * w1])
+        s[:6], torch.tensor([*executed(a2), v2, 0.25 * 0.5 * 1.5 * math.tanh(-1.0) + 0.75 * w1])
     )
     torch.testing.assert_close(s[28], torch.tensor(0.9 * math.tanh(-2.0)))
 
@@ -267,3 +277,25 @@ def test_cuda_env_matches_cpu(flat_tile, pillar_tile):
         torch.testing.assert_close(o1["robot"], o2["robot"].cpu(), atol=1e-4, rtol=0)
         if t1.any() or u1.any():
             break
+
+
+def test_stall_truncation_ends_a_standing_episode_as_a_struggling_timeout(flat_tile):
+    """With stall_timeout_s, an agent that makes no progress ends after that time as a timeout (a
+    truncation) flagged ``stalled``, and the curriculum counts it as a struggle; without it, no stall."""
+    stand = torch.tensor([[math.atanh(-2.0 / 3.0), 0.0, 0.0, 0.0]])  # squashed speed 0 m/s
+    for stall_s, want in ((1.0, 10), (None, None)):
+        env = make_env([flat_tile], num_envs=1, stall_timeout_s=stall_s, initial_difficulty=0.5)
+        env.reset()
+        d0 = float(env.difficulty[0])
+        ended_at = None
+        for t in range(1, 40):
+            _, _, terminated, truncated, info = env.step(stand)
+            if bool(info["done"][0]):
+                ended_at = t
+                assert bool(truncated[0]) and not bool(terminated[0]) and bool(info["stalled"][0])
+                break
+        assert ended_at == want
+        if want is not None:
+            assert float(env.difficulty[0]) < d0
+    with pytest.raises(ValueError, match="stall_timeout_s"):
+        EnvConfig(stall_timeout_s=0.0)
