@@ -117,7 +117,7 @@ class PolicyConfig:
     def __setstate__(self, state: dict) -> None:
         # A config pickled before a field existed is restored with that field's legacy value, so an
         # old checkpoint builds the network it was trained as.
-        object.__setattr__(self, "__dict__", {**_POLICY_LEGACY, **state})
+        object.__setattr__(self, "__dict__", {**POLICY_LEGACY, **state})
 
     def __post_init__(self) -> None:
         if self.width <= 0 or self.heads <= 0 or self.layers <= 0 or self.mlp_ratio <= 0:
@@ -140,7 +140,7 @@ class PolicyConfig:
             object.__setattr__(self, "log_std_bounds", (lo, hi))
 
 
-_POLICY_LEGACY: Final = {"init_log_std": 0.0, "log_std_bounds": None, "normalize_obs": False}
+POLICY_LEGACY: Final = {"init_log_std": 0.0, "log_std_bounds": None, "normalize_obs": False}
 """Values of :class:`PolicyConfig` fields for configs pickled before those fields existed."""
 
 

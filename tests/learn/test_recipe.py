@@ -325,3 +325,20 @@ def test_training_logs_validation_every_k_iterations(tmp_path, monkeypatch):
     assert [x["iteration"] for x in lines] == [2, 3]
     assert [x["step"] for x in lines] == [16, 24]
     assert set(np.unique([k.split("/")[1] for k in lines[0] if k.startswith("val/d")])) == {"d0.05"}
+
+
+def test_config_reprs_written_before_the_recipe_fields_rebuild_the_legacy_config():
+    """Checkpoints older than ``train_config`` store only ``repr(cfg)``; fields missing from it take
+    their legacy values, so such a policy is rebuilt as it was trained."""
+    import re
+
+    from leap.learn.evaluate.runs import _train_config_from_repr
+
+    text = repr(cpu())
+    for name in ("log_std_bounds", "normalize_obs", "history_action", "stall_timeout_s", "validate_every"):
+        text, n = re.subn(rf", {name}=(\([^)]*\)|[^,)]*)", "", text)
+        assert n == 1, name
+    cfg = _train_config_from_repr(text)
+    assert cfg.policy.log_std_bounds is None and cfg.policy.normalize_obs is False
+    assert cfg.env.history_action == "raw" and cfg.validate_every == 0
+    assert _train_config_from_repr(repr(cpu())) == cpu()

@@ -175,8 +175,9 @@ def test_init_from_starts_a_fresh_run_from_trained_weights(tmp_path, env_factory
     assert state["ppo"]["optimizer"]["state"] != {}  # its own Adam moments, from one update
     # One update moves the weights a little from the source; the run's own seed would start far away.
     fresh = T.train(tiny(tmp_path / "fresh", stop_after=1, seed=5), env_factory=env_factory)
-    d_src = (_params(run.policy) - _params(src.policy)).norm()
-    d_fresh = (_params(fresh.policy) - _params(src.policy)).norm()
+    weights = lambda pi: torch.cat([p.detach().reshape(-1) for p in pi.parameters()])  # noqa: E731
+    d_src = (weights(run.policy) - weights(src.policy)).norm()
+    d_fresh = (weights(fresh.policy) - weights(src.policy)).norm()
     assert d_src < 0.1 * d_fresh
     # Chained: warm-starting from the fine-tuned checkpoint adds its steps, resume keeps the count.
     again = tiny(

@@ -219,10 +219,18 @@ def _train_config_from_repr(text: str):
     from leap.learn.policy import PolicyConfig
 
     text = re.sub(r"<\w+\.\w+: ('[^']*')>", r"\1", text)
+    from leap.learn.config import TRAIN_LEGACY
+    from leap.learn.env.config import ENV_LEGACY
+    from leap.learn.policy import POLICY_LEGACY
+
+    def legacy(cls, defaults):
+        # A repr written before a field existed lacks it: the field takes its legacy value.
+        return lambda **kw: cls(**{**defaults, **kw})
+
     scope = {
-        "TrainConfig": TrainConfig,
-        "PolicyConfig": PolicyConfig,
-        "EnvConfig": EnvConfig,
+        "TrainConfig": legacy(TrainConfig, TRAIN_LEGACY),
+        "PolicyConfig": legacy(PolicyConfig, POLICY_LEGACY),
+        "EnvConfig": legacy(EnvConfig, ENV_LEGACY),
         "Intrinsics": Intrinsics,
         "inf": math.inf,
         "nan": math.nan,
@@ -316,7 +324,8 @@ def load_policy_run(path: str | os.PathLike, *, device: str = "cpu") -> Run:
     policy = ActorCritic(variant=variant, config=cfg.policy)
     policy.load_state_dict(state["policy"])
     policy.to(device)
-    env = replace(cfg.env_config(), variant=variant)
+    # The stall truncation is a training device; evaluation plays the §5 episodes only.
+    env = replace(cfg.env_config(), variant=variant, stall_timeout_s=None)
     return Run(
         name=variant,
         seed=int(cfg.seed),
