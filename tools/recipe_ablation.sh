@@ -6,10 +6,12 @@
 #   tools/recipe_ablation.sh tiles            solve the arms' tile pool and the validation tiles once
 #   tools/recipe_ablation.sh train [OUT]      one slice (SLICE_S, default 480 s) of every arm at once;
 #                                             each arm resumes runs/ablation/ARM/checkpoint.pt if it
-#                                             exists; packs the logs into OUT/ablation_logs.tgz
-#   tools/recipe_ablation.sh export [OUT]     the arms' policy files and checkpoints into OUT
+#                                             exists (else $CARRY_DIR/ARM.checkpoint.pt when set);
+#                                             then packs the logs into OUT/ablation_logs.tgz, exports
+#                                             OUT/ARM.pt (policy file) and copies the checkpoints of
+#                                             KEEP (default "recipe fast") to OUT/ARM.checkpoint.pt
 #
-# ARMS (default "today sigma recipe fast") chooses the arms; their flags are in arm_flags below:
+# ARMS (default "today recipe fast") chooses the arms; their flags are in arm_flags below:
 #   today   the recipe before the fixes: σ unbounded from 1, raw inputs, the raw action in the robot
 #           state, schedules laid over the paper's 900 M steps
 #   sigma   today's recipe with the bounded action noise alone (σ from 0.5, within [0.05, 1])
@@ -18,7 +20,7 @@
 #   fast    recipe + γ 0.995 + the 15 s stall truncation + the KL-adaptive learning rate
 # Common sizes: NUM_ENVS (2048) environments per arm with 32 minibatches (4096 samples each, like the
 # paper's 64 · 4096 / 64), TOTAL_STEPS (40 M) budget, TILE_SEEDS (0-39: 200 tiles), validation every
-# VALIDATE_EVERY (15) iterations at d = 0.3 / 0.6 / 1.0 with VAL_EPISODES (64) episodes per d and mode.
+# VALIDATE_EVERY (10) iterations at d = 0.3 / 0.6 / 1.0 with VAL_EPISODES (64) episodes per d and mode.
 # Run from the repository root with leap importable and Warp installed.
 set -uo pipefail
 stage=${1:?stage: tiles | train | export}
@@ -26,12 +28,13 @@ out=${2:-out/ablation}
 mkdir -p "$out" runs/ablation
 export PYTHONUNBUFFERED=1
 export LEAP_SOLVE_WORKERS=${LEAP_SOLVE_WORKERS:-auto}
-ARMS=${ARMS:-today sigma recipe fast}
+ARMS=${ARMS:-today recipe fast}
+KEEP=${KEEP:-recipe fast}
 NUM_ENVS=${NUM_ENVS:-2048}
 MINIBATCHES=${MINIBATCHES:-32}
 TOTAL_STEPS=${TOTAL_STEPS:-40000000}
 TILE_SEEDS=${TILE_SEEDS:-$(seq -s ' ' 0 39)}
-VALIDATE_EVERY=${VALIDATE_EVERY:-15}
+VALIDATE_EVERY=${VALIDATE_EVERY:-10}
 VAL_EPISODES=${VAL_EPISODES:-64}
 SLICE_S=${SLICE_S:-480}
 THREADS=${THREADS:-4}
@@ -72,6 +75,8 @@ print(len(load_or_solve_many(req, resolution=cfg.tile_resolution, backend='warp'
       dir=runs/ablation/$arm
       mkdir -p "$dir"
       resume=()
+      [ ! -f "$dir/checkpoint.pt" ] && [ -n "${CARRY_DIR:-}" ] && [ -f "$CARRY_DIR/$arm.checkpoint.pt" ] \
+        && cp "$CARRY_DIR/$arm.checkpoint.pt" "$dir/checkpoint.pt"
       [ -f "$dir/checkpoint.pt" ] && resume=(--resume "$dir/checkpoint.pt")
       # shellcheck disable=SC2086
       python -m leap.learn.train $common $flags --log-dir "$dir" --time-budget-s "$SLICE_S" "${resume[@]}" \
@@ -84,12 +89,16 @@ print(len(load_or_solve_many(req, resolution=cfg.tile_resolution, backend='warp'
     nvidia-smi --query-gpu=name,memory.used,memory.total --format=csv,noheader
     tar czf "$out/ablation_logs.tgz" runs/ablation/*/validation.jsonl runs/ablation/*/stdout.log \
       runs/ablation/*/events.out.tfevents.* runs/ablation/*/metrics.jsonl 2>/dev/null
+    "$0" export "$out" || rc=1
     exit $rc
     ;;
   export)
     for arm in $ARMS; do
+      [ -f "runs/ablation/$arm/checkpoint.pt" ] || continue
       python -m leap.learn.checkpoint "runs/ablation/$arm/checkpoint.pt" "$out/$arm.pt" || exit 2
-      cp "runs/ablation/$arm/checkpoint.pt" "$out/$arm.checkpoint.pt"
+    done
+    for arm in $KEEP; do
+      [ -f "runs/ablation/$arm/checkpoint.pt" ] && cp "runs/ablation/$arm/checkpoint.pt" "$out/$arm.checkpoint.pt"
     done
     ls -la "$out"
     ;;
