@@ -1,7 +1,7 @@
 """The backend interface: four operations, one registry.
 
 Every backend implements the same operations on the same arrays (shapes put the batch first,
-§1 of ``shared/SPEC.md``):
+§1 of ``docs/spec.md``):
 
 * :meth:`Backend.scene` — build a raycast scene from heightmaps (the column model, §1/§7);
 * :meth:`Backend.raycast` — exact first hits of camera rays on the column solid, plus the goal
@@ -149,6 +149,42 @@ _FLOAT = "float32"
 _INDEX = ("int32", "int64")
 
 
+ROTATION_TOL = 1e-4
+"""``raycast`` accepts ``rotations`` R with max |RᵀR − I| ≤ this (orthonormal up to the float32 rounding
+of composed rotations) and det R > 0 (proper: no reflection)."""
+
+
+def _check_rotations(rotations: Array) -> None:
+    """``ValueError`` naming ``rotations`` unless each matrix is a proper rotation within :data:`ROTATION_TOL`."""
+    r = rotations
+    if is_torch(r):
+        import torch
+
+        gram = r.transpose(-1, -2) @ r - torch.eye(3, dtype=r.dtype, device=r.device)
+        err = gram.abs().amax(dim=(-2, -1))
+    else:
+        gram = np.swapaxes(r, -1, -2) @ r - np.eye(3, dtype=r.dtype)
+        err = np.abs(gram).max(axis=(-2, -1))
+    worst = int(err.argmax())
+    if not float(err[worst]) <= ROTATION_TOL:
+        raise ValueError(
+            f"rotations must be orthonormal (max |RᵀR − I| ≤ {ROTATION_TOL:g}); rotations[{worst}] has "
+            f"max |RᵀR − I| = {float(err[worst]):.3g} (scaled, sheared or zero?)"
+        )
+    # det R = r₀ · (r₁ × r₂) over the rows: ±1 for an orthonormal R.
+    det = (
+        r[:, 0, 0] * (r[:, 1, 1] * r[:, 2, 2] - r[:, 1, 2] * r[:, 2, 1])
+        - r[:, 0, 1] * (r[:, 1, 0] * r[:, 2, 2] - r[:, 1, 2] * r[:, 2, 0])
+        + r[:, 0, 2] * (r[:, 1, 0] * r[:, 2, 1] - r[:, 1, 1] * r[:, 2, 0])
+    )
+    worst = int(det.argmin())
+    if not float(det[worst]) > 0:
+        raise ValueError(
+            f"rotations must be proper rotations (det R = +1, not a reflection); rotations[{worst}] "
+            f"has det R = {float(det[worst]):.3g}"
+        )
+
+
 class Backend(abc.ABC):
     """One implementation of the LEAP operations. Subclasses implement the ``_`` methods."""
 
@@ -196,7 +232,8 @@ class Backend(abc.ABC):
             scene: A scene built by this backend.
             tile: Tile index of each environment, shape (N,), int32 or int64, in [0, T).
             origins: Ray origins in the world frame [m], shape (N, 3), float32.
-            rotations: Camera-to-world rotations, shape (N, 3, 3), float32.
+            rotations: Camera-to-world rotations, shape (N, 3, 3), float32: orthonormal (max
+                |RᵀR − I| ≤ :data:`ROTATION_TOL` = 1e-4) with det R = +1.
             directions: Unit ray directions in the camera frame, shape (P, 3), float32.
             goals: Goal sphere centre xyz and radius [m], shape (N, 4), float32; radius 0 = none.
             max_range: Range clip [m], > 0.
@@ -237,6 +274,8 @@ class Backend(abc.ABC):
             norm = (directions * directions).sum(-1)
             if float(abs(norm - 1).max()) > 1e-4:
                 raise ValueError("directions must be unit vectors (|d| = 1 within 5e-5)")
+        if n and value_checks_enabled():
+            _check_rotations(rotations)
         if out is not None:
             ranges_out, hit_out = out
             check_array("out[0] (ranges)", ranges_out, (n, p), _FLOAT)
@@ -263,7 +302,8 @@ class Backend(abc.ABC):
         starting from the sentinel, until max |Δφ| < ``tol`` or ``max_sweeps``.
 
         Args:
-            cost: Isotropic cost a(x) ≥ 1, shape (T, H, W), float32; +inf marks infeasible.
+            cost: Isotropic cost a(x) ≥ 1, shape (T, H, W), float32; +inf marks infeasible; finite
+                values must be < ``EIKONAL_SENTINEL`` = 1e9 (the solver's stand-in for +inf).
             slope: s(x) = sqrt(w_h)·∇h(x), shape (T, H, W, 2), float32 (x, y components), finite.
             goal_mask: Cells with φ = 0, shape (T, H, W), bool.
             resolution: Cell size r [m], > 0.
@@ -283,6 +323,17 @@ class Backend(abc.ABC):
             if float(cost.min()) < 1.0:
                 raise ValueError(
                     f"cost must be ≥ 1 (a(x) = 1 + clearance term) or +inf, got min {float(cost.min())}"
+                )
+            # +inf stays +inf; any finite cost must stay below the kernels' stand-in for it.
+            if is_torch(cost):
+                top = float(cost.nan_to_num(posinf=0.0).max())  # no NaN (checked); +inf → 0 (cost ≥ 1)
+            else:
+                top = float(np.nan_to_num(cost, posinf=0.0).max())
+            if top >= C.EIKONAL_SENTINEL:
+                raise ValueError(
+                    f"cost: finite values must be < {C.EIKONAL_SENTINEL:g} (EIKONAL_SENTINEL, the solver's "
+                    f"stand-in for +inf: larger costs read as unreachable); pass +inf for infeasible "
+                    f"cells; got a finite cost of {top:g}"
                 )
         resolution = check_positive("resolution", resolution)
         samples = check_int("samples", samples, minimum=2)

@@ -1,7 +1,7 @@
 """Every number the specification pins, in one place (SI units: m, s, rad).
 
 Kernels never hard-code these: they are passed in as arguments, so the NumPy reference and the
-accelerated backends cannot drift apart. Section numbers (§) refer to ``shared/SPEC.md``.
+accelerated backends cannot drift apart. Section numbers (§) refer to ``docs/spec.md``.
 """
 
 from __future__ import annotations

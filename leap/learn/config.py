@@ -286,6 +286,21 @@ def cpu(variant: Variant = "active", **overrides) -> TrainConfig:
     return replace(cfg, **overrides)
 
 
+def fast(variant: Variant = "active", **overrides) -> TrainConfig:
+    """The paper preset with the three options that change a value the paper states (docs/training.md,
+    "The recipe"): γ 0.995 instead of 0.99, the training-only 15 s stall truncation, and the
+    KL-adaptive learning rate (target 0.01) instead of lr 5e-4 → 0. The ablation's ``fast`` arm."""
+    cfg = paper(variant)
+    cfg = replace(
+        cfg,
+        gamma=0.995,
+        lr_schedule="adaptive",
+        env=replace(cfg.env, stall_timeout_s=15.0),
+        log_dir="runs/leap-fast",
+    )
+    return replace(cfg, **overrides)
+
+
 TRAIN_LEGACY = {
     "schedule_steps": None,
     "restart_schedules": False,
@@ -299,5 +314,5 @@ TRAIN_LEGACY = {
 }
 """Values of :class:`TrainConfig` fields for configs pickled before those fields existed."""
 
-PRESETS = {"paper": paper, "cpu": cpu}
+PRESETS = {"paper": paper, "fast": fast, "cpu": cpu}
 """Preset factories by name (``leap-train --preset NAME``)."""

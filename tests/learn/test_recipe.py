@@ -342,3 +342,14 @@ def test_config_reprs_written_before_the_recipe_fields_rebuild_the_legacy_config
     assert cfg.policy.log_std_bounds is None and cfg.policy.normalize_obs is False
     assert cfg.env.history_action == "raw" and cfg.validate_every == 0
     assert _train_config_from_repr(repr(cpu())) == cpu()
+
+
+def test_fast_preset_lists_its_deviations_from_the_paper():
+    """fast = paper + γ 0.995 + the 15 s stall truncation + the KL-adaptive lr, nothing else."""
+    from leap.learn.config import PRESETS, fast
+
+    f, p = fast("passive"), paper("passive")
+    assert PRESETS["fast"] is fast
+    assert (f.gamma, f.lr_schedule, f.env.stall_timeout_s) == (0.995, "adaptive", 15.0)
+    same = replace(f, gamma=p.gamma, lr_schedule=p.lr_schedule, env=p.env, log_dir=p.log_dir)
+    assert same == p

@@ -1,6 +1,6 @@
 """Reference raycaster: exact first hits of rays on the column solid, plus the goal bit (SPEC §1, §7).
 
-Read this module next to ``shared/SPEC.md`` §1 (column model) and §7 (raycast), and
+Read this module next to ``docs/spec.md`` §1 (column model) and §7 (raycast), and
 ``docs/raycast.md`` (decisions and measurements).
 
 **The solid.** A tile's heights ``h[iy, ix]`` [m] at resolution r define the closed solid
