@@ -81,6 +81,19 @@ CASES = [
     ("ray-origins-shape", "raycast", "origins", {"origins": np.zeros((N, 2), f32)}),
     ("ray-origins-inf", "raycast", "origins", {"origins": _nan_at((N, 3), value=np.inf)}),
     ("ray-rotations-shape", "raycast", "rotations", {"rotations": np.zeros((N + 1, 3, 3), f32)}),
+    (
+        "ray-rotations-scaled",
+        "raycast",
+        "rotations",
+        {"rotations": np.tile(2 * np.eye(3, dtype=f32), (N, 1, 1))},
+    ),
+    ("ray-rotations-zero", "raycast", "rotations", {"rotations": np.zeros((N, 3, 3), f32)}),
+    (
+        "ray-rotations-reflection",
+        "raycast",
+        "rotations",
+        {"rotations": np.tile(np.diag(np.array([1, 1, -1], f32)), (N, 1, 1))},
+    ),
     ("ray-directions-unit", "raycast", "directions", {"directions": np.full((P, 3), 0.5, f32)}),
     ("ray-directions-dtype", "raycast", "directions", {"directions": np.ones((P, 3), np.float16)}),
     ("ray-goals-radius", "raycast", "goals", {"goals": np.array([[0, 0, 0, -1.0]] * N, f32)}),
@@ -92,6 +105,8 @@ CASES = [
     # eikonal
     ("eik-cost-low", "eikonal_solve", "cost", {"cost": np.full((T, H, W), 0.5, f32)}),
     ("eik-cost-nan", "eikonal_solve", "cost", {"cost": _nan_at((T, H, W))}),
+    ("eik-cost-sentinel", "eikonal_solve", "cost", {"cost": np.full((T, H, W), C.EIKONAL_SENTINEL, f32)}),
+    ("eik-plain-cost-sentinel", "eikonal", "cost", {"cost": _nan_at((T, H, W), value=2e9) + 1}),
     ("eik-cost-dtype", "eikonal_solve", "cost", {"cost": np.ones((T, H, W), np.float64)}),
     ("eik-slope-shape", "eikonal_solve", "slope", {"slope": np.zeros((T, H, W), f32)}),
     ("eik-slope-inf", "eikonal_solve", "slope", {"slope": _nan_at((T, H, W, 2), value=np.inf)}),

@@ -102,6 +102,85 @@ def test_eikonal_rejects_non_integer_counts(numpy_backend, kwargs, error, match)
         numpy_backend.eikonal(*_eikonal_args(), **args)
 
 
+def test_eikonal_rejects_finite_costs_at_the_sentinel(numpy_backend):
+    """A finite cost ≥ EIKONAL_SENTINEL (1e9, the kernels' stand-in for +inf) would read as unreachable:
+    it is refused naming cost and the bound; +inf and a large cost below the sentinel are accepted."""
+    cost, slope, goal = _eikonal_args()
+    goal = np.zeros_like(goal)
+    goal[0, 0, 0] = True
+    for bad in (C.EIKONAL_SENTINEL, 3e9, np.finfo(np.float32).max):
+        c = cost.copy()
+        c[0, 1, 1] = bad
+        with pytest.raises(ValueError, match=r"cost: finite values must be < 1e\+09 .*got a finite cost"):
+            numpy_backend.eikonal(c, slope, goal, resolution=0.1)
+    c = cost.copy()
+    c[0, 1, 1] = np.inf
+    c[0, 0, 1] = 1e8
+    phi = numpy_backend.eikonal(c, slope, goal, resolution=0.1)
+    assert np.isinf(phi[0, 1, 1]) and np.isfinite(phi[0, 0, 1]) and phi[0, 0, 1] > 1e6
+
+
+def _one_ray(backend, rotations):
+    scene = backend.scene(np.zeros((1, 4, 4), np.float32), resolution=0.25)
+    n = len(rotations)
+    return backend.raycast(
+        scene,
+        np.zeros(n, np.int32),
+        np.full((n, 3), 0.5, np.float32),
+        np.asarray(rotations, np.float32),
+        np.array([[0.0, 0.0, -1.0]], np.float32),
+        np.zeros((n, 4), np.float32),
+    )
+
+
+def _yaw(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+
+
+@pytest.mark.parametrize(
+    ("bad", "match"),
+    [
+        (2 * np.eye(3), r"rotations must be orthonormal \(max \|RᵀR − I\| ≤ 0.0001\); rotations\[1\] has"),
+        (np.zeros((3, 3)), r"rotations must be orthonormal .*rotations\[1\]"),
+        (_yaw(0.3) @ np.diag([1.0, 1.0, 1.001]), r"rotations must be orthonormal"),
+        (
+            np.diag([1.0, 1.0, -1.0]),
+            r"rotations must be proper rotations \(det R = \+1.*rotations\[1\] has det R = -1",
+        ),
+        (_yaw(0.7)[[1, 0, 2]], r"proper rotations"),
+    ],
+)
+def test_raycast_rejects_non_rotations(numpy_backend, bad, match):
+    """rotations must be orthonormal within ROTATION_TOL and proper (det +1): a scaled matrix used to
+    scale every range, a zero one gave +inf everywhere, a reflection mirrored the image."""
+    with pytest.raises(ValueError, match=match):
+        _one_ray(numpy_backend, [np.eye(3), bad])
+
+
+def test_raycast_accepts_rotations_within_the_tolerance(numpy_backend):
+    """Float32 rounding of composed rotations (here a 2e-5 perturbation) is within ROTATION_TOL."""
+    from leap.api import ROTATION_TOL
+
+    assert ROTATION_TOL == 1e-4
+    near = _yaw(1.1) @ _yaw(-0.4) + 2e-5
+    ranges, _ = _one_ray(numpy_backend, [near, _yaw(-2.0)])
+    assert ranges.shape == (2, 1) and np.allclose(ranges[:, 0], 0.5, atol=1e-4)
+
+
+def test_rotation_check_on_torch_tensors():
+    """The check works on torch tensors too (the accelerated backends' input), on their device."""
+    torch = pytest.importorskip("torch")
+    from leap.api import _check_rotations
+
+    good = torch.as_tensor(np.stack([_yaw(0.2), np.eye(3)]), dtype=torch.float32)
+    _check_rotations(good)
+    with pytest.raises(ValueError, match=r"orthonormal.*rotations\[0\]"):
+        _check_rotations(good * torch.tensor([2.0, 1.0])[:, None, None])
+    with pytest.raises(ValueError, match=r"proper rotations.*rotations\[1\]"):
+        _check_rotations(good * torch.tensor([1.0, -1.0])[:, None, None])
+
+
 @pytest.mark.parametrize(("num_envs", "error"), [(2.5, TypeError), ("2", TypeError), (-1, ValueError)])
 def test_belief_init_num_envs(numpy_backend, num_envs, error):
     """belief_init names num_envs for a non-integer or negative count."""

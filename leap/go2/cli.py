@@ -64,7 +64,12 @@ def train_loco(
         check_config(cfg)
     except ValueError as e:
         _usage_error("train-loco", str(e))
-    record = train(cfg)
+    from leap.learn.checkpoint import CheckpointError
+
+    try:
+        record = train(cfg)
+    except CheckpointError as e:  # <out>/checkpoint.pt unreadable or foreign: one line, nothing trained
+        _usage_error("train-loco", str(e))
     print(json.dumps(record))
 
 

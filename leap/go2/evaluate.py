@@ -36,6 +36,7 @@ from leap.go2.model import HeightField
 from leap.go2.ppo import Actor
 from leap.go2.terrain import TerrainConfig, single_patch
 from leap.go2.train import POLICY_FORMAT, policy_file_state
+from leap.learn.checkpoint import CheckpointError, error_line, read_file
 
 DEFAULT_POLICY = resources.files("leap.go2") / "data" / "pi_loco.pt"
 """The policy checked into the package."""
@@ -59,15 +60,28 @@ def load_policy(path: str | os.PathLike | None = None) -> tuple[Actor, dict[str,
         (actor in eval mode, the file's metadata incl. ``record``).
     """
     path = Path(path) if path is not None else Path(str(DEFAULT_POLICY))
-    if not path.is_file():
-        raise FileNotFoundError(f"policy file {str(path)!r} does not exist")
-    state = torch.load(path, map_location="cpu", weights_only=False)
-    if isinstance(state, dict) and {"policy", "config", "iteration", "total_steps"} <= state.keys():
-        state = _checkpoint_as_policy(state)
-    if not isinstance(state, dict) or state.get("format") != POLICY_FORMAT:
-        raise ValueError(f"{str(path)!r} is neither a {POLICY_FORMAT} file nor a train-loco checkpoint")
-    actor = Actor(state["obs_dim"], state["act_dim"], tuple(state["hidden"]))
-    actor.load_state_dict(state["state_dict"])
+    # Checksummed files are verified; every unreadable file is one CheckpointError (a ValueError).
+    state = read_file(path, map_location="cpu", what="policy file")
+    try:
+        if isinstance(state, dict) and {"policy", "config", "iteration", "total_steps"} <= state.keys():
+            state = _checkpoint_as_policy(state)
+        if not isinstance(state, dict) or state.get("format") != POLICY_FORMAT:
+            raise CheckpointError(
+                f"{str(path)!r} is neither a {POLICY_FORMAT} file nor a train-loco checkpoint"
+                + (
+                    " (a leap-train navigation file? leap-go2 eval-nav --checkpoint reads those)"
+                    if isinstance(state, dict) and "variant" in state
+                    else ""
+                )
+            )
+        actor = Actor(state["obs_dim"], state["act_dim"], tuple(state["hidden"]))
+        actor.load_state_dict(state["state_dict"])
+    except CheckpointError:
+        raise
+    except Exception as e:  # (a foreign or damaged file's content: one line, not a traceback)
+        raise CheckpointError(
+            f"policy file {str(path)!r} does not hold a usable π_loco actor: {error_line(e)}"
+        ) from None
     actor.eval()
     return actor, state
 

@@ -34,14 +34,16 @@ from typing import Any, Literal
 import numpy as np
 import torch
 
-from leap._io import truncate_jsonl
+from leap._io import remove_stale_temps, truncate_jsonl
 from leap.go2.env import ACTOR_OBS_DIM, CRITIC_OBS_DIM, EnvConfig, LocoEnv
 from leap.go2.env_torch import TorchLocoEnv
 from leap.go2.ppo import PPO, ActorCritic, PPOConfig
 from leap.go2.terrain import KINDS, TerrainConfig
-from leap.learn.checkpoint import load_checkpoint, save_checkpoint
+from leap.learn.checkpoint import CheckpointError, error_line, load_checkpoint, save_checkpoint
 
 POLICY_FORMAT = "leap-go2-policy-v1"
+_CHECKPOINT_KEYS = ("policy", "optimizer", "lr", "iteration", "total_steps", "wall_s", "levels", "torch_rng")
+"""What a train-loco checkpoint holds (a resume reads them all)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -235,14 +237,25 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     ckpt_path, log_path = out / "checkpoint.pt", out / "train_log.jsonl"
+    # Temporary files of checkpoint, policy and log writes that a kill cut off (atomic_output's).
+    for tmp in remove_stale_temps(out, ("checkpoint.pt", "policy.pt", "train_log.jsonl")):
+        print(f"train-loco: removed {tmp}, left by a write that was cut off")
+    # The checkpoint is read (and checked) before the environment is built: a bad file fails at once.
+    state = load_checkpoint(ckpt_path, map_location=device) if ckpt_path.exists() else None
+    if state is not None:
+        missing = [k for k in _CHECKPOINT_KEYS if k not in state]
+        if missing:
+            raise CheckpointError(
+                f"cannot resume from {str(ckpt_path)!r}: it is not a train-loco checkpoint (it lacks "
+                f"{missing}); move it away or pick another --out"
+            )
     on_device = cfg.env.device.startswith("warp")
     env: Any = TorchLocoEnv(cfg.env) if on_device else LocoEnv(cfg.env)
     policy = ActorCritic(ACTOR_OBS_DIM, CRITIC_OBS_DIM, 12, cfg.ppo).to(device)
     ppo = PPO(policy, cfg.ppo)
     it, total_steps, wall = 0, 0, 0.0
     torch.manual_seed(cfg.seed)
-    if ckpt_path.exists():
-        state = load_checkpoint(ckpt_path, map_location=device)
+    if state is not None:
         saved_kinds = bool(state.get("config", {}).get("env", {}).get("fixed_kinds", False))
         if saved_kinds != cfg.env.fixed_kinds:  # checkpoints before session 8 trained with mixed kinds
             print(
@@ -250,8 +263,14 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
                 f"fixed_kinds={cfg.env.fixed_kinds}: the curriculum rows now track "
                 f"{'one kind per env' if cfg.env.fixed_kinds else 'all kinds'} (docs/go2.md)"
             )
-        policy.load_state_dict(state["policy"])
-        ppo.optimizer.load_state_dict(state["optimizer"])
+        try:
+            policy.load_state_dict(state["policy"])
+            ppo.optimizer.load_state_dict(state["optimizer"])
+        except (RuntimeError, ValueError, KeyError, TypeError) as e:
+            raise CheckpointError(
+                f"cannot resume from {str(ckpt_path)!r}: its policy does not fit this run "
+                f"({error_line(e)}); pick another --out"
+            ) from None
         ppo.lr = state["lr"]
         it, total_steps, wall = state["iteration"], state["total_steps"], state["wall_s"]
         if len(state["levels"]) == cfg.env.num_envs:

@@ -132,7 +132,9 @@ class PolicyConfig:
         if self.log_std_bounds is not None:
             lo, hi = (float(v) for v in self.log_std_bounds)
             if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
-                raise ValueError(f"log_std_bounds must be finite (min, max) with min < max, got {self.log_std_bounds}")
+                raise ValueError(
+                    f"log_std_bounds must be finite (min, max) with min < max, got {self.log_std_bounds}"
+                )
             if not lo <= self.init_log_std <= hi:
                 raise ValueError(
                     f"init_log_std ({self.init_log_std:.4g}) must lie within log_std_bounds ({lo:.4g}, {hi:.4g})"
@@ -306,7 +308,9 @@ class ActorCritic(nn.Module):
         self.critic_head = nn.Linear(w, 1)
         self.log_std = nn.Parameter(torch.full((ACTION_DIM,), cfg.init_log_std))
         self.obs_norm = (
-            nn.ModuleDict({k: RunningNorm(OBS_SHAPES[k][0]) for k in _NORMALIZED}) if cfg.normalize_obs else None
+            nn.ModuleDict({k: RunningNorm(OBS_SHAPES[k][0]) for k in _NORMALIZED})
+            if cfg.normalize_obs
+            else None
         )
         self.register_buffer("attn_mask", attention_mask(variant), persistent=False)
         self.register_buffer("action_mask", action_mask(variant), persistent=False)
@@ -333,7 +337,9 @@ class ActorCritic(nn.Module):
     def scaled(obs: dict[str, Tensor]) -> dict[str, Tensor]:
         """The entries of ``obs`` the network reads, belief maps ``log1p``-scaled (:func:`scale_belief`)."""
         return {
-            k: scale_belief(v) if k in ("bm_fine", "bm_coarse") else v for k, v in obs.items() if k in OBS_SHAPES
+            k: scale_belief(v) if k in ("bm_fine", "bm_coarse") else v
+            for k, v in obs.items()
+            if k in OBS_SHAPES
         }
 
     def inputs(self, obs: dict[str, Tensor]) -> dict[str, Tensor]:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -24,7 +25,7 @@ from typing import Any, Protocol
 import torch
 from torch import Tensor
 
-from leap._io import truncate_jsonl
+from leap._io import remove_stale_temps, truncate_jsonl
 from leap.learn import checkpoint as ckpt
 from leap.learn import distributed as D
 from leap.learn.config import PRESETS, TrainConfig
@@ -238,10 +239,19 @@ def train(
         # Loaded on the CPU: RNG states must stay CPU tensors; load_state_dict moves the rest.
         resume_state = ckpt.load_checkpoint(cfg.resume, map_location="cpu")
         _check_compatible(resume_state, cfg, info)
-        policy.load_state_dict(resume_state["policy"])
-        ppo.load_state_dict(resume_state["ppo"])
-        start, global_step = int(resume_state["iteration"]), int(resume_state["global_step"])
-        pretrained_steps = int(resume_state.get("pretrained_steps", 0))
+        try:
+            policy.load_state_dict(resume_state["policy"])
+            ppo.load_state_dict(resume_state["ppo"])
+            start, global_step = int(resume_state["iteration"]), int(resume_state["global_step"])
+            pretrained_steps = int(resume_state.get("pretrained_steps", 0))
+        except (RuntimeError, KeyError, TypeError, ValueError, IndexError) as e:
+            raise ckpt.CheckpointError(
+                f"cannot resume from {cfg.resume!r}: its state does not fit this run ({ckpt.error_line(e)})"
+            ) from None
+        if start >= num_iterations:  # a finished run: nothing to build or train (main says so)
+            return TrainResult(
+                iteration=start, global_step=global_step, policy=policy, stats={}, checkpoint=None
+            )
 
     # Rank 0 builds its environment first (generating and solving tiles on a cache miss); the
     # other ranks then read the filled cache instead of solving the same tiles concurrently.
@@ -535,6 +545,7 @@ def _init_weights(policy: ActorCritic, cfg: TrainConfig) -> int:
             f"{cfg.variant!r}: the variants' observations differ"
         )
     src_cfg = state.get("train_config")
+
     # The architecture must match; the initial log-std and its bounds do not matter (the loaded
     # weights hold the log-std, and this run's bounds apply from its first step).
     def arch(p):
@@ -551,11 +562,32 @@ def _init_weights(policy: ActorCritic, cfg: TrainConfig) -> int:
     return int(state.get("pretrained_steps", 0)) + int(state.get("global_step", 0))
 
 
+_RESUME_KEYS = (
+    "iteration",
+    "global_step",
+    "world_size",
+    "num_envs",
+    "rollout",
+    "variant",
+    "policy",
+    "ppo",
+    "ranks",
+)
+"""What a ``leap-train`` training checkpoint holds (and a policy file or a leap-go2 file lacks)."""
+
+
 def _check_compatible(state: dict, cfg: TrainConfig, info: D.DistInfo) -> None:
     if state.get("kind") == ckpt.POLICY_KIND:
         raise ckpt.CheckpointError(
             f"cannot resume from {cfg.resume!r}: it is a policy file (export_policy: weights and "
             "config only); resume from the training checkpoint it was exported from"
+        )
+    missing = [k for k in _RESUME_KEYS if k not in state]
+    if missing:
+        hint = " (a leap-go2 π_loco file?)" if "format" in state or "total_steps" in state else ""
+        raise ckpt.CheckpointError(
+            f"cannot resume from {cfg.resume!r}: it is not a leap-train training checkpoint{hint}; "
+            f"it lacks {missing}"
         )
     for key, want in (
         ("world_size", info.world_size),
@@ -567,6 +599,8 @@ def _check_compatible(state: dict, cfg: TrainConfig, info: D.DistInfo) -> None:
             raise ckpt.CheckpointError(
                 f"cannot resume: the checkpoint has {key}={state[key]!r}, this run {key}={want!r}"
             )
+    if not isinstance(state["ranks"], list | tuple) or len(state["ranks"]) != info.world_size:
+        raise ckpt.CheckpointError(f"cannot resume from {cfg.resume!r}: its per-process state is malformed")
 
 
 # -- command line -------------------------------------------------------------------------------
@@ -585,7 +619,7 @@ def parse_args(argv: Sequence[str] | None = None) -> TrainConfig:
     import tyro
 
     default = PRESETS[known.preset](known.variant)
-    return tyro.cli(
+    cfg = tyro.cli(
         TrainConfig,
         default=default,
         args=rest,
@@ -593,9 +627,18 @@ def parse_args(argv: Sequence[str] | None = None) -> TrainConfig:
         description=(
             f"Train the LEAP navigation policy with PPO (preset: {known.preset}).\n"
             "Choose the defaults with --preset {cpu,paper} (default paper) and --variant "
-            "{passive,sweep,active,gt}; every field below overrides the preset."
+            "{passive,sweep,active,gt}; every field below overrides the preset. --resume PATH "
+            "continues the run in PATH's own directory unless --log-dir says otherwise."
         ),
     )
+    if cfg.resume is not None:
+        resume = Path(cfg.resume)
+        if resume.is_dir():  # a run directory: its rolling checkpoint
+            cfg = replace(cfg, resume=str(resume / CHECKPOINT_NAME))
+        if not any(re.fullmatch(r"--log[-_]dir(=.*)?", a) for a in rest):
+            # The continued run belongs with the one it continues, not in the preset's default directory.
+            cfg = replace(cfg, log_dir=str(Path(cfg.resume).parent))
+    return cfg
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -606,6 +649,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     cfg = parse_args(argv)
     info = D.init_distributed(cfg.device)
     try:
+        if info.is_main:
+            # Temporary files of checkpoint and log writes that a kill cut off (atomic_output's).
+            names = (CHECKPOINT_NAME, COMPACT_CHECKPOINT_NAME, "metrics.jsonl", VALIDATION_LOG_NAME)
+            for tmp in remove_stale_temps(cfg.log_dir, names):
+                print(f"leap-train: removed {tmp}, left by a write that was cut off", file=sys.stderr)
         result = train(cfg, dist_info=info)
     except (NonFiniteLossError, NonFiniteRolloutError):
         return 2
@@ -614,6 +662,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     finally:
         D.shutdown(info)
+    if cfg.resume is not None and result.checkpoint is None and not result.stats:
+        # train() returned at once: the resumed checkpoint is at the end of its budget.
+        if info.is_main:
+            print(
+                f"leap-train: the run in {Path(cfg.resume).parent} is finished ({result.iteration} "
+                f"iterations, {result.global_step} steps); nothing to do"
+            )
+        return 0
     if info.is_main:
         s = result.stats
         print(

@@ -127,7 +127,9 @@ def test_passive_masks_camera_channels_in_log_prob_and_entropy():
     assert ent.item() == pytest.approx(want_ent, abs=1e-6)
     s = pi.sample(torch.zeros(10, 4), torch.Generator().manual_seed(0))
     assert torch.equal(s[:, 2:], torch.zeros(10, 2)) and s[:, :2].abs().sum() > 0
-    active = ActorCritic(variant="active", config=PolicyConfig(width=32, heads=4, layers=3, mlp_ratio=2, init_log_std=0.0))
+    active = ActorCritic(
+        variant="active", config=PolicyConfig(width=32, heads=4, layers=3, mlp_ratio=2, init_log_std=0.0)
+    )
     lp4, _ = active.log_prob_entropy(torch.zeros(1, 4), torch.ones(1, 4))
     assert lp4.item() == pytest.approx(4 * (-0.5 - c), abs=1e-6)
 

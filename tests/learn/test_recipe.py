@@ -67,7 +67,9 @@ def test_sigma_stays_within_its_bounds_under_entropy_only_optimisation(make_obs)
 
 def test_ppo_entropy_bonus_cannot_push_sigma_past_its_bound(env_factory, tmp_path):
     """A run with a large entropy coefficient ends with σ at its upper bound, not beyond."""
-    cfg = tiny(tmp_path, entropy_coef=5.0, entropy_coef_final=5.0, lr=0.05, lr_final=0.05, epochs=4, minibatches=4)
+    cfg = tiny(
+        tmp_path, entropy_coef=5.0, entropy_coef_final=5.0, lr=0.05, lr_final=0.05, epochs=4, minibatches=4
+    )
     result = T.train(cfg, env_factory=env_factory)
     hi = math.exp(cfg.policy.log_std_bounds[1])
     assert float(result.policy.std().detach().max()) <= hi + 1e-6

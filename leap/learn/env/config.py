@@ -111,7 +111,9 @@ class EnvConfig:
         if self.stall_timeout_s is not None and not (
             math.isfinite(self.stall_timeout_s) and self.stall_timeout_s > self.dt
         ):
-            raise ValueError(f"stall_timeout_s must be None or a finite time > dt [s], got {self.stall_timeout_s}")
+            raise ValueError(
+                f"stall_timeout_s must be None or a finite time > dt [s], got {self.stall_timeout_s}"
+            )
 
 
 HISTORY_ACTIONS = ("command", "raw")

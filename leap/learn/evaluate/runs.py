@@ -309,20 +309,28 @@ def load_policy_run(path: str | os.PathLike, *, device: str = "cpu") -> Run:
     Raises:
         FileNotFoundError, ValueError: not a readable leap checkpoint.
     """
-    from leap.learn.checkpoint import load_checkpoint
+    from leap.learn.checkpoint import CheckpointError, error_line, load_checkpoint
     from leap.learn.policy import ActorCritic
 
     path = resolve_checkpoint(path)
     state = load_checkpoint(path, map_location=device)
-    for key in ("config", "policy", "variant"):
-        if key not in state:
-            raise ValueError(f"checkpoint {str(path)!r} lacks {key!r}")
-    cfg = state.get("train_config", state["config"])
-    if isinstance(cfg, str):  # checkpoints written before "train_config" existed
-        cfg = _train_config_from_repr(cfg)
-    variant = str(state["variant"])
-    policy = ActorCritic(variant=variant, config=cfg.policy)
-    policy.load_state_dict(state["policy"])
+    missing = [key for key in ("config", "policy", "variant") if key not in state]
+    if missing:
+        hint = " (a leap-go2 π_loco file? leap-go2 eval-loco reads those)" if "format" in state else ""
+        raise CheckpointError(
+            f"checkpoint {str(path)!r} is not a leap-train checkpoint or policy file{hint}: it lacks {missing}"
+        )
+    try:
+        cfg = state.get("train_config", state["config"])
+        if isinstance(cfg, str):  # checkpoints written before "train_config" existed
+            cfg = _train_config_from_repr(cfg)
+        variant = str(state["variant"])
+        policy = ActorCritic(variant=variant, config=cfg.policy)
+        policy.load_state_dict(state["policy"])
+    except Exception as e:  # (a foreign or damaged file's content: one line, not a traceback)
+        raise CheckpointError(
+            f"checkpoint {str(path)!r} does not hold a usable navigation policy: {error_line(e)}"
+        ) from None
     policy.to(device)
     # The stall truncation is a training device; evaluation plays the §5 episodes only.
     env = replace(cfg.env_config(), variant=variant, stall_timeout_s=None)
