@@ -31,6 +31,7 @@ from typing import Literal
 
 import numpy as np
 
+from leap import cli_checks as cc
 from leap import constants as C
 from leap._io import write_text_atomic
 from leap.bench.timing import machine_info, measure
@@ -665,6 +666,64 @@ def run(kind: str, cfg: Common) -> dict:
     return result
 
 
+PROG = "leap-bench"
+WARP_BASELINES = ("column", "heightfield", "mjwarp")
+"""Raycast baselines that run on Warp (the mesh BVHs, MuJoCo Warp)."""
+
+
+def check_invocation(kind: str, cfg: Common, argv: list[str] | None = None) -> Common:
+    """``cfg`` checked before anything is built (issue 26), or ``CLIError`` naming the flag and the fix.
+
+    The device must exist and the JSON/Markdown files be writable. Backends that are not installed are
+    skipped with a note when they are the default ``--backends`` (an error if none is left), an error
+    when named; likewise the raycast baselines, which run on warp."""
+    cc.check_device(cfg.device)
+    if cfg.json is not None:
+        cc.check_output_file(cfg.json, flag="--json")
+    if cfg.markdown is not None:
+        cc.check_output_file(cfg.markdown, flag="--markdown")
+    prog = f"{PROG} {kind}"
+    explicit = cc.flag_given(argv, "--backends")
+    keep, skipped = [], []
+    for name in dict.fromkeys(cfg.backends):
+        try:
+            cc.check_backend(name, flag="--backends")
+        except cc.CLIError as e:
+            if explicit:
+                raise
+            skipped.append(str(e))
+            continue
+        keep.append(name)
+    if not keep:
+        installed = [n for n in cc.FALLBACK_ORDER if cc.backend_problem(n) is None]
+        raise cc.CLIError(
+            "--backends: none of the default backends ("
+            + ", ".join(cfg.backends)
+            + ") is installed; install leap-nav[taichi] or leap-nav[warp], or pass --backends "
+            + " ".join(installed or ["numpy"])
+        )
+    for why in skipped:
+        cc.note(prog, f"skipping {why}")
+    cfg = dataclasses.replace(cfg, backends=tuple(keep))
+    if kind == "raycast":
+        explicit_b = cc.flag_given(argv, "--baselines")
+        bases = []
+        for b in cfg.baselines:
+            # (mujoco_warp itself, for 'mjwarp', is checked by run_raycast with its own message.)
+            if b in WARP_BASELINES and not cc.installed("warp"):
+                extra = "mujoco-warp" if b == "mjwarp" else "warp"
+                msg = f"the {b!r} baseline needs the warp package, which is not installed"
+                if explicit_b:
+                    raise cc.CLIError(
+                        f"--baselines {b}: {msg}; install leap-nav[{extra}] or drop it from --baselines"
+                    )
+                cc.note(prog, f"skipping {msg} (install leap-nav[{extra}] to measure it)")
+                continue
+            bases.append(b)
+        cfg = dataclasses.replace(cfg, baselines=tuple(bases))
+    return cfg
+
+
 def main(argv: list[str] | None = None) -> None:
     import tyro
 
@@ -680,8 +739,11 @@ def main(argv: list[str] | None = None) -> None:
         "env": EnvBench,
         "train": TrainBench,
     }
-    cfg = tyro.extras.subcommand_cli_from_dict(kinds, args=argv, description=__doc__.split("\n\n")[0])
+    cfg = tyro.extras.subcommand_cli_from_dict(
+        kinds, args=argv, prog=PROG, description=__doc__.split("\n\n")[0]
+    )
     kind = next(k for k, v in kinds.items() if type(cfg) is v)
+    cfg = cc.report(f"{PROG} {kind}", lambda: check_invocation(kind, cfg, argv))
     run(kind, cfg)
 
 

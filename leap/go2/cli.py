@@ -26,6 +26,17 @@ def _usage_error(command: str, message: str) -> NoReturn:
     raise SystemExit(2)
 
 
+def _check_sim(command: str, sim: str) -> None:
+    """The optional packages simulation ``sim`` ('cpu', 'warp', 'warp:cuda:0', ...) needs, installed, or
+    ``CLIError`` naming the flag and the fix."""
+    from leap import cli_checks as cc
+
+    cc.check_module("mujoco", needed_by=f"{command} (MuJoCo simulation)")
+    if sim.startswith("warp"):
+        for module in ("warp", "mujoco_warp"):
+            cc.check_module(module, needed_by=f"--sim {sim}", alternative="pass --sim cpu")
+
+
 def train_loco(
     preset: Literal["smoke", "cpu", "gpu"] = "cpu",
     iterations: int | None = None,
@@ -62,6 +73,11 @@ def train_loco(
             make_preset(preset), iterations, time_budget_s, out, num_envs, sim, device, entropy_coef, seed
         )
         check_config(cfg)
+        from leap import cli_checks as cc
+
+        cc.check_device(cfg.device)
+        _check_sim("train-loco", cfg.env.device)
+        cc.check_output_dir(cfg.out, flag="--out")
     except ValueError as e:
         _usage_error("train-loco", str(e))
     from leap.learn.checkpoint import CheckpointError
@@ -136,9 +152,12 @@ def eval_loco(
 
     # Offscreen rendering needs an OpenGL platform chosen before MuJoCo is imported: EGL works headless.
     os.environ.setdefault("MUJOCO_GL", "egl")
+    from leap import cli_checks as cc
     from leap.go2.evaluate import check_eval_args, evaluate, load_policy
 
     try:  # argument and policy-file errors: one line and exit status 2, before any simulation
+        _check_sim("eval-loco", "cpu")
+        cc.check_output_dir(out, flag="--out")
         check_eval_args(episodes=episodes, duration_s=duration_s, course_difficulties=course_difficulties)
         load_policy(policy or None)
     except (ValueError, FileNotFoundError) as e:
@@ -185,12 +204,15 @@ def compare_loco(
     """
     from pathlib import Path
 
+    from leap import cli_checks as cc
     from leap._io import write_text_atomic
     from leap.go2.evaluate import check_eval_args, comparison_table, evaluate, load_policy
 
     try:  # every file is read before the first simulation, so a typo in the last one costs nothing
         if not policies:
             raise ValueError("policies: give at least one policy file or checkpoint")
+        _check_sim("compare-loco", "cpu")
+        cc.check_output_dir(out, flag="--out")
         check_eval_args(episodes=episodes, duration_s=duration_s, course_difficulties=course_difficulties)
         for p in policies:
             load_policy(p)
@@ -269,9 +291,19 @@ def eval_nav(
 
     import torch
 
+    from leap import cli_checks as cc
     from leap._io import write_text_atomic
     from leap.go2.fullbody import FullBodyEvalConfig, main_eval_nav, markdown_table, robustness_table
 
+    try:  # the backend, output folder and packages: one line and exit status 2, before anything is built
+        _check_sim("eval-nav", "cpu")
+        if backend is not None:
+            cc.check_backend(backend)
+        if threads < 0:
+            raise ValueError(f"--threads must be ≥ 0, got {threads}")
+        cc.check_output_dir(out, flag="--out")
+    except ValueError as e:
+        _usage_error("eval-nav", str(e))
     if threads > 0:
         torch.set_num_threads(threads)
     try:  # every difficulty is checked before the first episode

@@ -608,14 +608,14 @@ def parse_args(argv: Sequence[str] | None = None) -> TrainConfig:
     """Parse ``leap-train`` arguments: ``--preset {cpu,paper}`` (default paper) and ``--variant``
     choose the preset's defaults, every :class:`TrainConfig` field can then be overridden."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    pre = argparse.ArgumentParser(add_help=False)
+    pre = argparse.ArgumentParser(prog="leap-train", add_help=False)
     pre.add_argument("--preset", choices=sorted(PRESETS), default="paper")
     pre.add_argument("--variant", default="active")
     known, rest = pre.parse_known_args(argv)
     if known.variant not in ("passive", "sweep", "active", "gt"):
-        raise SystemExit(
-            f"leap-train: --variant must be one of passive, sweep, active, gt; got {known.variant!r}"
-        )
+        from leap.cli_checks import fail
+
+        fail("leap-train", f"--variant must be one of passive, sweep, active, gt; got {known.variant!r}")
     import tyro
 
     default = PRESETS[known.preset](known.variant)
@@ -641,12 +641,38 @@ def parse_args(argv: Sequence[str] | None = None) -> TrainConfig:
     return cfg
 
 
+def check_invocation(cfg: TrainConfig, argv: Sequence[str] | None = None) -> None:
+    """Refuse (``leap.cli_checks.CLIError``, one line naming the flag and the fix) what cannot run here,
+    before anything is built or written (issue 26): an unknown or uninstalled ``--backend``, a
+    ``--device`` this machine lacks (the paper preset's default CUDA included) and a ``--log-dir`` that
+    cannot be created (under a regular file, not writable)."""
+    from leap import cli_checks as cc
+
+    cc.check_backend(cfg.backend)
+    if str(cfg.device).split(":")[0] == "cuda" and not torch.cuda.is_available():
+        if not cc.flag_given(argv, "--device"):  # the preset's default, not the user's choice
+            pre = argparse.ArgumentParser(add_help=False)
+            pre.add_argument("--preset", default="paper")
+            preset = pre.parse_known_args(list(sys.argv[1:] if argv is None else argv))[0].preset
+            raise cc.CLIError(
+                f"the {preset} preset trains on CUDA (device {cfg.device!r}), which is not available here "
+                f"(torch {torch.__version__}); pass --preset cpu, or --device cpu to train this preset on the CPU"
+            )
+    cc.check_device(cfg.device)
+    if cfg.resume is None or cc.flag_given(argv, "--log-dir"):
+        # (A --resume without --log-dir continues in the checkpoint's directory: the checkpoint's own
+        # checks, leap.learn.checkpoint's CheckpointError, speak for a path that is not one.)
+        cc.check_output_dir(cfg.log_dir, flag="--log-dir")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Console entry point ``leap-train``; returns the process exit status."""
+    from leap.cli_checks import report
     from leap.terrain.solve import enable_solve_workers
 
     enable_solve_workers()
     cfg = parse_args(argv)
+    report("leap-train", lambda: check_invocation(cfg, argv))
     info = D.init_distributed(cfg.device)
     try:
         if info.is_main:

@@ -15,6 +15,7 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from leap import cli_checks as cc
 from leap import constants as C
 from leap.api import BackendError
 from leap.terrain import cache
@@ -72,6 +73,18 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+PROG = "leap-terrains"
+
+
+def check_invocation(args) -> None:
+    """``CLIError`` (one line naming the flag and the fix) for an unknown or uninstalled ``--backend``,
+    an ``--out`` or ``--cache-dir`` that cannot be created (under a regular file, not writable)."""
+    cc.check_backend(args.backend)
+    cc.check_output_dir(args.out, flag="--out")
+    if not args.no_cache and args.cache_dir is not None:
+        cc.check_output_dir(args.cache_dir, flag="--cache-dir")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``leap-terrains``; returns the process exit status."""
     from leap.terrain.solve import enable_solve_workers
@@ -84,9 +97,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             validate_request(f, args.seed, args.resolution)
         if args.dpi < 10:
             raise ValueError(f"--dpi must be ≥ 10, got {args.dpi}")
-        backend = resolve_backend(args.backend)
-    except (ValueError, TypeError, BackendError) as e:
+    except (ValueError, TypeError) as e:
         parser.error(str(e))
+    # Backend, output folder and cache: one line naming the flag and the fix, before any tile is built.
+    cc.report(PROG, lambda: check_invocation(args))
+    try:
+        backend = resolve_backend(args.backend)
+    except (TypeError, BackendError) as e:
+        cc.fail(PROG, e)
     families = list(dict.fromkeys(args.families))
 
     t0 = time.perf_counter()

@@ -12,7 +12,7 @@ from leap.learn.ppo import PPO, NonFiniteLossError, PPOConfig, linear_schedule
 from leap.learn.storage import RolloutStorage
 
 pytestmark = pytest.mark.usefixtures("single_thread")
-SMALL = PolicyConfig(width=32, heads=4, layers=2, mlp_ratio=2)
+SMALL = PolicyConfig(width=32, heads=4, layers=2, mlp_ratio=2, init_log_std=0.0)
 
 
 def _filled_storage(pi: ActorCritic, make_obs, t: int = 4, n: int = 8) -> RolloutStorage:

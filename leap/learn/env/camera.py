@@ -22,11 +22,13 @@ from leap.learn.env._device import constant
 __all__ = [
     "CameraRig",
     "DepthFrame",
+    "back_project",
     "camera_pose",
     "gimbal_rotation",
     "integrate_gimbal",
     "optical_axis",
     "sphere_entry",
+    "world_directions",
 ]
 
 
@@ -111,6 +113,30 @@ def sphere_entry(
     t_near, t_far = b - root, b + root
     t = torch.where(t_near >= 0, t_near, t_far)
     return torch.where((disc >= 0) & (t >= 0), t, float("inf"))  # a scalar: no (N, P) fill
+
+
+def world_directions(rotation: torch.Tensor, directions: torch.Tensor) -> torch.Tensor:
+    """Camera-frame ray directions turned into the world frame: ``rotation[n] @ directions[p]``.
+
+    Args:
+        rotation: Camera-to-world rotations, shape (N, 3, 3), float32.
+        directions: Ray directions in the camera frame (x forward, y left, z up), shape (P, 3).
+
+    Returns:
+        World directions, shape (N, P, 3).
+    """
+    return torch.einsum("nij,pj->npi", rotation, directions)
+
+
+def back_project(origin: torch.Tensor, dirs: torch.Tensor, rng: torch.Tensor) -> torch.Tensor:
+    """World points ``origin + rng · dir`` of the rays (§7), shape (N, P, 3).
+
+    Args:
+        origin: Camera origins [m], shape (N, 3).
+        dirs: World ray directions (:func:`world_directions`), shape (N, P, 3).
+        rng: Range along each ray [m] (z-depth / cos for a z-depth image), shape (N, P).
+    """
+    return origin[:, None, :] + rng[..., None] * dirs
 
 
 @dataclass(eq=False)
@@ -206,7 +232,7 @@ class CameraRig:
             generator: Torch generator of the sensor noise (on ``origin.device``).
         """
         ranges, goal_hit = self.raycast(backend, scene, tile, origin, rotation, goals)
-        dirs = torch.einsum("nij,pj->npi", rotation, self.directions)  # (N, P, 3) world
+        dirs = world_directions(rotation, self.directions)  # (N, P, 3) world
         # Fill values as Python scalars: torch.where then fills a 0-dim tensor instead of a
         # full-size zeros_like/full_like (same values and launch count, no (N, P) write).
         valid = torch.isfinite(ranges) & (ranges > 0)
@@ -214,13 +240,13 @@ class CameraRig:
         noise = torch.randn(z.shape, generator=generator, device=z.device, dtype=z.dtype)
         z_noisy = (z + C.DEPTH_NOISE_COEF * z * z * noise).clamp_min(0.0)
         rng = z_noisy / self.cos
-        points = origin[:, None, :] + rng[..., None] * dirs
+        points = back_project(origin, dirs, rng)
         points = torch.where(valid[..., None], points, 0.0)
         zdepth = torch.where(valid, z_noisy, float("inf"))
         t_goal = sphere_entry(origin, dirs, goals[:, :3], goals[:, 3])
         goal_mask = goal_hit & torch.isfinite(t_goal)
         t_goal = torch.where(goal_mask, t_goal, 0.0)
-        goal_points = origin[:, None, :] + t_goal[..., None] * dirs
+        goal_points = back_project(origin, dirs, t_goal)
         return DepthFrame(
             zdepth=zdepth, points=points, point_mask=valid, goal_points=goal_points, goal_mask=goal_mask
         )

@@ -514,12 +514,7 @@ class NavEnv:
     def _belief_view(
         self, state: BeliefState, xy: torch.Tensor, yaw: torch.Tensor, z: torch.Tensor
     ) -> torch.Tensor:
-        if self.backend.accepts_torch:
-            return self.backend.belief_view(state, agent_xy=xy, yaw=yaw, foot_z=z)
-        view = self.backend.belief_view(
-            state, agent_xy=xy.cpu().numpy(), yaw=yaw.cpu().numpy(), foot_z=z.cpu().numpy()
-        )
-        return torch.from_numpy(np.asarray(view, np.float32)).to(self.device)
+        return obs_terms.belief_view(self.backend, state, xy, yaw, z)
 
     # -- checkpointing --------------------------------------------------------------------------
     def state_dict(self, *, episodes: bool = True) -> dict[str, Any]:

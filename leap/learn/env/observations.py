@@ -21,9 +21,11 @@ from __future__ import annotations
 import functools
 from collections.abc import Sequence
 
+import numpy as np
 import torch
 
 from leap import constants as C
+from leap.api import Backend, BeliefState
 from leap.learn.env._device import constant, plain_tensors
 from leap.learn.env.tiles import TilePool
 
@@ -31,6 +33,7 @@ __all__ = [
     "HISTORY",
     "PRIVILEGED_LAYOUT",
     "ROBOT_STATE_LAYOUT",
+    "belief_view",
     "gt_maps",
     "gt_maps_scales",
     "privileged_vector",
@@ -119,6 +122,30 @@ def privileged_vector(
     inst = (instance[:, None] == constant(tuple(range(len(C.TRAIN_SEEDS))), dev, torch.int64)).float()
     ratio = torch.where(torch.isfinite(phi), phi / phi_star, phi_clip).clamp(0.0, phi_clip)
     return torch.cat([fam, inst, difficulty[:, None].float(), ratio[:, None], goal_rel], dim=1)
+
+
+def belief_view(
+    backend: Backend, state: BeliefState, xy: torch.Tensor, yaw: torch.Tensor, foot_z: torch.Tensor
+) -> torch.Tensor:
+    """The ``bm_fine`` / ``bm_coarse`` observation of one belief scale (§8, §9): the backend's
+    yaw-aligned view (μ̂ [m], σ̂ [m], n_c, n_g, n_v), shape (N, 5, V, V), float32, on ``xy.device``.
+
+    Torch in and out; a NumPy-only backend gets NumPy arrays (its state is NumPy) and its view is
+    copied back to ``xy.device``. Used by ``NavEnv`` and ``leap.belief.BeliefMapper``.
+
+    Args:
+        backend: The backend that owns ``state``.
+        state: Belief state of N environments (read only).
+        xy: Body-centre position [m], shape (N, 2), float32.
+        yaw: Heading ψ [rad], shape (N,), float32.
+        foot_z: Foot level z_t [m], shape (N,), float32.
+    """
+    if backend.accepts_torch:
+        return backend.belief_view(state, agent_xy=xy, yaw=yaw, foot_z=foot_z)
+    view = backend.belief_view(
+        state, agent_xy=xy.cpu().numpy(), yaw=yaw.cpu().numpy(), foot_z=foot_z.cpu().numpy()
+    )
+    return torch.from_numpy(np.asarray(view, np.float32)).to(xy.device)
 
 
 def view_points(xy: torch.Tensor, yaw: torch.Tensor, resolution: float, size: int) -> torch.Tensor:

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from collections.abc import Sequence
 
 import torch
 
+from leap import cli_checks as cc
 from leap import constants as C
 from leap.learn.evaluate.merge import write_merged
 from leap.learn.evaluate.protocol import EVAL_ACTIONS, ROBUSTNESS_DIFFICULTIES, EvalConfig, evaluate
@@ -126,6 +128,57 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+PROG = "leap-eval"
+
+
+def check_invocation(args: argparse.Namespace) -> None:
+    """Refuse (``CLIError``, one line naming the flag and the fix) what cannot run here before anything
+    is loaded or built (issue 26): an unknown or uninstalled ``--backend``, a ``--device`` this machine
+    lacks, an ``--out`` that cannot be created, and sizes that are not positive."""
+    if args.backend is not None:
+        cc.check_backend(args.backend)
+    cc.check_device(args.device)
+    for flag in ("layouts", "episodes", "batch_size", "robustness_episodes"):
+        if getattr(args, flag) < 1:
+            raise cc.CLIError(f"--{flag.replace('_', '-')} must be ≥ 1, got {getattr(args, flag)}")
+    for flag in ("robustness_layouts", "rollout_episodes", "max_steps"):  # 0: the default
+        if getattr(args, flag) is not None and getattr(args, flag) < 0:
+            raise cc.CLIError(f"--{flag.replace('_', '-')} must be ≥ 0, got {getattr(args, flag)}")
+    if args.threads < 0:
+        raise cc.CLIError(f"--threads must be ≥ 0, got {args.threads}")
+    cc.check_output_dir(args.out, flag="--out")
+
+
+def _installed_backends(runs: list) -> list:
+    """``runs`` with each run whose own backend (the one it was trained with; ``--shipped paper``'s is
+    warp) is not installed moved to an installed one, with a one-line note on stderr; ``CLIError`` if
+    no backend is installed at all."""
+    moved: dict[str, str] = {}
+    out = []
+    for run in runs:
+        name = run.backend or cc.default_backend_name()
+        if name not in moved:
+            why = cc.backend_problem(name)
+            if why is None:
+                moved[name] = name
+            else:
+                other = cc.first_available_backend(exclude=[name])
+                if other is None:
+                    raise cc.CLIError(
+                        f"the checkpoints' backend {name} is not available ({why}) and no other is; "
+                        f"install leap-nav[{name}] or pass --backend"
+                    )
+                cc.note(
+                    PROG,
+                    f"{run.source or run.name} was trained with the {name} backend, which is not "
+                    f"available ({why}); evaluating with {other} instead (install leap-nav[{name}] to "
+                    f"use it, or choose with --backend)",
+                )
+                moved[name] = other
+        out.append(run if moved[name] == name else dataclasses.replace(run, backend=moved[name]))
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Console entry point ``leap-eval``; returns the exit status."""
     from leap.terrain.solve import enable_solve_workers
@@ -135,6 +188,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.merge is not None:
         if args.checkpoint or args.shipped or args.planner:
             _parser().error("--merge combines earlier results: give no --checkpoint, --shipped or --planner")
+        cc.report(PROG, lambda: cc.check_output_dir(args.out, flag="--out"))
         try:
             paths = write_merged(args.merge, args.out)
         except (ValueError, FileNotFoundError) as e:
@@ -151,6 +205,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.checkpoint = [*args.checkpoint, *(shipped_name(v, args.shipped) for v in shipped)]
     if not args.checkpoint and not args.planner:
         _parser().error("give at least one --checkpoint PATH, --shipped, or --planner")
+    cc.report(PROG, lambda: check_invocation(args))
     if args.threads > 0:
         torch.set_num_threads(args.threads)
     try:
@@ -171,6 +226,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             action=args.action,
         )
         runs = [load_policy_run(p, device=args.device) for p in args.checkpoint]
+        if args.backend is None:
+            runs = _installed_backends(runs)
         if args.planner:
             runs += planner_runs(
                 args.planner_gaze, args.seeds, resolution=args.resolution, camera=tuple(args.camera)
