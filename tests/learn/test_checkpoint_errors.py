@@ -9,18 +9,17 @@ from __future__ import annotations
 import json
 import shutil
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 import pytest
 import torch
 from fake_env import fake_env_factory
+from tiny_run import tiny_config
 
 from leap._io import remove_stale_temps, truncate_jsonl
 from leap.learn import checkpoint as ckpt
 from leap.learn import train as T
 from leap.learn.config import TrainConfig
-from leap.learn.policy import PolicyConfig
 
 pytestmark = pytest.mark.usefixtures("single_thread")
 
@@ -32,21 +31,7 @@ MARK = 1.2345678  # the value of the tensor whose bytes the bit-flip tests find 
 
 def _tiny(log_dir, **overrides) -> TrainConfig:
     """The training run of tests/learn/test_train.py's ``tiny``: 4 fake envs × rollout 4, 4 iterations."""
-    cfg = TrainConfig(
-        variant="active",
-        device="cpu",
-        num_envs=4,
-        total_steps=4 * 4 * 4,
-        rollout=4,
-        epochs=1,
-        minibatches=2,
-        policy=PolicyConfig(width=16, heads=2, layers=1, mlp_ratio=1),
-        log_dir=str(log_dir),
-        checkpoint_every=1,
-        progress=False,
-        validate_every=0,
-    )
-    return replace(cfg, **overrides)
+    return tiny_config(log_dir, **overrides)
 
 
 def _cli(*extra: str) -> list[str]:

@@ -11,6 +11,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import torch
+from tiny_run import tiny_config
 
 from leap.learn import checkpoint as ckpt
 from leap.learn import train as T
@@ -26,21 +27,7 @@ SMALL = PolicyConfig(width=16, heads=2, layers=1, mlp_ratio=1)
 
 def tiny(log_dir, **overrides) -> TrainConfig:
     """4 fake envs × rollout 4, 1 epoch of 2 minibatches, 6 iterations, no validation."""
-    cfg = TrainConfig(
-        variant="active",
-        device="cpu",
-        num_envs=4,
-        total_steps=6 * 16,
-        rollout=4,
-        epochs=1,
-        minibatches=2,
-        policy=SMALL,
-        log_dir=str(log_dir),
-        checkpoint_every=1,
-        progress=False,
-        validate_every=0,
-    )
-    return replace(cfg, **overrides)
+    return tiny_config(log_dir, iterations=6, **overrides)
 
 
 # -- the action distribution ----------------------------------------------------------------------

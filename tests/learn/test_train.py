@@ -13,6 +13,7 @@ from dataclasses import replace
 import pytest
 import torch
 import torch.multiprocessing as mp
+from tiny_run import tiny_config
 
 from leap.learn import checkpoint as ckpt
 from leap.learn import distributed as D
@@ -26,21 +27,7 @@ pytestmark = pytest.mark.usefixtures("single_thread")
 
 def tiny(log_dir, **overrides) -> TrainConfig:
     """4 fake envs × rollout 4, 1 epoch of 2 minibatches, a 1-layer width-16 policy, 4 iterations."""
-    cfg = TrainConfig(
-        variant="active",
-        device="cpu",
-        num_envs=4,
-        total_steps=4 * 4 * 4,
-        rollout=4,
-        epochs=1,
-        minibatches=2,
-        policy=PolicyConfig(width=16, heads=2, layers=1, mlp_ratio=1),
-        log_dir=str(log_dir),
-        checkpoint_every=1,
-        progress=False,
-        validate_every=0,
-    )
-    return replace(cfg, **overrides)
+    return tiny_config(log_dir, **overrides)
 
 
 def _params(policy) -> torch.Tensor:
