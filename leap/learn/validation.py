@@ -106,7 +106,7 @@ class Validator:
         from leap.learn.env import NavEnv
 
         t0 = time.perf_counter()
-        forward = forward or policy
+        forward = policy if forward is None else forward  # a compiled module has no truth value
         autocast = autocast or contextlib.nullcontext
         was_training = policy.training
         policy.eval()

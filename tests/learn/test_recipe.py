@@ -342,3 +342,24 @@ def test_fast_preset_lists_its_deviations_from_the_paper():
     assert (f.gamma, f.lr_schedule, f.env.stall_timeout_s) == (0.995, "adaptive", 15.0)
     same = replace(f, gamma=p.gamma, lr_schedule=p.lr_schedule, env=p.env, log_dir=p.log_dir)
     assert same == p
+
+
+def test_validation_accepts_a_forward_without_a_truth_value(tmp_path, monkeypatch):
+    """The trainer passes torch.compile's module, which has no truth value (len() raises): the
+    validator must test it against None, not for truthiness."""
+    from leap.learn.validation import Validator
+
+    monkeypatch.setenv("LEAP_CACHE_DIR", str(tmp_path / "tiles"))
+    cfg = cpu(families=("pillars",), tile_seeds=(0,), validation_layouts=1, validation_episodes=1,
+              validation_difficulties=(0.05,), validation_sampled=False, policy=SMALL)  # fmt: skip
+    pi = ActorCritic(variant="active", config=SMALL)
+
+    class NoTruth:
+        def __call__(self, obs):
+            return pi(obs)
+
+        def __len__(self):
+            raise TypeError("ActorCritic does not support len()")
+
+    out = Validator(cfg, "cpu").run(pi, NoTruth())
+    assert out["val/d0.05/success"] + out["val/d0.05/fall"] + out["val/d0.05/timeout"] == pytest.approx(1.0)
