@@ -11,14 +11,16 @@
 #                                             OUT/ARM.pt (policy file) and copies the checkpoints of
 #                                             KEEP (default "recipe fast") to OUT/ARM.checkpoint.pt
 #
-# ARMS (default "today recipe sigma1 fast") chooses the arms; their flags are in arm_flags below:
+# ARMS (default "today recipe nonorm fast") chooses the arms; their flags are in arm_flags below:
 #   today   the recipe before the fixes: σ unbounded from 1, raw inputs, the raw action in the robot
 #           state, schedules laid over the paper's 900 M steps
-#   sigma   today's recipe with the bounded action noise alone (σ from 0.5, within [0.05, 1])
-#   recipe  every fix (the paper preset's defaults): bounded σ, input normalisation, the executed
-#           command in the robot state, schedules over --total-steps
-#   sigma1  recipe with σ starting at its upper bound 1 (today's start) instead of 0.5
-#   fast    recipe + γ 0.995 + the 15 s stall truncation + the KL-adaptive learning rate
+#   sigma   today's recipe with the bound on the action noise alone (σ from 1, within [0.05, 1])
+#   recipe  every fix (the paper preset's defaults): σ from 1 within [0.05, 1], input normalisation,
+#           the executed command in the robot state, schedules over --total-steps
+#   sigma05 recipe with σ starting at 0.5
+#   nonorm  recipe without the input normalisation
+#   fast    the fast preset's options on the recipe: γ 0.995, the 15 s stall truncation, the
+#           KL-adaptive learning rate
 # Common sizes: NUM_ENVS (2048) environments per arm with 32 minibatches (4096 samples each, like the
 # paper's 64 · 4096 / 64), TOTAL_STEPS (40 M) budget, TILE_SEEDS (0-39: 200 tiles), validation every
 # VALIDATE_EVERY (10) iterations at d = 0.3 / 0.6 / 1.0 with VAL_EPISODES (64) episodes per d and mode.
@@ -29,7 +31,7 @@ out=${2:-out/ablation}
 mkdir -p "$out" runs/ablation
 export PYTHONUNBUFFERED=1
 export LEAP_SOLVE_WORKERS=${LEAP_SOLVE_WORKERS:-auto}
-ARMS=${ARMS:-today recipe sigma1 fast}
+ARMS=${ARMS:-today recipe nonorm fast}
 KEEP=${KEEP:-recipe fast}
 NUM_ENVS=${NUM_ENVS:-2048}
 MINIBATCHES=${MINIBATCHES:-32}
@@ -46,7 +48,8 @@ arm_flags() {
     today) echo "$today" ;;
     sigma) echo "--policy.no-normalize-obs --env.history-action raw --schedule-steps 900000000" ;;
     recipe) echo "" ;;
-    sigma1) echo "--policy.init-log-std 0" ;;
+    sigma05) echo "--policy.init-log-std -0.6931471805599453" ;;
+    nonorm) echo "--policy.no-normalize-obs" ;;
     fast) echo "--gamma 0.995 --env.stall-timeout-s 15 --lr-schedule adaptive" ;;
     *) echo "unknown arm $1" >&2; return 1 ;;
   esac

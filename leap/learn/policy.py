@@ -104,9 +104,10 @@ class PolicyConfig:
     """Pre-norm Transformer encoder layers."""
     mlp_ratio: int = 4
     """Hidden width of each layer's MLP as a multiple of ``width``."""
-    init_log_std: float = math.log(0.5)
-    """Initial value of the state-independent log standard deviation (σ = 0.5 in raw action units:
-    tanh stays near its linear range, docs/training.md)."""
+    init_log_std: float = 0.0
+    """Initial value of the state-independent log standard deviation (σ = 1 in raw action units, the
+    upper bound: starting at σ = 0.5 explored less and timed out more in the recipe ablation,
+    docs/training.md)."""
     log_std_bounds: tuple[float, float] | None = (math.log(0.05), math.log(1.0))
     """(min, max) of the log standard deviation (σ ∈ [0.05, 1]); None: unbounded (checkpoints
     written before the bound existed load with None)."""
