@@ -2,7 +2,9 @@
 
 Each script runs as a student would run it — its own process, ``--small`` (tiny sizes, CPU) — with
 ``--out`` in a temporary directory; it must exit 0, print the numbers it computes and write a
-non-empty PNG. The tutorial must walk through every script and link its committed figure.
+non-empty PNG — or, for the animation example (``07_video``), a non-empty GIF or MP4 (the suffix
+follows the writer available). The tutorial must walk through every script and link its committed
+figure.
 """
 
 from __future__ import annotations
@@ -18,15 +20,18 @@ ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = sorted((ROOT / "examples").glob("0*.py"))
 TUTORIAL = ROOT / "docs" / "tutorial.md"
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+VIDEOS = {"07_video"}
+"""Examples that write an animation (GIF, or MP4 where ffmpeg is installed) instead of a PNG."""
 
 
 def test_the_examples_exist():
-    assert [p.stem[:2] for p in EXAMPLES] == ["01", "02", "03", "04", "05", "06"], EXAMPLES
+    assert [p.stem[:2] for p in EXAMPLES] == ["01", "02", "03", "04", "05", "06", "07"], EXAMPLES
 
 
 @pytest.mark.parametrize("script", EXAMPLES, ids=[p.stem for p in EXAMPLES])
 def test_example_runs_and_writes_its_figure(script: Path, tmp_path: Path):
-    out = tmp_path / "x.png"
+    video = script.stem in VIDEOS
+    out = tmp_path / ("x.gif" if video else "x.png")
     env = {
         **os.environ,
         "OMP_NUM_THREADS": "1",
@@ -44,8 +49,14 @@ def test_example_runs_and_writes_its_figure(script: Path, tmp_path: Path):
         timeout=300,
     )
     assert proc.returncode == 0, f"{script.name} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
-    assert out.is_file() and out.stat().st_size > 1000, f"{script.name} wrote no figure to {out}"
-    assert out.read_bytes()[:8] == PNG_MAGIC
+    if video:  # the writer picks the suffix: .mp4 with ffmpeg, else .gif
+        written = [p for p in (out.with_suffix(".gif"), out.with_suffix(".mp4")) if p.is_file()]
+        assert len(written) == 1, f"{script.name} wrote no animation next to {out}"
+        out = written[0]
+        assert out.stat().st_size > 1000, f"{script.name} wrote an empty animation {out}"
+    else:
+        assert out.is_file() and out.stat().st_size > 1000, f"{script.name} wrote no figure to {out}"
+        assert out.read_bytes()[:8] == PNG_MAGIC
     assert f"wrote {out}" in proc.stdout
     assert len(proc.stdout.splitlines()) >= 3, f"{script.name} printed no numbers:\n{proc.stdout}"
 
@@ -55,9 +66,10 @@ def test_the_tutorial_walks_through_every_example_with_its_figure():
     positions = []
     for script in EXAMPLES:
         assert f"examples/{script.name}" in text, f"docs/tutorial.md does not mention {script.name}"
-        figure = ROOT / "docs" / "tutorial" / f"{script.stem}.png"
-        assert f"(tutorial/{script.stem}.png)" in text, f"docs/tutorial.md does not link {figure.name}"
-        assert figure.is_file() and 0 < figure.stat().st_size < 200_000, figure
+        suffix, limit = (".gif", 500_000) if script.stem in VIDEOS else (".png", 200_000)
+        figure = ROOT / "docs" / "tutorial" / f"{script.stem}{suffix}"
+        assert f"(tutorial/{figure.name})" in text, f"docs/tutorial.md does not link {figure.name}"
+        assert figure.is_file() and 0 < figure.stat().st_size < limit, figure
         positions.append(text.index(f"examples/{script.name}"))
     assert positions == sorted(positions), "the tutorial should take the examples in order"
     readme = (ROOT / "README.md").read_text(encoding="utf-8")
