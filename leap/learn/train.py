@@ -104,7 +104,7 @@ class TrainResult:
 
 class _ValidationLog:
     """``<log_dir>/validation.jsonl``: one line per validation (step, iteration and the ``val/`` scalars),
-    written whether or not TensorBoard is installed; a resume drops lines past its checkpoint."""
+    written whether or not TensorBoard is installed; a run drops lines past the step it starts from."""
 
     def __init__(self, log_dir: Path, resumed_at: int | None = None) -> None:
         log_dir.mkdir(parents=True, exist_ok=True)
@@ -125,9 +125,10 @@ class _MetricLog:
     """TensorBoard scalars, or ``metrics.jsonl`` when tensorboard is not installed."""
 
     def __init__(self, log_dir: Path, resumed_at: int | None = None) -> None:
-        """``resumed_at``: the resumed checkpoint's global step. A run killed between two checkpoints
-        logged steps past it that this run repeats; they are dropped (TensorBoard's ``purge_step``, or
-        the lines of ``metrics.jsonl``), so each step is in the log once."""
+        """``resumed_at``: the global step this run starts from (the resumed checkpoint's; 0 for a fresh
+        run). A run killed between two checkpoints (or before its first) logged steps past it that this
+        run repeats; they are dropped (TensorBoard's ``purge_step``, or the lines of ``metrics.jsonl``,
+        a torn last line included), so each step is in the log once."""
         log_dir.mkdir(parents=True, exist_ok=True)
         try:
             from torch.utils.tensorboard import SummaryWriter
@@ -289,27 +290,17 @@ def train(
         obs = env.reset()
     validate_obs(obs, name="env.reset()")
 
-    metric_log = (
-        _MetricLog(log_dir, global_step if cfg.resume is not None else None) if info.is_main else None
-    )
-    bar = None
-    if info.is_main and cfg.progress:
-        from tqdm import tqdm
-
-        bar = tqdm(
-            total=num_iterations,
-            initial=start,
-            unit="it",
-            dynamic_ncols=True,
-            desc=f"leap-train {cfg.variant}",
-        )
+    # A fresh run starts its logs at step 0 too: a run killed before its first checkpoint left lines
+    # (maybe a torn one) that this run repeats, and appending after them would log steps twice.
+    metric_log = _MetricLog(log_dir, global_step) if info.is_main else None
+    bar = _progress_bar(cfg, num_iterations, start) if info.is_main and cfg.progress else None
 
     validator = None
     if cfg.validate_every and info.is_main:
         from leap.learn.validation import Validator
 
         validator = Validator(cfg, device, seed=cfg.seed)
-    val_log = _ValidationLog(log_dir, global_step if cfg.resume is not None else None) if validator else None
+    val_log = _ValidationLog(log_dir, global_step) if validator else None
 
     def validate(iteration: int) -> dict[str, float]:
         if validator is None:
@@ -354,6 +345,7 @@ def train(
     stats: dict[str, float] = {}
     last_ckpt: Path | None = None
     iteration = start
+    t_loop = time.perf_counter()
     try:
         while iteration < num_iterations:
             t0 = time.perf_counter()
@@ -384,6 +376,14 @@ def train(
             if on_iteration is not None and info.is_main:
                 on_iteration(iteration, dict(stats))
             if bar is not None:
+                if cfg.time_budget_s is not None:  # the ETA of the iterations the budget allows
+                    now = time.perf_counter()
+                    bar.total = _budget_total(
+                        num_iterations,
+                        iteration,
+                        (now - t_loop) / (iteration - start),
+                        cfg.time_budget_s - (now - t_start),
+                    )
                 bar.update(1)
                 bar.set_postfix(
                     sps=f"{stats['steps_per_s']:.0f}",
@@ -417,6 +417,24 @@ def train(
     return TrainResult(
         iteration=iteration, global_step=global_step, policy=policy, stats=stats, checkpoint=last_ckpt
     )
+
+
+def _progress_bar(cfg: TrainConfig, total: int, initial: int):
+    """The tqdm bar of rank 0 (iterations)."""
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, unit="it", dynamic_ncols=True, desc=f"leap-train {cfg.variant}")
+
+
+def _budget_total(num_iterations: int, iteration: int, iteration_s: float, budget_left_s: float) -> int:
+    """The iteration a run at ``iteration`` will stop after: ``num_iterations``, or sooner when
+    ``--time-budget-s`` binds (it stops after the first iteration that ends past the budget), at
+    ``iteration_s`` seconds an iteration with ``budget_left_s`` seconds of the budget left."""
+    if budget_left_s <= 0:
+        return iteration
+    if iteration_s <= 0:
+        return num_iterations
+    return min(num_iterations, iteration + math.ceil(budget_left_s / iteration_s))
 
 
 def _out_of_time(elapsed_s: float, budget_s: float, device: torch.device, info: D.DistInfo) -> bool:
