@@ -86,6 +86,19 @@ def test_resume_after_a_kill_logs_each_step_once(tmp_path, env_factory, monkeypa
     assert steps == [16, 32, 48, 64]
 
 
+def test_a_fresh_run_replaces_the_log_of_a_run_killed_before_its_first_checkpoint(
+    tmp_path, env_factory, monkeypatch
+):
+    """A run killed before its first checkpoint (here mid-append: a torn last line) is started again
+    without --resume: its logged steps are dropped, not logged twice, and the torn line does not end
+    up in the middle of the log."""
+    monkeypatch.setitem(sys.modules, "torch.utils.tensorboard", None)  # the metrics.jsonl log
+    (tmp_path / "metrics.jsonl").write_text('{"step": 16, "loss": 1.0}\n{"step": 32, "lo')
+    T.train(tiny(tmp_path), env_factory=env_factory)
+    steps = [json.loads(x)["step"] for x in (tmp_path / "metrics.jsonl").read_text().splitlines()]
+    assert steps == [16, 32, 48, 64]
+
+
 def test_resume_purges_tensorboard_steps_past_the_checkpoint(tmp_path, env_factory):
     """The same kill with TensorBoard: as TensorBoard reads the run directory back, each step is there
     once, the resumed run's (the SummaryWriter opens with purge_step = checkpoint step + 1)."""
@@ -217,6 +230,53 @@ def test_time_budget_stops_after_the_iteration_that_spends_it(tmp_path, env_fact
     assert rest.iteration == 4
 
 
+class _RecordingBar:
+    """Stands in for the tqdm bar: records ``total`` at every update."""
+
+    def __init__(self, total: int, initial: int) -> None:
+        self.total, self.n, self.totals = total, initial, [total]
+
+    def update(self, k: int) -> None:
+        self.n += k
+        self.totals.append(self.total)
+
+    def set_postfix(self, **kwargs) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def test_progress_bar_total_follows_a_binding_time_budget(tmp_path, env_factory, monkeypatch):
+    """With --time-budget-s the bar's total (hence its ETA) is the iteration the budget lets the run
+    reach, not the whole budget of steps: it shrinks, and ends at the iteration the run stopped after."""
+    bars = []
+    monkeypatch.setattr(
+        T, "_progress_bar", lambda cfg, total, initial: bars.append(_RecordingBar(total, initial)) or bars[-1]
+    )
+    result = T.train(
+        tiny(tmp_path, iterations=500, progress=True, time_budget_s=1.0), env_factory=env_factory
+    )
+    (bar,) = bars
+    assert result.iteration < 500
+    assert bar.totals[0] == 500 and bar.totals[-1] == result.iteration == bar.n
+    assert all(t < 500 for t in bar.totals[1:])
+    # Without a budget the total stays the number of iterations.
+    bars.clear()
+    T.train(tiny(tmp_path / "b", iterations=3, progress=True), env_factory=env_factory)
+    assert bars[0].totals == [3, 3, 3, 3]
+
+
+def test_budget_total():
+    """The iteration a time budget lets a run reach (it stops after the iteration that spends it)."""
+    assert T._budget_total(100, 10, 2.0, 7.0) == 14  # 4 more iterations: the 4th ends past the budget
+    assert T._budget_total(100, 10, 2.0, 8.0) == 14
+    assert T._budget_total(100, 10, 2.0, 0.0) == 10  # spent: stops now
+    assert T._budget_total(100, 10, 2.0, -3.0) == 10
+    assert T._budget_total(100, 10, 2.0, 1e6) == 100  # the budget does not bind
+    assert T._budget_total(100, 10, 0.0, 5.0) == 100
+
+
 def test_time_budget_must_be_positive(tmp_path):
     """A zero or negative time budget is refused, naming the field."""
     with pytest.raises(ValueError, match="time_budget_s"):
@@ -274,7 +334,7 @@ def test_checkpoint_write_is_atomic(tmp_path, monkeypatch):
     assert [p.name for p in tmp_path.iterdir()] == ["c.pt"]
 
 
-def test_ppo_learns_the_fake_task(tmp_path, env_factory, make_obs):
+def test_ppo_learns_the_fake_task(tmp_path, env_factory):
     """On the fake task (reward −(a₀ − target)²) 15 iterations bring the mean action towards the target."""
     cfg = tiny(
         tmp_path,
@@ -289,10 +349,15 @@ def test_ppo_learns_the_fake_task(tmp_path, env_factory, make_obs):
         lr=1e-2,
         max_grad_norm=1.0,
     )
-    obs = make_obs(256, seed=9)
+    # Probe observations from the fake env's own distribution (the policy standardises its inputs by
+    # the statistics of what it was trained on), with the targets spread evenly over [-1, 1].
+    from fake_env import FakeNavEnv
+
+    obs = FakeNavEnv(256, seed=9).reset()
     target = torch.linspace(-1, 1, 256)
-    obs["robot"].zero_()
     obs["robot"][:, 0] = target
+    obs["privileged"][:, 0] = target.abs()
+    obs["gt_fine"][:, 0] = target[:, None, None]
 
     def error(policy) -> float:
         with torch.no_grad():
