@@ -7,6 +7,17 @@ import pytest
 
 
 @pytest.fixture
+def single_thread():
+    """Run torch single-threaded (tiny tensors on a shared 2-core box: threading only adds contention)."""
+    import torch
+
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(old)
+
+
+@pytest.fixture
 def rng() -> np.random.Generator:
     """A seeded generator, so a failing test fails the same way every run."""
     return np.random.default_rng(12345)

@@ -29,12 +29,8 @@ KEYS = ("bm_fine", "bm_coarse")
 
 
 @pytest.fixture(autouse=True)
-def _single_thread():
-    """As ``single_thread`` of tests/learn/conftest.py: tiny tensors on a shared 2-core box."""
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
+def _single_thread(single_thread):
+    """Every test here runs single-threaded (the shared ``single_thread`` fixture)."""
 
 
 @pytest.fixture(scope="module")

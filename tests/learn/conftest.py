@@ -16,15 +16,6 @@ import torch
 from fake_env import SHAPES, FakeNavEnv, fake_env_factory
 
 
-@pytest.fixture
-def single_thread():
-    """Run torch single-threaded (tiny tensors on a shared 2-core box: threading only adds contention)."""
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
-
-
 @pytest.fixture(scope="module")
 def heldout_tile_cache(tmp_path_factory):
     """A private tile cache ($LEAP_CACHE_DIR) for one test module: its tiles are solved once per module."""

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import pytest
-import torch
 from envtools import HandSolved, flat_heights, paint, solved_tile
 
 
@@ -30,9 +29,5 @@ def platform_tile() -> HandSolved:
 
 
 @pytest.fixture(autouse=True)
-def _one_torch_thread():
+def _one_torch_thread(single_thread):
     """Tiny tensors on a shared 2-core box: intra-op threads only contend (5× slower). Restored after."""
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
