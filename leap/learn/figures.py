@@ -39,6 +39,7 @@ from leap._io import atomic_output
 from leap.learn.curves import std_error, validation_distances, validation_table
 
 __all__ = [
+    "gaze_figure",
     "plot_episode_strip",
     "plot_gaze",
     "plot_robustness",
@@ -46,6 +47,8 @@ __all__ = [
     "plot_training_curves",
     "read_training_log",
     "render_depth",
+    "robustness_band_label",
+    "robustness_figure",
     "save_png",
 ]
 
@@ -71,25 +74,74 @@ def save_png(fig: Figure, path: str | os.PathLike, *, dpi: int = 110) -> Path:
 
 
 # -- Fig. 5 ---------------------------------------------------------------------------------------
+def robustness_band_label(counts: Mapping[str, tuple[int, int]] | None) -> str:
+    """What the shaded band of :func:`plot_robustness` is, for its title.
+
+    Args:
+        counts: ``{row: (seeds k, episodes n per point and seed)}``; None: unknown.
+    """
+    if not counts:
+        return "mean ± std over seeds"
+    ks = sorted({int(k) for k, _ in counts.values()})
+    ns = sorted({int(n) for _, n in counts.values()})
+    n_txt = str(ns[0]) if len(ns) == 1 else f"{ns[0]}–{ns[-1]}"
+    one, many = [k for k in ks if k <= 1], [k for k in ks if k > 1]
+    parts = []
+    if one:
+        parts.append(f"success rate, ± 1 s.e. over n = {n_txt} episodes per point")
+    if many:
+        k_txt = str(many[0]) if len(many) == 1 else f"{many[0]}–{many[-1]}"
+        parts.append(f"mean ± std over k = {k_txt} seeds (n = {n_txt} episodes per point and seed)")
+    return "; ".join(parts) if len(parts) == 1 else "rows of 1 seed: " + parts[0] + "; others: " + parts[1]
+
+
 def plot_robustness(
-    summary: Mapping[str, Mapping[float, Mapping[str, tuple[float, float]]]], path: str | os.PathLike
+    summary: Mapping[str, Mapping[float, Mapping[str, tuple[float, float]]]],
+    path: str | os.PathLike,
+    *,
+    counts: Mapping[str, tuple[int, int]] | None = None,
 ) -> Path:
-    """Success / fall / timeout % against spawn distance d, one curve per row (mean ± std band).
+    """Write :func:`robustness_figure` to ``path`` (PNG); returns the path."""
+    return save_png(robustness_figure(summary, counts=counts), path)
+
+
+def robustness_figure(
+    summary: Mapping[str, Mapping[float, Mapping[str, tuple[float, float]]]],
+    *,
+    counts: Mapping[str, tuple[int, int]] | None = None,
+) -> Figure:
+    """Success / fall / timeout % against spawn distance d, one curve per row, with a band.
+
+    The band of a row evaluated with several seeds is ± the std over its seeds; of a row with one
+    seed (whose std over seeds is 0), ± 1 binomial standard error sqrt(p (1 − p) / n) of the rate
+    over the n episodes of the point. The title says which, and the legend shows n.
 
     Args:
         summary: ``{row: {d: {"success"|"fall"|"timeout": (mean %, std %)}}}``
             (``evaluate.summarize_robustness``).
-        path: PNG destination.
+        counts: ``{row: (seeds k, episodes n per point and seed)}``
+            (``evaluate.report.robustness_counts``); None: bands are the given std, labelled as
+            over seeds.
     """
     if not summary:
         raise ValueError("summary must hold at least one row")
-    fig = Figure(figsize=(12, 3.6), layout="constrained")
+    counts = dict(counts) if counts else None
+    fig = Figure(figsize=(12, 3.9), layout="constrained")
     axes = fig.subplots(1, 3, sharex=True)
     for ax, key in zip(axes, ("success", "fall", "timeout"), strict=True):
         for k, (name, per_d) in enumerate(summary.items()):
             ds = sorted(per_d)
             m = np.array([per_d[d][key][0] for d in ds])
             s = np.array([per_d[d][key][1] for d in ds])
+            label = name
+            if counts is not None and name in counts:
+                seeds, n = (int(v) for v in counts[name])
+                if seeds <= 1:
+                    p = np.clip(m / 100.0, 0.0, 1.0)
+                    s = 100.0 * np.array([std_error(float(v), n) for v in p])
+                    label = f"{name} (n = {n})"
+                else:
+                    label = f"{name} ({seeds} seeds × n = {n})"
             c = _color(name, k)
             ls = "--" if name.startswith("planner-") else "-"
             # decreasing widths keep coinciding curves visible (the planner rows share body paths)
@@ -101,44 +153,62 @@ def plot_robustness(
                 ms=3 + 1.5 * (len(summary) - 1 - k),
                 lw=1.2 + 1.2 * (len(summary) - 1 - k),
                 color=c,
-                label=name,
+                label=label,
                 alpha=0.9,
             )
-            ax.fill_between(ds, m - s, m + s, color=c, alpha=0.15, lw=0)
+            if np.isfinite(s).any():
+                ax.fill_between(ds, m - s, m + s, color=c, alpha=0.15, lw=0)
         ax.set_title(f"{key} rate", fontsize=10)
         ax.set_xlabel("spawn distance d (fraction of the waypoint chain)")
         ax.set_ylim(-2, 102)
         ax.set_xlim(0, 1.05)
         ax.grid(alpha=0.3)
-    axes[0].set_ylabel("% of episodes")
+    axes[0].set_ylabel("% of episodes (n per point in the legend)" if counts else "% of episodes")
     axes[0].legend(fontsize=8, loc="best")
-    fig.suptitle("Robustness to spawn distance (held-out layouts; mean ± std over seeds)", fontsize=11)
-    return save_png(fig, path)
+    fig.suptitle(
+        f"Robustness to spawn distance (held-out layouts; {robustness_band_label(counts)})", fontsize=10
+    )
+    return fig
 
 
 # -- Fig. 6 ---------------------------------------------------------------------------------------
 def plot_gaze(
     densities: Mapping[str, np.ndarray], traces: Mapping[str, Any], path: str | os.PathLike
 ) -> Path:
+    """Write :func:`gaze_figure` to ``path`` (PNG); returns the path."""
+    return save_png(gaze_figure(densities, traces), path)
+
+
+def gaze_figure(densities: Mapping[str, np.ndarray], traces: Mapping[str, Any]) -> Figure:
     """Dwell-time heatmaps of the camera direction, one panel per row, with a traced episode.
+
+    Panels run in Table I order (``evaluate.report._row_order``) and share one square-root colour
+    scale (one colourbar), so the panels' intensities compare.
 
     Args:
         densities: ``{row: (TILT_BINS, PAN_BINS) array}`` of dwell-time fractions (unit mass) over
             pan ∈ [−85°, 85°] (columns) and tilt ∈ [−60°, 60°] (rows, bottom = −60°).
         traces: ``{row: EpisodeTrace}`` (its ``pan``, ``tilt`` per step [rad]) overlaid as a line.
-        path: PNG destination.
     """
+    from leap.learn.evaluate.report import _row_order
+
     if not densities:
         raise ValueError("densities must hold at least one row")
-    n = len(densities)
-    fig = Figure(figsize=(3.6 * n + 0.4, 4.2), layout="constrained")
+    names = _row_order(list(densities))
+    dens_of = {name: np.asarray(densities[name], np.float64) for name in names}
+    n = len(names)
+    # wide enough for the title with one panel too (the title names the traced episode)
+    fig = Figure(figsize=(max(3.6 * n + 1.2, 7.5), 4.4), layout="constrained")
     axes = np.atleast_1d(fig.subplots(1, n, sharey=True))
     pan_lim, tilt_lim = math.degrees(C.PAN_LIMIT), math.degrees(C.TILT_LIMIT)
-    for ax, (name, dens) in zip(axes, densities.items(), strict=True):
-        dens = np.asarray(dens, np.float64)
+    # One square-root colour scale over all panels: a locked gaze (one bin) keeps the top of the
+    # scale and a sweep's spread shows as dimmer bins, comparable panel to panel.
+    vmax = max(max(float(d.max()) for d in dens_of.values()), 1e-12)
+    norm = PowerNorm(gamma=0.5, vmin=0.0, vmax=vmax)
+    im = None
+    for ax, name in zip(axes, names, strict=True):
+        dens = dens_of[name]
         # Column 0 is pan = −85°; pan > 0 is left (§6), so the x axis runs from +85° (left) to −85°.
-        # Per-panel square-root colour scale: a locked gaze (one bin) must not wash out a sweep.
-        norm = PowerNorm(gamma=0.5, vmin=0.0, vmax=max(float(dens.max()), 1e-12))
         im = ax.imshow(
             dens,
             origin="lower",
@@ -148,12 +218,6 @@ def plot_gaze(
             aspect="auto",
             interpolation="nearest",
         )
-        # Ticks evenly spaced on the square-root scale (matplotlib's linear ticks crowd at its top end).
-        cb = fig.colorbar(
-            im, ax=ax, location="bottom", shrink=0.8, pad=0.02, label="dwell-time fraction per bin"
-        )
-        cb.set_ticks(norm.vmax * np.linspace(0.0, 1.0, 5) ** 2)
-        cb.ax.xaxis.set_major_formatter(FormatStrFormatter("%.2g"))
         tr = traces.get(name)
         if tr is not None and len(tr.pan):
             p, t = np.degrees(np.asarray(tr.pan)), np.degrees(np.asarray(tr.tilt))
@@ -166,19 +230,32 @@ def plot_gaze(
         ax.set_title(f"{name}  (mass {dens.sum():.2f})", fontsize=9)
         ax.set_xlabel("pan [deg] (+ = left)")
     axes[0].set_ylabel("tilt [deg] (− = down)")
-    shared = next((t for t in traces.values() if t is not None), None)
-    where = f"; trace: {shared.family} layout {shared.layout}, episode {shared.episode}" if shared else ""
+    # Ticks evenly spaced on the square-root scale (matplotlib's linear ticks crowd at its top end).
+    cb = fig.colorbar(
+        im,
+        ax=list(axes),
+        location="bottom",
+        shrink=min(0.8, 0.35 + 0.15 * n),
+        pad=0.02,
+        label="dwell-time fraction per bin (shared scale)",
+    )
+    cb.set_ticks(norm.vmax * np.linspace(0.0, 1.0, 5) ** 2)
+    cb.ax.xaxis.set_major_formatter(FormatStrFormatter("%.2g"))
+    shared = next((traces[k] for k in names if traces.get(k) is not None), None)
+    shared = shared or next((t for t in traces.values() if t is not None), None)
+    where = f"\ntrace: {shared.family} layout {shared.layout}, episode {shared.episode}" if shared else ""
     fig.suptitle(f"Gaze dwell time over held-out episodes{where}", fontsize=10)
-    return save_png(fig, path)
+    return fig
 
 
 # -- Fig. 4 ---------------------------------------------------------------------------------------
-def _draw_tile(ax, solved, *, chain: bool = True) -> None:
+def _draw_tile(ax, solved, *, chain: bool = True):
+    """Draw the tile's heightmap, infeasible cells, chain and goal; returns the heightmap image."""
     t = solved.tile
     ex, ey = t.extent
     h = np.asarray(t.heights)
     lo, hi = np.percentile(h, [1, 99.5])
-    ax.imshow(
+    height_im = ax.imshow(
         h,
         origin="lower",
         extent=(0, ex, 0, ey),
@@ -207,6 +284,7 @@ def _draw_tile(ax, solved, *, chain: bool = True) -> None:
     ax.set_xlim(0, ex)
     ax.set_ylim(0, ey)
     ax.set_aspect("equal")
+    return height_im
 
 
 def plot_rollouts(
@@ -347,7 +425,9 @@ def plot_episode_strip(
     fig = Figure(figsize=(2.7 * len(idx) + 0.4, 10.5))
     axes = fig.subplots(4, len(idx), squeeze=False)
     # a fixed grid: constrained layout costs seconds for 4 × frames axes and changes nothing here
-    fig.subplots_adjust(left=0.05, right=0.98, bottom=0.03, top=0.93, wspace=0.35, hspace=0.3)
+    # (the right margin holds one colourbar per colour-mapped row)
+    fig.subplots_adjust(left=0.05, right=0.9, bottom=0.03, top=0.93, wspace=0.35, hspace=0.3)
+    row_images: dict[int, Any] = {}
     fine_r, coarse_r = C.FINE.resolution, C.COARSE.resolution
     t = solved.tile
     for col, k in enumerate(idx):
@@ -363,7 +443,9 @@ def plot_episode_strip(
             backend=backend,
         )
         ax = axes[0, col]
-        ax.imshow(depth, cmap="viridis_r", vmin=0, vmax=run.env.camera.max_range, interpolation="nearest")
+        row_images[0] = ax.imshow(
+            depth, cmap="viridis_r", vmin=0, vmax=run.env.camera.max_range, interpolation="nearest"
+        )
         if goal.any():
             ax.imshow(np.where(goal, 1.0, np.nan), cmap=_RED, vmin=0, vmax=1, interpolation="nearest")
         ax.set_title(f"t = {k * run.env.dt:.1f} s · depth", fontsize=8)
@@ -378,7 +460,7 @@ def plot_episode_strip(
             # view cell (i, j): i along the heading (up), j to the left (drawn left) (§8)
             # rows i (forward) upwards; columns j at lateral offset (j − 15.5)·r, x axis inverted (left on the left)
             img = np.where(count >= _OBSERVED, mu, np.nan)
-            ax.imshow(
+            row_images[row] = ax.imshow(
                 img,
                 origin="lower",
                 extent=(-half, half, -half, half),
@@ -392,7 +474,7 @@ def plot_episode_strip(
             ax.set_title(f"BM {name} μ̂ [m] ({32 * r:.1f} m)", fontsize=8)
             ax.tick_params(labelsize=6)
         ax = axes[3, col]
-        _draw_tile(ax, solved, chain=False)
+        row_images[3] = _draw_tile(ax, solved, chain=False)
         xy = a["xy"][: k + 1]
         ax.plot(xy[:, 0], xy[:, 1], color="w", lw=1)
         x0, y0, yaw = a["xy"][k, 0], a["xy"][k, 1], float(a["yaw"][k])
@@ -413,6 +495,13 @@ def plot_episode_strip(
             f"gaze pan {math.degrees(a['pan'][k]):+.0f}°, tilt {math.degrees(a['tilt'][k]):+.0f}°", fontsize=8
         )
         ax.tick_params(labelsize=6)
+    cb_labels = ("z-depth [m]", "μ̂ [m] (fine)", "μ̂ [m] (coarse)", "terrain height [m]")
+    for row, label in enumerate(cb_labels):
+        pos = axes[row, -1].get_position()
+        cax = fig.add_axes((0.925, pos.y0, 0.012, pos.height))
+        cb = fig.colorbar(row_images[row], cax=cax)
+        cb.set_label(label, fontsize=7)
+        cb.ax.tick_params(labelsize=6)
     fig.suptitle(
         f"{title}: {trace.family} layout {trace.layout}, episode {trace.episode} ({trace.outcome}) — "
         f"exact depth (goal hits red), belief maps (unobserved blank, heading up), gaze wedge",

@@ -224,10 +224,20 @@ def test_two_runs_give_identical_tables_and_json(tmp_path):
     assert a.gaze["planner-passive"].density()[12, 17] == pytest.approx(1.0)  # locked level gaze
 
 
-def test_cli_planner_writes_table_json_and_figures(tmp_path, capsys):
-    """`leap-eval --planner` writes table.md, results.json (every episode) and four PNGs."""
+def test_cli_planner_writes_table_json_and_figures(tmp_path, capsys, monkeypatch):
+    """`leap-eval --planner` writes table.md, results.json (every episode) and four PNGs; the
+    episode strip has a colourbar per colour-mapped row; --quiet prints no progress."""
     from matplotlib.image import imread
 
+    from leap.learn import figures
+
+    drawn = {}
+    save = figures.save_png
+    monkeypatch.setattr(
+        figures,
+        "save_png",
+        lambda fig, path, **kw: drawn.setdefault(Path(path).stem, fig) and save(fig, path, **kw),
+    )
     out = tmp_path / "eval"
     rc = ev.main(
         [
@@ -285,7 +295,12 @@ def test_cli_planner_writes_table_json_and_figures(tmp_path, capsys):
     for name in ("robustness", "gaze", "rollouts", "episode"):
         img = imread(out / f"{name}.png")
         assert img.ndim == 3 and img.shape[0] > 100 and img.shape[1] > 100
-    assert "planner-passive" in capsys.readouterr().out
+    captured = capsys.readouterr()
+    assert "planner-passive" in captured.out
+    assert "leap-eval:" not in captured.err  # --quiet
+    labels = [ax.get_ylabel() for ax in drawn["episode"].axes if not ax.get_images() and not ax.lines]
+    assert labels == ["z-depth [m]", "μ̂ [m] (fine)", "μ̂ [m] (coarse)", "terrain height [m]"]
+    assert "1 s.e. over n = 1 episodes per point" in drawn["robustness"]._suptitle.get_text()
 
 
 def test_cli_requires_an_agent(capsys):

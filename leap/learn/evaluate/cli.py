@@ -124,7 +124,11 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--threads", type=int, default=1, help="torch intra-op threads (0: torch's default)")
     p.add_argument("--out", default="out/eval", help="output directory")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument(
+        "--quiet",
+        action="store_true",
+        help="no progress lines on stderr (one per phase and per finished batch)",
+    )
     return p
 
 

@@ -5,7 +5,7 @@ the recorders (:class:`GazeHistogram`, :class:`EpisodeTrace`) and :func:`run_epi
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -219,6 +219,7 @@ def run_episodes(
     gaze: GazeHistogram | None = None,
     trace: Sequence[int] = (),
     trace_maps: Sequence[int] = (),
+    on_batch: Callable[[int, int, int, int], None] | None = None,
 ) -> tuple[list[dict], dict[int, EpisodeTrace]]:
     """Run one episode per row to its end, in batches of environments.
 
@@ -237,6 +238,8 @@ def run_episodes(
         gaze: Histogram to add every control step's (pan, tilt) of running episodes to.
         trace: Row indices whose poses are recorded per step.
         trace_maps: Row indices (a subset of ``trace``) whose belief maps are recorded too.
+        on_batch: Called after each batch of environments has finished as ``on_batch(batches done,
+            batches, episodes done, episodes)`` (progress; it reads nothing from the device).
 
     Returns:
         ``(outcomes, traces)``: one dict per row (in row order; keys in docs/evaluation.md) and
@@ -258,6 +261,7 @@ def run_episodes(
     outcomes: list[dict | None] = [None] * len(rows)
     traces: dict[int, EpisodeTrace] = {}
     trace, trace_maps = set(int(i) for i in trace), set(int(i) for i in trace_maps)
+    n_batches = -(-len(rows) // int(batch_size))
     for b, lo in enumerate(range(0, len(rows), int(batch_size))):
         chunk = list(range(lo, min(lo + int(batch_size), len(rows))))
         n = len(chunk)
@@ -314,6 +318,8 @@ def run_episodes(
                     local[j].outcome = outcomes[chunk[j]]["outcome"]
             running &= ~finish
             ctrl.reset(env, info["done"])
+        if on_batch is not None:
+            on_batch(b + 1, n_batches, chunk[-1] + 1, len(rows))
     return [o for o in outcomes if o is not None], traces
 
 

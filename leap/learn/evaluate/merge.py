@@ -28,7 +28,14 @@ import numpy as np
 from leap._io import write_text_atomic
 from leap.learn.evaluate.episodes import GazeHistogram
 from leap.learn.evaluate.protocol import EvalConfig, heldout_seeds
-from leap.learn.evaluate.report import _row_order, json_safe, markdown_table, summarize, summarize_robustness
+from leap.learn.evaluate.report import (
+    _row_order,
+    json_safe,
+    markdown_table,
+    robustness_counts,
+    summarize,
+    summarize_robustness,
+)
 
 __all__ = ["PROTOCOL_FIELDS", "load_results", "merge_results", "write_merged"]
 
@@ -153,7 +160,9 @@ def write_merged(paths: Sequence[str | os.PathLike], out_dir: str | os.PathLike)
     }
     if doc["robustness_episodes"]:
         written["robustness"] = figures.plot_robustness(
-            summarize_robustness(doc["robustness_episodes"]), out / "robustness.png"
+            summarize_robustness(doc["robustness_episodes"]),
+            out / "robustness.png",
+            counts=robustness_counts(doc["robustness_episodes"]),
         )
     # Fig. 6 panels in Table I order
     dwell = doc["gaze_dwell"]

@@ -4,6 +4,7 @@ and :func:`evaluate` (the main protocol and the robustness sweep for every run).
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -193,6 +194,25 @@ def _rows(
     ]
 
 
+def batch_progress(
+    progress: Callable[[str], None] | None, label: str
+) -> Callable[[int, int, int, int], None] | None:
+    """The ``on_batch`` of :func:`run_episodes` that reports each finished batch to ``progress`` as
+    ``leap-eval: <label>: batch 3/8 done (120/320 episodes, 45 s)`` (seconds since this call);
+    None when ``progress`` is None."""
+    if progress is None:
+        return None
+    start = time.monotonic()
+
+    def on_batch(done: int, batches: int, episodes_done: int, episodes: int) -> None:
+        progress(
+            f"leap-eval: {label}: batch {done}/{batches} done "
+            f"({episodes_done}/{episodes} episodes, {time.monotonic() - start:.0f} s)"
+        )
+
+    return on_batch
+
+
 def evaluate(
     runs: Sequence[Run], config: EvalConfig, *, progress: Callable[[str], None] | None = None
 ) -> EvalResult:
@@ -203,7 +223,8 @@ def evaluate(
             decides how checkpoint runs act (:func:`action_runs`: with 'both', each is evaluated
             with the mean and, as row ``<name>+sampled`` with the same seed, with sampled actions).
         config: Sizes, seeds, backend, device and action mode.
-        progress: Called with a one-line message before each run and protocol (e.g. ``print``).
+        progress: Called with a one-line message before each run and protocol and after each
+            finished batch of episodes (e.g. ``print``; :func:`batch_progress`).
 
     Returns:
         The :class:`EvalResult` (its ``runs``: the runs evaluated).
@@ -257,6 +278,7 @@ def evaluate(
             gaze=gaze,
             trace=trace,
             trace_maps=trace_maps,
+            on_batch=batch_progress(progress, f"{run.name} seed {run.seed}: main"),
         )
         result.episodes += out
         if first_seed:
@@ -279,6 +301,7 @@ def evaluate(
                 batch_size=cfg.batch_size,
                 device=cfg.device,
                 max_steps=cfg.max_steps,
+                on_batch=batch_progress(progress, f"{run.name} seed {run.seed}: robustness"),
             )
             result.robustness += rob
     return result

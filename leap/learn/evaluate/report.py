@@ -21,6 +21,12 @@ from leap.learn.planner import PLANNER_PREFIX
 VARIANT_ORDER = ("passive", "sweep", "active", "gt")
 """Row order of the paper's Table I (§11)."""
 
+FAILURE_FOOTNOTE = (
+    "*Out of tile* (⊂ fall) counts the falls into the tile's border band or beyond: a subset of "
+    "*fall*, so a row's columns can sum past 100 %."
+)
+"""The line under the failure table of :func:`markdown_table`."""
+
 _SHOWN = ("active", f"active{SAMPLED_SUFFIX}", "gt", f"gt{SAMPLED_SUFFIX}")
 """Rows Fig. 4 and the episode strip prefer, in order (then the planner's active gaze, else the first)."""
 
@@ -120,6 +126,20 @@ def summarize_robustness(episodes: Sequence[dict]) -> dict[str, dict[float, dict
     return out
 
 
+def robustness_counts(episodes: Sequence[dict]) -> dict[str, tuple[int, int]]:
+    """What each Fig. 5 point of a row rests on: ``{row: (seeds k, episodes n per point and seed)}``
+    (n: the fewest episodes of any (d, seed) of the row; they are equal in a ``leap-eval`` sweep)."""
+    out: dict[str, tuple[int, int]] = {}
+    for name in _row_order([e["method"] for e in episodes]):
+        per: dict[tuple[float, int], int] = {}
+        for e in episodes:
+            if e["method"] == name:
+                key = (e["difficulty"], e["seed"])
+                per[key] = per.get(key, 0) + 1
+        out[name] = (len({s for _, s in per}), min(per.values()))
+    return out
+
+
 def _pm(ms: tuple[float, float] | None, digits: int = 1) -> str:
     return "—" if ms is None else f"{ms[0]:.{digits}f} ± {ms[1]:.{digits}f}"
 
@@ -165,13 +185,17 @@ def markdown_table(
         "mean ± std over seeds of the per-seed median).",
         "",
     ]
-    lines.append("| | fall | timeout | out of tile | median time to goal (s) | episodes |")
+    lines.append("| | fall | timeout | out of tile (⊂ fall) | median time to goal (s) | episodes |")
     lines.append("|---|:---:|:---:|:---:|:---:|:---:|")
     for name, st in summary.items():
         lines.append(
             f"| {row_label(name)} | {_pm(st['fall'])} | {_pm(st['timeout'])} | {_pm(st['out_of_tile'])} | "
             f"{_pm(st['median_time_to_goal'])} | {st['episodes']} |"
         )
+    lines += [
+        "",
+        f"{FAILURE_FOOTNOTE}",
+    ]
     if any(n.endswith(SAMPLED_SUFFIX) for n in summary):
         lines += [
             "",
@@ -281,7 +305,9 @@ def write_outputs(result: EvalResult, runs: Sequence[Run], out_dir: str | os.Pat
     }
     if result.robustness:
         paths["robustness"] = figures.plot_robustness(
-            summarize_robustness(result.robustness), out / "robustness.png"
+            summarize_robustness(result.robustness),
+            out / "robustness.png",
+            counts=robustness_counts(result.robustness),
         )
     shared = (cfg.families[0], 0)
     paths["gaze"] = figures.plot_gaze(
