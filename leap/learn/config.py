@@ -278,9 +278,11 @@ def cpu(variant: Variant = "active", **overrides) -> TrainConfig:
         checkpoint_every=10,
         log_dir="runs/leap-cpu",
         threads=1,
-        validate_every=50,
+        # ≈ 1 min per validation of 48 episodes on a 2-core CPU: every 100 iterations (≈ 10 min) keeps
+        # it near a tenth of the run (docs/training.md).
+        validate_every=100,
         validation_difficulties=(0.1, 0.2, 0.3),
-        validation_episodes=16,
+        validation_episodes=8,
         validation_layouts=2,
     )
     return replace(cfg, **overrides)
