@@ -1,4 +1,4 @@
-"""Checks every command line runs before it builds anything (issue 26): the backend, the device,
+"""Checks every command line runs before it builds anything: the backend, the device,
 the output paths and the optional dependencies.
 
 Each check raises :class:`CLIError` with a one-line message that names the flag and the fix, e.g.

@@ -1,4 +1,4 @@
-"""Bad invocations of every command line (issue 26 item 3): one line on stderr, exit status 2, no
+"""Bad invocations of every command line: one line on stderr, exit status 2, no
 traceback, and nothing built, trained or solved.
 
 Each case runs a command's ``main(argv)`` in-process. Missing optional packages (warp, taichi,

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The training-recipe ablation of docs/training.md ("The recipe ablation"): Active from scratch, one
-# seed, equal budgets, the same tiles, several arms at once on one CUDA card, in stages that each fit
-# a 10-minute slice of GPU time.
+# seed, equal budgets, the same tiles, several arms at once on one CUDA card, in stages of at most
+# 10 minutes each.
 #
 #   tools/recipe_ablation.sh tiles            solve the arms' tile pool and the validation tiles once
 #   tools/recipe_ablation.sh train [OUT]      one slice (SLICE_S, default 480 s) of every arm at once;

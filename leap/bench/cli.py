@@ -672,7 +672,7 @@ WARP_BASELINES = ("column", "heightfield", "mjwarp")
 
 
 def check_invocation(kind: str, cfg: Common, argv: list[str] | None = None) -> Common:
-    """``cfg`` checked before anything is built (issue 26), or ``CLIError`` naming the flag and the fix.
+    """``cfg`` checked before anything is built, or ``CLIError`` naming the flag and the fix.
 
     The device must exist and the JSON/Markdown files be writable. Backends that are not installed are
     skipped with a note when they are the default ``--backends`` (an error if none is left), an error

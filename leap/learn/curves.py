@@ -37,7 +37,7 @@ __all__ = [
 VALIDATION_EPISODES = "val/episodes"
 """Log key of the number of validation episodes per spawn distance."""
 _SUCCESS = re.compile(r"^val/d(?P<d>[^/]+)/success$")
-_OUTCOMES = ("success", "fall", "timeout", "success_sampled")
+_OUTCOMES = ("success", "fall", "timeout", "success_sampled", "fall_sampled", "timeout_sampled")
 
 
 def validation_key(d: float | str, outcome: str) -> str:
@@ -45,7 +45,8 @@ def validation_key(d: float | str, outcome: str) -> str:
 
     Args:
         d: Spawn distance (formatted with ``:g``) or its label as logged.
-        outcome: ``"success"``, ``"fall"``, ``"timeout"`` or ``"success_sampled"``.
+        outcome: ``"success"``, ``"fall"`` or ``"timeout"`` (mean action), or one of them with the
+            suffix ``"_sampled"`` (sampled actions).
     """
     if outcome not in _OUTCOMES:
         raise ValueError(f"outcome must be one of {_OUTCOMES}, got {outcome!r}")

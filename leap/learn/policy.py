@@ -204,8 +204,9 @@ class RunningNorm(nn.Module):
 
     Statistics are kept per feature along ``dim`` of the inputs (1 for (B, F) vectors and for
     (B, C, H, W) maps, whose H·W cells all count as samples of their channel) and merged batch by
-    batch with the parallel variance formula (Chan et al. 1979); the running values are float64. The buffers are part of
-    ``state_dict``. Before the first update the mean is 0 and the variance 1 (identity).
+    batch with the parallel variance formula (Chan et al. 1979); the running values are float64. The
+    buffers are part of ``state_dict``. Before the first update the mean is 0 and the variance 1
+    (identity).
 
     Args:
         features: Number of features F (or channels C).

@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import re
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -102,23 +101,35 @@ class TrainResult:
     """The last checkpoint written (rank 0), if any."""
 
 
-class _ValidationLog:
-    """``<log_dir>/validation.jsonl``: one line per validation (step, iteration and the ``val/`` scalars),
-    written whether or not TensorBoard is installed; a run drops lines past the step it starts from."""
+class _JsonlLog:
+    """A JSON-lines log of one record per line, each with its global ``step``, flushed per line.
 
-    def __init__(self, log_dir: Path, resumed_at: int | None = None) -> None:
-        log_dir.mkdir(parents=True, exist_ok=True)
-        path = log_dir / VALIDATION_LOG_NAME
+    Opened at the step a run starts from (``resumed_at``), it first drops the records past that step
+    (a torn last line included) that a killed run logged and this run repeats."""
+
+    def __init__(self, path: Path, resumed_at: int | None = None) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
         if resumed_at is not None:
             truncate_jsonl(path, "step", resumed_at)
         self._file = open(path, "a")  # closed in close()
 
-    def log(self, stats: dict[str, float], step: int, iteration: int) -> None:
-        self._file.write(json.dumps({"step": step, "iteration": iteration, **stats}) + "\n")
+    def log(self, record: dict) -> None:
+        self._file.write(json.dumps(record) + "\n")
         self._file.flush()
 
     def close(self) -> None:
         self._file.close()
+
+
+class _ValidationLog(_JsonlLog):
+    """``<log_dir>/validation.jsonl``: one line per validation (step, iteration and the ``val/`` scalars),
+    written whether or not TensorBoard is installed."""
+
+    def __init__(self, log_dir: Path, resumed_at: int | None = None) -> None:
+        super().__init__(log_dir / VALIDATION_LOG_NAME, resumed_at)
+
+    def log(self, stats: dict[str, float], step: int, iteration: int) -> None:
+        super().log({"step": step, "iteration": iteration, **stats})
 
 
 class _MetricLog:
@@ -142,17 +153,14 @@ class _MetricLog:
                 file=sys.stderr,
             )
             self._tb = None
-            if resumed_at is not None:
-                truncate_jsonl(log_dir / "metrics.jsonl", "step", resumed_at)
-            self._jsonl = open(log_dir / "metrics.jsonl", "a")  # closed in close()
+            self._jsonl = _JsonlLog(log_dir / "metrics.jsonl", resumed_at)
 
     def log(self, stats: dict[str, float], step: int) -> None:
         if self._tb is not None:
             for k, v in stats.items():
                 self._tb.add_scalar(k, v, step)
         else:
-            self._jsonl.write(json.dumps({"step": step, **stats}) + "\n")
-            self._jsonl.flush()
+            self._jsonl.log({"step": step, **stats})
 
     def close(self) -> None:
         if self._tb is not None:
@@ -653,7 +661,9 @@ def parse_args(argv: Sequence[str] | None = None) -> TrainConfig:
         resume = Path(cfg.resume)
         if resume.is_dir():  # a run directory: its rolling checkpoint
             cfg = replace(cfg, resume=str(resume / CHECKPOINT_NAME))
-        if not any(re.fullmatch(r"--log[-_]dir(=.*)?", a) for a in rest):
+        from leap.cli_checks import flag_given
+
+        if not flag_given(rest, "--log-dir"):
             # The continued run belongs with the one it continues, not in the preset's default directory.
             cfg = replace(cfg, log_dir=str(Path(cfg.resume).parent))
     return cfg
@@ -661,7 +671,7 @@ def parse_args(argv: Sequence[str] | None = None) -> TrainConfig:
 
 def check_invocation(cfg: TrainConfig, argv: Sequence[str] | None = None) -> None:
     """Refuse (``leap.cli_checks.CLIError``, one line naming the flag and the fix) what cannot run here,
-    before anything is built or written (issue 26): an unknown or uninstalled ``--backend``, a
+    before anything is built or written: an unknown or uninstalled ``--backend``, a
     ``--device`` this machine lacks (the paper preset's default CUDA included) and a ``--log-dir`` that
     cannot be created (under a regular file, not writable)."""
     from leap import cli_checks as cc

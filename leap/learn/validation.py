@@ -25,7 +25,7 @@ from dataclasses import replace
 import torch
 from torch import Tensor
 
-from leap import constants as C
+from leap.learn.curves import VALIDATION_EPISODES, validation_key
 
 VALIDATION_SEED_OFFSET = 2_000_000
 """Validation layouts use tile seeds VALIDATION_SEED_OFFSET + k (disjoint from training and held-out seeds)."""
@@ -38,11 +38,6 @@ def validation_seeds(count: int) -> list[int]:
     if int(count) < 1:
         raise ValueError(f"count must be ≥ 1, got {count}")
     return [VALIDATION_SEED_OFFSET + k for k in range(int(count))]
-
-
-def metric_key(d: float, name: str) -> str:
-    """Log key of one validation quantity at spawn distance ``d``: ``val/d{d:g}/{name}``."""
-    return f"val/d{float(d):g}/{name}"
 
 
 class Validator:
@@ -142,18 +137,8 @@ class Validator:
                 rows = (self.row_difficulty == d) & (self.row_sampled == (mode == "sampled"))
                 r = rates[:, rows].mean(dim=1).tolist()
                 for name, v in zip(("success", "fall", "timeout"), r, strict=True):
-                    out[metric_key(d, name + suffix)] = v
-        out["val/episodes"] = float(self.episodes)
+                    out[validation_key(d, name + suffix)] = v
+        out[VALIDATION_EPISODES] = float(self.episodes)
         out["val/steps"] = float(steps)
         out["val/seconds"] = time.perf_counter() - t0
         return out
-
-
-def validation_disjoint(training_seeds) -> None:
-    """Raise if any training seed is a validation or held-out seed (they must stay disjoint)."""
-    bad = [s for s in training_seeds if s >= min(VALIDATION_SEED_OFFSET, C.HELDOUT_SEED_OFFSET)]
-    if bad:
-        raise ValueError(
-            f"training tile seeds {bad[:5]} overlap the held-out (≥ {C.HELDOUT_SEED_OFFSET}) or validation "
-            f"(≥ {VALIDATION_SEED_OFFSET}) seeds"
-        )

@@ -1,4 +1,4 @@
-"""Checkpoints that fail loudly (issue 26): one ``CheckpointError`` — one line on stderr, exit status
+"""Checkpoints that fail loudly: one ``CheckpointError`` — one line on stderr, exit status
 2, no traceback — for every unreadable, truncated, empty, bit-flipped, text, foreign or wrong-kind
 file in every command that loads one; the SHA-256 written with each file; stale temporary files
 removed; a torn last log line dropped on resume; ``--resume`` continuing in the checkpoint's own

@@ -12,7 +12,7 @@ import torch
 from leap.camera import Intrinsics
 from leap.learn import evaluate as ev
 from leap.learn.env import cpu_test_config
-from leap.learn.policy import OBS_SHAPES, ActorCritic, PolicyConfig
+from leap.learn.policy import ActorCritic, PolicyConfig
 
 SMALL = PolicyConfig(width=32, heads=4, layers=3, mlp_ratio=2)
 TINY_NET = PolicyConfig(width=8, heads=2, layers=1, mlp_ratio=1)
@@ -44,14 +44,6 @@ def _policy(variant: str, stds=(0.3, 0.6, 0.2, 0.9), config: PolicyConfig = SMAL
     return pi.eval()
 
 
-def _obs(batch: int, seed: int = 0) -> dict[str, torch.Tensor]:
-    g = torch.Generator().manual_seed(seed)
-    obs = {k: torch.randn(batch, *s, generator=g) for k, s in OBS_SHAPES.items()}
-    for k in ("bm_fine", "bm_coarse"):
-        obs[k][:, 2:] = obs[k][:, 2:].abs() * 3
-    return obs
-
-
 def _checkpoint(path, *, variant: str, seed: int):
     from leap.learn.checkpoint import save_checkpoint
     from leap.learn.config import cpu
@@ -78,21 +70,21 @@ class _OldController:
 
 
 # -- the controller ---------------------------------------------------------------------------------
-def test_mean_controller_is_the_deterministic_actor():
+def test_mean_controller_is_the_deterministic_actor(make_obs):
     """The default (and 'mean') controller returns act_deterministic bit for bit, seeded or not."""
-    pi, obs = _policy("active"), _obs(5)
+    pi, obs = _policy("active"), make_obs(5)
     want = pi.act_deterministic(obs)
     for ctrl in (ev.PolicyController(pi), ev.PolicyController(pi, action="mean", seed=3)):
         ctrl.seed_batch(11)
         assert ctrl.action == "mean" and torch.equal(ctrl.act(None, obs), want)
 
 
-def test_sampled_actions_have_the_policys_std_and_mask():
+def test_sampled_actions_have_the_policys_std_and_mask(make_obs):
     """Sampled raw actions are mean + std·N(0, 1): they differ from the mean, their residual has
     mean ≈ 0 and the policy's std per channel (2000 draws; std within 12 %, ≈ 8σ of its estimate;
     mean within 5σ), and the uncontrolled channels (passive: the camera rates) stay exactly 0."""
     n = 2000
-    one = _obs(1)
+    one = make_obs(1)
     obs = {k: v.expand(n, *v.shape[1:]).contiguous() for k, v in one.items()}  # one mean for all rows
     for variant in ("active", "passive"):
         pi = _policy(variant, config=TINY_NET)
@@ -111,10 +103,10 @@ def test_sampled_actions_have_the_policys_std_and_mask():
         assert bool((res[:, mask].mean(dim=0).abs() < 5 * std[mask] / math.sqrt(n)).all())
 
 
-def test_sampled_actions_are_reproducible_per_batch():
+def test_sampled_actions_are_reproducible_per_batch(make_obs):
     """Same seed and batch seed ⇒ the same draws; another batch seed or run seed ⇒ other draws; the
     global RNG is not touched."""
-    pi, obs = _policy("active"), _obs(6)
+    pi, obs = _policy("active"), make_obs(6)
 
     def draws(seed, batch):
         c = ev.PolicyController(pi, action="sample", seed=seed)

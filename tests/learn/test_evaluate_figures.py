@@ -1,4 +1,4 @@
-"""The figures and reporting details of ``leap-eval`` (issue 26): the gaze figure's shared colour
+"""The figures and reporting details of ``leap-eval``: the gaze figure's shared colour
 scale and Table I panel order, the robustness band's label, the episode strip's colourbars, the
 failure table's footnote and the per-batch progress lines."""
 

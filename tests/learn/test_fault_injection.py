@@ -1,4 +1,4 @@
-"""Fault injection (issue 26, item 6): a tiny training run SIGKILLed at ≥ 20 random moments — during
+"""Fault injection: a tiny training run SIGKILLed at ≥ 20 random moments — during
 start-up, resume, rollouts, updates, and inside checkpoint and log writes — and resumed each time ends
 with the parameters and ``metrics.jsonl`` records of an uninterrupted run, bit for bit; a corrupted
 checkpoint makes ``leap-train --resume`` fail in one line (exit 2) without touching the run."""

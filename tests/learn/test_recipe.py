@@ -272,7 +272,8 @@ def test_presets_adopt_the_fixes_and_keep_the_papers_values():
 def test_validation_runs_fixed_difficulty_episodes_and_repeats_itself(tmp_path, monkeypatch):
     """The validator plays one episode per row at the fixed d's, on validation seeds; each row ends
     once (success + fall + timeout = 1), and two runs of the same policy give the same numbers."""
-    from leap.learn.validation import VALIDATION_SEED_OFFSET, Validator, metric_key, validation_seeds
+    from leap.learn.curves import validation_key
+    from leap.learn.validation import VALIDATION_SEED_OFFSET, Validator, validation_seeds
 
     monkeypatch.setenv("LEAP_CACHE_DIR", str(tmp_path / "tiles"))
     cfg = cpu(
@@ -290,7 +291,7 @@ def test_validation_runs_fixed_difficulty_episodes_and_repeats_itself(tmp_path, 
     a, b = val.run(pi), val.run(pi)
     for d in (0.05, 0.1):
         for suffix in ("", "_sampled"):
-            total = sum(a[metric_key(d, n + suffix)] for n in ("success", "fall", "timeout"))
+            total = sum(a[validation_key(d, n + suffix)] for n in ("success", "fall", "timeout"))
             assert total == pytest.approx(1.0)
     assert {k: v for k, v in a.items() if k != "val/seconds"} == {
         k: v for k, v in b.items() if k != "val/seconds"

@@ -137,7 +137,7 @@ PROG = "leap-eval"
 
 def check_invocation(args: argparse.Namespace) -> None:
     """Refuse (``CLIError``, one line naming the flag and the fix) what cannot run here before anything
-    is loaded or built (issue 26): an unknown or uninstalled ``--backend``, a ``--device`` this machine
+    is loaded or built: an unknown or uninstalled ``--backend``, a ``--device`` this machine
     lacks, an ``--out`` that cannot be created, and sizes that are not positive."""
     if args.backend is not None:
         cc.check_backend(args.backend)
