@@ -7,9 +7,10 @@
 #   tools/recipe_ablation.sh train [OUT]      one slice (SLICE_S, default 480 s) of every arm at once;
 #                                             each arm resumes runs/ablation/ARM/checkpoint.pt if it
 #                                             exists (else $CARRY_DIR/ARM.checkpoint.pt when set);
-#                                             then packs the logs into OUT/ablation_logs.tgz, exports
-#                                             OUT/ARM.pt (policy file) and copies the checkpoints of
-#                                             KEEP (default "recipe fast") to OUT/ARM.checkpoint.pt
+#                                             then packs the logs into OUT/ablation_logs.tgz and copies
+#                                             the checkpoints of KEEP (default: every arm) to
+#                                             OUT/ARM.checkpoint.pt
+#   tools/recipe_ablation.sh export [OUT]     the policy file OUT/ARM.pt of every arm's checkpoint
 #
 # ARMS (default "today recipe nonorm fast") chooses the arms; their flags are in arm_flags below:
 #   today   the recipe before the fixes: σ unbounded from 1, raw inputs, the raw action in the robot
@@ -32,7 +33,7 @@ mkdir -p "$out" runs/ablation
 export PYTHONUNBUFFERED=1
 export LEAP_SOLVE_WORKERS=${LEAP_SOLVE_WORKERS:-auto}
 ARMS=${ARMS:-today recipe nonorm fast}
-KEEP=${KEEP:-recipe fast}
+KEEP=${KEEP:-$ARMS}
 NUM_ENVS=${NUM_ENVS:-2048}
 MINIBATCHES=${MINIBATCHES:-32}
 TOTAL_STEPS=${TOTAL_STEPS:-40000000}
@@ -94,16 +95,16 @@ print(len(load_or_solve_many(req, resolution=cfg.tile_resolution, backend='warp'
     nvidia-smi --query-gpu=name,memory.used,memory.total --format=csv,noheader
     tar czf "$out/ablation_logs.tgz" runs/ablation/*/validation.jsonl runs/ablation/*/stdout.log \
       runs/ablation/*/events.out.tfevents.* runs/ablation/*/metrics.jsonl 2>/dev/null
-    "$0" export "$out" || rc=1
+    for arm in $KEEP; do
+      [ -f "runs/ablation/$arm/checkpoint.pt" ] && cp "runs/ablation/$arm/checkpoint.pt" "$out/$arm.checkpoint.pt"
+    done
+    ls -la "$out"
     exit $rc
     ;;
   export)
     for arm in $ARMS; do
       [ -f "runs/ablation/$arm/checkpoint.pt" ] || continue
       python -m leap.learn.checkpoint "runs/ablation/$arm/checkpoint.pt" "$out/$arm.pt" || exit 2
-    done
-    for arm in $KEEP; do
-      [ -f "runs/ablation/$arm/checkpoint.pt" ] && cp "runs/ablation/$arm/checkpoint.pt" "$out/$arm.checkpoint.pt"
     done
     ls -la "$out"
     ;;
