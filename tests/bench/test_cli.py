@@ -137,3 +137,48 @@ def test_train_tiny(tmp_path, monkeypatch):
     assert row["rollout_s"] > 0 and row["update_s"] > 0 and not row["bf16"]
     with pytest.raises(ValueError, match="envs must be"):
         main(["train", "--device", "cpu", "--backends", "numpy", "--envs", "0"])
+
+
+def test_step_tiny_times_and_counts(tmp_path, capsys):
+    """The step sub-benchmark times NavEnv steps on synthetic tiles, and with --count counts one step's
+    ops and host syncs (the tables follow the row table)."""
+    out = tmp_path / "s.json"
+    args = ["step", *TINY, "--backends", "numpy", "--envs", "2", "--steps", "1"]
+    main([*args, "--json", str(out)])
+    (row,) = json.loads(out.read_text())["rows"]
+    assert row["env_steps_per_s"] > 0 and row["envs"] == 2
+    capsys.readouterr()
+    main([*args, "--count", "--json", str(out)])
+    (row,) = json.loads(out.read_text())["rows"]
+    assert row["ops"] > 0 and row["all_reset_ops"] > row["ops"] // 2
+    assert "-- a step where every episode ends" in capsys.readouterr().out
+
+
+def test_accel_tiny(tmp_path):
+    """The accel sub-benchmark times warp's configurations; each one hits the same rays as the first."""
+    out = tmp_path / "a.json"
+    main(
+        [
+            *("accel", *TINY, "--backends", "warp", "--warp", "1x1", "4x4", "--envs", "2"),
+            *("--width", "8", "--height", "6", "--families", "pillars", "--resolution", "0.1"),
+            *("--json", str(out)),
+        ]
+    )
+    rows = json.loads(out.read_text())["rows"]
+    assert [r["accel"] for r in rows] == ["1x1", "4x4"]
+    assert all(r["same_hits_as_first"] and r["iterations_mean"] > 0 for r in rows)
+
+
+def test_every_case_has_one_interface():
+    """Each subcommand is a module with a frozen options dataclass, run, markdown and progress_total."""
+    import dataclasses
+
+    from leap.bench.cli import CASES
+    from leap.bench.common import Common
+
+    for name, case in CASES.items():
+        assert issubclass(case.CONFIG, Common) and case.CONFIG.__dataclass_params__.frozen, name
+        assert all(callable(getattr(case, f)) for f in ("run", "markdown", "progress_total")), name
+        cfg = case.CONFIG(device="cpu")
+        assert case.progress_total(cfg) >= 1 and dataclasses.asdict(cfg)
+        assert case.markdown([]).startswith(f"### {name}")

@@ -1,33 +1,73 @@
-"""Measure NavEnv steps per second: ``python -m leap.learn.env.bench --backend numpy --num-envs 16``,
-or count the torch ops and host synchronisations of one step by part: add ``--count``.
+"""``leap-bench step``: NavEnv steps/s on synthetic full-size tiles, or (``--count``) the torch ops and
+host synchronisations of one step by part.
 
 The tiles are synthetic full-size (16 m × 10 m at 0.025 m) pillar fields, so the measurement needs
 no terrain cache; their φ is the straight-line distance to the goal on feasible cells — a
 stand-in with the right dtype, shape and +inf pattern (the step's cost does not depend on φ's
-values). Prints one line per configuration; reports environment steps/s (N × control steps / s).
+values). The environment is :func:`leap.learn.env.cpu_test_config` at the given size; steps/s are
+environment steps/s (N × control steps / s).
+
+The counting (:func:`count_ops`, :func:`count_step_ops`, :class:`StepOps`) is a library too: the step-cost
+tests use it.
 """
 
 from __future__ import annotations
 
-import argparse
+import functools
 import os
 import sys
-import time
 from collections import Counter
 from dataclasses import dataclass, field
 from types import SimpleNamespace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
 
 from leap import constants as C
-from leap.camera import Intrinsics
-from leap.learn.env.config import cpu_test_config
-from leap.learn.env.env import NavEnv
-from leap.learn.env.tiles import TilePool
+from leap.bench.common import Common, NoProgress, table
+from leap.bench.common import markdown as _markdown
+from leap.bench.timing import measure
 
-__all__ = ["SYNC_OPS", "StepOps", "count_ops", "count_step_ops", "measure", "synthetic_tile"]
+if TYPE_CHECKING:
+    import torch
+
+    from leap.learn.env.env import NavEnv
+
+__all__ = [
+    "CONFIG",
+    "SYNC_OPS",
+    "StepBench",
+    "StepOps",
+    "count_ops",
+    "count_step_ops",
+    "markdown",
+    "progress_total",
+    "run",
+    "synthetic_tile",
+]
+
+
+@dataclass(frozen=True, kw_only=True)
+class StepBench(Common):
+    """NavEnv steps on synthetic tiles (no tile solve), or the torch ops and host syncs of one step."""
+
+    backends: tuple[str, ...] = ("numpy",)
+    """Backends to measure (any registered name)."""
+    envs: tuple[int, ...] = (16,)
+    """Environment counts (one row each)."""
+    steps: int = 20
+    """Control steps per timed call."""
+    width: int = 40
+    """Image width [px]."""
+    height: int = 24
+    """Image height [px]."""
+    tiles: int = 2
+    """Synthetic tiles in the pool."""
+    threads: int = 0
+    """torch intra-op threads (0: leave torch's setting)."""
+    count: bool = False
+    """Instead of timing: count the torch ops and host syncs of one step, and of one step where every
+    episode ends (after 3 warm-up steps; the counts do not depend on the number of envs or the image)."""
 
 
 def synthetic_tile(seed: int, *, resolution: float = C.TILE_RESOLUTION) -> SimpleNamespace:
@@ -57,31 +97,6 @@ def synthetic_tile(seed: int, *, resolution: float = C.TILE_RESOLUTION) -> Simpl
     )
 
 
-def measure(
-    *,
-    backend: str,
-    num_envs: int,
-    steps: int,
-    width: int,
-    height: int,
-    device: str = "cpu",
-    tiles: int = 2,
-    seed: int = 0,
-) -> float:
-    """Environment steps per second of NavEnv under random actions (after 3 warm-up steps)."""
-    env, acts = _bench_env(backend, num_envs, steps + 3, width, height, device, tiles, seed)
-    for a in acts[:3]:
-        env.step(a)
-    if device.startswith("cuda"):
-        torch.cuda.synchronize()
-    t0 = time.perf_counter()
-    for a in acts[3:]:
-        env.step(a)
-    if device.startswith("cuda"):
-        torch.cuda.synchronize()
-    return num_envs * steps / (time.perf_counter() - t0)
-
-
 # -- op and host-sync counting ------------------------------------------------------------------
 SYNC_OPS = frozenset({"aten._local_scalar_dense", "aten.nonzero", "aten.masked_select", "aten.lift_fresh"})
 """Aten ops that block the host on a GPU: a scalar read (``.item()``, ``bool(t)``, ``int(t)``,
@@ -90,7 +105,8 @@ tensor built from Python data (``torch.tensor``, ``new_tensor``: a pageable host
 with ``non_blocking=False`` synchronises the stream; a 0-dim Python scalar is exempt, it becomes
 a fill). Boolean-mask indexing (``x[mask]``, ``x[mask] = v``) is counted too (:func:`count_ops`)."""
 
-_ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # .../leap
+_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # .../leap
+_HARNESS = os.path.join(_ROOT, "bench") + os.sep
 
 # (module file, function) → part. Files not listed fall back to their module name; ``tiles``
 # lookups are charged to their caller.
@@ -135,8 +151,8 @@ def _part_of(frame) -> tuple[str, bool]:
                     part = _API_PARTS.get(fn, "belief update" if fn.startswith("belief_") else None)
                 elif rel == "learn/env/tiles.py":
                     pass  # charged to the caller
-                elif rel == "learn/env/bench.py":
-                    break
+                elif rel.startswith("bench/"):
+                    break  # the benchmark harness itself
                 else:
                     part = _PARTS.get((rel, fn)) or _PARTS.get((rel, None))
                     if part is None:
@@ -186,6 +202,12 @@ class StepOps:
         return "\n".join(lines)
 
 
+def _torch():
+    import torch
+
+    return torch
+
+
 def _is_sync(base: str, name: str, args) -> bool:
     """Whether an op blocks the host on a GPU (see :data:`SYNC_OPS`)."""
     if base == "aten.lift_fresh":  # a 0-dim Python scalar (``t[i] = 1.0``) becomes a fill, no copy
@@ -194,7 +216,7 @@ def _is_sync(base: str, name: str, args) -> bool:
         return True
     if name.startswith(("aten.index.", "aten.index_put")):  # x[mask], x[mask] = v
         indices = args[1] if len(args) > 1 else ()
-        return any(getattr(i, "dtype", None) == torch.bool for i in indices if i is not None)
+        return any(getattr(i, "dtype", None) == _torch().bool for i in indices if i is not None)
     return False
 
 
@@ -244,7 +266,7 @@ def _caller_site(frame, *, function: bool = False) -> str:
     """file:line (or file:function) of the innermost frame in the leap package."""
     while frame is not None:
         path = frame.f_code.co_filename
-        if path.startswith(_ROOT) and not path.endswith("bench.py"):
+        if path.startswith(_ROOT) and not path.startswith(_HARNESS):
             where = frame.f_code.co_name if function else frame.f_lineno
             return f"{os.path.relpath(path, _ROOT)}:{where}"
         frame = frame.f_back
@@ -256,56 +278,99 @@ def count_step_ops(env: NavEnv, actions: torch.Tensor, *, detail: bool = False) 
     return count_ops(env.step, actions, detail=detail)
 
 
-def _bench_env(backend, num_envs, steps, width, height, device, tiles, seed):
-    """A NavEnv on synthetic tiles, reset, and ``steps`` random raw actions (N, 4)."""
+def _bench_env(backend, num_envs, width, height, device, tiles, seed):
+    """A NavEnv on synthetic tiles, reset."""
+    from leap.camera import Intrinsics
+    from leap.learn.env.config import cpu_test_config
+    from leap.learn.env.env import NavEnv
+    from leap.learn.env.tiles import TilePool
+
     pool = TilePool.from_tiles(
         [synthetic_tile(seed + k) for k in range(tiles)], backend=backend, device=device
     )
     cfg = cpu_test_config(num_envs=num_envs, camera=Intrinsics(width=width, height=height))
     env = NavEnv(cfg, pool, device=device, seed=seed)
     env.reset()
-    g = torch.Generator(device=device).manual_seed(seed)
-    return env, [torch.randn(num_envs, 4, generator=g, device=device) for _ in range(steps)]
+    return env
 
 
-def count_report(*, backend: str, num_envs: int, width: int, height: int, device: str = "cpu") -> str:
-    """Op and sync tables (:meth:`StepOps.table`) of one step (episodes end as they come) and
-    of one step where every episode ends (budgets cut to that step), after 3 warm-up steps."""
-    env, acts = _bench_env(backend, num_envs, 5, width, height, device, 2, 0)
-    for a in acts[:3]:
-        env.step(a)
-    _, plain = count_step_ops(env, acts[3])
+def _counts(env, gen) -> tuple[StepOps, StepOps]:
+    """Ops of one step (episodes end as they come) and of one step where every episode ends (budgets
+    cut to that step), after 3 warm-up steps."""
+    import torch
+
+    n = env.num_envs
+    for _ in range(3):
+        env.step(torch.randn(n, 4, generator=gen, device=env.device))
+    _, plain = count_step_ops(env, torch.randn(n, 4, generator=gen, device=env.device))
     env.budget = env.t + 1
-    _, resets = count_step_ops(env, acts[4])
-    return f"-- a step\n{plain.table()}\n-- a step where every episode ends\n{resets.table()}"
+    _, resets = count_step_ops(env, torch.randn(n, 4, generator=gen, device=env.device))
+    return plain, resets
 
 
-def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--backend", default="numpy")
-    p.add_argument("--num-envs", type=int, nargs="+", default=[16])
-    p.add_argument("--steps", type=int, default=20)
-    p.add_argument("--image", default="40x24", help="WxH, e.g. 40x24 or 200x116")
-    p.add_argument("--device", default="cpu")
-    p.add_argument("--threads", type=int, default=0, help="torch intra-op threads (0 = leave)")
-    p.add_argument("--count", action="store_true", help="count torch ops and host syncs of one step")
-    a = p.parse_args()
-    if a.threads:
-        torch.set_num_threads(a.threads)
-    w, h = (int(v) for v in a.image.lower().split("x"))
-    if a.count:
-        for n in a.num_envs:
-            print(f"backend={a.backend} device={a.device} num_envs={n} image={w}x{h}")
-            print(count_report(backend=a.backend, num_envs=n, width=w, height=h, device=a.device), flush=True)
-        return
-    for n in a.num_envs:
-        sps = measure(backend=a.backend, num_envs=n, steps=a.steps, width=w, height=h, device=a.device)
-        print(
-            f"backend={a.backend} device={a.device} num_envs={n} image={w}x{h} threads={torch.get_num_threads()}: "
-            f"{sps:,.0f} env-steps/s ({sps / n:.1f} control steps/s)",
-            flush=True,
-        )
+def run(cfg: StepBench, progress=None) -> list[dict]:
+    """A row per (backend, envs): steps/s, or with ``count`` the op and sync totals and their tables."""
+    import torch
+
+    from leap.bench.env import random_steps
+
+    progress = NoProgress() if progress is None else progress
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    rows = []
+    for name in cfg.backends:
+        for n in cfg.envs:
+            progress.set_description(f"step {name} envs={n}")
+            env = _bench_env(name, n, cfg.width, cfg.height, cfg.device, cfg.tiles, cfg.seed)
+            gen = torch.Generator(device=env.device).manual_seed(cfg.seed)
+            row: dict = {"backend": name, "envs": n, "width": cfg.width, "height": cfg.height}
+            if cfg.count:
+                plain, resets = _counts(env, gen)
+                row |= {
+                    "ops": plain.total_ops,
+                    "syncs": plain.total_syncs,
+                    "all_reset_ops": resets.total_ops,
+                    "all_reset_syncs": resets.total_syncs,
+                    "report": f"-- a step\n{plain.table()}\n-- a step where every episode ends\n{resets.table()}",
+                }
+            else:
+                steps = functools.partial(random_steps, env, gen, cfg.steps)
+                tm = measure(steps, device=cfg.device, warmup=cfg.warmup, repeats=cfg.repeats)
+                sps = n * cfg.steps / tm.median_ms * 1e3
+                row |= {
+                    "threads": torch.get_num_threads(),
+                    "ms_per_step": tm.median_ms / cfg.steps,
+                    "env_steps_per_s": sps,
+                    "control_steps_per_s": sps / n,
+                }
+            rows.append(row)
+            progress.update(1)
+    return rows
 
 
-if __name__ == "__main__":
-    main()
+def progress_total(cfg: StepBench) -> int:
+    return len(cfg.backends) * len(cfg.envs)
+
+
+def _body(rows: list[dict]) -> list[str]:
+    keys = [k for k in rows[0] if k != "report"]
+    lines = table(rows, keys)
+    for r in rows:
+        if "report" in r:
+            lines += [
+                "",
+                f"{r['backend']}, {r['envs']} envs, {r['width']} × {r['height']}:",
+                "```",
+                r["report"],
+                "```",
+            ]
+    return lines
+
+
+def markdown(rows: list[dict]) -> str:
+    """The rows' table; with ``--count`` each row's op tables below it."""
+    return _markdown("step", rows, _body)
+
+
+CONFIG = StepBench
+"""This case's options (the ``leap-bench step`` flags)."""

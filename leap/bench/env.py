@@ -1,0 +1,86 @@
+"""``leap-bench env``: environment steps/s of :class:`leap.learn.env.NavEnv` with random actions."""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+from leap import constants as C
+from leap.bench.common import Common, NoProgress
+from leap.bench.common import markdown as _markdown
+from leap.bench.timing import measure
+
+
+@dataclass(frozen=True, kw_only=True)
+class EnvBench(Common):
+    """Environment steps with random actions (depth, belief, dynamics, reward, resets)."""
+
+    envs: int = 4096
+    """Environments."""
+    steps: int = 20
+    """Control steps per timed call."""
+    width: int = C.CAMERA_WIDTH
+    """Image width [px]."""
+    height: int = C.CAMERA_HEIGHT
+    """Image height [px]."""
+    families: tuple[str, ...] = C.FAMILIES
+    """One training tile (seed 0) of each family is in the pool."""
+    resolution: float = C.TILE_RESOLUTION
+    """Tile resolution [m]; tiles are solved (or loaded from the cache) with the measured backend."""
+
+
+def random_steps(env, gen, count: int) -> None:
+    """``count`` environment steps with standard-normal raw actions."""
+    import torch
+
+    for _ in range(count):
+        env.step(torch.randn((env.num_envs, env.action_dim), generator=gen, device=env.device))
+
+
+def run(cfg: EnvBench, progress=None) -> list[dict]:
+    progress = NoProgress() if progress is None else progress
+    import torch
+
+    from leap.camera import Intrinsics
+    from leap.learn.env import NavEnv, TilePool, default_config
+    from leap.terrain.cache import load_or_solve
+
+    rows = []
+    for name in cfg.backends:
+        progress.set_description(f"env {name}")
+        tiles = [
+            load_or_solve(f, 0, resolution=cfg.resolution, backend=name, device=cfg.device)
+            for f in cfg.families
+        ]
+        pool = TilePool.from_tiles(tiles, backend=name, device=cfg.device)
+        env_cfg = default_config(num_envs=cfg.envs, camera=Intrinsics(width=cfg.width, height=cfg.height))
+        env = NavEnv(env_cfg, pool, device=cfg.device, seed=cfg.seed)
+        env.reset()
+        gen = torch.Generator(device=env.device).manual_seed(cfg.seed)
+
+        steps = functools.partial(random_steps, env, gen, cfg.steps)
+        tm = measure(steps, device=cfg.device, warmup=1, repeats=cfg.repeats)
+        rows.append(
+            {
+                "backend": name,
+                "envs": cfg.envs,
+                "pixels": cfg.width * cfg.height,
+                "ms_per_step": tm.median_ms / cfg.steps,
+                "env_steps_per_s": cfg.envs * cfg.steps / tm.median_ms * 1e3,
+            }
+        )
+        progress.update(1)
+    return rows
+
+
+def progress_total(cfg: EnvBench) -> int:
+    return len(cfg.backends)
+
+
+def markdown(rows: list[dict]) -> str:
+    """Every field of every row."""
+    return _markdown("env", rows)
+
+
+CONFIG = EnvBench
+"""This case's options (the ``leap-bench env`` flags)."""
