@@ -146,8 +146,8 @@ CASES = [
     ("eval-batch-size-0", "leap-eval", ["--planner", "--batch-size", "0", "--out", "{tmp}/o"], [], "own", ["--batch-size"]),
     ("eval-threads-negative", "leap-eval", ["--planner", "--threads", "-1", "--out", "{tmp}/o"], [], "own", ["--threads"]),
     ("eval-missing-checkpoint", "leap-eval", ["--checkpoint", "{tmp}/nope.pt", "--out", "{tmp}/o"], [], "own", ["nope.pt"]),
-    ("eval-shipped-nope", "leap-eval", ["--shipped", "nope"], [], "argparse", ["--shipped"]),
-    ("eval-nothing", "leap-eval", [], [], "argparse", ["--checkpoint"]),
+    ("eval-shipped-nope", "leap-eval", ["--shipped", "nope"], [], "tyro", ["--shipped"]),
+    ("eval-nothing", "leap-eval", [], [], "own", ["--checkpoint"]),
     # leap-terrains ------------------------------------------------------------------------------
     ("terrains-backend-foo", "leap-terrains", ["--backend", "foo", "--out", "{tmp}/o"], [], "own", ["--backend foo"]),
     ("terrains-backend-warp-missing", "leap-terrains", ["--backend", "warp", "--out", "{tmp}/o"], ["no_warp"], "own", ["leap-nav[warp]", "--backend taichi"]),
@@ -156,8 +156,8 @@ CASES = [
     ("terrains-out-under-file", "leap-terrains", ["--out", "{file}/o"], [], "own", ["--out", "is a file"]),
     ("terrains-out-is-file", "leap-terrains", ["--out", "{file}"], [], "own", ["--out"]),
     ("terrains-cache-dir-under-file", "leap-terrains", ["--cache-dir", "{file}/c", "--out", "{tmp}/o"], [], "own", ["--cache-dir"]),
-    ("terrains-family-mesas", "leap-terrains", ["--families", "mesas", "--out", "{tmp}/o"], [], "argparse", ["--families"]),
-    ("terrains-dpi-1", "leap-terrains", ["--dpi", "1", "--out", "{tmp}/o"], [], "argparse", ["--dpi"]),
+    ("terrains-family-mesas", "leap-terrains", ["--families", "mesas", "--out", "{tmp}/o"], [], "tyro", ["--families"]),
+    ("terrains-dpi-1", "leap-terrains", ["--dpi", "1", "--out", "{tmp}/o"], [], "own", ["--dpi"]),
     # leap-bench ---------------------------------------------------------------------------------
     ("bench-raycast-backends-foo", "leap-bench", ["raycast", "--device", "cpu", "--backends", "foo"], [], "own", ["--backends foo"]),
     ("bench-eikonal-backends-foo", "leap-bench", ["eikonal", "--device", "cpu", "--backends", "numpy", "foo"], [], "own", ["--backends foo"]),

@@ -9,11 +9,12 @@ Example::
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 from leap import cli_checks as cc
 from leap import constants as C
@@ -28,61 +29,62 @@ DEFAULT_RESOLUTION = 0.05
 on the 2-core dev box (0.1 m: ~4 s; the native 0.025 m: ~80 s)."""
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="leap-terrains",
-        description="Generate LEAP's procedural terrain families (SPEC §2), solve the cost-to-go φ "
-        "(§4) and its waypoint chain (§5), and write one PNG per family plus an overview.",
-    )
-    p.add_argument(
-        "--families",
-        nargs="+",
-        default=list(C.FAMILIES),
-        choices=list(C.FAMILIES),
-        metavar="FAMILY",
-        help=f"families to draw (default: all of {', '.join(C.FAMILIES)})",
-    )
-    p.add_argument(
-        "--seed",
-        type=int,
-        default=0,
-        help=f"instance seed (training 0..99, held-out {C.HELDOUT_SEED_OFFSET} + k; default 0)",
-    )
-    p.add_argument(
-        "--resolution",
-        type=float,
-        default=DEFAULT_RESOLUTION,
-        help=f"cell size r [m] for φ (default {DEFAULT_RESOLUTION}; native {C.TILE_RESOLUTION})",
-    )
-    p.add_argument(
-        "--backend",
-        default=None,
-        help="eikonal backend: numpy, taichi, warp (default: $LEAP_BACKEND, else numpy)",
-    )
-    p.add_argument(
-        "--out", type=Path, default=Path("out/terrains"), help="output folder (default out/terrains)"
-    )
-    p.add_argument(
-        "--cache-dir",
-        type=Path,
-        default=None,
-        help="solved-tile cache (default $LEAP_CACHE_DIR or ~/.cache/leap/tiles)",
-    )
-    p.add_argument("--no-cache", action="store_true", help="solve φ afresh and do not touch the cache")
-    p.add_argument("--dpi", type=int, default=120, help="PNG resolution (default 120)")
-    return p
+Family = Literal[C.FAMILIES]  # type: ignore[valid-type]
+
+
+@dataclass(frozen=True, kw_only=True)
+class TerrainsConfig:
+    """Generate LEAP's procedural terrain families (SPEC §2), solve the cost-to-go φ (§4) and its
+    waypoint chain (§5), and write one PNG per family plus an overview."""
+
+    families: tuple[Family, ...] = C.FAMILIES
+    """Families to draw."""
+    seed: int = 0
+    """Instance seed (training 0..99, held-out 1000000 + k)."""
+    resolution: float = DEFAULT_RESOLUTION
+    """Cell size r [m] for φ (native 0.025)."""
+    backend: str | None = None
+    """Eikonal backend: numpy, taichi, warp (default: $LEAP_BACKEND, else numpy)."""
+    out: Path = Path("out/terrains")
+    """Output folder."""
+    cache_dir: Path | None = None
+    """Solved-tile cache (default $LEAP_CACHE_DIR or ~/.cache/leap/tiles)."""
+    cache: bool = True
+    """Read and write the solved-tile cache (--no-cache: solve φ afresh and do not touch it)."""
+    dpi: int = 120
+    """PNG resolution."""
 
 
 PROG = "leap-terrains"
+_FLAGS = {"family": "--families", "seed": "--seed", "resolution": "--resolution"}
 
 
-def check_invocation(args) -> None:
-    """``CLIError`` (one line naming the flag and the fix) for an unknown or uninstalled ``--backend``,
-    an ``--out`` or ``--cache-dir`` that cannot be created (under a regular file, not writable)."""
-    cc.check_backend(args.backend)
-    cc.check_output_dir(args.out, flag="--out")
-    if not args.no_cache and args.cache_dir is not None:
-        cc.check_output_dir(args.cache_dir, flag="--cache-dir")
+def check_invocation(cfg: TerrainsConfig) -> None:
+    """``CLIError`` (one line naming the flag and the fix) for a family, seed or resolution the
+    generator refuses, a ``--dpi`` below 10, an unknown or uninstalled ``--backend``, an ``--out`` or
+    ``--cache-dir`` that cannot be created (under a regular file, not writable)."""
+    for f in cfg.families:
+        try:
+            validate_request(f, cfg.seed, cfg.resolution)
+        except (ValueError, TypeError) as e:
+            raise cc.CLIError(f"{_FLAGS.get(str(e).split()[0], '--families')}: {e}") from None
+    if not cfg.families:
+        raise cc.CLIError("--families needs at least one family")
+    if cfg.dpi < 10:
+        raise cc.CLIError(f"--dpi must be ≥ 10, got {cfg.dpi}")
+    cc.check_backend(cfg.backend)
+    cc.check_output_dir(cfg.out, flag="--out")
+    if cfg.cache and cfg.cache_dir is not None:
+        cc.check_output_dir(cfg.cache_dir, flag="--cache-dir")
+
+
+def parse_args(argv: Sequence[str] | None = None) -> TerrainsConfig:
+    """``leap-terrains``' arguments (tyro over :class:`TerrainsConfig`; usage errors exit with status 2)."""
+    import tyro
+
+    return tyro.cli(
+        TerrainsConfig, args=argv, prog=PROG, description=" ".join((TerrainsConfig.__doc__ or "").split())
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -90,16 +92,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     from leap.terrain.solve import enable_solve_workers
 
     enable_solve_workers()
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        for f in args.families:
-            validate_request(f, args.seed, args.resolution)
-        if args.dpi < 10:
-            raise ValueError(f"--dpi must be ≥ 10, got {args.dpi}")
-    except (ValueError, TypeError) as e:
-        parser.error(str(e))
-    # Backend, output folder and cache: one line naming the flag and the fix, before any tile is built.
+    args = parse_args(argv)
+    # Tiles, backend, output folder and cache: one line naming the flag and the fix, before any tile is built.
     cc.report(PROG, lambda: check_invocation(args))
     try:
         backend = resolve_backend(args.backend)
@@ -108,7 +102,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     families = list(dict.fromkeys(args.families))
 
     t0 = time.perf_counter()
-    if args.no_cache:
+    if not args.cache:
         tiles = [generate(f, args.seed, resolution=args.resolution) for f in families]
         solved = solve_tiles(tiles, backend=backend)
     else:

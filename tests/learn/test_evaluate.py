@@ -405,11 +405,11 @@ def test_shipped_sets_resolve_and_reject_unknown_names():
         ev.resolve_checkpoint("shipped:paper/nope")
     with pytest.raises(ValueError, match="shipped policy set must be one of cpu, paper"):
         ev.shipped_policies("gpu")
-    from leap.learn.evaluate.cli import _parser
+    from leap.learn.evaluate.cli import parse_args
 
-    assert _parser().parse_args(["--shipped"]).shipped == "cpu"
-    assert _parser().parse_args(["--shipped", "paper"]).shipped == "paper"
-    assert _parser().parse_args([]).shipped is None
+    assert parse_args(["--shipped"]).shipped == "cpu"
+    assert parse_args(["--shipped", "paper"]).shipped == "paper"
+    assert parse_args([]).shipped is None
 
 
 def test_shipped_paper_policies_are_the_paper_preset():
@@ -475,11 +475,11 @@ def test_cli_two_checkpoints_make_one_row_with_two_seeds(tmp_path):
 
 def test_cli_checkpoint_takes_several_paths_after_one_flag():
     """``--checkpoint a b`` and ``--checkpoint a --checkpoint b`` name the same two runs."""
-    from leap.learn.evaluate.cli import _parser
+    from leap.learn.evaluate.cli import parse_args
 
-    one = _parser().parse_args(["--checkpoint", "a.pt", "b.pt", "--layouts", "1"])
-    two = _parser().parse_args(["--checkpoint", "a.pt", "--checkpoint", "b.pt"])
-    assert one.checkpoint == two.checkpoint == ["a.pt", "b.pt"] and one.layouts == 1
+    one = parse_args(["--checkpoint", "a.pt", "b.pt", "--layouts", "1"])
+    two = parse_args(["--checkpoint", "a.pt", "--checkpoint", "b.pt"])
+    assert one.checkpoint == two.checkpoint == ("a.pt", "b.pt") and one.layouts == 1
 
 
 def test_cli_evaluates_the_shipped_policies_out_of_the_box(tmp_path):

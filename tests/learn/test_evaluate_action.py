@@ -134,12 +134,12 @@ def test_bad_action_modes_are_refused():
         ev.with_action(planner, "noisy")
     with pytest.raises(ValueError, match="action must be one of"):
         ev.action_runs([planner], "noisy")
-    from leap.learn.evaluate.cli import _parser
+    from leap.learn.evaluate.cli import parse_args
 
-    assert _parser().parse_args([]).action == "mean"
-    assert _parser().parse_args(["--action", "both"]).action == "both"
+    assert parse_args([]).action == "mean"
+    assert parse_args(["--action", "both"]).action == "both"
     with pytest.raises(SystemExit):
-        _parser().parse_args(["--action", "greedy"])
+        parse_args(["--action", "greedy"])
 
 
 def test_action_runs_twin_checkpoints_only(tmp_path):

@@ -75,9 +75,10 @@ def test_cli_help(capsys):
     ],
 )
 def test_cli_bad_arguments_exit_2(bad, tmp_path, capsys):
-    """Bad arguments exit with status 2 and a message, before solving anything."""
+    """Bad arguments exit with status 2 and a message naming the flag, before solving anything."""
     with pytest.raises(SystemExit) as e:
         main([*bad, "--out", str(tmp_path / "x")])
     assert e.value.code == 2
-    assert "error" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert bad[0] in err and "Traceback" not in err
     assert not (tmp_path / "x").exists()

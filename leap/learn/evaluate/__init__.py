@@ -36,7 +36,6 @@ Modules (one concern each; every name below is re-exported here, and ``leap-eval
 
 # Names outside ``__all__`` are re-exported as ``X as X``: leap.go2.fullbody and the tests import them
 # from here (this package was one module, leap/learn/evaluate.py).
-from leap.learn.evaluate.cli import _parser as _parser
 from leap.learn.evaluate.cli import main
 from leap.learn.evaluate.episodes import PAN_BINS as PAN_BINS
 from leap.learn.evaluate.episodes import TILT_BINS as TILT_BINS

@@ -1,18 +1,19 @@
-"""The ``leap-eval`` command line (SPEC §12): the argument parser and :func:`main`."""
+"""The ``leap-eval`` command line (SPEC §12): :class:`EvalArgs` (tyro reads its fields as the flags) and :func:`main`."""
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import sys
 from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
 
 import torch
 
 from leap import cli_checks as cc
 from leap import constants as C
 from leap.learn.evaluate.merge import write_merged
-from leap.learn.evaluate.protocol import EVAL_ACTIONS, ROBUSTNESS_DIFFICULTIES, EvalConfig, evaluate
+from leap.learn.evaluate.protocol import EVAL_ACTIONS, EvalConfig, evaluate
 from leap.learn.evaluate.report import markdown_table, summarize, write_outputs
 from leap.learn.evaluate.runs import (
     PLANNER_CAMERA,
@@ -24,121 +25,118 @@ from leap.learn.evaluate.runs import (
     shipped_policies,
 )
 
-
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="leap-eval",
-        description="Evaluate LEAP checkpoints (or the scripted planner baseline) on held-out layouts "
-        "(SPEC §12): Table I, Fig. 4–6 and every episode's outcome as JSON.",
-    )
-    p.add_argument(
-        "--checkpoint",
-        action="extend",
-        nargs="+",
-        default=[],
-        metavar="PATH",
-        help="leap-train checkpoints or policy files, one per training seed and/or variant (several "
-        "after one flag, or the flag repeated); shipped:<variant> picks a policy shipped in the package, "
-        "shipped:paper/<variant> one of the GPU-trained paper-preset set",
-    )
-    p.add_argument(
-        "--shipped",
-        nargs="?",
-        const="cpu",
-        default=None,
-        choices=SHIPPED_SETS,
-        help="evaluate every policy of a set shipped in the package: cpu (default; the cpu preset, "
-        "leap/data/policies) or paper (the GPU-trained paper preset, leap/data/policies/paper)",
-    )
-    p.add_argument("--planner", action="store_true", help="evaluate the scripted privileged planner baseline")
-    p.add_argument(
-        "--merge",
-        nargs="+",
-        default=None,
-        metavar="RESULTS",
-        help="instead of evaluating: merge earlier leap-eval outputs (--out directories or their "
-        "results.json[.gz]) of one protocol, run in shards (other checkpoints, seeds or machines), into "
-        "one table, results.json, robustness and gaze figure in --out",
-    )
-    p.add_argument(
-        "--planner-gaze",
-        nargs="+",
-        default=["passive", "sweep", "active"],
-        choices=["passive", "sweep", "active"],
-        help="planner gaze modes (rows planner-<gaze>)",
-    )
-    p.add_argument(
-        "--seeds", nargs="+", type=int, default=[0], help="planner seeds (one run per gaze and seed)"
-    )
-    p.add_argument("--families", nargs="+", default=list(C.FAMILIES), choices=list(C.FAMILIES))
-    p.add_argument("--layouts", type=int, default=100, help="held-out layouts per family")
-    p.add_argument("--episodes", type=int, default=4, help="episodes per layout and run")
-    p.add_argument("--difficulty", type=float, default=1.0, help="spawn distance d of the main protocol")
-    p.add_argument(
-        "--robustness",
-        nargs="*",
-        type=float,
-        default=list(ROBUSTNESS_DIFFICULTIES),
-        help="spawn distances of Fig. 5 (none: skip)",
-    )
-    p.add_argument(
-        "--robustness-layouts",
-        type=int,
-        default=None,
-        help="layouts per family per robustness point (default min(10, layouts))",
-    )
-    p.add_argument(
-        "--robustness-episodes", type=int, default=2, help="episodes per layout per robustness point"
-    )
-    p.add_argument(
-        "--rollout-episodes",
-        type=int,
-        default=None,
-        help="trajectories per family in Fig. 4 (default: episodes)",
-    )
-    p.add_argument("--resolution", type=float, default=PLANNER_RESOLUTION, help="planner tile resolution [m]")
-    p.add_argument(
-        "--camera",
-        type=int,
-        nargs=2,
-        default=list(PLANNER_CAMERA),
-        metavar=("W", "H"),
-        help="planner image size [px] (D435 field of view)",
-    )
-    p.add_argument(
-        "--action",
-        default="mean",
-        choices=list(EVAL_ACTIONS),
-        help="how checkpoints act: mean (the Gaussian mean, deployment; default), sample (mean + "
-        "std · N(0, 1) as in training; rows <variant>+sampled) or both (each checkpoint twice, paired "
-        "episodes, side by side); the planner is evaluated once",
-    )
-    p.add_argument("--eval-seed", type=int, default=0)
-    p.add_argument("--batch-size", type=int, default=64, help="environments stepped at once")
-    p.add_argument(
-        "--backend", default=None, help="leap backend: numpy, taichi, warp (default: the checkpoint's)"
-    )
-    p.add_argument("--device", default="cpu", help="torch device (cpu, cuda, ...)")
-    p.add_argument(
-        "--max-steps", type=int, default=None, help="quick-run cap per episode [steps] (counts as timeout)"
-    )
-    p.add_argument("--threads", type=int, default=1, help="torch intra-op threads (0: torch's default)")
-    p.add_argument("--out", default="out/eval", help="output directory")
-    p.add_argument(
-        "--quiet",
-        action="store_true",
-        help="no progress lines on stderr (one per phase and per finished batch)",
-    )
-    return p
-
-
 PROG = "leap-eval"
 
+Family = Literal[C.FAMILIES]  # type: ignore[valid-type]
+Gaze = Literal["passive", "sweep", "active"]
 
-def check_invocation(args: argparse.Namespace) -> None:
+
+@dataclass(frozen=True, kw_only=True)
+class EvalArgs(EvalConfig):
+    """Evaluate LEAP checkpoints (or the scripted planner baseline) on held-out layouts (SPEC §12):
+    Table I, Fig. 4–6 and every episode's outcome as JSON.
+
+    The protocol's fields are :class:`EvalConfig`'s; this adds what to evaluate and where to write.
+    Nothing is checked when it is built: :func:`check_invocation` checks the command line, and
+    :meth:`protocol` builds the (validated) :class:`EvalConfig`."""
+
+    checkpoint: tuple[str, ...] = ()
+    """leap-train checkpoints or policy files, one per training seed and/or variant (several after one
+    flag, or the flag repeated); shipped:<variant> picks a policy shipped in the package,
+    shipped:paper/<variant> one of the GPU-trained paper-preset set."""
+    shipped: Literal[SHIPPED_SETS] | None = None  # type: ignore[valid-type]
+    """Evaluate every policy of a set shipped in the package: cpu (``--shipped`` alone; the cpu preset,
+    leap/data/policies) or paper (the GPU-trained paper preset, leap/data/policies/paper)."""
+    planner: bool = False
+    """Evaluate the scripted privileged planner baseline."""
+    merge: tuple[str, ...] | None = None
+    """Instead of evaluating: merge earlier leap-eval outputs (--out directories or their
+    results.json[.gz]) of one protocol, run in shards (other checkpoints, seeds or machines), into one
+    table, results.json, robustness and gaze figure in --out."""
+    planner_gaze: tuple[Gaze, ...] = ("passive", "sweep", "active")
+    """Planner gaze modes (rows planner-<gaze>)."""
+    seeds: tuple[int, ...] = (0,)
+    """Planner seeds (one run per gaze and seed)."""
+    families: tuple[Family, ...] = C.FAMILIES
+    """Terrain families evaluated (§2)."""
+    robustness_layouts: int | None = None
+    """Held-out layouts per family per robustness point (default min(10, layouts))."""
+    rollout_episodes: int | None = None
+    """Trajectories per family in Fig. 4 (default: episodes)."""
+    action: Literal[EVAL_ACTIONS] = "mean"  # type: ignore[valid-type]
+    """How checkpoints act: mean (the Gaussian mean, deployment; default), sample (mean + std · N(0, 1)
+    as in training; rows <variant>+sampled) or both (each checkpoint twice, paired episodes, side by
+    side); the planner is evaluated once."""
+    resolution: float = PLANNER_RESOLUTION
+    """Planner tile resolution [m]."""
+    camera: tuple[int, int] = PLANNER_CAMERA
+    """Planner image size W H [px] (D435 field of view)."""
+    threads: int = 1
+    """torch intra-op threads (0: torch's default)."""
+    out: str = "out/eval"
+    """Output directory."""
+    quiet: bool = False
+    """No progress lines on stderr (one per phase and per finished batch)."""
+
+    def __post_init__(self) -> None:
+        """Nothing: the command line is checked by :func:`check_invocation`, the protocol by
+        :meth:`protocol` (EvalConfig's own checks)."""
+
+    def protocol(self) -> EvalConfig:
+        """The evaluation's :class:`EvalConfig` (0 or unset robustness layouts and rollout episodes:
+        their defaults)."""
+        kw = {f.name: getattr(self, f.name) for f in dataclasses.fields(EvalConfig)}
+        kw["robustness_layouts"] = self.robustness_layouts or min(10, self.layouts)
+        kw["rollout_episodes"] = self.rollout_episodes or self.episodes
+        return EvalConfig(**kw)
+
+
+def _normalized(argv: Sequence[str]) -> list[str]:
+    """``argv`` in the form tyro reads: ``--shipped`` without a value means ``--shipped cpu``, and the
+    values of repeated ``--checkpoint`` flags are collected after the first one."""
+    args = list(argv)
+    out: list[str] = []
+    paths: list[str] = []
+    at = None
+    i = 0
+    while i < len(args):
+        a = args[i]
+        if a == "--shipped" and (i + 1 == len(args) or args[i + 1].startswith("-")):
+            out += ["--shipped", "cpu"]
+        elif a == "--checkpoint" or a.startswith("--checkpoint="):
+            if at is None:
+                at = len(out)
+                out.append("--checkpoint")
+            if "=" in a:
+                paths.append(a.split("=", 1)[1])
+            while i + 1 < len(args) and not args[i + 1].startswith("-"):
+                i += 1
+                paths.append(args[i])
+        else:
+            out.append(a)
+        i += 1
+    if at is not None:
+        out[at + 1 : at + 1] = paths
+    return out
+
+
+def parse_args(argv: Sequence[str] | None = None) -> EvalArgs:
+    """``leap-eval``'s arguments (tyro over :class:`EvalArgs`; its usage errors exit with status 2)."""
+    import tyro
+
+    argv = sys.argv[1:] if argv is None else argv
+    return tyro.cli(
+        EvalArgs,
+        args=_normalized(argv),
+        prog=PROG,
+        description=" ".join((EvalArgs.__doc__ or "").split("\n\n")[0].split()),
+    )
+
+
+def check_invocation(args: EvalArgs) -> None:
     """Refuse (``CLIError``, one line naming the flag and the fix) what cannot run here before anything
     is loaded or built: an unknown or uninstalled ``--backend``, a ``--device`` this machine
-    lacks, an ``--out`` that cannot be created, and sizes that are not positive."""
+    lacks, an ``--out`` that cannot be created, sizes that are not positive and empty lists."""
     if args.backend is not None:
         cc.check_backend(args.backend)
     cc.check_device(args.device)
@@ -150,6 +148,9 @@ def check_invocation(args: argparse.Namespace) -> None:
             raise cc.CLIError(f"--{flag.replace('_', '-')} must be ≥ 0, got {getattr(args, flag)}")
     if args.threads < 0:
         raise cc.CLIError(f"--threads must be ≥ 0, got {args.threads}")
+    for flag in ("families", "planner_gaze", "seeds"):
+        if not getattr(args, flag):
+            raise cc.CLIError(f"--{flag.replace('_', '-')} needs at least one value")
     cc.check_output_dir(args.out, flag="--out")
 
 
@@ -188,10 +189,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     from leap.terrain.solve import enable_solve_workers
 
     enable_solve_workers()
-    args = _parser().parse_args(argv)
+    args = parse_args(argv)
     if args.merge is not None:
         if args.checkpoint or args.shipped or args.planner:
-            _parser().error("--merge combines earlier results: give no --checkpoint, --shipped or --planner")
+            cc.fail(PROG, "--merge combines earlier results: give no --checkpoint, --shipped or --planner")
         cc.report(PROG, lambda: cc.check_output_dir(args.out, flag="--out"))
         try:
             paths = write_merged(args.merge, args.out)
@@ -205,30 +206,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.shipped:
         shipped = shipped_policies(args.shipped)
         if not shipped:
-            _parser().error(f"--shipped {args.shipped}: this installation ships no policies of that set")
-        args.checkpoint = [*args.checkpoint, *(shipped_name(v, args.shipped) for v in shipped)]
+            cc.fail(PROG, f"--shipped {args.shipped}: this installation ships no policies of that set")
+        args = dataclasses.replace(
+            args, checkpoint=(*args.checkpoint, *(shipped_name(v, args.shipped) for v in shipped))
+        )
     if not args.checkpoint and not args.planner:
-        _parser().error("give at least one --checkpoint PATH, --shipped, or --planner")
+        cc.fail(PROG, "give at least one --checkpoint PATH, --shipped, or --planner")
     cc.report(PROG, lambda: check_invocation(args))
     if args.threads > 0:
         torch.set_num_threads(args.threads)
     try:
-        cfg = EvalConfig(
-            families=tuple(args.families),
-            layouts=args.layouts,
-            episodes=args.episodes,
-            difficulty=args.difficulty,
-            robustness=tuple(args.robustness),
-            robustness_layouts=args.robustness_layouts or min(10, args.layouts),
-            robustness_episodes=args.robustness_episodes,
-            rollout_episodes=args.rollout_episodes or args.episodes,
-            eval_seed=args.eval_seed,
-            batch_size=args.batch_size,
-            backend=args.backend,
-            device=args.device,
-            max_steps=args.max_steps,
-            action=args.action,
-        )
+        cfg = args.protocol()
         runs = [load_policy_run(p, device=args.device) for p in args.checkpoint]
         if args.backend is None:
             runs = _installed_backends(runs)

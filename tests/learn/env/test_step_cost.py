@@ -24,8 +24,8 @@ sys.path.insert(0, str(Path(__file__).parent))
 from envtools import flat_heights, paint, solved_tile
 
 from leap._arrays import finite_checks
-from leap.learn.env import NavEnv, TilePool, cpu_test_config
 from leap.bench.step import count_ops, count_step_ops
+from leap.learn.env import NavEnv, TilePool, cpu_test_config
 
 GOLDEN = Path(__file__).with_name("step_golden.json")
 CASES = ("numpy/active", "warp/active", "warp/sweep")
