@@ -37,7 +37,7 @@ def run(cfg: TrainBench, progress=None) -> list[dict]:
     progress = NoProgress() if progress is None else progress
     import torch
 
-    from leap.learn.config import PRESETS
+    from leap.learn.config import preset
     from leap.learn.train import train
 
     if cfg.envs < 1:
@@ -50,7 +50,7 @@ def run(cfg: TrainBench, progress=None) -> list[dict]:
     for name in cfg.backends:
         for variant in cfg.variants:
             progress.set_description(f"train {name} {variant}")
-            base = PRESETS[cfg.preset](variant)
+            base = preset(cfg.preset, variant)
             iterations = cfg.warmup + cfg.repeats
             samples = base.rollout * cfg.envs
             with tempfile.TemporaryDirectory(prefix="leap-bench-train-") as tmp:

@@ -1,8 +1,9 @@
 """Training configuration and presets (SPEC §10, paper Table III; docs/training.md).
 
 One frozen dataclass, :class:`TrainConfig`, with a docstring line per field; presets are factory
-functions (:func:`paper`, :func:`cpu`) and variations are made with ``dataclasses.replace`` or on
-the ``leap-train`` command line (tyro).
+functions (:func:`paper`, :func:`cpu`, :func:`fast`) looked up by name in :data:`PRESETS`
+(:func:`preset`), and variations are made with ``dataclasses.replace`` or on the ``leap-train``
+command line (tyro).
 """
 
 from __future__ import annotations
@@ -318,3 +319,13 @@ TRAIN_LEGACY = {
 
 PRESETS = {"paper": paper, "fast": fast, "cpu": cpu}
 """Preset factories by name (``leap-train --preset NAME``)."""
+
+
+def preset(name: str, variant: Variant = "active", **overrides) -> TrainConfig:
+    """The config of the preset ``name`` (a key of :data:`PRESETS`) for ``variant``; ``ValueError``
+    listing the presets for an unknown name."""
+    try:
+        factory = PRESETS[name]
+    except KeyError:
+        raise ValueError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}") from None
+    return factory(variant, **overrides)

@@ -182,3 +182,16 @@ def test_every_case_has_one_interface():
         cfg = case.CONFIG(device="cpu")
         assert case.progress_total(cfg) >= 1 and dataclasses.asdict(cfg)
         assert case.markdown([]).startswith(f"### {name}")
+
+
+def test_train_presets_are_looked_up_by_name():
+    """leap-bench train's presets are leap-train's, looked up in one dict; an unknown name lists them."""
+    import typing
+
+    from leap.bench.train import TrainBench
+    from leap.learn.config import PRESETS, cpu, preset
+
+    assert set(typing.get_args(typing.get_type_hints(TrainBench)["preset"])) <= set(PRESETS)
+    assert preset("cpu", "passive") == cpu("passive")
+    with pytest.raises(ValueError, match="unknown preset 'nope'; choose one of paper, fast, cpu"):
+        preset("nope")
