@@ -49,6 +49,14 @@ class RaycastBench(Common):
     heightfield mesh (0 = skip)."""
 
 
+def _time_into(row: dict, prefix: str, call, cfg: RaycastBench):
+    """Time ``call``; put its median and IQR into ``row`` as ``<prefix>_ms``, ``<prefix>_iqr_ms``."""
+    tm = measure(call, device=cfg.device, warmup=cfg.warmup, repeats=cfg.repeats)
+    row[f"{prefix}_ms"] = tm.median_ms
+    row[f"{prefix}_iqr_ms"] = tm.spread_ms
+    return tm
+
+
 def _agreement(a: np.ndarray, b: np.ndarray, rng: np.random.Generator, count: int) -> float:
     """Fraction of ``count`` randomly drawn rays where two range images agree.
 
@@ -87,9 +95,7 @@ def _measure_mjwarp(cfg: RaycastBench, row: dict, heights, tile, origins, rot, d
     call = functools.partial(
         mjwarp.mjwarp_raycast, ms, t_in, o_in, r_in, d_in, max_range=C.CAMERA_MAX_RANGE, out=out
     )
-    tm = measure(call, device=cfg.device, warmup=cfg.warmup, repeats=cfg.repeats)
-    row["bvh_mjwarp_ms"] = tm.median_ms
-    row["bvh_mjwarp_iqr_ms"] = tm.spread_ms
+    _time_into(row, "bvh_mjwarp", call, cfg)
     row["bvh_mjwarp_triangles"] = ms.num_triangles
     # The rays launch alone (rays already written): the baseline's lower bound.
     scratch = wp.empty((ms.nworld, ms.num_rays), dtype=float, device=wp_device)
@@ -144,14 +150,7 @@ def run(cfg: RaycastBench, progress=None) -> list[dict]:
                 call = functools.partial(
                     be.raycast, scene, t_in, o_in, r_in, d_in, g_in, max_range=C.CAMERA_MAX_RANGE, out=out
                 )
-                tm = measure(
-                    call,
-                    device=cfg.device,
-                    warmup=cfg.warmup,
-                    repeats=cfg.repeats,
-                )
-            row[f"{name}_ms"] = tm.median_ms
-            row[f"{name}_iqr_ms"] = tm.spread_ms
+                tm = _time_into(row, name, call, cfg)
             row[f"{name}_grays_per_s"] = rays / tm.median_ms / 1e6
             if ours_ranges is None:
                 ours_ranges = to_numpy(out[0])
@@ -167,14 +166,7 @@ def run(cfg: RaycastBench, progress=None) -> list[dict]:
                 continue
             ms, inputs, out = _bvh_pass(cfg, kind, heights, tile, origins, rot, dirs, wp_device)
             call = functools.partial(baseline.bvh_raycast, ms, *inputs, max_range=C.CAMERA_MAX_RANGE, out=out)
-            tm = measure(
-                call,
-                device=cfg.device,
-                warmup=cfg.warmup,
-                repeats=cfg.repeats,
-            )
-            row[f"bvh_{kind}_ms"] = tm.median_ms
-            row[f"bvh_{kind}_iqr_ms"] = tm.spread_ms
+            _time_into(row, f"bvh_{kind}", call, cfg)
             row[f"bvh_{kind}_triangles"] = ms.num_triangles
             if kind == "column" and ours_ranges is not None and cfg.check_rays:
                 row["column_agreement"] = _agreement(ours_ranges, to_numpy(out), rng, cfg.check_rays)
