@@ -109,17 +109,22 @@ def check_invocation(kind: str, cfg: Common, argv: list[str] | None = None) -> C
     return cfg if case_check is None else case_check(cfg, argv, prog)
 
 
-def main(argv: list[str] | None = None) -> None:
+def parse_args(argv: list[str] | None = None) -> tuple[str, Common]:
+    """(subcommand, its options): tyro over the cases' ``CONFIG`` dataclasses (usage errors exit 2)."""
     import tyro
 
-    from leap.terrain.solve import enable_solve_workers
-
-    enable_solve_workers()
     configs = {name: case.CONFIG for name, case in CASES.items()}
     cfg = tyro.extras.subcommand_cli_from_dict(
         configs, args=argv, prog=PROG, description=__doc__.split("\n\n")[0]
     )
-    kind = {v: k for k, v in configs.items()}[type(cfg)]
+    return {v: k for k, v in configs.items()}[type(cfg)], cfg
+
+
+def main(argv: list[str] | None = None) -> None:
+    from leap.terrain.solve import enable_solve_workers
+
+    enable_solve_workers()
+    kind, cfg = parse_args(argv)
     cfg = cc.report(f"{PROG} {kind}", lambda: check_invocation(kind, cfg, argv))
     run(kind, cfg)
 
