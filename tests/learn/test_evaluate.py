@@ -482,6 +482,23 @@ def test_cli_checkpoint_takes_several_paths_after_one_flag():
     assert one.checkpoint == two.checkpoint == ("a.pt", "b.pt") and one.layouts == 1
 
 
+def test_cli_reads_the_flags_as_argparse_did():
+    """``--shipped`` alone before another flag is the cpu set; ``--checkpoint=PATH`` joins the others;
+    ``--robustness`` alone skips the sweep; unset robustness layouts and rollout episodes follow
+    --layouts and --episodes; a bad value is tyro's usage error (exit 2)."""
+    from leap.learn.evaluate.cli import parse_args
+
+    a = parse_args(
+        ["--shipped", "--checkpoint=a.pt", "--layouts", "2", "--checkpoint", "b.pt", "--robustness"]
+    )
+    assert a.shipped == "cpu" and a.checkpoint == ("a.pt", "b.pt") and a.robustness == ()
+    cfg = parse_args(["--planner", "--layouts", "2", "--episodes", "3", "--camera", "8", "6"]).protocol()
+    assert (cfg.robustness_layouts, cfg.rollout_episodes) == (2, 3)
+    with pytest.raises(SystemExit) as e:
+        parse_args(["--families", "mesas"])
+    assert e.value.code == 2
+
+
 def test_cli_evaluates_the_shipped_policies_out_of_the_box(tmp_path):
     """leap-eval --shipped runs all four packaged policies (one near-goal episode each) into one table."""
     out = tmp_path / "eval"
