@@ -82,10 +82,6 @@ def run(cfg: BeliefBench, progress=None) -> list[dict]:
     return rows
 
 
-def progress_total(cfg: BeliefBench) -> int:
-    return len(cfg.backends)
-
-
 def markdown(rows: list[dict]) -> str:
     """Every field of every row."""
     return _markdown("belief", rows)

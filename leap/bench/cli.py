@@ -30,7 +30,7 @@ from types import ModuleType
 from leap import cli_checks as cc
 from leap._io import write_text_atomic
 from leap.bench import accel, belief, eikonal, env, raycast, step, tiles, train
-from leap.bench.common import Common
+from leap.bench.common import Common, progress_total
 from leap.bench.timing import machine_info
 
 CASES: dict[str, ModuleType] = {
@@ -43,7 +43,7 @@ CASES: dict[str, ModuleType] = {
     "step": step,
     "train": train,
 }
-"""Subcommand → its case module (``CONFIG``, ``run``, ``markdown``, ``progress_total``, optional ``check``)."""
+"""Subcommand → its case module (``CONFIG``, ``run``, ``markdown``; optional ``progress_total``, ``check``)."""
 
 PROG = "leap-bench"
 
@@ -53,7 +53,7 @@ def run(kind: str, cfg: Common) -> dict:
     from tqdm import tqdm
 
     case = CASES[kind]
-    with tqdm(total=case.progress_total(cfg), file=sys.stderr, leave=False) as progress:
+    with tqdm(total=progress_total(case, cfg), file=sys.stderr, leave=False) as progress:
         rows = case.run(cfg, progress)
     result = {
         "benchmark": kind,

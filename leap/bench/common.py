@@ -5,10 +5,12 @@ A case is a module of this package (:mod:`leap.bench.raycast`, :mod:`leap.bench.
 * ``CONFIG``: the frozen dataclass of its options, a subclass of :class:`Common` (tyro makes its fields
   the subcommand's flags);
 * ``run(cfg, progress=None) -> list[dict]``: the measured rows (``progress`` a tqdm-like bar, advanced
-  once per step that ``progress_total`` counts);
+  once per step that :func:`progress_total` counts);
 * ``markdown(rows) -> str``: the table for people (the JSON keeps every field);
-* ``progress_total(cfg) -> int``: how many progress steps ``run`` takes;
-* optionally ``check(cfg, argv, prog) -> cfg``: its own up-front checks (after :func:`leap.bench.cli.check_invocation`'s).
+* optionally ``progress_total(cfg) -> int``: how many progress steps ``run`` takes (default: one per
+  backend);
+* optionally ``check(cfg, argv, prog) -> cfg``: its own up-front checks (after
+  :func:`leap.bench.cli.check_invocation`'s).
 
 :mod:`leap.bench.cli` maps subcommand names to these modules.
 """
@@ -48,6 +50,12 @@ class Common:
     """Write the results as JSON to this file (atomically)."""
     markdown: Path | None = None
     """Also write the Markdown table to this file."""
+
+
+def progress_total(case, cfg: Common) -> int:
+    """How many progress steps ``case.run(cfg)`` takes: the case's ``progress_total``, else one per backend."""
+    own = getattr(case, "progress_total", None)
+    return len(cfg.backends) if own is None else own(cfg)
 
 
 class NoProgress:

@@ -73,10 +73,6 @@ def run(cfg: EikonalBench, progress=None) -> list[dict]:
     return rows
 
 
-def progress_total(cfg: EikonalBench) -> int:
-    return len(cfg.backends)
-
-
 def markdown(rows: list[dict]) -> str:
     """Every field of every row."""
     return _markdown("eikonal", rows)

@@ -73,10 +73,6 @@ def run(cfg: EnvBench, progress=None) -> list[dict]:
     return rows
 
 
-def progress_total(cfg: EnvBench) -> int:
-    return len(cfg.backends)
-
-
 def markdown(rows: list[dict]) -> str:
     """Every field of every row."""
     return _markdown("env", rows)

@@ -170,17 +170,17 @@ def test_accel_tiny(tmp_path):
 
 
 def test_every_case_has_one_interface():
-    """Each subcommand is a module with a frozen options dataclass, run, markdown and progress_total."""
+    """Each subcommand is a module with a frozen options dataclass, run and markdown."""
     import dataclasses
 
     from leap.bench.cli import CASES
-    from leap.bench.common import Common
+    from leap.bench.common import Common, progress_total
 
     for name, case in CASES.items():
         assert issubclass(case.CONFIG, Common) and case.CONFIG.__dataclass_params__.frozen, name
-        assert all(callable(getattr(case, f)) for f in ("run", "markdown", "progress_total")), name
+        assert callable(case.run) and callable(case.markdown), name
         cfg = case.CONFIG(device="cpu")
-        assert case.progress_total(cfg) >= 1 and dataclasses.asdict(cfg)
+        assert progress_total(case, cfg) >= 1 and dataclasses.asdict(cfg)
         assert case.markdown([]).startswith(f"### {name}")
 
 
