@@ -30,7 +30,6 @@ needs ``onnxscript``. Bad arguments are reported in one line with exit status 2.
 
 from __future__ import annotations
 
-import argparse
 import copy
 import hashlib
 import importlib.util
@@ -42,12 +41,13 @@ import pickle
 import sys
 import warnings
 from collections.abc import Sequence
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Final
+from typing import Annotated, Any, Final, Literal
 
 import numpy as np
 import torch
+import tyro
 from torch import Tensor, nn
 
 from leap import constants as C
@@ -726,38 +726,41 @@ def export_loco(
 
 
 # -- command line -----------------------------------------------------------------------------------
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="leap-export",
-        description="Write a trained actor as ONNX for deployment (docs/export.md): the navigation policy's "
-        "actor (act_deterministic: robot state and belief maps in, raw mean action and squashed command "
-        "out), or with --loco the locomotion policy π_loco. Input normalisation is baked into the graph; "
-        "metadata goes into the file and a JSON sidecar (DST.onnx → DST.json).",
+@dataclass(frozen=True)
+class ExportArgs:
+    """Write a trained actor as ONNX for deployment (docs/export.md): the navigation policy's actor
+    (act_deterministic: robot state and belief maps in, raw mean action and squashed command out), or
+    with --loco the locomotion policy π_loco. Input normalisation is baked into the graph; metadata goes
+    into the file and a JSON sidecar (DST.onnx → DST.json)."""
+
+    src: Annotated[str, tyro.conf.Positional, tyro.conf.arg(metavar="SRC")]
+    """leap-train checkpoint or policy file, shipped:<variant> or shipped:paper/<variant> (as leap-eval
+    --checkpoint); with --loco a π_loco policy file, train-loco checkpoint or shipped:pi_loco."""
+    dst: Annotated[Path, tyro.conf.Positional, tyro.conf.arg(metavar="DST")]
+    """ONNX file to write (e.g. active.onnx)."""
+    loco: bool = False
+    """SRC is π_loco (leap-go2 train-loco), not a navigation policy."""
+    opset: int = DEFAULT_OPSET
+    """ONNX opset."""
+    exporter: Literal["torchscript", "dynamo"] = "torchscript"
+    """torch.onnx back end: torchscript, or dynamo (needs onnxscript)."""
+    quiet: bool = False
+    """Print nothing on success."""
+
+
+PROG: Final = "leap-export"
+
+
+def parse_args(argv: Sequence[str] | None = None) -> ExportArgs:
+    """``leap-export``'s arguments (tyro over :class:`ExportArgs`; usage errors exit with status 2)."""
+    return tyro.cli(
+        ExportArgs, args=argv, prog=PROG, description=" ".join((ExportArgs.__doc__ or "").split())
     )
-    p.add_argument(
-        "src",
-        metavar="SRC",
-        help="leap-train checkpoint or policy file, shipped:<variant> or shipped:paper/<variant> (as "
-        f"leap-eval --checkpoint); with --loco a π_loco policy file, train-loco checkpoint or {LOCO_SHIPPED}",
-    )
-    p.add_argument("dst", metavar="DST", help="ONNX file to write (e.g. active.onnx)")
-    p.add_argument(
-        "--loco", action="store_true", help="SRC is π_loco (leap-go2 train-loco), not a navigation policy"
-    )
-    p.add_argument("--opset", type=int, default=DEFAULT_OPSET, help=f"ONNX opset (default {DEFAULT_OPSET})")
-    p.add_argument(
-        "--exporter",
-        default="torchscript",
-        choices=list(EXPORTERS),
-        help="torch.onnx back end: torchscript (default) or dynamo (needs onnxscript)",
-    )
-    p.add_argument("--quiet", action="store_true", help="print nothing on success")
-    return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Console entry point ``leap-export``; returns the exit status."""
-    args = _parser().parse_args(argv)
+    args = parse_args(argv)
     try:
         check_destination(args.dst)
         require_onnx(args.exporter)

@@ -189,7 +189,7 @@ CASES = [
     ("export-dst-under-file", "leap-export", ["shipped:active", "{file}/x.onnx"], [], "own", ["is a file"]),
     ("export-dst-is-dir", "leap-export", ["shipped:active", "{tmp}"], [], "own", ["directory"]),
     ("export-no-onnx", "leap-export", ["shipped:active", "{tmp}/x.onnx"], ["no_onnx"], "own", ["leap-nav[export]"]),
-    ("export-exporter-foo", "leap-export", ["--exporter", "foo", "shipped:active", "{tmp}/x.onnx"], [], "argparse", ["--exporter"]),
+    ("export-exporter-foo", "leap-export", ["--exporter", "foo", "shipped:active", "{tmp}/x.onnx"], [], "tyro", ["--exporter"]),
 ]
 # fmt: on
 

@@ -26,7 +26,7 @@ from leap.terrain.solve import resolve_backend, solve_tiles
 
 DEFAULT_RESOLUTION = 0.05
 """Figures are solved at 0.05 m by default: all five families take ~18 s with the NumPy reference
-on the 2-core dev box (0.1 m: ~4 s; the native 0.025 m: ~80 s)."""
+on a 2-core CPU machine (0.1 m: ~4 s; the native 0.025 m: ~80 s)."""
 
 
 Family = Literal[C.FAMILIES]  # type: ignore[valid-type]
