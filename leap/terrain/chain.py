@@ -41,7 +41,7 @@ import numpy as np
 
 from leap import constants as C
 from leap._arrays import check_int, check_positive, to_float
-from leap.backends.numpy.eikonal import NEIGHBOURS, best_step
+from leap.eikonal_stencil import NEIGHBOURS, best_step
 
 __all__ = ["Chain", "cells_on_segment", "trace_chain"]
 

@@ -5,12 +5,12 @@ The operator is the reference's (``leap/backends/numpy/eikonal.py``), evaluated 
     φ_new(x) = min(φ(x),  min_{k, j} |p_kj|·(a(x) + (s(x)·d_kj)²) + (1 − t_j)·φ(x + e_k) + t_j·φ(x + e_{k+1}))
 
 with p_kj = r·((1 − t_j)·e_k + t_j·e_{k+1}), d_kj = p_kj/|p_kj|, t_j = j/(K − 1) and e_k the 8
-neighbour offsets in angular order (``NEIGHBOURS`` of the reference). The stencil (|p|, d, t) is
-computed once on the host in float64 by the reference's :func:`stencil` and passed in, so the two
-backends cannot disagree on it. Conventions follow the reference: the sentinel 1e9 stands for
-+inf inside the kernel and outside the tile; infeasible cells (cost = +inf) keep it; goal cells
-are pinned to 0; the default cap is ``4·(H + W)``; a sweep's residual is +inf while a cell still
-leaves the sentinel.
+neighbour offsets in angular order (``leap.eikonal_stencil.NEIGHBOURS``). The stencil (|p|, d, t)
+is computed once on the host in float64 by the shared :func:`leap.eikonal_stencil.stencil` and
+passed in, so the backends cannot disagree on it. Conventions follow the reference: the sentinel
+1e9 stands for +inf inside the kernel and outside the tile; infeasible cells (cost = +inf) keep
+it; goal cells are pinned to 0; the default cap is ``4·(H + W)``; a sweep's residual is +inf
+while a cell still leaves the sentinel.
 
 All tiles iterate in one kernel launch per sweep over (T, H, W), ping-ponging two buffers. Each
 tile stops on its own: a device-side ``active`` flag per tile is cleared by a small kernel when
@@ -40,9 +40,9 @@ import numpy as np
 
 from leap import constants as C
 from leap.api import EikonalResult
-from leap.backends.numpy.eikonal import NEIGHBOURS, default_max_sweeps, stencil
 from leap.backends.taichi import runtime as rt
 from leap.backends.taichi.runtime import ti
+from leap.eikonal_stencil import NEIGHBOURS, default_max_sweeps, stencil
 
 __all__ = ["CHECK_EVERY", "solve"]
 

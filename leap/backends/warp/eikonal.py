@@ -1,6 +1,7 @@
 """Warp eikonal solver: Jacobi iteration of the 8-neighbour triangle update, batched over tiles (§4).
 
-The operator is the reference's (``leap/backends/numpy/eikonal.py``), in float32:
+The operator is the reference's (``leap/backends/numpy/eikonal.py``; its stencil is the shared
+``leap.eikonal_stencil``), in float32:
 
     φ_new(x) = min(φ(x), min over k = 0..7, t ∈ {0, 1/(K−1), …, 1} of
                |p|·a(x) + (s(x)·p)²/|p| + (1 − t)·φ(x + e_k) + t·φ(x + e_{k+1})),
@@ -9,7 +10,8 @@ The operator is the reference's (``leap/backends/numpy/eikonal.py``), in float32
 which is |p|·c(x, p/|p|) with c(x, d) = a(x) + (s(x)·d)². Goal cells hold φ = 0 (even on an
 infeasible cell, as in the reference); infeasible cells (cost = +inf) and cells outside the tile
 hold the sentinel (1e9, ``EIKONAL_SENTINEL``), exposed as +inf. The residual of a sweep is
-max |Δφ| over the tile, +inf while the front still reaches new cells (as in the reference). The 8·K step vectors p, |p| and weights t are one small host-built table.
+max |Δφ| over the tile, +inf while the front still reaches new cells (as in the reference). The 8·K step vectors p, |p| and weights t are one small table built on the
+host from the shared float64 stencil (``leap.eikonal_stencil.stencil``).
 
 Exactly the reference's iterates, with two exact accelerations:
 
@@ -38,40 +40,25 @@ from leap import constants as C
 from leap._arrays import is_torch
 from leap.api import EikonalResult
 from leap.backends.warp import runtime as rt
+from leap.eikonal_stencil import NEIGHBOURS, default_max_sweeps, stencil
 
 # Forward kernels only: no adjoints are generated or compiled (halves compile time and code size).
 wp.set_module_options({"enable_backward": False})
 
-__all__ = ["CHECK_EVERY", "default_max_sweeps", "solve"]
+__all__ = ["CHECK_EVERY", "solve"]
 
 CHECK_EVERY: Final = 8
 """Sweeps between host reads of the per-tile convergence flags (each read synchronises)."""
 
 # The 8 neighbour offsets e_k = (dx, dy) [cells] in angular order, e_8 = e_0 closing the fan.
-_FAN: Final = np.array(
-    [(1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1), (1, 0)], np.int32
-)
-
-
-def default_max_sweeps(height: int, width: int) -> int:
-    """Sweep cap when ``max_sweeps`` is None: 4·(H + W), several times the longest monotone path.
-
-    Jacobi moves the front ≥ one cell per sweep, so a path of m cells needs ≥ m sweeps; 4·(H + W)
-    (4160 at 640 × 400) leaves room for winding paths around walls and for the final refinement.
-    """
-    return 4 * (int(height) + int(width))
+_FAN: Final = np.concatenate([NEIGHBOURS, NEIGHBOURS[:1]]).astype(np.int32)
 
 
 def _step_table(resolution: float, samples: int) -> np.ndarray:
-    """Step vectors of the update: (8, K, 4) float32 rows (p_x [m], p_y [m], |p| [m], t)."""
-    t = np.arange(samples, dtype=np.float64) / (samples - 1)
-    e0 = _FAN[:-1, None, :].astype(np.float64)
-    e1 = _FAN[1:, None, :].astype(np.float64)
-    p = resolution * ((1.0 - t)[None, :, None] * e0 + t[None, :, None] * e1)  # (8, K, 2)
-    norm = np.linalg.norm(p, axis=-1)
-    return np.concatenate([p, norm[..., None], np.broadcast_to(t, (8, samples))[..., None]], axis=-1).astype(
-        np.float32
-    )
+    """The shared stencil as (8, K, 4) float32 rows (p_x [m], p_y [m], |p| [m], t)."""
+    st = stencil(resolution, samples)
+    t = np.broadcast_to(st.t, (8, samples))
+    return np.concatenate([st.step, st.length[..., None], t[..., None]], axis=-1).astype(np.float32)
 
 
 @wp.kernel
@@ -214,7 +201,7 @@ def solve(
         resolution: Cell size r [m].
         samples: K ≥ 2 samples of t per triangle edge.
         tol: Convergence threshold on max |Δφ| [m].
-        max_sweeps: Sweep cap; ``None`` = :func:`default_max_sweeps`.
+        max_sweeps: Sweep cap; ``None`` = :func:`leap.eikonal_stencil.default_max_sweeps` (4·(H + W)).
 
     Returns:
         :class:`~leap.api.EikonalResult`: φ [m], shape (T, H, W), float32, same kind and device

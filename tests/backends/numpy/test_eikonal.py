@@ -18,6 +18,7 @@ from scipy import ndimage
 
 import leap
 from leap import constants as C
+from leap import eikonal_stencil as S
 from leap.backends.numpy import eikonal as E
 
 SQRT2 = math.sqrt(2.0)
@@ -271,7 +272,7 @@ def test_goal_on_infeasible_cell_is_still_reached():
 
 
 # ------------------------------------------------------------------------------------------------
-# Convergence reporting, batching, best_step
+# Convergence reporting, batching, best_step (leap.eikonal_stencil)
 # ------------------------------------------------------------------------------------------------
 def test_sweep_cap_reports_unconverged_and_warns():
     """Capping a 1 × 40 corridor at 10 sweeps leaves the far cells +inf, residual +inf, and warns."""
@@ -286,7 +287,7 @@ def test_sweep_cap_reports_unconverged_and_warns():
 
 def test_default_cap_and_tiles_stop_independently():
     """A batch solves each tile as if alone: per-tile sweeps differ; the default cap is 4·(H + W)."""
-    assert E.default_max_sweeps(100, 160) == 1040
+    assert S.default_max_sweeps(100, 160) == 1040
     cost = np.ones((3, 6, 30), np.float32)
     cost[1, :, 15] = np.inf
     cost[1, 5, 15] = 1.0  # tile 1: a wall with one gap
@@ -348,13 +349,13 @@ def test_best_step_value_is_the_fixed_point():
     goal[6, 2] = True
     phi, _, _ = solve(cost, goal, resolution=r, slope=slope)
     iy, ix = np.nonzero(np.isfinite(phi) & ~goal)
-    step = E.best_step(phi, cost, slope, np.stack([ix, iy], -1), resolution=r)
+    step = S.best_step(phi, cost, slope, np.stack([ix, iy], -1), resolution=r)
     np.testing.assert_allclose(step.value, phi[iy, ix], atol=2 * C.EIKONAL_TOL, rtol=1e-6)
     assert ((step.k >= 0) & (step.k < 8)).all() and ((step.t >= 0) & (step.t <= 1)).all()
     lengths = np.linalg.norm(step.step, axis=1)
     assert ((lengths >= r - 1e-12) & (lengths <= r * SQRT2 + 1e-12)).all()
     # An infeasible cell has no step.
-    wall = E.best_step(phi, cost, slope, np.array([[7, 5]]), resolution=r)
+    wall = S.best_step(phi, cost, slope, np.array([[7, 5]]), resolution=r)
     assert np.isinf(wall.value[0]) and wall.k[0] == -1 and not wall.step.any()
 
 

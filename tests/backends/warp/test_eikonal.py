@@ -77,11 +77,12 @@ def test_sweep_cap_reports_unconverged(backend):
     assert np.isinf(res.phi[0, 0, 3:]).all()
 
 
-def test_default_cap_matches_reference():
-    """The default sweep cap is the reference's 4·(H + W)."""
-    from leap.backends.numpy import eikonal as ne
+def test_default_cap_is_the_shared_one():
+    """The default sweep cap is the shared stencil's 4·(H + W), as the reference's."""
+    from leap import eikonal_stencil
 
-    assert we.default_max_sweeps(100, 160) == ne.default_max_sweeps(100, 160) == 1040
+    assert we.default_max_sweeps is eikonal_stencil.default_max_sweeps
+    assert we.default_max_sweeps(100, 160) == 1040
 
 
 @pytest.mark.parametrize("samples", [2, 9])
