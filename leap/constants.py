@@ -165,3 +165,5 @@ LOCO_ACTOR_SCAN_POINTS: Final = 19
 LOCO_SCAN_GT_RADIUS: Final = 1.0
 """Full-body evaluation: π_loco's height-scan points within this distance of the episode's spawn
 read ground truth instead of the fine belief map (§12) [m]."""
+GRAVITY: Final = 9.81
+"""|g| of the full-body simulation [m/s²] (MuJoCo's default gravity)."""

@@ -21,6 +21,7 @@ from typing import Any, Final
 import numpy as np
 
 from leap import constants as C
+from leap.constants import GRAVITY
 from leap.go2 import rewards as R
 from leap.go2 import scan
 from leap.go2.model import (
@@ -42,8 +43,6 @@ from leap.go2.model import (
 )
 from leap.go2.terrain import KINDS, LocoTerrain, TerrainConfig, make_terrain
 
-GRAVITY = 9.81
-"""|g| [m/s²] (MuJoCo's default gravity)."""
 FALL_TILT = C.LOCO_FALL_TILT
 """Fall when the base is tilted more than 60° (§12)."""
 FALL_FORCE_FRACTION = C.LOCO_FALL_CONTACT_FRACTION

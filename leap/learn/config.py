@@ -14,12 +14,11 @@ from typing import Literal
 from leap import constants as C
 from leap.camera import Intrinsics
 from leap.learn.env.config import EnvConfig
-from leap.learn.policy import VARIANTS, PolicyConfig
+from leap.learn.policy import VARIANTS, PolicyConfig, VariantName
 from leap.learn.ppo import PPOConfig
 
 _PPO = PPOConfig()  # paper Table III values, written once in ppo.py
 
-Variant = Literal["passive", "sweep", "active", "gt"]
 PAPER_STEPS = 900_000_000
 """Paper training budget [env steps] for passive / sweep / active (§10)."""
 PAPER_STEPS_GT = 400_000_000
@@ -32,7 +31,7 @@ CURRICULUM_START = 0.1
 class TrainConfig:
     """Everything ``leap-train`` needs (defaults: the paper's setting on one GPU)."""
 
-    variant: Variant = "active"
+    variant: VariantName = "active"
     """Policy/camera variant (§11); overrides ``env.variant``."""
     backend: str | None = None
     """leap compute backend for raycast, belief and φ ('numpy', 'taichi', 'warp'); None: $LEAP_BACKEND or numpy."""
@@ -226,7 +225,7 @@ class TrainConfig:
         return max(1, self.schedule_steps // self.steps_per_iteration(world_size))
 
 
-def paper(variant: Variant = "active", **overrides) -> TrainConfig:
+def paper(variant: VariantName = "active", **overrides) -> TrainConfig:
     """The paper's run (§10, Table III): 4096 envs per GPU, rollout 64, 900 M steps (400 M for gt),
     the 200 × 116 D435 image, all 5 families × 100 training seeds at r = 0.025 m, bf16 on CUDA,
     curriculum from d = 0.1."""
@@ -246,7 +245,7 @@ def paper(variant: Variant = "active", **overrides) -> TrainConfig:
     return replace(cfg, **overrides)
 
 
-def cpu(variant: Variant = "active", **overrides) -> TrainConfig:
+def cpu(variant: VariantName = "active", **overrides) -> TrainConfig:
     """A run meant to show learning on a 2-core CPU within about an hour on an easy curriculum.
 
     32 environments with a 40 × 24 px image (the D435 field of view over fewer pixels), two
@@ -288,7 +287,7 @@ def cpu(variant: Variant = "active", **overrides) -> TrainConfig:
     return replace(cfg, **overrides)
 
 
-def fast(variant: Variant = "active", **overrides) -> TrainConfig:
+def fast(variant: VariantName = "active", **overrides) -> TrainConfig:
     """The paper preset with the three options that change a value the paper states (docs/training.md,
     "The recipe"): γ 0.995 instead of 0.99, the training-only 15 s stall truncation, and the
     KL-adaptive learning rate (target 0.01) instead of lr 5e-4 → 0. The ablation's ``fast`` arm."""

@@ -46,7 +46,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Final
+from typing import Final, Literal, get_args
 
 import torch
 import torch.nn.functional as F
@@ -54,8 +54,10 @@ from torch import Tensor, nn
 
 from leap import constants as C
 
-VARIANTS: Final = ("passive", "sweep", "active", "gt")
-"""Policy variants (§11)."""
+VariantName = Literal["passive", "sweep", "active", "gt"]
+"""A policy variant's name (§11), the type of ``TrainConfig.variant``."""
+VARIANTS: Final[tuple[str, ...]] = get_args(VariantName)
+"""Policy variants (§11), in report order: ("passive", "sweep", "active", "gt")."""
 ACTION_DIM: Final = 4
 """Action (v, ψ̇, pan rate, tilt rate), raw (the environment squashes it, §6)."""
 CAMERA_ACTION_DIMS: Final = (2, 3)

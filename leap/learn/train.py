@@ -28,7 +28,7 @@ from leap._io import remove_stale_temps, truncate_jsonl
 from leap.learn import checkpoint as ckpt
 from leap.learn import distributed as D
 from leap.learn.config import PRESETS, TrainConfig
-from leap.learn.policy import ActorCritic, validate_obs
+from leap.learn.policy import ACTION_DIM, VARIANTS, ActorCritic, validate_obs
 from leap.learn.ppo import PPO, NonFiniteLossError
 from leap.learn.storage import RolloutStorage
 
@@ -277,7 +277,7 @@ def train(
         num_steps=cfg.rollout,
         num_envs=cfg.num_envs,
         obs_shapes=env.observation_shapes,
-        action_dim=4,
+        action_dim=ACTION_DIM,
         device=device,
     )
     gens = {
@@ -638,10 +638,10 @@ def parse_args(argv: Sequence[str] | None = None) -> TrainConfig:
     pre.add_argument("--preset", choices=sorted(PRESETS), default="paper")
     pre.add_argument("--variant", default="active")
     known, rest = pre.parse_known_args(argv)
-    if known.variant not in ("passive", "sweep", "active", "gt"):
+    if known.variant not in VARIANTS:
         from leap.cli_checks import fail
 
-        fail("leap-train", f"--variant must be one of passive, sweep, active, gt; got {known.variant!r}")
+        fail("leap-train", f"--variant must be one of {', '.join(VARIANTS)}; got {known.variant!r}")
     import tyro
 
     default = PRESETS[known.preset](known.variant)

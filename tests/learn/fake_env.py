@@ -14,6 +14,7 @@ import math
 import torch
 
 from leap import constants as C
+from leap.learn.policy import ACTION_DIM
 
 SHAPES = {
     "robot": (C.ROBOT_STATE_DIM,),
@@ -28,7 +29,7 @@ SHAPES = {
 class FakeNavEnv:
     """A deterministic (given its seed) stand-in for NavEnv with full state in ``state_dict``."""
 
-    action_dim = 4
+    action_dim = ACTION_DIM
 
     def __init__(
         self,

@@ -15,6 +15,7 @@ from leap import constants as C
 from leap.camera import Intrinsics
 from leap.learn import evaluate as ev
 from leap.learn.env import TilePool, Variant, cpu_test_config
+from leap.learn.evaluate.protocol import _rows
 
 TINY = dict(
     families=("decoys", "bridges"),
@@ -195,7 +196,7 @@ def test_run_episodes_outcomes_and_cap():
     run = ev.planner_runs(["passive"], [0], camera=(8, 6))[0]
     tiles = ev.load_heldout_tiles(cfg.families, cfg.layouts, resolution=0.1)
     pool = TilePool.from_tiles(tiles, backend="numpy")
-    rows = ev._rows(cfg.families, 2, 1, 2)
+    rows = _rows(cfg.families, 2, 1, 2)
     out, _ = ev.run_episodes(
         run, pool, rows, difficulty=0.5, eval_seed=0, batch_size=3, device="cpu", max_steps=3
     )

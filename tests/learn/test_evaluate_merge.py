@@ -14,6 +14,7 @@ import torch
 from leap import constants as C
 from leap.learn import evaluate as ev
 from leap.learn.env import TilePool
+from leap.learn.evaluate.protocol import _rows
 
 TINY = dict(
     families=("decoys", "bridges"),
@@ -46,7 +47,7 @@ def test_rows_of_several_distances_share_a_batch(planner_pool):
     rows of one d give what a run at that d alone gives (same batches, same seeds)."""
     cfg, pool = planner_pool
     run = ev.planner_runs(["passive"], [0], camera=(8, 6))[0]
-    rows = ev._rows(cfg.families, 2, 1, 2)  # 4 rows
+    rows = _rows(cfg.families, 2, 1, 2)  # 4 rows
     d = [0.05] * 4 + [0.9] * 4
     kw = dict(eval_seed=3, batch_size=1, device="cpu", max_steps=2)
     mixed, _ = ev.run_episodes(run, pool, rows + rows, difficulty=d, **kw)
@@ -66,7 +67,7 @@ def test_rows_of_several_distances_share_a_batch(planner_pool):
 def test_per_row_difficulty_is_validated(planner_pool):
     cfg, pool = planner_pool
     run = ev.planner_runs(["passive"], [0], camera=(8, 6))[0]
-    rows = ev._rows(cfg.families, 1, 1, 2)
+    rows = _rows(cfg.families, 1, 1, 2)
     with pytest.raises(ValueError, match="one per row"):
         ev.run_episodes(run, pool, rows, difficulty=[0.5], eval_seed=0, batch_size=2, device="cpu")
     with pytest.raises(ValueError, match=r"difficulty must be in \[0, 1\]"):

@@ -41,6 +41,7 @@ from leap.learn.env.gaze import SweepGaze
 from leap.learn.env.reward import reward as step_reward
 from leap.learn.env.reward import success as is_success
 from leap.learn.env.tiles import TilePool
+from leap.learn.policy import ACTION_DIM
 
 __all__ = ["BodyAdvance", "NavEnv"]
 
@@ -117,7 +118,7 @@ class NavEnv:
     (μ̂ [m], σ̂ [m], n_c, n_g, n_v), ``gt_fine`` / ``gt_coarse`` (N, 2, 32, 32).
     """
 
-    action_dim = 4
+    action_dim = ACTION_DIM
 
     def __init__(
         self,

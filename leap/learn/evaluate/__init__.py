@@ -34,15 +34,12 @@ Modules (one concern each; every name below is re-exported here, and ``leap-eval
 * :mod:`.cli` — the argument parser and :func:`main`.
 """
 
-# Names outside ``__all__`` are re-exported as ``X as X``: leap.go2.fullbody and the tests import them
-# from here (this package was one module, leap/learn/evaluate.py).
-from leap.learn.evaluate.cli import _parser as _parser
+# Names outside ``__all__`` are re-exported as ``X as X`` for the callers that import them from the
+# package (leap.go2.fullbody, the tests).
 from leap.learn.evaluate.cli import main
 from leap.learn.evaluate.episodes import PAN_BINS as PAN_BINS
 from leap.learn.evaluate.episodes import TILT_BINS as TILT_BINS
 from leap.learn.evaluate.episodes import EpisodeTrace, GazeHistogram, PinnedNavEnv, run_episodes
-from leap.learn.evaluate.episodes import _outcome_name as _outcome_name
-from leap.learn.evaluate.episodes import _record_step as _record_step
 from leap.learn.evaluate.merge import PROTOCOL_FIELDS as PROTOCOL_FIELDS
 from leap.learn.evaluate.merge import load_results, merge_results, write_merged
 from leap.learn.evaluate.protocol import (
@@ -56,14 +53,12 @@ from leap.learn.evaluate.protocol import (
     load_heldout_tiles,
 )
 from leap.learn.evaluate.protocol import EvalResult as EvalResult
-from leap.learn.evaluate.protocol import _rows as _rows
-from leap.learn.evaluate.report import VARIANT_ORDER, markdown_table, summarize, summarize_robustness
-from leap.learn.evaluate.report import _pm as _pm
-from leap.learn.evaluate.report import _row_order as _row_order
 from leap.learn.evaluate.report import json_safe as json_safe
+from leap.learn.evaluate.report import markdown_table, summarize, summarize_robustness
 from leap.learn.evaluate.report import mean_std as mean_std
 from leap.learn.evaluate.report import results_json as results_json
 from leap.learn.evaluate.report import row_label as row_label
+from leap.learn.evaluate.report import row_order as row_order
 from leap.learn.evaluate.report import write_outputs as write_outputs
 from leap.learn.evaluate.report import write_text_atomic as write_text_atomic
 from leap.learn.evaluate.runs import ACTIONS as ACTIONS
@@ -80,15 +75,16 @@ from leap.learn.evaluate.runs import (
     planner_runs,
     with_action,
 )
-from leap.learn.evaluate.runs import _train_config_from_repr as _train_config_from_repr
 from leap.learn.evaluate.runs import resolve_checkpoint as resolve_checkpoint
 from leap.learn.evaluate.runs import shipped_name as shipped_name
 from leap.learn.evaluate.runs import shipped_policies as shipped_policies
 
+_row_order = row_order
+"""The name leap.go2.fullbody imports; the report's public name is :func:`row_order`."""
+
 __all__ = [
     "EVAL_ACTIONS",
     "ROBUSTNESS_DIFFICULTIES",
-    "VARIANT_ORDER",
     "Controller",
     "EpisodeTrace",
     "EvalConfig",

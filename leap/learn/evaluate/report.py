@@ -17,8 +17,8 @@ from leap._io import write_text_atomic
 from leap.learn.evaluate.protocol import EvalConfig, EvalResult, heldout_seeds
 from leap.learn.evaluate.runs import SAMPLED_SUFFIX, Run
 from leap.learn.planner import PLANNER_PREFIX
+from leap.learn.policy import VARIANTS
 
-VARIANT_ORDER = ("passive", "sweep", "active", "gt")
 """Row order of the paper's Table I (§11)."""
 
 FAILURE_FOOTNOTE = (
@@ -32,7 +32,7 @@ _SHOWN = ("active", f"active{SAMPLED_SUFFIX}", "gt", f"gt{SAMPLED_SUFFIX}")
 
 
 # -- summaries ------------------------------------------------------------------------------------
-def _row_order(names: Sequence[str]) -> list[str]:
+def row_order(names: Sequence[str]) -> list[str]:
     """Rows in Table I order: passive, sweep, active, gt (each ``<variant>+sampled`` row right after
     its mean row); then the planner rows in the same gaze order."""
 
@@ -41,7 +41,7 @@ def _row_order(names: Sequence[str]) -> list[str]:
         unsuffixed = name[: -len(SAMPLED_SUFFIX)] if sampled else name
         planner = unsuffixed.startswith(PLANNER_PREFIX)
         base = unsuffixed[len(PLANNER_PREFIX) :] if planner else unsuffixed
-        idx = VARIANT_ORDER.index(base) if base in VARIANT_ORDER else len(VARIANT_ORDER)
+        idx = VARIANTS.index(base) if base in VARIANTS else len(VARIANTS)
         return (int(planner), idx, unsuffixed, int(sampled))
 
     return sorted(set(names), key=key)
@@ -70,7 +70,7 @@ def summarize(episodes: Sequence[dict], families: Sequence[str]) -> dict[str, di
         "episodes": count, "per_seed": {seed: {...}}}}``; rates in %.
     """
     out: dict[str, dict[str, Any]] = {}
-    for name in _row_order([e["method"] for e in episodes]):
+    for name in row_order([e["method"] for e in episodes]):
         mine = [e for e in episodes if e["method"] == name]
         per_seed: dict[int, dict[str, Any]] = {}
         for seed in sorted(set(e["seed"] for e in mine)):
@@ -112,7 +112,7 @@ def summarize(episodes: Sequence[dict], families: Sequence[str]) -> dict[str, di
 def summarize_robustness(episodes: Sequence[dict]) -> dict[str, dict[float, dict[str, tuple[float, float]]]]:
     """Fig. 5 statistics: per row and spawn distance d, success / fall / timeout % (mean, std over seeds)."""
     out: dict[str, dict[float, dict[str, tuple[float, float]]]] = {}
-    for name in _row_order([e["method"] for e in episodes]):
+    for name in row_order([e["method"] for e in episodes]):
         mine = [e for e in episodes if e["method"] == name]
         out[name] = {}
         for d in sorted(set(e["difficulty"] for e in mine)):
@@ -130,7 +130,7 @@ def robustness_counts(episodes: Sequence[dict]) -> dict[str, tuple[int, int]]:
     """What each Fig. 5 point of a row rests on: ``{row: (seeds k, episodes n per point and seed)}``
     (n: the fewest episodes of any (d, seed) of the row; they are equal in a ``leap-eval`` sweep)."""
     out: dict[str, tuple[int, int]] = {}
-    for name in _row_order([e["method"] for e in episodes]):
+    for name in row_order([e["method"] for e in episodes]):
         per: dict[tuple[float, int], int] = {}
         for e in episodes:
             if e["method"] == name:
