@@ -39,7 +39,7 @@ def devices_for(name: str) -> list[str]:
         return ["numpy"]
     if not backend.accepts_torch:
         return ["numpy"]
-    return ["numpy", "torch-cpu"] + (["cuda"] if harness.cuda_available() else [])
+    return [d for d in harness.DEVICES if d != "cuda" or harness.cuda_available()]
 
 
 def pytest_report_header(config: pytest.Config) -> list[str]:

@@ -104,10 +104,6 @@ class PinholeCamera:
         w, h = intrinsics.width, intrinsics.height
         return cls(fx=intrinsics.fx, fy=intrinsics.fy, cx=w / 2 - 0.5, cy=h / 2 - 0.5, width=w, height=h)
 
-    @property
-    def num_pixels(self) -> int:
-        return self.width * self.height
-
     def directions(self) -> np.ndarray:
         """Unit ray directions in the camera frame (x forward, y left, z up), shape (H·W, 3),
         float32, row-major (ray p = row · W + col) — computed as ``Intrinsics.directions`` does."""

@@ -68,8 +68,6 @@ PATCH: Final = 8
 """Patch side and stride of the map tokenisers [cells] (§10)."""
 NUM_PATCHES: Final = (MAP_SIZE // PATCH) ** 2
 """Patches per map: 16."""
-BELIEF_COUNT_CHANNELS: Final = (2, 3, 4)
-"""Indices of the count channels (n_c, n_g, n_v) in a raw belief map; scaled by log1p."""
 NORM_CLIP: Final = 5.0
 """Normalised inputs are clipped to ±this many running standard deviations."""
 

@@ -8,7 +8,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from leap import constants as C
 from leap.terrain.primitives import Shape, shape_from_json, shapes_mask
 
 if TYPE_CHECKING:
@@ -157,8 +156,3 @@ class SolvedTile:
         """φ [m] of the cells containing the points ``xy`` [m], shape (..., 2) → (...), float32."""
         ix, iy = self.tile.cell_of(xy)
         return self.phi[iy, ix]
-
-    @property
-    def goal_reached_mask(self) -> np.ndarray:
-        """Cells within the success radius, φ < r_goal (§4), shape (H, W), bool."""
-        return self.phi < C.R_GOAL

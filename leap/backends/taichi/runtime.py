@@ -186,16 +186,6 @@ def ensure_arch(*arrays: Any) -> str:
         return _current
 
 
-def _reset_for_tests() -> None:
-    """Forget the arch and reset Taichi (tests only: invalidates every Taichi object)."""
-    global _current, _cuda_index
-    with _lock:
-        if _current is not None:
-            ti.reset()
-        _current = None
-        _cuda_index = None
-
-
 # ------------------------------------------------------------------------------------------------
 # Array plumbing (NumPy or torch, same kind and device as a reference array)
 # ------------------------------------------------------------------------------------------------
@@ -263,15 +253,6 @@ def as_int32(x: Any) -> Any:
 
         return x.to(torch.int32).contiguous()
     return np.ascontiguousarray(x, np.int32)
-
-
-def as_bool(x: Any) -> Any:
-    """A uint8 array of 0/1 viewed as bool (same memory)."""
-    if is_torch(x):
-        import torch
-
-        return x.view(torch.bool)
-    return x.view(np.bool_)
 
 
 def to_host(x: Any) -> np.ndarray:

@@ -114,15 +114,6 @@ def empty_like_kind(like: Any, shape: Sequence[int], np_dtype: Any) -> Any:
     return np.empty(tuple(shape), dtype=np_dtype)
 
 
-def zeros_like_kind(like: Any, shape: Sequence[int], np_dtype: Any) -> Any:
-    """Zeros as a NumPy array, or a tensor on ``like``'s device, of ``shape`` and dtype."""
-    if is_torch(like):
-        import torch
-
-        return torch.zeros(tuple(shape), dtype=getattr(torch, np.dtype(np_dtype).name), device=like.device)
-    return np.zeros(tuple(shape), dtype=np_dtype)
-
-
 def launch(kernel: Any, dim: int | Sequence[int], inputs: Sequence[Any], device: Any) -> None:
     """``wp.launch`` that skips empty grids (zero environments, zero rays)."""
     dims = (dim,) if isinstance(dim, int) else tuple(dim)

@@ -21,12 +21,7 @@ import torch
 from leap import constants as C
 from leap.learn.env.config import EnvConfig
 
-__all__ = ["SweepGaze", "passive_rates"]
-
-
-def passive_rates(num_envs: int, device: torch.device | str = "cpu") -> torch.Tensor:
-    """Zero gimbal rates [rad/s], shape (N, 2): the passive gaze never moves."""
-    return torch.zeros(num_envs, 2, dtype=torch.float32, device=device)
+__all__ = ["SweepGaze"]
 
 
 class SweepGaze:
