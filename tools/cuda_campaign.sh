@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The CUDA-machine campaign (issue 8) in stages that each fit a 10-minute slice of GPU time.
+# The CUDA-machine campaign in stages that each fit in 10 minutes of a GPU machine.
 #
 #   tools/cuda_campaign.sh STAGE [OUT_DIR]      (OUT_DIR default: out/cuda)
 #
@@ -21,7 +21,7 @@
 #            the places of $CARRY and $INIT_FROM. Each run's output goes to OUT_DIR/runs/V/stdout_<time>.log.
 #            A paper-preset process takes 20–27 GB of GPU memory: on an 80 GB H100 run one at a time
 #            (three at once ran out of memory); on a 143 GB H200 the four variants fit at once, and with
-#            --compile made 37 k env-steps/s together (session 9, docs/benchmarks.md).
+#            --compile made 37 k env-steps/s together (docs/benchmarks.md).
 #   eval     the full held-out protocol (SPEC §12: 100 layouts × 4 episodes × 5 families at d = 1, and the
 #            robustness sweep d = 0.1 … 1.0 over 10 layouts × 2 episodes) of $CHECKPOINTS (default: the
 #            shipped paper set) with Warp on CUDA: the held-out tiles are solved first (≈ 2.5 min on a
@@ -37,7 +37,7 @@
 #            is missing, $CARRY, a checkpoint brought from an earlier machine, is copied there first); writes
 #            OUT_DIR/go2/policy.pt and train_log.jsonl. Setup and kernel compile take ≈ 175 s on a fresh
 #            machine and ≈ 20 s once Warp's kernel cache is warm; then ≈ 170–180 k samples/s on an H100 or
-#            H200 with the card to itself (session 8: 223 M samples in three calls, docs/go2.md)
+#            H200 with the card to itself (223 M samples in three calls, docs/go2.md)
 #
 # TILE_SEEDS="0 1 2 …" restricts the tile pool of `tiles` and `train` (default: the paper's 100 seeds
 # per family); SLICE_S sets the training slice length [s] (default 540); THREADS the torch CPU threads

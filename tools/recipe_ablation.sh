@@ -13,10 +13,10 @@
 #   tools/recipe_ablation.sh export [OUT]     the policy file OUT/ARM.pt of every arm's checkpoint
 #
 # ARMS (default "today recipe nonorm fast") chooses the arms; their flags are in arm_flags below:
-#   today   the recipe before the fixes: σ unbounded from 1, raw inputs, the raw action in the robot
+#   today   none of the recipe's changes: σ unbounded from 1, raw inputs, the raw action in the robot
 #           state, schedules laid over the paper's 900 M steps
 #   sigma   today's recipe with the bound on the action noise alone (σ from 1, within [0.05, 1])
-#   recipe  every fix (the paper preset's defaults): σ from 1 within [0.05, 1], input normalisation,
+#   recipe  every change (the paper preset's defaults): σ from 1 within [0.05, 1], input normalisation,
 #           the executed command in the robot state, schedules over --total-steps
 #   sigma05 recipe with σ starting at 0.5
 #   nonorm  recipe without the input normalisation

@@ -133,7 +133,7 @@ def solve_tiles(
     """Solve many tiles, batching the eikonal solve per (shape, resolution) group.
 
     The per-tile CPU stages around the solve (feasibility and cost fields before it, the chain after
-    it: ≈ 0.3 s per 640 × 400 tile on the dev box, mostly the chain's descent) run in ``workers``
+    it: ≈ 0.3 s per 640 × 400 tile on a 2-core CPU, mostly the chain's descent) run in ``workers``
     processes, so a 500-tile training pool does not wait minutes on one core while the GPU idles.
 
     Args:

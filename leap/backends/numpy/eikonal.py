@@ -44,7 +44,7 @@ Conventions (decisions where the spec is silent, also in ``docs/eikonal.md``):
 Speed: a sweep recomputes only the cells with a neighbour that changed in the previous sweep
 (dense when they are many). This is exact — every iterate, sweep count and residual is
 bit-identical to full Jacobi sweeps — and makes the reference practical at the native
-resolution (a 640 × 400 tile with walls: 555 sweeps, 6.7 s on the 2-core dev box).
+resolution (a 640 × 400 tile with walls: 555 sweeps, 6.7 s on a 2-core CPU).
 
 Memory: the running costs |p|·c of all 8·K steps are precomputed per cell in float64
 (8·K·8 B = 576 B per cell for K = 9; 147 MB for one 640 × 400 tile). Tiles are solved in chunks

@@ -4,7 +4,7 @@ Times the Taichi backend on the CPU arch (``LEAP_TAICHI_ARCH=cuda`` and CUDA ten
 at the task's sizes: one 64-env × 200 × 116 raycast on 640 × 400 tiles of two families for every
 acceleration configuration; an eikonal solve at 160 × 100 and 640 × 400; a belief update and
 view at 1024 environments. Each number is the minimum over ``--repeats`` warm runs (compilation
-excluded), wall clock and process CPU time (the dev box is shared, so CPU time is the steadier one).
+excluded), wall clock and process CPU time (on a shared machine CPU time is the steadier one).
 """
 
 from __future__ import annotations

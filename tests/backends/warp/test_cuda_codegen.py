@@ -1,7 +1,7 @@
 """The Warp kernels compile for CUDA (sm_90, the H100) on a machine without a GPU, through Warp's NVRTC.
 
 This catches CUDA-only code-generation errors before the code meets a GPU. It needs a Warp build
-that ships NVRTC (the PyPI wheels do); about 2 s per module on the 2-core dev box.
+that ships NVRTC (the PyPI wheels do); about 2 s per module on a 2-core CPU.
 """
 
 from __future__ import annotations
