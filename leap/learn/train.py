@@ -17,7 +17,7 @@ import math
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -188,6 +188,11 @@ def train(
 ) -> TrainResult:
     """Train (or resume training) a policy as described by ``cfg``.
 
+    The steps: :func:`_build_learner` (policy, PPO), :func:`_starting_point` (``--init-from`` /
+    ``--resume``), :func:`_build_env` (environment, storage, generators, first observation), then per
+    iteration :func:`_iteration` (rollout and update), :meth:`_Logs.report` (validation, logs,
+    progress) and, every ``checkpoint_every`` iterations or when stopping, :func:`_save`.
+
     Args:
         cfg: The run configuration.
         env_factory: Builds this process's environment; default :func:`navenv_factory`.
@@ -206,204 +211,33 @@ def train(
     t_start = time.perf_counter()
     info = dist_info or D.init_distributed(cfg.device)
     device = D.rank_device(cfg.device, info)
-    env_factory = env_factory or navenv_factory
     log_dir = Path(cfg.log_dir)
     ckpt_path = log_dir / CHECKPOINT_NAME
 
-    # -- build ----------------------------------------------------------------------------------
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
-    torch.manual_seed(cfg.seed)  # identical policy init on every rank (then broadcast anyway)
-    policy = ActorCritic(variant=cfg.variant, config=cfg.policy).to(device)
-    D.broadcast_module(policy, info)
-    forward = torch.compile(policy) if cfg.compile else policy
-    num_iterations = cfg.num_iterations(info.world_size)
-    autocast_dtype = torch.bfloat16 if cfg.bf16 else None
-    ppo = PPO(
-        policy,
-        cfg.ppo(),
-        num_iterations=cfg.schedule_iterations(info.world_size),
-        forward=forward,
-        dist_info=info,
-        autocast_dtype=autocast_dtype,
-    )
-    # --init-from / --resume are read and checked before the environment is built (solving tiles can
-    # take minutes): a wrong file fails at once, before anything is written.
-    start, global_step, pretrained_steps = 0, 0, 0
-    resume_state = None
-    if cfg.init_from is not None:
-        pretrained_steps = _init_weights(policy, cfg)
-        if not cfg.restart_schedules:
-            # A warm start continues the schedules (and the budget) where its weights left them.
-            start = pretrained_steps // cfg.steps_per_iteration(info.world_size)
-            if start >= num_iterations:
-                raise ckpt.CheckpointError(
-                    f"init_from={cfg.init_from!r} was trained for {pretrained_steps} steps, the whole "
-                    f"budget total_steps={cfg.total_steps}: raise --total-steps, or pass "
-                    "--restart-schedules to start the schedules again"
-                )
-            # The run continues the loaded one: its steps count in global_step, not as a warm start.
-            global_step, pretrained_steps = pretrained_steps, 0
-    if cfg.resume is not None:
-        # Loaded on the CPU: RNG states must stay CPU tensors; load_state_dict moves the rest.
-        resume_state = ckpt.load_checkpoint(cfg.resume, map_location="cpu")
-        _check_compatible(resume_state, cfg, info)
-        try:
-            policy.load_state_dict(resume_state["policy"])
-            ppo.load_state_dict(resume_state["ppo"])
-            start, global_step = int(resume_state["iteration"]), int(resume_state["global_step"])
-            pretrained_steps = int(resume_state.get("pretrained_steps", 0))
-        except (RuntimeError, KeyError, TypeError, ValueError, IndexError) as e:
-            raise ckpt.CheckpointError(
-                f"cannot resume from {cfg.resume!r}: its state does not fit this run ({ckpt.error_line(e)})"
-            ) from None
-        if start >= num_iterations:  # a finished run: nothing to build or train (main says so)
-            return TrainResult(
-                iteration=start, global_step=global_step, policy=policy, stats={}, checkpoint=None
-            )
-
-    # Rank 0 builds its environment first (generating and solving tiles on a cache miss); the
-    # other ranks then read the filled cache instead of solving the same tiles concurrently.
-    if not info.is_main:
-        D.barrier(info)
-    env = env_factory(cfg, device, cfg.seed + RANK_SEED_OFFSET * info.rank)
-    if info.is_main:
-        D.barrier(info)
-    if env.num_envs != cfg.num_envs:
-        raise ValueError(
-            f"env_factory built {env.num_envs} environments, config asks num_envs={cfg.num_envs}"
+    run = _build_learner(cfg, info, device)
+    resume_state = _starting_point(run)
+    if run.start >= run.num_iterations:  # a finished run: nothing to build or train (main says so)
+        return TrainResult(
+            iteration=run.start, global_step=run.global_step, policy=run.policy, stats={}, checkpoint=None
         )
-    storage = RolloutStorage(
-        num_steps=cfg.rollout,
-        num_envs=cfg.num_envs,
-        obs_shapes=env.observation_shapes,
-        action_dim=ACTION_DIM,
-        device=device,
-    )
-    gens = {
-        "sample": torch.Generator(device=device).manual_seed(cfg.seed + 1 + info.rank),
-        "shuffle": torch.Generator().manual_seed(cfg.seed + 2 + info.rank),
-    }
+    _build_env(run, env_factory or navenv_factory, resume_state)
+    del resume_state
+    logs = _Logs(run, log_dir)
 
-    if resume_state is not None:
-        mine = resume_state["ranks"][info.rank]
-        env.load_state_dict(mine["env"])
-        ckpt.set_rng_state(mine["rng"], gens)
-        if "obs" in mine:  # exact resume: continue the episodes in flight
-            obs = {k: v.to(device) for k, v in mine["obs"].items()}
-        else:  # compact checkpoint (exact_resume=False): fresh episodes at the saved curriculum
-            obs = env.reset()
-        del resume_state, mine
-    else:
-        obs = env.reset()
-    validate_obs(obs, name="env.reset()")
-
-    # A fresh run starts its logs at step 0 too: a run killed before its first checkpoint left lines
-    # (maybe a torn one) that this run repeats, and appending after them would log steps twice.
-    metric_log = _MetricLog(log_dir, global_step) if info.is_main else None
-    bar = _progress_bar(cfg, num_iterations, start) if info.is_main and cfg.progress else None
-
-    validator = None
-    if cfg.validate_every and info.is_main:
-        from leap.learn.validation import Validator
-
-        validator = Validator(cfg, device, seed=cfg.seed)
-    val_log = _ValidationLog(log_dir, global_step) if validator else None
-
-    def validate(iteration: int) -> dict[str, float]:
-        if validator is None:
-            D.barrier(info)
-            return {}
-        out = validator.run(policy, forward, ppo.autocast)
-        val_log.log(out, global_step, iteration)
-        D.barrier(info)
-        return out
-
-    def save(iteration: int) -> Path | None:
-        def gather_ranks(exact: bool) -> list | None:
-            rank_state = {"env": env.state_dict(episodes=exact), "rng": ckpt.rng_state(gens)}
-            if exact:
-                rank_state["obs"] = obs
-            return D.gather_objects(_to_cpu(rank_state), info)
-
-        ranks = gather_ranks(cfg.exact_resume)
-        compact_ranks = gather_ranks(False) if cfg.exact_resume and cfg.compact_copy else None
-        path = None
-        if info.is_main:
-            state = {
-                "iteration": iteration,
-                "global_step": global_step,
-                "pretrained_steps": pretrained_steps,
-                "world_size": info.world_size,
-                "num_envs": cfg.num_envs,
-                "rollout": cfg.rollout,
-                "variant": cfg.variant,
-                "config": repr(cfg),  # for people reading the file
-                "train_config": cfg,  # the object itself, for leap-eval and tools
-                "policy": policy.state_dict(),
-                "ppo": ppo.state_dict(),
-            }
-            path = ckpt.save_checkpoint(ckpt_path, state | {"ranks": ranks})
-            if compact_ranks is not None:
-                ckpt.save_checkpoint(log_dir / COMPACT_CHECKPOINT_NAME, state | {"ranks": compact_ranks})
-        D.barrier(info)
-        return path
-
-    norm_reduce = (lambda t: D.all_reduce_mean(t, info)) if info.enabled else None
     stats: dict[str, float] = {}
     last_ckpt: Path | None = None
-    iteration = start
+    iteration = run.start
     t_loop = time.perf_counter()
     try:
-        while iteration < num_iterations:
-            t0 = time.perf_counter()
-            obs, episode = _rollout(
-                env, forward, policy, storage, obs, cfg, gens["sample"], ppo.autocast, device, norm_reduce
-            )
-            with torch.no_grad(), ppo.autocast():
-                last_values = forward(obs)[1].float()
-            storage.compute_returns(last_values, gamma=cfg.gamma, lam=cfg.lam)
-            _check_rollout(storage, iteration, info)
-            t1 = time.perf_counter()
-            stats = ppo.update(storage, iteration, generator=gens["shuffle"])
-            t2 = time.perf_counter()
-            storage.clear()
+        while iteration < run.num_iterations:
+            stats = _iteration(run, iteration)
             iteration += 1
-            global_step += cfg.rollout * cfg.num_envs * info.world_size
-            stats.update(_episode_stats(episode, info))
-            stats.update(
-                steps_per_s=cfg.rollout * cfg.num_envs * info.world_size / (t2 - t0),
-                rollout_s=t1 - t0,
-                update_s=t2 - t1,
-            )
-            last = iteration == num_iterations
-            if cfg.validate_every and (iteration % cfg.validate_every == 0 or last):
-                stats.update(validate(iteration))
-            if metric_log is not None:
-                metric_log.log(stats, global_step)
-            if on_iteration is not None and info.is_main:
-                on_iteration(iteration, dict(stats))
-            if bar is not None:
-                if cfg.time_budget_s is not None:  # the ETA of the iterations the budget allows
-                    now = time.perf_counter()
-                    bar.total = _budget_total(
-                        num_iterations,
-                        iteration,
-                        (now - t_loop) / (iteration - start),
-                        cfg.time_budget_s - (now - t_start),
-                    )
-                bar.update(1)
-                bar.set_postfix(
-                    sps=f"{stats['steps_per_s']:.0f}",
-                    success=f"{stats['success_rate']:.2f}",
-                    difficulty=f"{stats['difficulty']:.2f}",
-                    refresh=False,
-                )
-            stopping = cfg.stop_after is not None and iteration - start >= cfg.stop_after
+            logs.report(iteration, stats, on_iteration, t_start=t_start, t_loop=t_loop)
+            stopping = cfg.stop_after is not None and iteration - run.start >= cfg.stop_after
             if cfg.time_budget_s is not None and not stopping:
                 stopping = _out_of_time(time.perf_counter() - t_start, cfg.time_budget_s, device, info)
-            if iteration % cfg.checkpoint_every == 0 or iteration == num_iterations or stopping:
-                last_ckpt = save(iteration)
+            if iteration % cfg.checkpoint_every == 0 or iteration == run.num_iterations or stopping:
+                last_ckpt = _save(run, iteration, log_dir)
             if stopping:
                 break
     except (NonFiniteLossError, NonFiniteRolloutError) as e:
@@ -416,15 +250,288 @@ def train(
             print(f"leap-train: stopping, training diverged: {e}. {kept}", file=sys.stderr)
         raise
     finally:
-        if bar is not None:
-            bar.close()
-        if metric_log is not None:
-            metric_log.close()
-        if val_log is not None:
-            val_log.close()
+        logs.close()
     return TrainResult(
-        iteration=iteration, global_step=global_step, policy=policy, stats=stats, checkpoint=last_ckpt
+        iteration=iteration, global_step=run.global_step, policy=run.policy, stats=stats, checkpoint=last_ckpt
     )
+
+
+@dataclass(kw_only=True, eq=False)
+class _Run:
+    """The state of one :func:`train` call that its steps share (this process's part of the run)."""
+
+    cfg: TrainConfig
+    info: D.DistInfo
+    device: torch.device
+    policy: ActorCritic
+    forward: Callable
+    """The policy's forward pass (``torch.compile``-d with ``cfg.compile``)."""
+    ppo: PPO
+    num_iterations: int
+    start: int = 0
+    """The iteration the run starts from (a resumed or warm-started run's)."""
+    global_step: int = 0
+    """Environment steps taken so far over all processes."""
+    pretrained_steps: int = 0
+    """Steps of a warm start's weights that do not count in ``global_step``."""
+    env: Env | None = None
+    storage: RolloutStorage | None = None
+    gens: dict[str, torch.Generator] = field(default_factory=dict)
+    """``sample`` (actions, on the device) and ``shuffle`` (minibatches, on the CPU)."""
+    obs: dict[str, Tensor] = field(default_factory=dict)
+    """The observation the next rollout starts from."""
+    norm_reduce: Callable[[Tensor], Tensor] | None = None
+    """How the running input statistics are reduced over ranks (None: one process)."""
+
+
+def _build_learner(cfg: TrainConfig, info: D.DistInfo, device: torch.device) -> _Run:
+    """The policy (seeded identically on every rank, then broadcast anyway) and its PPO."""
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)  # identical policy init on every rank (then broadcast anyway)
+    policy = ActorCritic(variant=cfg.variant, config=cfg.policy).to(device)
+    D.broadcast_module(policy, info)
+    forward = torch.compile(policy) if cfg.compile else policy
+    ppo = PPO(
+        policy,
+        cfg.ppo(),
+        num_iterations=cfg.schedule_iterations(info.world_size),
+        forward=forward,
+        dist_info=info,
+        autocast_dtype=torch.bfloat16 if cfg.bf16 else None,
+    )
+    return _Run(
+        cfg=cfg,
+        info=info,
+        device=device,
+        policy=policy,
+        forward=forward,
+        ppo=ppo,
+        num_iterations=cfg.num_iterations(info.world_size),
+    )
+
+
+def _starting_point(run: _Run) -> dict | None:
+    """Load ``--init-from`` weights and ``--resume`` state into the run; returns the resumed checkpoint.
+
+    Both files are read and checked before the environment is built (solving tiles can take
+    minutes): a wrong file fails at once, before anything is written.
+    """
+    cfg, info = run.cfg, run.info
+    resume_state = None
+    if cfg.init_from is not None:
+        run.pretrained_steps = _init_weights(run.policy, cfg)
+        if not cfg.restart_schedules:
+            # A warm start continues the schedules (and the budget) where its weights left them.
+            run.start = run.pretrained_steps // cfg.steps_per_iteration(info.world_size)
+            if run.start >= run.num_iterations:
+                raise ckpt.CheckpointError(
+                    f"init_from={cfg.init_from!r} was trained for {run.pretrained_steps} steps, the whole "
+                    f"budget total_steps={cfg.total_steps}: raise --total-steps, or pass "
+                    "--restart-schedules to start the schedules again"
+                )
+            # The run continues the loaded one: its steps count in global_step, not as a warm start.
+            run.global_step, run.pretrained_steps = run.pretrained_steps, 0
+    if cfg.resume is not None:
+        # Loaded on the CPU: RNG states must stay CPU tensors; load_state_dict moves the rest.
+        resume_state = ckpt.load_checkpoint(cfg.resume, map_location="cpu")
+        _check_compatible(resume_state, cfg, info)
+        try:
+            run.policy.load_state_dict(resume_state["policy"])
+            run.ppo.load_state_dict(resume_state["ppo"])
+            run.start, run.global_step = int(resume_state["iteration"]), int(resume_state["global_step"])
+            run.pretrained_steps = int(resume_state.get("pretrained_steps", 0))
+        except (RuntimeError, KeyError, TypeError, ValueError, IndexError) as e:
+            raise ckpt.CheckpointError(
+                f"cannot resume from {cfg.resume!r}: its state does not fit this run ({ckpt.error_line(e)})"
+            ) from None
+    return resume_state
+
+
+def _build_env(run: _Run, env_factory: EnvFactory, resume_state: dict | None) -> None:
+    """This process's environment, rollout storage and generators, and the first observation
+    (the resumed episodes in flight for an exact resume, else fresh ones)."""
+    cfg, info, device = run.cfg, run.info, run.device
+    # Rank 0 builds its environment first (generating and solving tiles on a cache miss); the
+    # other ranks then read the filled cache instead of solving the same tiles concurrently.
+    if not info.is_main:
+        D.barrier(info)
+    env = env_factory(cfg, device, cfg.seed + RANK_SEED_OFFSET * info.rank)
+    if info.is_main:
+        D.barrier(info)
+    if env.num_envs != cfg.num_envs:
+        raise ValueError(
+            f"env_factory built {env.num_envs} environments, config asks num_envs={cfg.num_envs}"
+        )
+    run.env = env
+    run.storage = RolloutStorage(
+        num_steps=cfg.rollout,
+        num_envs=cfg.num_envs,
+        obs_shapes=env.observation_shapes,
+        action_dim=ACTION_DIM,
+        device=device,
+    )
+    run.gens = {
+        "sample": torch.Generator(device=device).manual_seed(cfg.seed + 1 + info.rank),
+        "shuffle": torch.Generator().manual_seed(cfg.seed + 2 + info.rank),
+    }
+    if resume_state is not None:
+        mine = resume_state["ranks"][info.rank]
+        env.load_state_dict(mine["env"])
+        ckpt.set_rng_state(mine["rng"], run.gens)
+        if "obs" in mine:  # exact resume: continue the episodes in flight
+            run.obs = {k: v.to(device) for k, v in mine["obs"].items()}
+        else:  # compact checkpoint (exact_resume=False): fresh episodes at the saved curriculum
+            run.obs = env.reset()
+    else:
+        run.obs = env.reset()
+    validate_obs(run.obs, name="env.reset()")
+    run.norm_reduce = (lambda t: D.all_reduce_mean(t, info)) if info.enabled else None
+
+
+def _iteration(run: _Run, iteration: int) -> dict[str, float]:
+    """One training iteration: a rollout, its returns, the PPO update; returns its statistics."""
+    cfg, info, storage = run.cfg, run.info, run.storage
+    t0 = time.perf_counter()
+    run.obs, episode = _rollout(
+        run.env,
+        run.forward,
+        run.policy,
+        storage,
+        run.obs,
+        cfg,
+        run.gens["sample"],
+        run.ppo.autocast,
+        run.device,
+        run.norm_reduce,
+    )
+    with torch.no_grad(), run.ppo.autocast():
+        last_values = run.forward(run.obs)[1].float()
+    storage.compute_returns(last_values, gamma=cfg.gamma, lam=cfg.lam)
+    _check_rollout(storage, iteration, info)
+    t1 = time.perf_counter()
+    stats = run.ppo.update(storage, iteration, generator=run.gens["shuffle"])
+    t2 = time.perf_counter()
+    storage.clear()
+    run.global_step += cfg.rollout * cfg.num_envs * info.world_size
+    stats.update(_episode_stats(episode, info))
+    stats.update(
+        steps_per_s=cfg.rollout * cfg.num_envs * info.world_size / (t2 - t0),
+        rollout_s=t1 - t0,
+        update_s=t2 - t1,
+    )
+    return stats
+
+
+class _Logs:
+    """What a run reports on rank 0: metrics, validation (and its log) and the progress bar.
+
+    A fresh run starts its logs at step 0 too: a run killed before its first checkpoint left lines
+    (maybe a torn one) that this run repeats, and appending after them would log steps twice.
+    """
+
+    def __init__(self, run: _Run, log_dir: Path) -> None:
+        cfg, info = run.cfg, run.info
+        self.run = run
+        self.metric_log = _MetricLog(log_dir, run.global_step) if info.is_main else None
+        self.bar = (
+            _progress_bar(cfg, run.num_iterations, run.start) if info.is_main and cfg.progress else None
+        )
+        self.validator = None
+        if cfg.validate_every and info.is_main:
+            from leap.learn.validation import Validator
+
+            self.validator = Validator(cfg, run.device, seed=cfg.seed)
+        self.val_log = _ValidationLog(log_dir, run.global_step) if self.validator else None
+
+    def validate(self, iteration: int) -> dict[str, float]:
+        """The validation statistics (rank 0; {} on the others), logged; collective (a barrier)."""
+        run = self.run
+        if self.validator is None:
+            D.barrier(run.info)
+            return {}
+        out = self.validator.run(run.policy, run.forward, run.ppo.autocast)
+        self.val_log.log(out, run.global_step, iteration)
+        D.barrier(run.info)
+        return out
+
+    def report(
+        self,
+        iteration: int,
+        stats: dict[str, float],
+        on_iteration: Callable[[int, dict[str, float]], None] | None,
+        *,
+        t_start: float,
+        t_loop: float,
+    ) -> None:
+        """After ``iteration``: validate when due (into ``stats``), log, call back, advance the bar."""
+        run, cfg = self.run, self.run.cfg
+        last = iteration == run.num_iterations
+        if cfg.validate_every and (iteration % cfg.validate_every == 0 or last):
+            stats.update(self.validate(iteration))
+        if self.metric_log is not None:
+            self.metric_log.log(stats, run.global_step)
+        if on_iteration is not None and run.info.is_main:
+            on_iteration(iteration, dict(stats))
+        if self.bar is not None:
+            if cfg.time_budget_s is not None:  # the ETA of the iterations the budget allows
+                now = time.perf_counter()
+                self.bar.total = _budget_total(
+                    run.num_iterations,
+                    iteration,
+                    (now - t_loop) / (iteration - run.start),
+                    cfg.time_budget_s - (now - t_start),
+                )
+            self.bar.update(1)
+            self.bar.set_postfix(
+                sps=f"{stats['steps_per_s']:.0f}",
+                success=f"{stats['success_rate']:.2f}",
+                difficulty=f"{stats['difficulty']:.2f}",
+                refresh=False,
+            )
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+        if self.metric_log is not None:
+            self.metric_log.close()
+        if self.val_log is not None:
+            self.val_log.close()
+
+
+def _save(run: _Run, iteration: int, log_dir: Path) -> Path | None:
+    """Checkpoint after ``iteration`` (collective: every rank contributes its state); returns the
+    path rank 0 wrote (None on the others)."""
+    cfg, info = run.cfg, run.info
+
+    def gather_ranks(exact: bool) -> list | None:
+        rank_state = {"env": run.env.state_dict(episodes=exact), "rng": ckpt.rng_state(run.gens)}
+        if exact:
+            rank_state["obs"] = run.obs
+        return D.gather_objects(_to_cpu(rank_state), info)
+
+    ranks = gather_ranks(cfg.exact_resume)
+    compact_ranks = gather_ranks(False) if cfg.exact_resume and cfg.compact_copy else None
+    path = None
+    if info.is_main:
+        state = {
+            "iteration": iteration,
+            "global_step": run.global_step,
+            "pretrained_steps": run.pretrained_steps,
+            "world_size": info.world_size,
+            "num_envs": cfg.num_envs,
+            "rollout": cfg.rollout,
+            "variant": cfg.variant,
+            "config": repr(cfg),  # for people reading the file
+            "train_config": cfg,  # the object itself, for leap-eval and tools
+            "policy": run.policy.state_dict(),
+            "ppo": run.ppo.state_dict(),
+        }
+        path = ckpt.save_checkpoint(log_dir / CHECKPOINT_NAME, state | {"ranks": ranks})
+        if compact_ranks is not None:
+            ckpt.save_checkpoint(log_dir / COMPACT_CHECKPOINT_NAME, state | {"ranks": compact_ranks})
+    D.barrier(info)
+    return path
 
 
 def _progress_bar(cfg: TrainConfig, total: int, initial: int):
