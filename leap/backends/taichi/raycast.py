@@ -20,6 +20,13 @@ Conservative leaps (all optional, built once per scene by :func:`build_accel`):
 Both only skip cells whose columns lie entirely below the ray, so the output equals the plain
 DDA's; the measured speed of each variant is in ``docs/backend-taichi.md``.
 
+The kernel is a short loop over (environment, ray) calling one ``ti.func`` per stage (inlined, so
+the compiled code is the one of a single body): :func:`_ray_setup` (origin and world direction),
+:func:`_tile_entry` (the segment inside the tile, :func:`_axis_entry` per axis), per walk
+iteration :func:`_mip_leap` per level and :func:`_dt_leap` (the leaps), :func:`_cell_step` (the
+exact cell test and DDA step), then :func:`_goal_sphere_hit`. Walk state (cell, t, flags) is
+passed as ``ti.template()`` arguments, which a ``ti.func`` updates in place.
+
 The goal sphere is intersected analytically with the stable perpendicular-distance form of the
 discriminant (ρ² − |oc − (oc·d)d|²), and its bit is set when its entry range is ≤ ``max_range``
 and strictly below the terrain range (an origin inside the sphere enters it at t = 0).
@@ -115,14 +122,325 @@ def _floor_clamped(p: ti.f32, lo: ti.i32, hi: ti.i32) -> ti.i32:
     return ti.max(lo, ti.min(hi, ti.cast(ti.floor(p), ti.i32)))
 
 
+@ti.func
+def _ray_setup(
+    # In:
+    origins: ti.template(),
+    rotations: ti.template(),
+    directions: ti.template(),
+    n: ti.i32,
+    p: ti.i32,
+):
+    """The origin o [m] of environment n and the world direction d = R_n · d_cam,p of its ray p.
+
+    Returns:
+        (ox, oy, oz, dx, dy, dz).
+    """
+    ox, oy, oz = origins[n, 0], origins[n, 1], origins[n, 2]
+    cx, cy, cz = directions[p, 0], directions[p, 1], directions[p, 2]
+    dx = rotations[n, 0, 0] * cx + rotations[n, 0, 1] * cy + rotations[n, 0, 2] * cz
+    dy = rotations[n, 1, 0] * cx + rotations[n, 1, 1] * cy + rotations[n, 1, 2] * cz
+    dz = rotations[n, 2, 0] * cx + rotations[n, 2, 1] * cy + rotations[n, 2, 2] * cz
+    return ox, oy, oz, dx, dy, dz
+
+
+@ti.func
+def _axis_entry(
+    # In:
+    p0: ti.f32,
+    dp: ti.f32,
+    size: ti.i32,
+    # In/out:
+    t0: ti.template(),
+    t1: ti.template(),
+):
+    """Clip [t0, t1] to where the coordinate p0 + t·dp [cells] lies in the closed [0, size].
+
+    Components below 1e-30 cells/m count as 0 (their reciprocal would overflow to inf·0 = NaN):
+    such a ray keeps [t0, t1] if p0 is inside, else gets the empty t1 = −1.
+
+    Returns:
+        (s, inv): the step sign (−1, 0 or 1) and 1/dp (0 for a zero component).
+    """
+    s = 0
+    inv = 0.0
+    if ti.abs(dp) > 1e-30:
+        s = 1 if dp > 0.0 else -1
+        inv = 1.0 / dp
+        ta = -p0 * inv
+        tb = (ti.cast(size, ti.f32) - p0) * inv
+        t0 = ti.max(t0, ti.min(ta, tb))
+        t1 = ti.min(t1, ti.max(ta, tb))
+    elif p0 < 0.0 or p0 > ti.cast(size, ti.f32):  # the closed tile rectangle, as the reference
+        t1 = -1.0
+    return s, inv
+
+
+@ti.func
+def _tile_entry(
+    # In:
+    u0: ti.f32,
+    v0: ti.f32,
+    du: ti.f32,
+    dv: ti.f32,
+    oz: ti.f32,
+    dz: ti.f32,
+    hm: ti.f32,
+    W: ti.i32,
+    H: ti.i32,
+    max_range: ti.f32,
+):
+    """The ray's segment [t0, t1] inside the tile rectangle, within ``max_range`` and below the
+    tile's highest column ``hm`` (above it there is nothing to hit); empty when t0 > t1.
+
+    Returns:
+        (sx, sy, inv_du, inv_dv, t0, t1).
+    """
+    t0 = 0.0
+    t1 = max_range
+    sx, inv_du = _axis_entry(u0, du, W, t0, t1)
+    sy, inv_dv = _axis_entry(v0, dv, H, t0, t1)
+    if dz > 0.0:
+        t1 = ti.min(t1, (hm - oz) / dz)
+    elif dz < 0.0:
+        t0 = ti.max(t0, (hm - oz) / dz)
+    elif oz > hm:
+        t1 = -1.0
+    return sx, sy, inv_du, inv_dv, t0, t1
+
+
+@ti.func
+def _mip_leap(
+    # In:
+    mip: ti.template(),
+    block_shift: ti.template(),
+    tl: ti.i32,
+    lvl: ti.template(),
+    W: ti.i32,
+    H: ti.i32,
+    oz: ti.f32,
+    dz: ti.f32,
+    u0: ti.f32,
+    v0: ti.f32,
+    du: ti.f32,
+    dv: ti.f32,
+    sx: ti.i32,
+    sy: ti.i32,
+    inv_du: ti.f32,
+    inv_dv: ti.f32,
+    t1: ti.f32,
+    # In/out:
+    ix: ti.template(),
+    iy: ti.template(),
+    t: ti.template(),
+    done: ti.template(),
+    leapt: ti.template(),
+    failed_bx: ti.template(),
+    failed_by: ti.template(),
+):
+    """Broad phase at max-mipmap level ``lvl``: if the ray stays above the maximum of the block
+    holding (ix, iy) over its segment in the block, leap to the block's exit face (``leapt``), or
+    end the ray when it ends inside the block (``done``).
+
+    The block whose test last failed is kept per level (``failed_bx``, ``failed_by``): for a ray
+    that does not climb, the test's minimum z (at the block exit) stays the same inside the block,
+    so it is not repeated there.
+    """
+    shift = block_shift[lvl]  # block side b = 2^shift (a shift, not a division)
+    b = 1 << shift
+    bx = ix >> shift
+    by = iy >> shift
+    known_fail = dz <= 0.0 and bx == failed_bx[lvl] and by == failed_by[lvl]
+    if not leapt and not done and not known_fail:
+        x_lo = bx * b
+        y_lo = by * b
+        tex = _exit_t(x_lo, x_lo + b, sx, u0, inv_du)
+        tey = _exit_t(y_lo, y_lo + b, sy, v0, inv_dv)
+        te = ti.min(tex, tey, t1)
+        if ti.min(oz + dz * t, oz + dz * te) > mip[tl, lvl, by, bx]:
+            if te < ti.min(tex, tey):  # the ray ends inside the block
+                done = True
+            else:
+                leapt = True
+                if tex < tey:  # ties step y first, as the reference walk
+                    ix = x_lo + b if sx > 0 else x_lo - 1
+                    iy = _floor_clamped(v0 + dv * te, y_lo, ti.min(y_lo + b, H) - 1)
+                else:
+                    iy = y_lo + b if sy > 0 else y_lo - 1
+                    ix = _floor_clamped(u0 + du * te, x_lo, ti.min(x_lo + b, W) - 1)
+                t = ti.max(t, te)
+        else:
+            failed_bx[lvl] = bx
+            failed_by[lvl] = by
+
+
+@ti.func
+def _dt_leap(
+    # In:
+    levels: ti.template(),
+    dist: ti.template(),
+    tl: ti.i32,
+    W: ti.i32,
+    H: ti.i32,
+    oz: ti.f32,
+    dz: ti.f32,
+    u0: ti.f32,
+    v0: ti.f32,
+    du: ti.f32,
+    dv: ti.f32,
+    sx: ti.i32,
+    sy: ti.i32,
+    inv_du: ti.f32,
+    inv_dv: ti.f32,
+    t1: ti.f32,
+    # In/out:
+    ix: ti.template(),
+    iy: ti.template(),
+    t: ti.template(),
+    done: ti.template(),
+    leapt: ti.template(),
+):
+    """Occupancy-distance leap at the highest level z_k below the ray: with D_k ≥ 2 at (ix, iy),
+    leap to where the ray leaves the free square of cells within D_k − 1 (``leapt``), end it when
+    it ends inside (``done``), or resume the cell walk where it sinks to z_k."""
+    z = oz + dz * t
+    k = -1
+    for kk in range(levels.shape[1]):
+        if levels[tl, kk] < z:
+            k = kk
+    if k >= 0:
+        d = ti.cast(dist[tl, k, iy, ix], ti.i32)
+        if d >= 2:
+            x_lo = ix - d + 1
+            y_lo = iy - d + 1
+            tex = _exit_t(x_lo, ix + d, sx, u0, inv_du)
+            tey = _exit_t(y_lo, iy + d, sy, v0, inv_dv)
+            te = ti.min(tex, tey, t1)
+            tz = ti.math.inf
+            if dz < 0.0:
+                tz = (levels[tl, k] - oz) / dz
+            if tz < te:
+                # Sinks to z_k inside the free square: resume the DDA there.
+                if tz > t:
+                    t = tz
+                    ix = _floor_clamped(u0 + du * t, ti.max(x_lo, 0), ti.min(ix + d, W) - 1)
+                    iy = _floor_clamped(v0 + dv * t, ti.max(y_lo, 0), ti.min(iy + d, H) - 1)
+            elif te < ti.min(tex, tey):
+                done = True  # noqa: F841 (a template argument: this sets the caller's variable)
+            else:
+                leapt = True  # noqa: F841 (a template argument: this sets the caller's variable)
+                if tex < tey:  # ties step y first, as the reference walk
+                    ix_new = ix + d if sx > 0 else x_lo - 1
+                    iy = _floor_clamped(v0 + dv * te, ti.max(y_lo, 0), ti.min(iy + d, H) - 1)
+                    ix = ix_new
+                else:
+                    iy_new = iy + d if sy > 0 else y_lo - 1
+                    ix = _floor_clamped(u0 + du * te, ti.max(x_lo, 0), ti.min(ix + d, W) - 1)
+                    iy = iy_new
+                t = ti.max(t, te)
+
+
+@ti.func
+def _cell_step(
+    # In:
+    heights: ti.template(),
+    tl: ti.i32,
+    W: ti.i32,
+    H: ti.i32,
+    oz: ti.f32,
+    dz: ti.f32,
+    u0: ti.f32,
+    v0: ti.f32,
+    sx: ti.i32,
+    sy: ti.i32,
+    inv_du: ti.f32,
+    inv_dv: ti.f32,
+    t1: ti.f32,
+    # In/out:
+    ix: ti.template(),
+    iy: ti.template(),
+    t: ti.template(),
+):
+    """The exact step through cell (ix, iy) over [t, t_out]: its first point of S, else the step
+    to the next cell (ties step y first, as the reference walk).
+
+    Returns:
+        (stop, hit): stop = 1 when the walk ends here — at a hit (a wall, or the origin inside S,
+        at t; the column top at (h − z0)/dz), where the ray ends, or on leaving the tile; hit is
+        the range of a hit, +inf otherwise.
+    """
+    stop = 0
+    hit = ti.math.inf
+    h = heights[tl, iy, ix]
+    tnx = _exit_t(ix, ix + 1, sx, u0, inv_du)
+    tny = _exit_t(iy, iy + 1, sy, v0, inv_dv)
+    t_out = ti.min(tnx, tny, t1)
+    if oz + dz * t <= h:  # wall (or the origin inside S: t = 0)
+        hit = t
+        stop = 1
+    elif dz < 0.0 and oz + dz * t_out <= h:  # top of the column
+        hit = ti.min(ti.max((h - oz) / dz, t), t_out)
+        stop = 1
+    elif ti.min(tnx, tny) > t1:  # the ray ends in this cell (a wall at exactly t1 still counts)
+        stop = 1
+    else:
+        if tnx < tny:  # ties step y first, as the reference walk
+            ix += sx
+            t = ti.max(t, tnx)
+        else:
+            iy += sy
+            t = ti.max(t, tny)
+        if ix < 0 or ix >= W or iy < 0 or iy >= H:
+            stop = 1
+    return stop, hit
+
+
+@ti.func
+def _goal_sphere_hit(
+    # In:
+    goals: ti.template(),
+    n: ti.i32,
+    ox: ti.f32,
+    oy: ti.f32,
+    oz: ti.f32,
+    dx: ti.f32,
+    dy: ti.f32,
+    dz: ti.f32,
+    max_range: ti.f32,
+    terrain_range: ti.f32,
+) -> ti.u8:
+    """The goal bit (§7): the ray enters environment n's goal sphere within ``max_range`` and
+    strictly before the terrain (an origin inside the sphere enters it at t = 0)."""
+    hit = ti.u8(0)
+    radius = goals[n, 3]
+    if radius > 0.0:
+        ocx = ox - goals[n, 0]
+        ocy = oy - goals[n, 1]
+        ocz = oz - goals[n, 2]
+        b_ = ocx * dx + ocy * dy + ocz * dz
+        qx = ocx - b_ * dx
+        qy = ocy - b_ * dy
+        qz = ocz - b_ * dz
+        disc = radius * radius - (qx * qx + qy * qy + qz * qz)
+        if disc >= 0.0:
+            sq = ti.sqrt(disc)
+            if -b_ + sq >= 0.0:
+                ts = ti.max(-b_ - sq, 0.0)
+                if ts <= max_range and ts < terrain_range:
+                    hit = ti.u8(1)
+    return hit
+
+
 @ti.kernel
 def _raycast_kernel(
+    # Scene (heights and acceleration maps):
     heights: ti.types.ndarray(dtype=ti.f32, ndim=3),
     hmax: ti.types.ndarray(dtype=ti.f32, ndim=1),
     mip: ti.types.ndarray(dtype=ti.f32, ndim=4),
     block_shift: ti.types.ndarray(dtype=ti.i32, ndim=1),
     levels: ti.types.ndarray(dtype=ti.f32, ndim=2),
     dist: ti.types.ndarray(dtype=ti.i16, ndim=4),
+    # In:
     tile: ti.types.ndarray(dtype=ti.i32, ndim=1),
     origins: ti.types.ndarray(dtype=ti.f32, ndim=2),
     rotations: ti.types.ndarray(dtype=ti.f32, ndim=3),
@@ -130,61 +448,26 @@ def _raycast_kernel(
     goals: ti.types.ndarray(dtype=ti.f32, ndim=2),
     inv_res: ti.f32,
     max_range: ti.f32,
+    # Out:
     ranges: ti.types.ndarray(dtype=ti.f32, ndim=2),
     goal_hit: ti.types.ndarray(dtype=ti.u8, ndim=2),
     steps: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    # Compile-time switches:
     num_mip: ti.template(),
     use_dt: ti.template(),
     count_steps: ti.template(),
 ):
     H = heights.shape[1]
     W = heights.shape[2]
-    K = levels.shape[1]
     for n, p in ti.ndrange(origins.shape[0], directions.shape[0]):
         tl = tile[n]
-        ox, oy, oz = origins[n, 0], origins[n, 1], origins[n, 2]
-        cx, cy, cz = directions[p, 0], directions[p, 1], directions[p, 2]
-        dx = rotations[n, 0, 0] * cx + rotations[n, 0, 1] * cy + rotations[n, 0, 2] * cz
-        dy = rotations[n, 1, 0] * cx + rotations[n, 1, 1] * cy + rotations[n, 1, 2] * cz
-        dz = rotations[n, 2, 0] * cx + rotations[n, 2, 1] * cy + rotations[n, 2, 2] * cz
+        ox, oy, oz, dx, dy, dz = _ray_setup(origins, rotations, directions, n, p)
         # Cell units relative to the tile corner (the world origin, §1); z stays in metres.
         u0 = ox * inv_res
         v0 = oy * inv_res
         du = dx * inv_res
         dv = dy * inv_res
-        sx = 0
-        sy = 0
-        inv_du = 0.0
-        inv_dv = 0.0
-        t0 = 0.0
-        t1 = max_range
-        # Components below 1e-30 cells/m count as 0 (their reciprocal would overflow to inf·0 = NaN).
-        if ti.abs(du) > 1e-30:
-            sx = 1 if du > 0.0 else -1
-            inv_du = 1.0 / du
-            ta = -u0 * inv_du
-            tb = (ti.cast(W, ti.f32) - u0) * inv_du
-            t0 = ti.max(t0, ti.min(ta, tb))
-            t1 = ti.min(t1, ti.max(ta, tb))
-        elif u0 < 0.0 or u0 > ti.cast(W, ti.f32):  # the closed tile rectangle, as the reference
-            t1 = -1.0
-        if ti.abs(dv) > 1e-30:
-            sy = 1 if dv > 0.0 else -1
-            inv_dv = 1.0 / dv
-            ta = -v0 * inv_dv
-            tb = (ti.cast(H, ti.f32) - v0) * inv_dv
-            t0 = ti.max(t0, ti.min(ta, tb))
-            t1 = ti.min(t1, ti.max(ta, tb))
-        elif v0 < 0.0 or v0 > ti.cast(H, ti.f32):
-            t1 = -1.0
-        # Above the tile's highest column there is nothing to hit.
-        hm = hmax[tl]
-        if dz > 0.0:
-            t1 = ti.min(t1, (hm - oz) / dz)
-        elif dz < 0.0:
-            t0 = ti.max(t0, (hm - oz) / dz)
-        elif oz > hm:
-            t1 = -1.0
+        sx, sy, inv_du, inv_dv, t0, t1 = _tile_entry(u0, v0, du, dv, oz, dz, hmax[tl], W, H, max_range)
 
         result = ti.math.inf
         iterations = 0
@@ -192,137 +475,37 @@ def _raycast_kernel(
             t = t0
             ix = _floor_clamped(u0 + du * t, 0, W - 1)
             iy = _floor_clamped(v0 + dv * t, 0, H - 1)
-            # Per level, the block whose test last failed: for a ray that does not climb, the
-            # test's minimum z (at the block exit) stays the same inside the block, so it is not
-            # repeated there.
             failed_bx = ti.Vector([-1] * ti.static(max(num_mip, 1)), dt=ti.i32)
             failed_by = ti.Vector([-1] * ti.static(max(num_mip, 1)), dt=ti.i32)
             while True:
                 iterations += 1
                 done = False
                 leapt = False
-                # -- broad phase: max-mipmap blocks, coarsest first --------------------------
-                for lvl in ti.static(range(num_mip)):
-                    shift = block_shift[lvl]  # block side b = 2^shift (a shift, not a division)
-                    b = 1 << shift
-                    bx = ix >> shift
-                    by = iy >> shift
-                    known_fail = dz <= 0.0 and bx == failed_bx[lvl] and by == failed_by[lvl]
-                    if not leapt and not done and not known_fail:
-                        x_lo = bx * b
-                        y_lo = by * b
-                        tex = _exit_t(x_lo, x_lo + b, sx, u0, inv_du)
-                        tey = _exit_t(y_lo, y_lo + b, sy, v0, inv_dv)
-                        te = ti.min(tex, tey, t1)
-                        if ti.min(oz + dz * t, oz + dz * te) > mip[tl, lvl, by, bx]:
-                            if te < ti.min(tex, tey):  # the ray ends inside the block
-                                done = True
-                            else:
-                                leapt = True
-                                if tex < tey:  # ties step y first, as the reference walk
-                                    ix = x_lo + b if sx > 0 else x_lo - 1
-                                    iy = _floor_clamped(v0 + dv * te, y_lo, ti.min(y_lo + b, H) - 1)
-                                else:
-                                    iy = y_lo + b if sy > 0 else y_lo - 1
-                                    ix = _floor_clamped(u0 + du * te, x_lo, ti.min(x_lo + b, W) - 1)
-                                t = ti.max(t, te)
-                        else:
-                            failed_bx[lvl] = bx
-                            failed_by[lvl] = by
-                # -- occupancy distance transform at the highest level below the ray --------
+                for lvl in ti.static(range(num_mip)):  # broad phase, coarsest first
+                    _mip_leap(
+                        mip, block_shift, tl, lvl, W, H, oz, dz, u0, v0, du, dv, sx, sy, inv_du, inv_dv, t1,
+                        ix, iy, t, done, leapt, failed_bx, failed_by,
+                    )  # fmt: skip
                 if ti.static(use_dt):
                     if not leapt and not done:
-                        z = oz + dz * t
-                        k = -1
-                        for kk in range(K):
-                            if levels[tl, kk] < z:
-                                k = kk
-                        if k >= 0:
-                            d = ti.cast(dist[tl, k, iy, ix], ti.i32)
-                            if d >= 2:
-                                x_lo = ix - d + 1
-                                y_lo = iy - d + 1
-                                tex = _exit_t(x_lo, ix + d, sx, u0, inv_du)
-                                tey = _exit_t(y_lo, iy + d, sy, v0, inv_dv)
-                                te = ti.min(tex, tey, t1)
-                                tz = ti.math.inf
-                                if dz < 0.0:
-                                    tz = (levels[tl, k] - oz) / dz
-                                if tz < te:
-                                    # Sinks to z_k inside the free square: resume the DDA there.
-                                    if tz > t:
-                                        t = tz
-                                        ix = _floor_clamped(
-                                            u0 + du * t, ti.max(x_lo, 0), ti.min(ix + d, W) - 1
-                                        )
-                                        iy = _floor_clamped(
-                                            v0 + dv * t, ti.max(y_lo, 0), ti.min(iy + d, H) - 1
-                                        )
-                                elif te < ti.min(tex, tey):
-                                    done = True
-                                else:
-                                    leapt = True
-                                    if tex < tey:  # ties step y first, as the reference walk
-                                        ix_new = ix + d if sx > 0 else x_lo - 1
-                                        iy = _floor_clamped(
-                                            v0 + dv * te, ti.max(y_lo, 0), ti.min(iy + d, H) - 1
-                                        )
-                                        ix = ix_new
-                                    else:
-                                        iy_new = iy + d if sy > 0 else y_lo - 1
-                                        ix = _floor_clamped(
-                                            u0 + du * te, ti.max(x_lo, 0), ti.min(ix + d, W) - 1
-                                        )
-                                        iy = iy_new
-                                    t = ti.max(t, te)
+                        _dt_leap(
+                            levels, dist, tl, W, H, oz, dz, u0, v0, du, dv, sx, sy, inv_du, inv_dv, t1,
+                            ix, iy, t, done, leapt,
+                        )  # fmt: skip
                 if done:
                     break
                 if ix < 0 or ix >= W or iy < 0 or iy >= H:
                     break
-                # -- exact step through one cell [t, t_out] ----------------------------------
-                h = heights[tl, iy, ix]
-                tnx = _exit_t(ix, ix + 1, sx, u0, inv_du)
-                tny = _exit_t(iy, iy + 1, sy, v0, inv_dv)
-                t_out = ti.min(tnx, tny, t1)
-                if oz + dz * t <= h:  # wall (or the origin inside S: t = 0)
-                    result = t
-                    break
-                if dz < 0.0 and oz + dz * t_out <= h:  # top of the column
-                    result = ti.min(ti.max((h - oz) / dz, t), t_out)
-                    break
-                if ti.min(tnx, tny) > t1:  # the ray ends in this cell (a wall at exactly t1 still counts)
-                    break
-                if tnx < tny:  # ties step y first, as the reference walk
-                    ix += sx
-                    t = ti.max(t, tnx)
-                else:
-                    iy += sy
-                    t = ti.max(t, tny)
-                if ix < 0 or ix >= W or iy < 0 or iy >= H:
+                stop, hit = _cell_step(
+                    heights, tl, W, H, oz, dz, u0, v0, sx, sy, inv_du, inv_dv, t1, ix, iy, t
+                )
+                if stop:
+                    result = hit
                     break
         ranges[n, p] = result
         if ti.static(count_steps):
             steps[n, p] = iterations
-
-        # -- goal marker sphere (§7): before the terrain and within range --------------------
-        hit = ti.u8(0)
-        radius = goals[n, 3]
-        if radius > 0.0:
-            ocx = ox - goals[n, 0]
-            ocy = oy - goals[n, 1]
-            ocz = oz - goals[n, 2]
-            b_ = ocx * dx + ocy * dy + ocz * dz
-            qx = ocx - b_ * dx
-            qy = ocy - b_ * dy
-            qz = ocz - b_ * dz
-            disc = radius * radius - (qx * qx + qy * qy + qz * qz)
-            if disc >= 0.0:
-                sq = ti.sqrt(disc)
-                if -b_ + sq >= 0.0:
-                    ts = ti.max(-b_ - sq, 0.0)
-                    if ts <= max_range and ts < result:
-                        hit = ti.u8(1)
-        goal_hit[n, p] = hit
+        goal_hit[n, p] = _goal_sphere_hit(goals, n, ox, oy, oz, dx, dy, dz, max_range, result)
 
 
 def _dummy_steps(like: Any) -> Any:
