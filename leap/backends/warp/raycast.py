@@ -34,6 +34,13 @@ so node indices move between levels by shifts and masks (no integer division in 
 B = R = 4 was chosen by measuring the walk's iterations per ray on camera rays over a 640 × 400
 tile (``docs/backend-warp.md``); every choice returns bit-identical output.
 
+**Stages.** The kernel calls one ``wp.func`` per stage (inlined by the compiler: the same code
+as one body): :func:`_world_direction`, :func:`_step_sign`, :func:`_tile_entry` (the clip to the
+tile), :func:`_sphere_entry` (the goal), :func:`_below_tile_top`, :func:`_walk` (the loop, which
+calls :func:`_start_node`, :func:`_cell_surface_hit`, :func:`_descend`, :func:`_next_node`,
+:func:`_climb` and :func:`_enter_level`) and :func:`_write_ray`. Warp passes scalars by value, so
+each stage returns the state it changes.
+
 **Instruction economy** (the kernel is bound by integer/logic issue on a GPU, not by memory).
 A node is held by its two *exit lines* (kx, ky) [cells] — the grid lines the ray leaves it through
 — their exact float copies, and its int32 index into ``levels``; every other per-level value
@@ -282,183 +289,322 @@ def _enter_level(
     return shift, idx, pmask, dkx, dky, sy * width, float(kx), float(ky), float(dkx), float(dky)
 
 
-@wp.kernel
-def _raycast_kernel(
-    levels: wp.array(dtype=wp.float32),
-    tile_max: wp.array(dtype=wp.float32),
-    grid: _Grid,
-    inv_res: float,
-    max_iter: int,
-    tile: wp.array(dtype=wp.int32),
-    origins: wp.array2d(dtype=wp.float32),
+@wp.func
+def _world_direction(
+    # In:
     rotations: wp.array3d(dtype=wp.float32),
     directions: wp.array2d(dtype=wp.float32),
-    goals: wp.array2d(dtype=wp.float32),
-    max_range: float,
-    ranges: wp.array2d(dtype=wp.float32),
-    goal_hit: wp.array2d(dtype=wp.uint8),
-    iterations: wp.array2d(dtype=wp.int32),
+    n: int,
+    p: int,
 ):
-    n, p = wp.tid()
-    ti = tile[n]
-    inf = float(wp.inf)
-    n_rows = grid.n_rows
-    n_cols = grid.n_cols
-
-    # World direction d = R · d_cam (camera-to-world rotation of environment n).
+    """d = R · d_cam: camera direction p in the world frame of environment n, as (dx, dy, dz)."""
     dc = wp.vec3(directions[p, 0], directions[p, 1], directions[p, 2])
     dx = rotations[n, 0, 0] * dc[0] + rotations[n, 0, 1] * dc[1] + rotations[n, 0, 2] * dc[2]
     dy = rotations[n, 1, 0] * dc[0] + rotations[n, 1, 1] * dc[1] + rotations[n, 1, 2] * dc[2]
     dz = rotations[n, 2, 0] * dc[0] + rotations[n, 2, 1] * dc[1] + rotations[n, 2, 2] * dc[2]
-    ox = origins[n, 0]
-    oy = origins[n, 1]
-    oz = origins[n, 2]
+    return dx, dy, dz
 
-    # Cell units relative to the tile corner: grid line k is at px = k.
-    px = ox * inv_res
-    py = oy * inv_res
-    ivx = _inv(dx * inv_res)  # dt per cell along x [m/cell], signed
-    ivy = _inv(dy * inv_res)
-    # Step signs s and h = 1 if s > 0 else 0: a node's exit line along an axis is low line + h·side.
-    sx = 1
-    hx = 1
-    if ivx < 0.0:
-        sx = -1
-        hx = 0
-    sy = 1
-    hy = 1
-    if ivy < 0.0:
-        sy = -1
-        hy = 0
 
-    # Clip to the tile rectangle [0, W] × [0, H] (cells) and to [0, max_range].
+@wp.func
+def _step_sign(iv: float):
+    """(s, h) of an axis with crossing-time step ``iv``: s = ±1 the step sign, h = 1 if s > 0
+    else 0 (a node's exit line along the axis is its low line + h·side)."""
+    s = 1
+    h = 1
+    if iv < 0.0:
+        s = -1
+        h = 0
+    return s, h
+
+
+@wp.func
+def _tile_entry(
+    # In:
+    px: float,
+    py: float,
+    ivx: float,
+    ivy: float,
+    n_cols: int,
+    n_rows: int,
+    max_range: float,
+):
+    """(t_enter, t_exit): the ray clipped to the tile rectangle [0, W] × [0, H] (cells) and to
+    [0, max_range]; empty when t_enter > t_exit."""
     tx0 = (0.0 - px) * ivx
     tx1 = (float(n_cols) - px) * ivx
     ty0 = (0.0 - py) * ivy
     ty1 = (float(n_rows) - py) * ivy
     t_enter = wp.max(0.0, wp.max(wp.min(tx0, tx1), wp.min(ty0, ty1)))
     t_exit = wp.min(max_range, wp.min(wp.max(tx0, tx1), wp.max(ty0, ty1)))
+    return t_enter, t_exit
 
-    # The goal sphere's entry parameter, computed before the walk (fewer values live across it).
-    centre = wp.vec3(goals[n, 0], goals[n, 1], goals[n, 2])
-    ts = _sphere_entry(wp.vec3(ox, oy, oz), wp.vec3(dx, dy, dz), centre, goals[n, 3])
 
-    result = inf
-    t_in = t_enter
-    n_iter = int(0)  # noqa: UP018, RUF046 (a mutable Warp variable, not a constant)
-    hmax = tile_max[ti]
+@wp.func
+def _below_tile_top(t_enter: float, t_exit: float, oz: float, dz: float, hmax: float):
+    """(live, z_stop): whether the walk runs at all (a ray climbing above the highest column
+    ``hmax`` hits nothing), and the height above which a ray with d_z ≥ 0 can hit nothing further
+    on (+inf for a descending ray)."""
     live = t_enter <= t_exit
     if live and dz >= 0.0 and oz + t_enter * dz > hmax:
         live = False  # climbing above the highest column: no hit
-    z_stop = inf  # a ray with d_z ≥ 0 above the highest column can hit nothing further on
+    z_stop = float(wp.inf)
     if dz >= 0.0:
         z_stop = hmax
+    return live, z_stop
 
-    if live:
-        # Levels: 0 = cells, 1 = blocks of B cells, 2 = groups of R blocks (B·R cells).
-        tile_off = ti * grid.tile_len  # this tile's block of `levels`
-        fx = wp.clamp(int(wp.floor(px + t_enter * dx * inv_res)), 0, n_cols - 1)
-        fy = wp.clamp(int(wp.floor(py + t_enter * dy * inv_res)), 0, n_rows - 1)
-        # (fx, fy) hold the ray's cell at t_in while fine_valid is 1.
-        fine_valid = int(1)  # noqa: UP018, RUF046 (a mutable Warp variable, not a constant)
-        level = grid.top
-        shift = _shift_of(grid, level)
-        # The node is held by its exit lines (kx, ky) [cells], the grid lines through which the
-        # ray leaves it along x and y (for a partial node at the far tile edge: beyond the edge,
-        # crossed no earlier than the edge, i.e. at t ≥ t_exit), and by its index `idx` in
-        # `levels`; the rest of the walk's state is derived from them by _enter_level.
-        kx = ((fx >> shift) + hx) << shift
-        ky = ((fy >> shift) + hy) << shift
-        shift, idx, pmask, dkx, dky, didx_y, fkx, fky, fdkx, fdky = _enter_level(
-            grid, level, kx, ky, hx, hy, sx, sy, tile_off
-        )
-        z_in = oz + t_in * dz
-        while n_iter < max_iter:
-            n_iter += 1
-            hv = _load(levels, idx)  # the node's max height [m]
-            tx = (fkx - px) * ivx
-            ty = (fky - py) * ivy
-            # The step's axis (the reference's tie rule: y first at equal times) and the exit line
-            # it crosses, both here, so that the compiler keeps them rather than recomputing tx, ty.
-            x_first = tx < ty
-            line = wp.where(x_first, kx, ky)
-            t_out = wp.max(wp.min(tx, ty), t_in)
-            t_end = wp.min(t_out, t_exit)
-            z_end = oz + t_end * dz
-            if wp.min(z_in, z_end) <= hv:
-                if level == 0:
-                    # Hit in this cell: a wall (or the origin's column) at t_in, else the column top.
-                    if z_in <= hv:
-                        result = t_in
-                    else:
-                        result = wp.clamp((hv - oz) / dz, t_in, t_end)
-                    break
-                # Descend to the child node holding the ray at t_in: the ancestor of the exact
-                # cell (fx, fy) when it is known, else from the position (clamped into this node:
-                # the entry point lies on its boundary up to rounding).
-                size = 1 << shift
-                x0 = kx - hx * size
-                y0 = ky - hy * size
-                x1 = wp.min(x0 + size, n_cols)
-                y1 = wp.min(y0 + size, n_rows)
-                level = level - 1
-                shift = _shift_of(grid, level)
-                gx = fx
-                gy = fy
-                if fine_valid == 0:
-                    gx = int(wp.floor(px + t_in * dx * inv_res))
-                    gy = int(wp.floor(py + t_in * dy * inv_res))
-                # (>> is an arithmetic shift: floor division, also for a cell −1 off by rounding)
-                kx = (wp.clamp(gx >> shift, x0 >> shift, (x1 - 1) >> shift) + hx) << shift
-                ky = (wp.clamp(gy >> shift, y0 >> shift, (y1 - 1) >> shift) + hy) << shift
-                shift, idx, pmask, dkx, dky, didx_y, fkx, fky, fdkx, fdky = _enter_level(
-                    grid, level, kx, ky, hx, hy, sx, sy, tile_off
-                )
-                continue
-            if t_out >= t_exit or z_end > z_stop:
-                break  # left the tile or reached max_range, or climbing above the highest column
-            t_in = t_out
-            z_in = z_end
-            # Step across `line`. It is never a tile edge (line 0, W or H), so every load stays
-            # inside the tile: an edge line k is crossed at (k − p)·(1/d), the very float32
-            # expression that gave t_exit (exactly: the module is compiled without FMA
-            # contraction), or later for a partial node's line beyond the edge, so t_out ≥ t_exit
-            # and the walk stopped above.
-            if (line & pmask) != 0:
-                # The common case: the next node of the same level (same parent).
-                kx = wp.where(x_first, kx + dkx, kx)
-                ky = wp.where(x_first, ky, ky + dky)
-                fkx = wp.where(x_first, fkx + fdkx, fkx)
-                fky = wp.where(x_first, fky, fky + fdky)
-                idx = idx + wp.where(x_first, sx, didx_y)
-                # (fine_valid matters at a descent only, and every way from here back to a
-                # descent passes a climb, which sets it)
-                fine_valid = 0
-                continue
-            # Climb: `line` is an edge of the parent node (and of the grandparent when it is also
-            # a multiple of the grandparent's side), which the step enters.
-            up = level + 1
-            if level == 0 and (line & grid.pmask1) == 0:
-                up = 2
-            fine_valid = 0
+
+@wp.func
+def _start_node(
+    # In:
+    grid: _Grid,
+    px: float,
+    py: float,
+    dx: float,
+    dy: float,
+    inv_res: float,
+    t_enter: float,
+    hx: int,
+    hy: int,
+):
+    """(fx, fy, level, kx, ky): the ray's cell at ``t_enter`` and the top-level node holding it,
+    by its exit lines (kx, ky) [cells]."""
+    fx = wp.clamp(int(wp.floor(px + t_enter * dx * inv_res)), 0, grid.n_cols - 1)
+    fy = wp.clamp(int(wp.floor(py + t_enter * dy * inv_res)), 0, grid.n_rows - 1)
+    level = grid.top
+    shift = _shift_of(grid, level)
+    kx = ((fx >> shift) + hx) << shift
+    ky = ((fy >> shift) + hy) << shift
+    return fx, fy, level, kx, ky
+
+
+@wp.func
+def _cell_surface_hit(z_in: float, z_top: float, oz: float, dz: float, t_in: float, t_end: float) -> float:
+    """Range of the hit in a cell of height ``z_top`` entered at ``t_in`` (height ``z_in``): a
+    wall (or the origin's column) at t_in, else the column top, within [t_in, t_end]."""
+    if z_in <= z_top:
+        return t_in
+    return wp.clamp((z_top - oz) / dz, t_in, t_end)
+
+
+@wp.func
+def _descend(
+    # In:
+    grid: _Grid,
+    level: int,
+    shift: int,
+    kx: int,
+    ky: int,
+    hx: int,
+    hy: int,
+    fx: int,
+    fy: int,
+    fine_valid: int,
+    px: float,
+    py: float,
+    dx: float,
+    dy: float,
+    inv_res: float,
+    t_in: float,
+):
+    """(level, kx, ky) of the child node holding the ray at ``t_in``: the ancestor of the exact
+    cell (fx, fy) when it is known (``fine_valid``), else from the position (clamped into this
+    node: the entry point lies on its boundary up to rounding)."""
+    size = 1 << shift
+    x0 = kx - hx * size
+    y0 = ky - hy * size
+    x1 = wp.min(x0 + size, grid.n_cols)
+    y1 = wp.min(y0 + size, grid.n_rows)
+    child = level - 1
+    child_shift = _shift_of(grid, child)
+    gx = fx
+    gy = fy
+    if fine_valid == 0:
+        gx = int(wp.floor(px + t_in * dx * inv_res))
+        gy = int(wp.floor(py + t_in * dy * inv_res))
+    # (>> is an arithmetic shift: floor division, also for a cell −1 off by rounding)
+    kx_child = (wp.clamp(gx >> child_shift, x0 >> child_shift, (x1 - 1) >> child_shift) + hx) << child_shift
+    ky_child = (wp.clamp(gy >> child_shift, y0 >> child_shift, (y1 - 1) >> child_shift) + hy) << child_shift
+    return child, kx_child, ky_child
+
+
+@wp.func
+def _next_node(
+    # In:
+    x_first: bool,
+    kx: int,
+    ky: int,
+    fkx: float,
+    fky: float,
+    idx: int,
+    dkx: int,
+    dky: int,
+    fdkx: float,
+    fdky: float,
+    sx: int,
+    didx_y: int,
+):
+    """(kx, ky, fkx, fky, idx) of the next node of the same level along x (``x_first``) or y."""
+    return (
+        wp.where(x_first, kx + dkx, kx),
+        wp.where(x_first, ky, ky + dky),
+        wp.where(x_first, fkx + fdkx, fkx),
+        wp.where(x_first, fky, fky + fdky),
+        idx + wp.where(x_first, sx, didx_y),
+    )
+
+
+@wp.func
+def _climb(
+    # In:
+    grid: _Grid,
+    level: int,
+    shift: int,
+    line: int,
+    x_first: bool,
+    kx: int,
+    ky: int,
+    fx: int,
+    fy: int,
+    hx: int,
+    hy: int,
+    sx: int,
+    sy: int,
+):
+    """(level, kx, ky, fx, fy, fine_valid) after a step across ``line``, an edge of the parent
+    node (and of the grandparent when it is also a multiple of the grandparent's side): the walk
+    continues in the node the step enters at that level. From level 0, (fx, fy) become the cell
+    entered and stay valid for a descent back into it."""
+    up = level + 1
+    if level == 0 and (line & grid.pmask1) == 0:
+        up = 2
+    fine_valid = 0
+    fx_new = fx
+    fy_new = fy
+    if level == 0:
+        fx_new = kx - hx + wp.where(x_first, sx, 0)
+        fy_new = ky - hy + wp.where(x_first, 0, sy)
+        fine_valid = 1
+    old_size = 1 << shift
+    size = 1 << _shift_of(grid, up)
+    kx_new = kx
+    ky_new = ky
+    if x_first:
+        kx_new = line + sx * size
+        ky_new = ((ky - hy * old_size) & (-size)) + hy * size
+    else:
+        ky_new = line + sy * size
+        kx_new = ((kx - hx * old_size) & (-size)) + hx * size
+    return up, kx_new, ky_new, fx_new, fy_new, fine_valid
+
+
+@wp.func
+def _walk(
+    # In:
+    levels: wp.array(dtype=wp.float32),
+    grid: _Grid,
+    tile_off: int,
+    max_iter: int,
+    px: float,
+    py: float,
+    oz: float,
+    dx: float,
+    dy: float,
+    dz: float,
+    inv_res: float,
+    ivx: float,
+    ivy: float,
+    sx: int,
+    sy: int,
+    hx: int,
+    hy: int,
+    t_enter: float,
+    t_exit: float,
+    z_stop: float,
+):
+    """(range, iterations): the first hit of the ray on S over [t_enter, t_exit] (+inf for none).
+
+    One loop over a three-level state (0 = cells, 1 = blocks of B cells, 2 = groups of R blocks).
+    The node is held by its exit lines (kx, ky) [cells], the grid lines through which the ray
+    leaves it along x and y (for a partial node at the far tile edge: beyond the edge, crossed no
+    earlier than the edge, i.e. at t ≥ t_exit), and by its index ``idx`` in ``levels``; the rest
+    of the state is derived from them by :func:`_enter_level`.
+    """
+    result = float(wp.inf)
+    n_iter = int(0)  # noqa: UP018, RUF046 (a mutable Warp variable, not a constant)
+    t_in = t_enter
+    fx, fy, level, kx, ky = _start_node(grid, px, py, dx, dy, inv_res, t_enter, hx, hy)
+    # (fx, fy) hold the ray's cell at t_in while fine_valid is 1.
+    fine_valid = int(1)  # noqa: UP018, RUF046 (a mutable Warp variable, not a constant)
+    shift, idx, pmask, dkx, dky, didx_y, fkx, fky, fdkx, fdky = _enter_level(
+        grid, level, kx, ky, hx, hy, sx, sy, tile_off
+    )
+    z_in = oz + t_in * dz
+    while n_iter < max_iter:
+        n_iter += 1
+        hv = _load(levels, idx)  # the node's max height [m]
+        tx = (fkx - px) * ivx
+        ty = (fky - py) * ivy
+        # The step's axis (the reference's tie rule: y first at equal times) and the exit line
+        # it crosses, both here, so that the compiler keeps them rather than recomputing tx, ty.
+        x_first = tx < ty
+        line = wp.where(x_first, kx, ky)
+        t_out = wp.max(wp.min(tx, ty), t_in)
+        t_end = wp.min(t_out, t_exit)
+        z_end = oz + t_end * dz
+        if wp.min(z_in, z_end) <= hv:
             if level == 0:
-                fx = kx - hx + wp.where(x_first, sx, 0)
-                fy = ky - hy + wp.where(x_first, 0, sy)
-                fine_valid = 1  # (fx, fy) stay valid for a descent back into this cell
-            old_size = 1 << shift
-            level = up
-            size = 1 << _shift_of(grid, level)
-            if x_first:
-                kx = line + sx * size
-                ky = ((ky - hy * old_size) & (-size)) + hy * size
-            else:
-                ky = line + sy * size
-                kx = ((kx - hx * old_size) & (-size)) + hx * size
+                result = _cell_surface_hit(z_in, hv, oz, dz, t_in, t_end)
+                break
+            level, kx, ky = _descend(
+                grid, level, shift, kx, ky, hx, hy, fx, fy, fine_valid, px, py, dx, dy, inv_res, t_in
+            )
             shift, idx, pmask, dkx, dky, didx_y, fkx, fky, fdkx, fdky = _enter_level(
                 grid, level, kx, ky, hx, hy, sx, sy, tile_off
             )
+            continue
+        if t_out >= t_exit or z_end > z_stop:
+            break  # left the tile or reached max_range, or climbing above the highest column
+        t_in = t_out
+        z_in = z_end
+        # Step across `line`. It is never a tile edge (line 0, W or H), so every load stays
+        # inside the tile: an edge line k is crossed at (k − p)·(1/d), the very float32
+        # expression that gave t_exit (exactly: the module is compiled without FMA
+        # contraction), or later for a partial node's line beyond the edge, so t_out ≥ t_exit
+        # and the walk stopped above.
+        if (line & pmask) != 0:
+            # The common case: the next node of the same level (same parent). (fine_valid
+            # matters at a descent only, and every way from here back to a descent passes a
+            # climb, which sets it.)
+            kx, ky, fkx, fky, idx = _next_node(
+                x_first, kx, ky, fkx, fky, idx, dkx, dky, fdkx, fdky, sx, didx_y
+            )
+            fine_valid = 0
+            continue
+        level, kx, ky, fx, fy, fine_valid = _climb(
+            grid, level, shift, line, x_first, kx, ky, fx, fy, hx, hy, sx, sy
+        )
+        shift, idx, pmask, dkx, dky, didx_y, fkx, fky, fdkx, fdky = _enter_level(
+            grid, level, kx, ky, hx, hy, sx, sy, tile_off
+        )
+    return result, n_iter
 
-    # Goal marker: set when it is entered within range and strictly before the terrain.
+
+@wp.func
+def _write_ray(
+    # In:
+    n: int,
+    p: int,
+    result: float,
+    ts: float,
+    max_range: float,
+    n_iter: int,
+    # Out:
+    ranges: wp.array2d(dtype=wp.float32),
+    goal_hit: wp.array2d(dtype=wp.uint8),
+    iterations: wp.array2d(dtype=wp.int32),
+):
+    """Write the range, the goal bit (the sphere entered within range and strictly before the
+    terrain) and, when asked for (a non-empty ``iterations``), the walk's iteration count."""
     hit = wp.uint8(0)
     if ts <= max_range and ts < result:
         hit = wp.uint8(1)
@@ -466,6 +612,54 @@ def _raycast_kernel(
     goal_hit[n, p] = hit
     if iterations.shape[0] > 0:  # optional instrumentation (bench): loop iterations per ray
         iterations[n, p] = n_iter
+
+
+@wp.kernel
+def _raycast_kernel(
+    # Scene:
+    levels: wp.array(dtype=wp.float32),
+    tile_max: wp.array(dtype=wp.float32),
+    grid: _Grid,
+    inv_res: float,
+    max_iter: int,
+    # In:
+    tile: wp.array(dtype=wp.int32),
+    origins: wp.array2d(dtype=wp.float32),
+    rotations: wp.array3d(dtype=wp.float32),
+    directions: wp.array2d(dtype=wp.float32),
+    goals: wp.array2d(dtype=wp.float32),
+    max_range: float,
+    # Out:
+    ranges: wp.array2d(dtype=wp.float32),
+    goal_hit: wp.array2d(dtype=wp.uint8),
+    iterations: wp.array2d(dtype=wp.int32),
+):
+    n, p = wp.tid()
+    ti = tile[n]
+    dx, dy, dz = _world_direction(rotations, directions, n, p)
+    ox = origins[n, 0]
+    oy = origins[n, 1]
+    oz = origins[n, 2]
+    # Cell units relative to the tile corner: grid line k is at px = k.
+    px = ox * inv_res
+    py = oy * inv_res
+    ivx = _inv(dx * inv_res)  # dt per cell along x [m/cell], signed
+    ivy = _inv(dy * inv_res)
+    sx, hx = _step_sign(ivx)
+    sy, hy = _step_sign(ivy)
+    t_enter, t_exit = _tile_entry(px, py, ivx, ivy, grid.n_cols, grid.n_rows, max_range)
+    # The goal sphere's entry parameter, computed before the walk (fewer values live across it).
+    centre = wp.vec3(goals[n, 0], goals[n, 1], goals[n, 2])
+    ts = _sphere_entry(wp.vec3(ox, oy, oz), wp.vec3(dx, dy, dz), centre, goals[n, 3])
+    live, z_stop = _below_tile_top(t_enter, t_exit, oz, dz, tile_max[ti])
+    result = float(wp.inf)
+    n_iter = int(0)  # noqa: UP018, RUF046 (a mutable Warp variable, not a constant)
+    if live:
+        result, n_iter = _walk(
+            levels, grid, ti * grid.tile_len, max_iter, px, py, oz, dx, dy, dz, inv_res, ivx, ivy,
+            sx, sy, hx, hy, t_enter, t_exit, z_stop,
+        )  # fmt: skip
+    _write_ray(n, p, result, ts, max_range, n_iter, ranges, goal_hit, iterations)
 
 
 # ------------------------------------------------------------------------------------------------
