@@ -300,15 +300,8 @@ def _build_learner(cfg: TrainConfig, info: D.DistInfo, device: torch.device) -> 
         dist_info=info,
         autocast_dtype=torch.bfloat16 if cfg.bf16 else None,
     )
-    return _Run(
-        cfg=cfg,
-        info=info,
-        device=device,
-        policy=policy,
-        forward=forward,
-        ppo=ppo,
-        num_iterations=cfg.num_iterations(info.world_size),
-    )
+    n = cfg.num_iterations(info.world_size)
+    return _Run(cfg=cfg, info=info, device=device, policy=policy, forward=forward, ppo=ppo, num_iterations=n)
 
 
 def _starting_point(run: _Run) -> dict | None:

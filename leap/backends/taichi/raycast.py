@@ -24,8 +24,9 @@ The kernel is a short loop over (environment, ray) calling one ``ti.func`` per s
 the compiled code is the one of a single body): :func:`_ray_setup` (origin and world direction),
 :func:`_tile_entry` (the segment inside the tile, :func:`_axis_entry` per axis), per walk
 iteration :func:`_mip_leap` per level and :func:`_dt_leap` (the leaps), :func:`_cell_step` (the
-exact cell test and DDA step), then :func:`_goal_sphere_hit`. Walk state (cell, t, flags) is
-passed as ``ti.template()`` arguments, which a ``ti.func`` updates in place.
+exact cell test and DDA step), then :func:`_goal_sphere_hit`. The walk's functions take the
+clipped ray as one :class:`_Ray` and the walk's state (cell, t, leap flags) as one
+:class:`_Walk`, a ``ti.template()`` argument, which a ``ti.func`` updates in place.
 
 The goal sphere is intersected analytically with the stable perpendicular-distance form of the
 discriminant (ρ² − |oc − (oc·d)d|²), and its bit is set when its entry range is ≤ ``max_range``
@@ -209,6 +210,39 @@ def _tile_entry(
     return sx, sy, inv_du, inv_dv, t0, t1
 
 
+@ti.dataclass
+class _Ray:
+    """A clipped ray in cell units of its W × H tile: (u, v)(t) = (u0 + du·t, v0 + dv·t) [cells],
+    z(t) = oz + dz·t [m], for t ≤ t1; sx, sy the step signs and inv_du, inv_dv = 1/du, 1/dv
+    (0 for a zero component)."""
+
+    u0: ti.f32
+    v0: ti.f32
+    du: ti.f32
+    dv: ti.f32
+    oz: ti.f32
+    dz: ti.f32
+    inv_du: ti.f32
+    inv_dv: ti.f32
+    t1: ti.f32
+    sx: ti.i32
+    sy: ti.i32
+    W: ti.i32
+    H: ti.i32
+
+
+@ti.dataclass
+class _Walk:
+    """Where the walk is — ray parameter t [m] and the cell (ix, iy) holding the ray at t — and
+    what the leaps of this iteration did: ``leapt`` (moved on), ``done`` (the ray ends)."""
+
+    ix: ti.i32
+    iy: ti.i32
+    t: ti.f32
+    leapt: ti.i32
+    done: ti.i32
+
+
 @ti.func
 def _mip_leap(
     # In:
@@ -216,31 +250,15 @@ def _mip_leap(
     block_shift: ti.template(),
     tl: ti.i32,
     lvl: ti.template(),
-    W: ti.i32,
-    H: ti.i32,
-    oz: ti.f32,
-    dz: ti.f32,
-    u0: ti.f32,
-    v0: ti.f32,
-    du: ti.f32,
-    dv: ti.f32,
-    sx: ti.i32,
-    sy: ti.i32,
-    inv_du: ti.f32,
-    inv_dv: ti.f32,
-    t1: ti.f32,
+    ray: ti.template(),
     # In/out:
-    ix: ti.template(),
-    iy: ti.template(),
-    t: ti.template(),
-    done: ti.template(),
-    leapt: ti.template(),
+    walk: ti.template(),
     failed_bx: ti.template(),
     failed_by: ti.template(),
 ):
     """Broad phase at max-mipmap level ``lvl``: if the ray stays above the maximum of the block
-    holding (ix, iy) over its segment in the block, leap to the block's exit face (``leapt``), or
-    end the ray when it ends inside the block (``done``).
+    holding the walk's cell over its segment in the block, leap to the block's exit face (``walk.leapt``),
+    or end the ray when it ends inside the block (``walk.done``).
 
     The block whose test last failed is kept per level (``failed_bx``, ``failed_by``): for a ray
     that does not climb, the test's minimum z (at the block exit) stays the same inside the block,
@@ -248,27 +266,27 @@ def _mip_leap(
     """
     shift = block_shift[lvl]  # block side b = 2^shift (a shift, not a division)
     b = 1 << shift
-    bx = ix >> shift
-    by = iy >> shift
-    known_fail = dz <= 0.0 and bx == failed_bx[lvl] and by == failed_by[lvl]
-    if not leapt and not done and not known_fail:
+    bx = walk.ix >> shift
+    by = walk.iy >> shift
+    known_fail = ray.dz <= 0.0 and bx == failed_bx[lvl] and by == failed_by[lvl]
+    if not walk.leapt and not walk.done and not known_fail:
         x_lo = bx * b
         y_lo = by * b
-        tex = _exit_t(x_lo, x_lo + b, sx, u0, inv_du)
-        tey = _exit_t(y_lo, y_lo + b, sy, v0, inv_dv)
-        te = ti.min(tex, tey, t1)
-        if ti.min(oz + dz * t, oz + dz * te) > mip[tl, lvl, by, bx]:
+        tex = _exit_t(x_lo, x_lo + b, ray.sx, ray.u0, ray.inv_du)
+        tey = _exit_t(y_lo, y_lo + b, ray.sy, ray.v0, ray.inv_dv)
+        te = ti.min(tex, tey, ray.t1)
+        if ti.min(ray.oz + ray.dz * walk.t, ray.oz + ray.dz * te) > mip[tl, lvl, by, bx]:
             if te < ti.min(tex, tey):  # the ray ends inside the block
-                done = True
+                walk.done = 1
             else:
-                leapt = True
+                walk.leapt = 1
                 if tex < tey:  # ties step y first, as the reference walk
-                    ix = x_lo + b if sx > 0 else x_lo - 1
-                    iy = _floor_clamped(v0 + dv * te, y_lo, ti.min(y_lo + b, H) - 1)
+                    walk.ix = x_lo + b if ray.sx > 0 else x_lo - 1
+                    walk.iy = _floor_clamped(ray.v0 + ray.dv * te, y_lo, ti.min(y_lo + b, ray.H) - 1)
                 else:
-                    iy = y_lo + b if sy > 0 else y_lo - 1
-                    ix = _floor_clamped(u0 + du * te, x_lo, ti.min(x_lo + b, W) - 1)
-                t = ti.max(t, te)
+                    walk.iy = y_lo + b if ray.sy > 0 else y_lo - 1
+                    walk.ix = _floor_clamped(ray.u0 + ray.du * te, x_lo, ti.min(x_lo + b, ray.W) - 1)
+                walk.t = ti.max(walk.t, te)
         else:
             failed_bx[lvl] = bx
             failed_by[lvl] = by
@@ -280,30 +298,16 @@ def _dt_leap(
     levels: ti.template(),
     dist: ti.template(),
     tl: ti.i32,
-    W: ti.i32,
-    H: ti.i32,
-    oz: ti.f32,
-    dz: ti.f32,
-    u0: ti.f32,
-    v0: ti.f32,
-    du: ti.f32,
-    dv: ti.f32,
-    sx: ti.i32,
-    sy: ti.i32,
-    inv_du: ti.f32,
-    inv_dv: ti.f32,
-    t1: ti.f32,
+    ray: ti.template(),
     # In/out:
-    ix: ti.template(),
-    iy: ti.template(),
-    t: ti.template(),
-    done: ti.template(),
-    leapt: ti.template(),
+    walk: ti.template(),
 ):
-    """Occupancy-distance leap at the highest level z_k below the ray: with D_k ≥ 2 at (ix, iy),
-    leap to where the ray leaves the free square of cells within D_k − 1 (``leapt``), end it when
-    it ends inside (``done``), or resume the cell walk where it sinks to z_k."""
-    z = oz + dz * t
+    """Occupancy-distance leap at the highest level z_k below the ray: with D_k ≥ 2 at the
+    walk's cell, leap to where the ray leaves the free square of cells within D_k − 1
+    (``walk.leapt``), end it when it ends inside (``walk.done``), or resume the cell walk where it sinks
+    to z_k."""
+    ix, iy = walk.ix, walk.iy
+    z = ray.oz + ray.dz * walk.t
     k = -1
     for kk in range(levels.shape[1]):
         if levels[tl, kk] < z:
@@ -313,31 +317,29 @@ def _dt_leap(
         if d >= 2:
             x_lo = ix - d + 1
             y_lo = iy - d + 1
-            tex = _exit_t(x_lo, ix + d, sx, u0, inv_du)
-            tey = _exit_t(y_lo, iy + d, sy, v0, inv_dv)
-            te = ti.min(tex, tey, t1)
+            tex = _exit_t(x_lo, ix + d, ray.sx, ray.u0, ray.inv_du)
+            tey = _exit_t(y_lo, iy + d, ray.sy, ray.v0, ray.inv_dv)
+            te = ti.min(tex, tey, ray.t1)
             tz = ti.math.inf
-            if dz < 0.0:
-                tz = (levels[tl, k] - oz) / dz
+            if ray.dz < 0.0:
+                tz = (levels[tl, k] - ray.oz) / ray.dz
             if tz < te:
                 # Sinks to z_k inside the free square: resume the DDA there.
-                if tz > t:
-                    t = tz
-                    ix = _floor_clamped(u0 + du * t, ti.max(x_lo, 0), ti.min(ix + d, W) - 1)
-                    iy = _floor_clamped(v0 + dv * t, ti.max(y_lo, 0), ti.min(iy + d, H) - 1)
+                if tz > walk.t:
+                    walk.t = tz
+                    walk.ix = _floor_clamped(ray.u0 + ray.du * tz, ti.max(x_lo, 0), ti.min(ix + d, ray.W) - 1)
+                    walk.iy = _floor_clamped(ray.v0 + ray.dv * tz, ti.max(y_lo, 0), ti.min(iy + d, ray.H) - 1)
             elif te < ti.min(tex, tey):
-                done = True  # noqa: F841 (a template argument: this sets the caller's variable)
+                walk.done = 1
             else:
-                leapt = True  # noqa: F841 (a template argument: this sets the caller's variable)
+                walk.leapt = 1
                 if tex < tey:  # ties step y first, as the reference walk
-                    ix_new = ix + d if sx > 0 else x_lo - 1
-                    iy = _floor_clamped(v0 + dv * te, ti.max(y_lo, 0), ti.min(iy + d, H) - 1)
-                    ix = ix_new
+                    walk.ix = ix + d if ray.sx > 0 else x_lo - 1
+                    walk.iy = _floor_clamped(ray.v0 + ray.dv * te, ti.max(y_lo, 0), ti.min(iy + d, ray.H) - 1)
                 else:
-                    iy_new = iy + d if sy > 0 else y_lo - 1
-                    ix = _floor_clamped(u0 + du * te, ti.max(x_lo, 0), ti.min(ix + d, W) - 1)
-                    iy = iy_new
-                t = ti.max(t, te)
+                    walk.iy = iy + d if ray.sy > 0 else y_lo - 1
+                    walk.ix = _floor_clamped(ray.u0 + ray.du * te, ti.max(x_lo, 0), ti.min(ix + d, ray.W) - 1)
+                walk.t = ti.max(walk.t, te)
 
 
 @ti.func
@@ -345,24 +347,12 @@ def _cell_step(
     # In:
     heights: ti.template(),
     tl: ti.i32,
-    W: ti.i32,
-    H: ti.i32,
-    oz: ti.f32,
-    dz: ti.f32,
-    u0: ti.f32,
-    v0: ti.f32,
-    sx: ti.i32,
-    sy: ti.i32,
-    inv_du: ti.f32,
-    inv_dv: ti.f32,
-    t1: ti.f32,
+    ray: ti.template(),
     # In/out:
-    ix: ti.template(),
-    iy: ti.template(),
-    t: ti.template(),
+    walk: ti.template(),
 ):
-    """The exact step through cell (ix, iy) over [t, t_out]: its first point of S, else the step
-    to the next cell (ties step y first, as the reference walk).
+    """The exact step through the walk's cell over [t, t_out]: its first point of S, else the
+    step to the next cell (ties step y first, as the reference walk).
 
     Returns:
         (stop, hit): stop = 1 when the walk ends here — at a hit (a wall, or the origin inside S,
@@ -371,26 +361,26 @@ def _cell_step(
     """
     stop = 0
     hit = ti.math.inf
-    h = heights[tl, iy, ix]
-    tnx = _exit_t(ix, ix + 1, sx, u0, inv_du)
-    tny = _exit_t(iy, iy + 1, sy, v0, inv_dv)
-    t_out = ti.min(tnx, tny, t1)
-    if oz + dz * t <= h:  # wall (or the origin inside S: t = 0)
-        hit = t
+    h = heights[tl, walk.iy, walk.ix]
+    tnx = _exit_t(walk.ix, walk.ix + 1, ray.sx, ray.u0, ray.inv_du)
+    tny = _exit_t(walk.iy, walk.iy + 1, ray.sy, ray.v0, ray.inv_dv)
+    t_out = ti.min(tnx, tny, ray.t1)
+    if ray.oz + ray.dz * walk.t <= h:  # wall (or the origin inside S: t = 0)
+        hit = walk.t
         stop = 1
-    elif dz < 0.0 and oz + dz * t_out <= h:  # top of the column
-        hit = ti.min(ti.max((h - oz) / dz, t), t_out)
+    elif ray.dz < 0.0 and ray.oz + ray.dz * t_out <= h:  # top of the column
+        hit = ti.min(ti.max((h - ray.oz) / ray.dz, walk.t), t_out)
         stop = 1
-    elif ti.min(tnx, tny) > t1:  # the ray ends in this cell (a wall at exactly t1 still counts)
+    elif ti.min(tnx, tny) > ray.t1:  # the ray ends in this cell (a wall at exactly t1 still counts)
         stop = 1
     else:
         if tnx < tny:  # ties step y first, as the reference walk
-            ix += sx
-            t = ti.max(t, tnx)
+            walk.ix += ray.sx
+            walk.t = ti.max(walk.t, tnx)
         else:
-            iy += sy
-            t = ti.max(t, tny)
-        if ix < 0 or ix >= W or iy < 0 or iy >= H:
+            walk.iy += ray.sy
+            walk.t = ti.max(walk.t, tny)
+        if walk.ix < 0 or walk.ix >= ray.W or walk.iy < 0 or walk.iy >= ray.H:
             stop = 1
     return stop, hit
 
@@ -472,33 +462,40 @@ def _raycast_kernel(
         result = ti.math.inf
         iterations = 0
         if t0 <= t1:
-            t = t0
-            ix = _floor_clamped(u0 + du * t, 0, W - 1)
-            iy = _floor_clamped(v0 + dv * t, 0, H - 1)
+            ray = _Ray(
+                u0=u0,
+                v0=v0,
+                du=du,
+                dv=dv,
+                oz=oz,
+                dz=dz,
+                inv_du=inv_du,
+                inv_dv=inv_dv,
+                t1=t1,
+                sx=sx,
+                sy=sy,
+                W=W,
+                H=H,
+            )
+            walk = _Walk(
+                ix=_floor_clamped(u0 + du * t0, 0, W - 1), iy=_floor_clamped(v0 + dv * t0, 0, H - 1), t=t0
+            )
             failed_bx = ti.Vector([-1] * ti.static(max(num_mip, 1)), dt=ti.i32)
             failed_by = ti.Vector([-1] * ti.static(max(num_mip, 1)), dt=ti.i32)
             while True:
                 iterations += 1
-                done = False
-                leapt = False
+                walk.leapt = 0
+                walk.done = 0
                 for lvl in ti.static(range(num_mip)):  # broad phase, coarsest first
-                    _mip_leap(
-                        mip, block_shift, tl, lvl, W, H, oz, dz, u0, v0, du, dv, sx, sy, inv_du, inv_dv, t1,
-                        ix, iy, t, done, leapt, failed_bx, failed_by,
-                    )  # fmt: skip
+                    _mip_leap(mip, block_shift, tl, lvl, ray, walk, failed_bx, failed_by)
                 if ti.static(use_dt):
-                    if not leapt and not done:
-                        _dt_leap(
-                            levels, dist, tl, W, H, oz, dz, u0, v0, du, dv, sx, sy, inv_du, inv_dv, t1,
-                            ix, iy, t, done, leapt,
-                        )  # fmt: skip
-                if done:
+                    if not walk.leapt and not walk.done:
+                        _dt_leap(levels, dist, tl, ray, walk)
+                if walk.done:
                     break
-                if ix < 0 or ix >= W or iy < 0 or iy >= H:
+                if walk.ix < 0 or walk.ix >= W or walk.iy < 0 or walk.iy >= H:
                     break
-                stop, hit = _cell_step(
-                    heights, tl, W, H, oz, dz, u0, v0, sx, sy, inv_du, inv_dv, t1, ix, iy, t
-                )
+                stop, hit = _cell_step(heights, tl, ray, walk)
                 if stop:
                     result = hit
                     break

@@ -38,7 +38,7 @@ tile (``docs/backend-warp.md``); every choice returns bit-identical output.
 as one body): :func:`_world_direction`, :func:`_step_sign`, :func:`_tile_entry` (the clip to the
 tile), :func:`_sphere_entry` (the goal), :func:`_below_tile_top`, :func:`_walk` (the loop, which
 calls :func:`_start_node`, :func:`_cell_surface_hit`, :func:`_descend`, :func:`_next_node`,
-:func:`_climb` and :func:`_enter_level`) and :func:`_write_ray`. Warp passes scalars by value, so
+:func:`_climb` and :func:`_enter_level`), then the write-out. Warp passes scalars by value, so
 each stage returns the state it changes.
 
 **Instruction economy** (the kernel is bound by integer/logic issue on a GPU, not by memory).
@@ -589,31 +589,6 @@ def _walk(
     return result, n_iter
 
 
-@wp.func
-def _write_ray(
-    # In:
-    n: int,
-    p: int,
-    result: float,
-    ts: float,
-    max_range: float,
-    n_iter: int,
-    # Out:
-    ranges: wp.array2d(dtype=wp.float32),
-    goal_hit: wp.array2d(dtype=wp.uint8),
-    iterations: wp.array2d(dtype=wp.int32),
-):
-    """Write the range, the goal bit (the sphere entered within range and strictly before the
-    terrain) and, when asked for (a non-empty ``iterations``), the walk's iteration count."""
-    hit = wp.uint8(0)
-    if ts <= max_range and ts < result:
-        hit = wp.uint8(1)
-    ranges[n, p] = result
-    goal_hit[n, p] = hit
-    if iterations.shape[0] > 0:  # optional instrumentation (bench): loop iterations per ray
-        iterations[n, p] = n_iter
-
-
 @wp.kernel
 def _raycast_kernel(
     # Scene:
@@ -659,7 +634,14 @@ def _raycast_kernel(
             levels, grid, ti * grid.tile_len, max_iter, px, py, oz, dx, dy, dz, inv_res, ivx, ivy,
             sx, sy, hx, hy, t_enter, t_exit, z_stop,
         )  # fmt: skip
-    _write_ray(n, p, result, ts, max_range, n_iter, ranges, goal_hit, iterations)
+    # Goal marker: set when it is entered within range and strictly before the terrain.
+    hit = wp.uint8(0)
+    if ts <= max_range and ts < result:
+        hit = wp.uint8(1)
+    ranges[n, p] = result
+    goal_hit[n, p] = hit
+    if iterations.shape[0] > 0:  # optional instrumentation (bench): loop iterations per ray
+        iterations[n, p] = n_iter
 
 
 # ------------------------------------------------------------------------------------------------
