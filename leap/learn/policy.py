@@ -46,7 +46,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Final
+from typing import Final, Literal, get_args
 
 import torch
 import torch.nn.functional as F
@@ -54,8 +54,10 @@ from torch import Tensor, nn
 
 from leap import constants as C
 
-VARIANTS: Final = ("passive", "sweep", "active", "gt")
-"""Policy variants (§11)."""
+VariantName = Literal["passive", "sweep", "active", "gt"]
+"""A policy variant's name (§11), the type of ``TrainConfig.variant``."""
+VARIANTS: Final[tuple[str, ...]] = get_args(VariantName)
+"""Policy variants (§11), in report order: ("passive", "sweep", "active", "gt")."""
 ACTION_DIM: Final = 4
 """Action (v, ψ̇, pan rate, tilt rate), raw (the environment squashes it, §6)."""
 CAMERA_ACTION_DIMS: Final = (2, 3)
@@ -66,8 +68,6 @@ PATCH: Final = 8
 """Patch side and stride of the map tokenisers [cells] (§10)."""
 NUM_PATCHES: Final = (MAP_SIZE // PATCH) ** 2
 """Patches per map: 16."""
-BELIEF_COUNT_CHANNELS: Final = (2, 3, 4)
-"""Indices of the count channels (n_c, n_g, n_v) in a raw belief map; scaled by log1p."""
 NORM_CLIP: Final = 5.0
 """Normalised inputs are clipped to ±this many running standard deviations."""
 
