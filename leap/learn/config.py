@@ -320,7 +320,7 @@ PRESETS = {"paper": paper, "fast": fast, "cpu": cpu}
 """Preset factories by name (``leap-train --preset NAME``)."""
 
 
-def preset(name: str, variant: Variant = "active", **overrides) -> TrainConfig:
+def preset(name: str, variant: VariantName = "active", **overrides) -> TrainConfig:
     """The config of the preset ``name`` (a key of :data:`PRESETS`) for ``variant``; ``ValueError``
     listing the presets for an unknown name."""
     try:
