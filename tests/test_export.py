@@ -233,11 +233,11 @@ def test_loco_matches_torch_on_env_observations(loco_export):
     env = LocoEnv(
         EnvConfig(num_envs=4, nthread=1, seed=3, terrain=TerrainConfig(levels=1, patch=4.0, resolution=0.1))
     )
-    obs = [np.asarray(env.obs, np.float32)]
+    obs = [env.obs.numpy().copy()]
     with torch.no_grad():
         for _ in range(5):
-            action = actor(torch.from_numpy(obs[-1])).numpy()
-            obs.append(np.asarray(env.step(action)[0], np.float32))
+            action = actor(torch.from_numpy(obs[-1]))
+            obs.append(env.step(action)[0].numpy().copy())
     _check_loco(actor, dst, torch.from_numpy(np.concatenate(obs)))
 
 

@@ -1,28 +1,43 @@
 """The π_loco training environment: N Go2s on the pits/planks/steps map, twist commands, 50 Hz (§13).
 
-Composed of parts that are tested alone: the model (:mod:`leap.go2.model`), the terrain
-(:mod:`leap.go2.terrain`), the height scans (:mod:`leap.go2.scan`), the reward terms
-(:mod:`leap.go2.rewards`), the fall detector (:func:`is_fall`) and a batched simulator
-(:mod:`leap.go2.sim`). Arrays are NumPy, batch first.
+:class:`LocoEnv` runs on either simulator of :mod:`leap.go2.sim` — CPU MuJoCo (:class:`~leap.go2.sim.CpuSim`,
+``EnvConfig.device = 'cpu'``) or MuJoCo Warp (:class:`~leap.go2.sim.WarpSim`, ``'warp…'``) — with every
+array a torch tensor on the simulator's device: float64 on the CPU simulator, float32 on Warp (its
+state is float32). It composes parts that are tested alone: the model (:mod:`leap.go2.model`), the
+terrain (:mod:`leap.go2.terrain`), the height scans (:mod:`leap.go2.scan`) and the task's rules —
+commands, curriculum, reward terms, fall and episode ends (:mod:`leap.go2.rules`, with the terms of
+:mod:`leap.go2.rewards`).
 
 Observation (actor, 66 = 47 + 19): base linear velocity in the body frame (3) [m/s], base angular
 velocity in the body frame (3) [rad/s], projected gravity (3), joint positions relative to the stand
 pose (12) [rad], joint velocities (12) [rad/s], previous action (12), twist command (v, ψ̇) (2), actor
 height scan (19) [m]. Critic (190 = 47 + 136 + 7): the same proprioception and command, the critic
 grid scan (136), and privileged values: friction, added mass [kg], motor strength, foot contacts (4).
+Both are float32.
+
+No host synchronisation in :meth:`LocoEnv.step` on MuJoCo Warp (on a GPU the step only queues
+kernels): control flow never depends on tensor values. (On the CPU simulator, where a host read is
+free, a step without episode ends skips the resets.) Resets are ``torch.where`` writes over all environments
+(``reset_envs`` takes a bool mask (N,); every random draw is made for all N envs and used where the
+mask is set), random numbers come from a ``torch.Generator`` on the device seeded from
+``config.seed``, Warp's buffer overflows accumulate on the device (``sim.check_overflow()``, once per
+PPO iteration) and the episode statistics of finished envs accumulate on the device
+(:meth:`LocoEnv.pop_episode_stats`, once per iteration).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Final
+from typing import Any
 
 import numpy as np
+import torch
+from torch import Tensor
 
 from leap import constants as C
 from leap.go2 import rewards as R
-from leap.go2 import scan
+from leap.go2 import rules, scan
 from leap.go2.model import (
     DECIMATION,
     FOOT_RADIUS,
@@ -37,19 +52,12 @@ from leap.go2.model import (
     STAND_POSE,
     HeightField,
     build_model,
+    height_at_torch,
     stand_height,
     support_field,
 )
 from leap.go2.terrain import KINDS, LocoTerrain, TerrainConfig, make_terrain
 
-GRAVITY = 9.81
-"""|g| [m/s²] (MuJoCo's default gravity)."""
-FALL_TILT = C.LOCO_FALL_TILT
-"""Fall when the base is tilted more than 60° (§12)."""
-FALL_FORCE_FRACTION = C.LOCO_FALL_CONTACT_FRACTION
-"""Fall when the base–ground contact force exceeds 25 % of the body weight (§12)."""
-CONTACT_THRESHOLD = 1.0
-"""A foot is in contact when its normal force exceeds this [N]."""
 ACTOR_OBS_DIM = 66
 CRITIC_OBS_DIM = 190
 
@@ -138,131 +146,27 @@ class EnvConfig:
         return self.device[5:] if self.device.startswith("warp:") else None
 
 
-def quat_to_matrix(quat: np.ndarray) -> np.ndarray:
-    """Rotation matrices (world ← body) of unit quaternions (w, x, y, z), (N, 4) → (N, 3, 3).
-
-    NumPy in, NumPy out; a torch tensor in, a tensor on its device out (one body for both, as the
-    reward terms of :mod:`leap.go2.rewards`).
-    """
-    xp = R._ns(quat)
-    w, x, y, z = (quat[:, i] for i in range(4))
-    return xp.stack(
-        [
-            xp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-            xp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-            xp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        1,
-    )
-
-
-CURRICULUM_MIN_WALK = 1.0
-"""An env moves up a row only after walking at least this far from its spawn [m]: past the first pit
-ring, two step risers or onto a plank (every patch's feature starts ≤ 0.6 m from its centre)."""
-CURRICULUM_UP_FRACTION = 0.75
-"""… and at least this fraction of the distance its commands asked for (or half a patch)."""
-CURRICULUM_DOWN_FRACTION = 0.5
-"""An env moves down a row when it walked less than this fraction of the commanded distance."""
-
-
-BACKWARD_SPAN: Final = (0.5 * C.V_MIN - C.V_MIN) / (C.V_MAX - C.V_MIN)
-"""Maps a U[V_MIN, V_MAX] draw onto U[V_MIN, V_MIN/2] for a backward command: V_MIN + (v − V_MIN)·span."""
-
-
-def command_kinds(u: Any, cfg: EnvConfig) -> tuple[Any, Any, Any]:
-    """Still / turn-on-the-spot / backward masks from one U[0, 1) draw per env (NumPy or torch):
-    consecutive bands of width still_fraction, turn_fraction, backward_fraction."""
-    a = cfg.still_fraction
-    b = a + cfg.turn_fraction
-    c = b + cfg.backward_fraction
-    return u < a, (u >= a) & (u < b), (u >= b) & (u < c)
-
-
-def advance_command_odometry(odom: Any, command: Any, dt: float) -> Any:
-    """One control step of the pose a robot would reach by following its twist commands exactly.
-
-    The curriculum compares the distance walked with this, not with |v|·t: commands change every
-    ``command_resample_s`` and carry a yaw rate, so the commanded path is a chain of arcs whose end can
-    lie much closer to the spawn than its length (a 1 m/s, 1.5 rad/s command circles within 1.3 m).
-
-    Args:
-        odom: (N, 3) pose (x [m], y [m], θ [rad]) in the spawn frame (zeros at reset).
-        command: (N, 2) twist (v [m/s], ψ̇ [rad/s]).
-        dt: Control period [s].
-
-    Returns:
-        The next pose, (N, 3), exact for a command held over the step; NumPy in, NumPy out, a tensor
-        in, a tensor out.
-    """
-    xp = R._ns(odom)
-    v, w = command[:, 0], command[:, 1]
-    th = odom[:, 2] + 0.5 * w * dt  # the chord of an arc points along its mid heading …
-    chord = v * dt * xp.sinc(w * dt / (2 * math.pi))  # … and is 2 (v/ω) sin(ω dt / 2) long
-    return xp.stack(
-        [odom[:, 0] + chord * xp.cos(th), odom[:, 1] + chord * xp.sin(th), odom[:, 2] + w * dt], -1
-    )
-
-
-def env_kinds(num_envs: int) -> np.ndarray:
-    """The fixed terrain kind of each env (``EnvConfig.fixed_kinds``): ⌊i · len(KINDS) / N⌋, (N,) int64 —
-    contiguous, equal-as-possible blocks, as IsaacLab's terrain-type assignment."""
-    return np.arange(num_envs, dtype=np.int64) * len(KINDS) // num_envs
-
-
-def curriculum_moves(walked: Any, commanded: Any, fell: Any, patch: float) -> tuple[Any, Any]:
-    """Row changes of finished episodes (IsaacLab's ``terrain_levels_vel`` rule, on commanded distance).
-
-    Args:
-        walked: (N,) distance of the base from its spawn at the episode's end [m].
-        commanded: (N,) distance of the command odometry's end from the spawn [m]
-            (:func:`advance_command_odometry`).
-        fell: (N,) bool, the episode ended in a fall.
-        patch: Patch side [m].
-
-    Returns:
-        ``(up, down)``, (N,) bool each, never both: up when the robot did not fall and walked
-        ≥ ``CURRICULUM_MIN_WALK`` and ≥ min(½ patch, ``CURRICULUM_UP_FRACTION`` · commanded); down when
-        it walked < ``CURRICULUM_DOWN_FRACTION`` · commanded.
-    """
-    target = (CURRICULUM_UP_FRACTION * commanded).clip(max=0.5 * patch)
-    up = ~fell & (walked >= CURRICULUM_MIN_WALK) & (walked >= target)
-    down = (walked < CURRICULUM_DOWN_FRACTION * commanded) & ~up
-    return up, down
-
-
-def fall_parts(gravity_body: Any, base_force: Any, weight: Any) -> tuple[Any, Any]:
-    """The two conditions of the §12 fall, apart: ``(tilted, base_contact)``, (N,) bool each.
-
-    ``tilted``: the body z axis more than 60° from the world z axis; ``base_contact``: a normal contact
-    force on the trunk/head above 25 % of the body weight. Arguments as :func:`is_fall`.
-    """
-    tilted = -gravity_body[:, 2] < math.cos(FALL_TILT)  # angle between body z and world z > 60°
-    weight = weight if R._is_torch(weight) else np.asarray(weight)
-    return tilted, base_force > FALL_FORCE_FRACTION * weight
-
-
-def is_fall(gravity_body: np.ndarray, base_force: np.ndarray, weight: np.ndarray | float) -> np.ndarray:
-    """The paper's fall (§12): tilt > 60° or base–ground contact force > 25 % of the body weight.
-
-    Args:
-        gravity_body: Unit gravity direction in the body frame, (N, 3) ((0, 0, −1) when level).
-        base_force: Normal contact force on the trunk/head [N], (N,).
-        weight: Body weight m·g [N], scalar or (N,).
-
-    Returns:
-        (N,) bool: NumPy for NumPy inputs, a tensor for tensor inputs.
-    """
-    tilted, contact = fall_parts(gravity_body, base_force, weight)
-    return tilted | contact
-
-
 class LocoEnv:
-    """Vectorised π_loco environment (see the module docstring for observations).
+    """Vectorised π_loco environment (module docstring), all state as tensors on the simulator's device.
 
     Args:
-        config: Settings.
+        config: Settings; ``config.device`` picks the simulator ('cpu', 'warp', 'warp:<device>').
         terrain: The map; None → ``make_terrain(config.terrain)``.
-        fixed_command: If given, (v, ψ̇) held for every env (evaluation); else sampled.
+        fixed_command: If given, (v [m/s], ψ̇ [rad/s]) held for every env; else sampled (§13 ranges).
+        spawn: If given, (x [m], y [m], yaw [rad]) of every spawn; else patch centres of the curriculum.
+
+    Attributes:
+        obs: Actor observations, (N, 66) float32.
+        critic_obs: Critic observations, (N, 190) float32.
+        sim: The simulator (:class:`~leap.go2.sim.CpuSim` or :class:`~leap.go2.sim.WarpSim`).
+        device: The torch device of every tensor (the simulator's).
+        dtype: float64 on the CPU simulator, float32 on MuJoCo Warp.
+        host_reads: True on the CPU simulator: :meth:`step` may read tensors on the host (free there) to
+            skip work; False on Warp, whose step never synchronises.
+        generator: The ``torch.Generator`` of all random draws (on ``device``).
+        level, kind: Curriculum row and terrain column of every env, (N,) int64.
+        command: Twist commands (v, ψ̇), (N, 2).
+        step_count: Control steps since each env's reset, (N,) int64.
     """
 
     def __init__(
@@ -274,262 +178,314 @@ class LocoEnv:
         spawn: tuple[float, float, float] | None = None,
     ) -> None:
         self.cfg = config
-        self.rng = np.random.default_rng(config.seed)
         if terrain is None:
             terrain = make_terrain(config.terrain)
         self.loco_terrain = terrain if isinstance(terrain, LocoTerrain) else None
         self.field: HeightField = terrain.field if isinstance(terrain, LocoTerrain) else terrain
         self.model = build_model(self.field)
-        self.support = support_field(self.field, R.CLEARANCE_SUPPORT_RADIUS)
-        """Ground of the foot-clearance reward: the highest cell within the support radius."""
         self.nominal_height = stand_height()
         if config.device == "cpu":
             from leap.go2.sim import CpuSim
 
             self.sim: Any = CpuSim(self.model, config.num_envs, nthread=config.nthread)
+            self.dtype = torch.float64
+            self.host_reads = True
         else:
             from leap.go2.sim import WarpSim
 
             self.sim = WarpSim(self.model, config.num_envs, device=config.warp_device)
+            self.dtype = torch.float32
+            self.host_reads = False
+        self.device = dev = self.sim.torch_device
+        self.generator = torch.Generator(device=dev)
+        self.generator.manual_seed(config.seed)
         self.dt = PHYSICS_DT * DECIMATION
         self.max_steps = round(config.episode_s / self.dt)
         self.resample_steps = max(1, round(config.command_resample_s / self.dt))
         self.fixed_command = fixed_command
         self.spawn = spawn
         n = config.num_envs
-        self.joint_lo = self.model.jnt_range[1:, 0].copy()
-        self.joint_hi = self.model.jnt_range[1:, 1].copy()
-        self.base_weight = np.full(n, PUBLISHED_TOTAL_MASS * GRAVITY)
-        self.action = np.zeros((n, 12))
-        self.prev_action = np.zeros((n, 12))
-        self.command = np.zeros((n, 2))
-        self.step_count = np.zeros(n, np.int64)
-        self.air_time = np.zeros((n, 4))
-        self.contact = np.ones((n, 4), bool)
-        self.liftoff_xy = np.zeros((n, 4, 2))
-        self.qd_prev = np.zeros((n, 12))
-        self.level = self.rng.integers(0, config.max_init_level + 1, n)
-        self.kind = env_kinds(n) if config.fixed_kinds else self.rng.integers(0, len(KINDS), n)
-        self.spawn_xy = np.zeros((n, 2))
-        self.command_odom = np.zeros((n, 3))
-        self._fell = np.zeros(n, bool)
-        self.params = np.zeros((n, 3))  # friction, mass offset, motor strength
-        self.episode_sums = {k: np.zeros(n) for k in config.weights.names()}
-        self._critic_pattern = scan.critic_pattern()
-        self.reset_envs(np.arange(n))
-        self._sensordata = self.sim.step(np.tile(STAND_POSE, (n, 1)), 1)
+
+        def const(x: Any) -> Tensor:
+            return torch.as_tensor(np.asarray(x, np.float64), dtype=self.dtype, device=dev)
+
+        self._heights = const(self.field.heights)
+        self._support = const(support_field(self.field, R.CLEARANCE_SUPPORT_RADIUS).heights)
+        """Ground of the foot-clearance reward: the highest cell within the support radius."""
+        self._stand = const(STAND_POSE)
+        self._joint_lo = const(self.model.jnt_range[1:, 0])
+        self._joint_hi = const(self.model.jnt_range[1:, 1])
+        self._critic_pattern = const(scan.critic_pattern())
+        # Constants of the spawns and commands, uploaded once (no host→device copy inside step).
+        self._fixed_command = None if fixed_command is None else const(fixed_command).expand(n, 2)
+        self._spawn_xy = None if spawn is None else const(spawn[:2]).expand(n, 2)
+        self._spawn_yaw = None if spawn is None else const(spawn[2]).expand(n)
+        self.base_weight = self._zeros(n) + PUBLISHED_TOTAL_MASS * rules.GRAVITY
+        self.action = self._zeros(n, 12)
+        self.prev_action = self._zeros(n, 12)
+        self.command = self._zeros(n, 2)
+        self.step_count = torch.zeros(n, dtype=torch.int64, device=dev)
+        self.air_time = self._zeros(n, 4)
+        self.contact = torch.ones((n, 4), dtype=torch.bool, device=dev)
+        self.liftoff_xy = self._zeros(n, 4, 2)
+        self.qd_prev = self._zeros(n, 12)
+        self.level = self._randint(0, config.max_init_level + 1, (n,))
+        if config.fixed_kinds:
+            self.kind = torch.as_tensor(rules.env_kinds(n), device=dev)
+        else:
+            self.kind = self._randint(0, len(KINDS), (n,))
+        self.spawn_xy = self._zeros(n, 2)
+        self.command_odom = self._zeros(n, 3)
+        self._fell = torch.zeros(n, dtype=torch.bool, device=dev)
+        self.params = self._zeros(n, 3)  # friction, mass offset, motor strength
+        # Per-term weights · dt as one vector (the terms in RewardWeights order; termination last, per step).
+        self._names = (*(k for k in config.weights.names() if k != "termination"), "termination")
+        self._wdt = const([getattr(config.weights, k) * self.dt for k in self._names[:-1]])
+        self._sums = self._zeros(n, len(self._names))  # running episode sums, (N, terms)
+        self._ep_acc = torch.zeros(len(self._names), dtype=torch.float64, device=dev)
+        self._ep_len = torch.zeros((), dtype=torch.float64, device=dev)
+        self._ep_count = torch.zeros((), dtype=torch.int64, device=dev)
+        self.reset_envs(torch.ones(n, dtype=torch.bool, device=dev))
+        self.sim.step_torch(self._stand.expand(n, 12).contiguous(), 1)
         self.obs, self.critic_obs = self._observe()
 
+    # -- random draws (all on the device generator) -------------------------------------------------
+    def _zeros(self, *shape: int) -> Tensor:
+        return torch.zeros(shape, dtype=self.dtype, device=self.device)
+
+    def _uniform(self, lo: float, hi: float, shape: tuple[int, ...]) -> Tensor:
+        u = torch.rand(shape, generator=self.generator, device=self.device, dtype=self.dtype)
+        return lo + (hi - lo) * u
+
+    def _randint(self, lo: int, hi: int, shape: tuple[int, ...]) -> Tensor:
+        return torch.randint(lo, hi, shape, generator=self.generator, device=self.device)
+
     # -- episode management -------------------------------------------------------------------
-    def _sample_commands(self, index: np.ndarray) -> None:
-        k = len(index)
-        if self.fixed_command is not None:
-            self.command[index] = self.fixed_command
-            return
-        v = self.rng.uniform(C.V_MIN, C.V_MAX, k)
-        w = self.rng.uniform(-C.YAW_RATE_MAX, C.YAW_RATE_MAX, k)
-        u = self.rng.random(k)
-        still, turn, back = command_kinds(u, self.cfg)
-        v = np.where(back, C.V_MIN + (v - C.V_MIN) * BACKWARD_SPAN, v)
-        self.command[index] = np.stack([np.where(still | turn, 0, v), np.where(still, 0, w)], axis=-1)
-
-    def _update_curriculum(self, index: np.ndarray) -> None:
-        if self.loco_terrain is None or not self.cfg.curriculum or len(index) == 0:
-            return
-        walked = np.linalg.norm(self.sim.qpos[index, :2] - self.spawn_xy[index], axis=1)
-        commanded = np.linalg.norm(self.command_odom[index, :2], axis=1)
-        up, down = curriculum_moves(walked, commanded, self._fell[index], self.loco_terrain.config.patch)
-        levels = self.loco_terrain.config.levels
-        lv = self.level[index] + up.astype(int) - down.astype(int)
-        over = lv >= levels
-        lv[over] = self.rng.integers(0, levels, over.sum())  # solved the top row: anywhere
-        self.level[index] = np.clip(lv, 0, levels - 1)
-
-    def reset_envs(self, index: np.ndarray) -> None:
-        """Respawn environments ``index`` (K,): pose, commands, domain randomisation, gait memory."""
-        index = np.asarray(index, np.intp)
-        k = len(index)
-        if k == 0:
-            return
-        self._update_curriculum(index)
-        if self.spawn is not None:
-            xy, yaw = np.tile(self.spawn[:2], (k, 1)), np.full(k, self.spawn[2])
-        elif self.loco_terrain is not None:
-            if not self.cfg.fixed_kinds:
-                self.kind[index] = self.rng.integers(0, len(KINDS), k)
-            xy = self.loco_terrain.patch_centre(self.level[index], self.kind[index])
-            xy = xy + self.rng.uniform(-0.2, 0.2, (k, 2))
-            yaw = self.rng.uniform(-np.pi, np.pi, k)
-            planks = self.kind[index] == KINDS.index("planks")
-            yaw[planks] = self.rng.integers(0, 4, planks.sum()) * 0.5 * np.pi + self.rng.uniform(
-                -0.2, 0.2, planks.sum()
-            )
-            xy[planks] = self.loco_terrain.patch_centre(self.level[index], self.kind[index])[planks]
+    def _sample_commands(self, mask: Tensor) -> None:
+        """New commands where ``mask`` (N,) bool (:func:`leap.go2.rules.draw_commands`)."""
+        n = self.cfg.num_envs
+        if self._fixed_command is not None:
+            new = self._fixed_command
         else:
-            xy, yaw = np.zeros((k, 2)), np.zeros(k)
-        ground = self.field.height_at(xy[:, 0], xy[:, 1])
-        qpos = np.zeros((k, 19))
-        qpos[:, :2] = xy
-        qpos[:, 2] = ground + self.nominal_height + 0.02
-        qpos[:, 3] = np.cos(0.5 * yaw)
-        qpos[:, 6] = np.sin(0.5 * yaw)
-        qpos[:, 7:] = STAND_POSE
-        self.sim.set_state(index, qpos, np.zeros((k, 18)))
-        lo, hi = self.cfg.friction_range
-        fr = self.rng.uniform(lo, hi, k)
-        lo, hi = self.cfg.mass_offset_range
-        mo = self.rng.uniform(lo, hi, k)
-        lo, hi = self.cfg.motor_strength_range
-        ms = self.rng.uniform(lo, hi, k)
-        self.sim.set_params(index, friction=fr, mass_offset=mo, motor_strength=ms)
-        self.params[index] = np.stack([fr, mo, ms], axis=-1)
-        self.base_weight[index] = (PUBLISHED_TOTAL_MASS + mo) * GRAVITY
-        self.spawn_xy[index] = xy
-        self.command_odom[index] = 0
-        self._fell[index] = False
-        self.liftoff_xy[index] = xy[:, None, :]
-        self.step_count[index] = 0
-        self.action[index] = 0
-        self.prev_action[index] = 0
-        self.air_time[index] = 0
-        self.contact[index] = True
-        self.qd_prev[index] = 0
-        self._sample_commands(index)
-        for v in self.episode_sums.values():
-            v[index] = 0
+            v = self._uniform(C.V_MIN, C.V_MAX, (n,))
+            w = self._uniform(-C.YAW_RATE_MAX, C.YAW_RATE_MAX, (n,))
+            u = torch.rand(n, generator=self.generator, device=self.device, dtype=self.dtype)
+            new = rules.draw_commands(v, w, u, self.cfg)
+        self.command = torch.where(mask[:, None], new, self.command)
 
-    # -- observation ----------------------------------------------------------------------------
-    def base_frame(self) -> dict[str, np.ndarray]:
-        """Base kinematics from the simulator state: pos (N, 3), rot (N, 3, 3), v_body, omega, gravity, yaw."""
-        qpos, qvel = self.sim.qpos, self.sim.qvel
-        rot = quat_to_matrix(qpos[:, 3:7])
-        v_body = np.einsum("nji,nj->ni", rot, qvel[:, 0:3])
-        gravity = -rot[:, 2, :]  # R^T (0, 0, −1): third row of R, negated
-        yaw = np.arctan2(rot[:, 1, 0], rot[:, 0, 0])
-        return {
-            "pos": qpos[:, 0:3].copy(),
-            "rot": rot,
-            "v_body": v_body,
-            "v_world": qvel[:, 0:3].copy(),
-            "omega": qvel[:, 3:6].copy(),
-            "gravity": gravity,
-            "yaw": yaw,
-            "q": qpos[:, 7:19].copy(),
-            "qd": qvel[:, 6:18].copy(),
-        }
+    def _patch_centre(self, level: Tensor, kind: Tensor) -> Tensor:
+        """:meth:`LocoTerrain.patch_centre` as a tensor: world xy [m] (N, 2) of patch (level, kind)."""
+        p = self.loco_terrain.config.patch
+        return torch.stack([(kind + 0.5) * p, (level + 0.5) * p], dim=-1).to(self.dtype)
 
-    def _observe(self) -> tuple[np.ndarray, np.ndarray]:
-        b = self.base_frame()
-        proprio = np.concatenate(
-            [b["v_body"], b["omega"], b["gravity"], b["q"] - STAND_POSE, b["qd"], self.action, self.command],
-            axis=1,
-        )
-        actor_scan = scan.height_scan(
-            self.field,
-            b["pos"],
-            b["yaw"],
-            scan.actor_pattern(self.command),
-            nominal_height=self.nominal_height,
-        )
-        critic_scan = scan.height_scan(
-            self.field, b["pos"], b["yaw"], self._critic_pattern, nominal_height=self.nominal_height
-        )
-        actor = np.concatenate([proprio, actor_scan], axis=1).astype(np.float32)
-        critic = np.concatenate([proprio, critic_scan, self.params, self.contact], axis=1).astype(np.float32)
-        return actor, critic
+    def _update_curriculum(self, mask: Tensor) -> None:
+        if self.loco_terrain is None or not self.cfg.curriculum:
+            return
+        walked = torch.linalg.vector_norm(self.sim.torch["qpos"][:, :2].to(self.dtype) - self.spawn_xy, dim=1)
+        commanded = torch.linalg.vector_norm(self.command_odom[:, :2], dim=1)
+        up, down = rules.curriculum_moves(walked, commanded, self._fell, self.loco_terrain.config.patch)
+        levels = self.loco_terrain.config.levels
+        lv = self.level + up.long() - down.long()
+        lv = torch.where(lv >= levels, self._randint(0, levels, lv.shape), lv)  # solved the top: anywhere
+        self.level = torch.where(mask, lv.clamp(0, levels - 1), self.level)
 
-    # -- step ---------------------------------------------------------------------------------------
-    def step(
-        self, action: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        """Apply joint-position actions for one 20 ms control step.
+    def reset_envs(self, mask: Tensor) -> None:
+        """Respawn the environments where ``mask`` (N,) bool is set: pose, commands, randomisation, gait memory.
 
-        Args:
-            action: (N, 12), float; target = stand pose + action_scale · clip(action).
-
-        Returns:
-            ``(obs (N, 66), critic_obs (N, 190), reward (N,), done (N,) bool, info)`` where info holds
-            ``time_out`` (N,) bool, ``fall`` (N,) bool and ``episode`` (mean episode sums of finished envs).
-            Finished environments are already reset in the returned observations.
+        Masked writes over all N envs; the other envs' state (and their simulator worlds) are untouched.
         """
         n = self.cfg.num_envs
-        action = np.asarray(action, np.float64)
-        if action.shape != (n, 12) or not np.isfinite(action).all():
-            raise ValueError(f"action must be a finite array of shape ({n}, 12), got {action.shape}")
+        if mask.dtype != torch.bool or tuple(mask.shape) != (n,):
+            raise ValueError(
+                f"mask must be a bool tensor of shape ({n},), got {mask.dtype} {tuple(mask.shape)}"
+            )
+        self._update_curriculum(mask)
+        if self._spawn_xy is not None:
+            xy, yaw = self._spawn_xy, self._spawn_yaw
+        elif self.loco_terrain is not None:
+            if not self.cfg.fixed_kinds:
+                self.kind = torch.where(mask, self._randint(0, len(KINDS), (n,)), self.kind)
+            centre = self._patch_centre(self.level, self.kind)
+            jitter = rules.SPAWN_JITTER
+            xy = centre + self._uniform(-jitter, jitter, (n, 2))
+            yaw = self._uniform(-math.pi, math.pi, (n,))
+            planks = self.kind == KINDS.index("planks")
+            plank_yaw = self._randint(0, 4, (n,)) * (0.5 * math.pi) + self._uniform(
+                -rules.PLANK_YAW_JITTER, rules.PLANK_YAW_JITTER, (n,)
+            )
+            yaw = torch.where(planks, plank_yaw, yaw)
+            xy = torch.where(planks[:, None], centre, xy)
+        else:
+            xy, yaw = self._zeros(n, 2), self._zeros(n)
+        ground = height_at_torch(self._heights, self.field.resolution, self.field.origin, xy[:, 0], xy[:, 1])
+        qpos = torch.cat(
+            [
+                xy,
+                (ground + self.nominal_height + rules.SPAWN_CLEARANCE)[:, None],
+                torch.cos(0.5 * yaw)[:, None],
+                self._zeros(n, 2),
+                torch.sin(0.5 * yaw)[:, None],
+                self._stand.expand(n, 12),
+            ],
+            dim=1,
+        )
+        self.sim.set_state_where(mask, qpos, self._zeros(n, 18))
+        fr = self._uniform(*self.cfg.friction_range, (n,))
+        mo = self._uniform(*self.cfg.mass_offset_range, (n,))
+        ms = self._uniform(*self.cfg.motor_strength_range, (n,))
+        self.sim.set_params_where(mask, friction=fr, mass_offset=mo, motor_strength=ms)
+        m1, m2 = mask[:, None], mask[:, None, None]
+        self.params = torch.where(m1, torch.stack([fr, mo, ms], dim=-1), self.params)
+        self.base_weight = torch.where(mask, (PUBLISHED_TOTAL_MASS + mo) * rules.GRAVITY, self.base_weight)
+        self.spawn_xy = torch.where(m1, xy, self.spawn_xy)
+        self.command_odom = self.command_odom.masked_fill(m1, 0.0)
+        self._fell = self._fell & ~mask
+        self.liftoff_xy = torch.where(m2, xy[:, None, :], self.liftoff_xy)
+        self.step_count = self.step_count.masked_fill(mask, 0)
+        self.action = self.action.masked_fill(m1, 0.0)
+        self.prev_action = self.prev_action.masked_fill(m1, 0.0)
+        self.air_time = self.air_time.masked_fill(m1, 0.0)
+        self.contact = self.contact | m1
+        self.qd_prev = self.qd_prev.masked_fill(m1, 0.0)
+        self._sample_commands(mask)
+        self._sums = self._sums.masked_fill(mask[:, None], 0.0)
+
+    # -- observation ----------------------------------------------------------------------------
+    def base_frame(self) -> dict[str, Tensor]:
+        """Base kinematics (copies, in :attr:`dtype`): pos (N, 3), rot (N, 3, 3), v_body, v_world, omega,
+        gravity (N, 3), yaw (N,), q, qd (N, 12)."""
+        t = self.sim.torch
+        qpos, qvel = t["qpos"].to(self.dtype, copy=True), t["qvel"].to(self.dtype, copy=True)
+        rot = rules.quat_to_matrix(qpos[:, 3:7])
+        v_body = torch.einsum("nji,nj->ni", rot, qvel[:, 0:3])
+        return {
+            "pos": qpos[:, 0:3],
+            "rot": rot,
+            "v_body": v_body,
+            "v_world": qvel[:, 0:3],
+            "omega": qvel[:, 3:6],
+            "gravity": -rot[:, 2, :],  # R^T (0, 0, −1): third row of R, negated
+            "yaw": torch.atan2(rot[:, 1, 0], rot[:, 0, 0]),
+            "q": qpos[:, 7:19],
+            "qd": qvel[:, 6:18],
+        }
+
+    def _scan(self, b: dict[str, Tensor], pattern: Tensor) -> Tensor:
+        f = self.field
+        return scan.height_scan_torch(
+            self._heights,
+            f.resolution,
+            f.origin,
+            b["pos"],
+            b["yaw"],
+            pattern,
+            nominal_height=self.nominal_height,
+        )
+
+    def _proprio(self, b: dict[str, Tensor]) -> Tensor:
+        return torch.cat(
+            [b["v_body"], b["omega"], b["gravity"], b["q"] - self._stand, b["qd"], self.action, self.command],
+            dim=1,
+        )
+
+    def _critic(self, b: dict[str, Tensor], proprio: Tensor) -> Tensor:
+        return torch.cat(
+            [proprio, self._scan(b, self._critic_pattern), self.params, self.contact.to(self.dtype)], dim=1
+        ).float()
+
+    def _observe(self, b: dict[str, Tensor] | None = None) -> tuple[Tensor, Tensor]:
+        """(actor, critic) observations of the current state; ``b``: its :meth:`base_frame` if known."""
+        b = self.base_frame() if b is None else b
+        proprio = self._proprio(b)
+        actor = torch.cat([proprio, self._scan(b, scan.actor_pattern_torch(self.command))], dim=1).float()
+        return actor, self._critic(b, proprio)
+
+    # -- step ---------------------------------------------------------------------------------------
+    def step(self, action: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor, dict[str, Any]]:
+        """Apply joint-position actions for one 20 ms control step, without a host synchronisation.
+
+        Args:
+            action: (N, 12) tensor; target = stand pose + action_scale · clip(action) [rad]. Not checked
+                for finiteness (that would synchronise).
+
+        Returns:
+            ``(obs (N, 66), critic_obs (N, 190), reward (N,), done (N,) bool, info)``; info holds
+            ``time_out`` (a truncation: bootstrapped by PPO), ``fall``, ``contact`` (N, 4) bool,
+            ``terms`` (per-term values (N,)), ``base`` (:meth:`base_frame` after the physics, before
+            resets), ``foot_pos`` (N, 4, 3) and ``final_critic_obs`` (N, 190), the critic observation
+            of the state the step reached, before resets (what a time-out bootstraps from). Finished
+            environments are already reset in the returned observations (and in :attr:`command`);
+            their episode sums and lengths are added to the accumulators of :meth:`pop_episode_stats`.
+
+        Raises:
+            ValueError: ``action`` is not an (N, 12) tensor.
+        """
+        n = self.cfg.num_envs
+        if not isinstance(action, Tensor) or tuple(action.shape) != (n, 12):
+            raise ValueError(
+                f"action must be a tensor of shape ({n}, 12), got {getattr(action, 'shape', action)}"
+            )
+        action = action.to(self.device, self.dtype)
         self.prev_action = self.action
-        self.action = np.clip(action, -self.cfg.action_clip, self.cfg.action_clip)
-        target = np.clip(STAND_POSE + self.cfg.action_scale * self.action, self.joint_lo, self.joint_hi)
-        sd = self.sim.step(target, DECIMATION)
-        self._sensordata = sd
-        self.step_count += 1
-        self.command_odom = advance_command_odometry(self.command_odom, self.command, self.dt)
+        self.action = action.clamp(-self.cfg.action_clip, self.cfg.action_clip)
+        target = torch.clamp(
+            self._stand + self.cfg.action_scale * self.action, self._joint_lo, self._joint_hi
+        )
+        sd = self.sim.step_torch(target.contiguous(), DECIMATION).to(self.dtype)  # (nstep, N, 45)
+        self.step_count = self.step_count + 1
+        self.command_odom = rules.advance_command_odometry(self.command_odom, self.command, self.dt)
         b = self.base_frame()
-        foot_force = sd[:, :, SENSOR_FOOT_TOUCH].max(axis=1)
-        base_force = sd[:, :, SENSOR_BASE_TOUCH].max(axis=1)[:, 0]
-        thigh_force = sd[:, :, SENSOR_THIGH_TOUCH].max(axis=1)
-        foot_pos = sd[:, -1, SENSOR_FOOT_POS].reshape(n, 4, 3)
-        foot_vel = sd[:, -1, SENSOR_FOOT_VEL].reshape(n, 4, 3)
-        tau = sd[:, -1, SENSOR_TORQUE]
-        contact = foot_force > CONTACT_THRESHOLD
+        foot_force = sd[:, :, SENSOR_FOOT_TOUCH].amax(dim=0)
+        base_force = sd[:, :, SENSOR_BASE_TOUCH].amax(dim=0)[:, 0]
+        thigh_force = sd[:, :, SENSOR_THIGH_TOUCH].amax(dim=0)
+        foot_pos = sd[-1, :, SENSOR_FOOT_POS].reshape(n, 4, 3).clone()
+        foot_vel = sd[-1, :, SENSOR_FOOT_VEL].reshape(n, 4, 3).clone()
+        tau = sd[-1, :, SENSOR_TORQUE].clone()
+        contact = foot_force > rules.CONTACT_THRESHOLD
         # Gait memory: air time and stride of the swing that ends now.
         first_contact = contact & (self.air_time > 0)
         liftoff = ~contact & self.contact
-        self.liftoff_xy[liftoff] = foot_pos[liftoff][:, :2]
-        self.air_time += self.dt * ~contact
-        air_done = self.air_time.copy()
-        heading = np.stack([np.cos(b["yaw"]), np.sin(b["yaw"])], axis=-1) * np.where(
-            self.command[:, :1] < 0, -1.0, 1.0
-        )
-        stride_len = np.einsum("nkc,nc->nk", foot_pos[:, :, :2] - self.liftoff_xy, heading)
-        self.air_time[contact] = 0.0
+        self.liftoff_xy = torch.where(liftoff[..., None], foot_pos[..., :2], self.liftoff_xy)
+        self.air_time = self.air_time + self.dt * (~contact).to(self.dtype)
+        air_done = self.air_time
+        sign = torch.where(self.command[:, :1] < 0, -1.0, 1.0).to(self.dtype)
+        heading = torch.stack([torch.cos(b["yaw"]), torch.sin(b["yaw"])], dim=-1) * sign
+        stride_len = torch.einsum("nkc,nc->nk", foot_pos[:, :, :2] - self.liftoff_xy, heading)
+        self.air_time = self.air_time.masked_fill(contact, 0.0)
         self.contact = contact
-        support = self.support.height_at(foot_pos[..., 0], foot_pos[..., 1])
-        foot_h = foot_pos[..., 2] - FOOT_RADIUS - support
-        w = self.cfg.weights
-        yaw_rate = (b["rot"] @ b["omega"][:, :, None])[:, 2, 0]  # world z component
-        c, s = np.cos(b["yaw"]), np.sin(b["yaw"])
-        v_yaw = np.stack(
-            [
-                c * b["v_world"][:, 0] + s * b["v_world"][:, 1],
-                -s * b["v_world"][:, 0] + c * b["v_world"][:, 1],
-            ],
-            axis=-1,
+        f = self.field
+        support = height_at_torch(self._support, f.resolution, f.origin, foot_pos[..., 0], foot_pos[..., 1])
+        terms = rules.reward_terms(
+            b,
+            self.command,
+            action=self.action,
+            prev_action=self.prev_action,
+            qd_prev=self.qd_prev,
+            stand=self._stand,
+            dt=self.dt,
+            tau=tau,
+            thigh_force=thigh_force,
+            contact=contact,
+            first_contact=first_contact,
+            air_time=air_done,
+            stride_len=stride_len,
+            foot_height=foot_pos[..., 2] - FOOT_RADIUS - support,
+            foot_speed=torch.linalg.vector_norm(foot_vel[..., :2], dim=-1),
         )
-        terms = {
-            "track_lin_vel": R.track_lin_vel(v_yaw, self.command),
-            "track_ang_vel": R.track_ang_vel(yaw_rate, self.command),
-            "lin_vel_z": R.lin_vel_z(b["v_world"][:, 2]),
-            "ang_vel_xy": R.ang_vel_xy(b["omega"]),
-            "torques": R.torques(tau),
-            "joint_acc": R.joint_acc(b["qd"], self.qd_prev, self.dt),
-            "action_rate": R.action_rate(self.action, self.prev_action),
-            "orientation": R.orientation(b["gravity"]),
-            "undesired_contacts": R.undesired_contacts(thigh_force),
-            "feet_air_time": R.feet_air_time(first_contact, air_done, self.command),
-            "foot_clearance": R.foot_clearance(foot_h, np.linalg.norm(foot_vel[..., :2], axis=-1)),
-            "stride": R.stride(first_contact, stride_len, self.command),
-            "trot": R.trot(contact, self.command),
-            "stand_still": R.stand_still(b["q"], STAND_POSE, self.command),
-        }
         self.qd_prev = b["qd"]
-        fall = is_fall(b["gravity"], base_force, self.base_weight)
-        reward = np.zeros(n)
-        for k, v in terms.items():
-            r = getattr(w, k) * v * self.dt
-            reward += r
-            self.episode_sums[k] += r
-        reward += w.termination * fall
-        self.episode_sums["termination"] += w.termination * fall
-        ext = self.field.extent
-        ox, oy = self.field.origin
-        outside = (
-            (b["pos"][:, 0] < ox + 0.5)
-            | (b["pos"][:, 0] > ox + ext[0] - 0.5)
-            | (b["pos"][:, 1] < oy + 0.5)
-            | (b["pos"][:, 1] > oy + ext[1] - 0.5)
+        fall = rules.is_fall(b["gravity"], base_force, self.base_weight)
+        # weight · term · dt of every term, plus the termination penalty (paid once, not per second)
+        r = torch.cat(
+            [
+                torch.stack([terms[k] for k in self._names[:-1]], dim=1) * self._wdt,
+                (self.cfg.weights.termination * fall.to(self.dtype))[:, None],
+            ],
+            1,
         )
-        time_out = (self.step_count >= self.max_steps) | (outside & ~fall)
-        done = fall | time_out
+        reward = r.sum(dim=1)
+        self._sums = self._sums + r
+        outside = rules.outside_map(b["pos"], f.origin, f.extent)
+        time_out, done = rules.episode_ends(fall, self.step_count, self.max_steps, outside)
         info: dict[str, Any] = {
             "time_out": time_out,
             "fall": fall,
@@ -538,17 +494,48 @@ class LocoEnv:
             "base": b,
             "foot_pos": foot_pos,
         }
-        if done.any():
-            idx = np.flatnonzero(done)
-            info["episode"] = {k: float(v[idx].mean()) for k, v in self.episode_sums.items()}
-            info["episode"]["length_s"] = float(self.step_count[idx].mean() * self.dt)
-            self._fell[idx] = fall[idx]
-            self.reset_envs(idx)
+        # On the CPU simulator, where reading a tensor costs nothing, a step without episode ends skips
+        # the resets (all-N draws and masked writes) and reuses the base frame; on Warp every step
+        # runs the same kernels.
+        any_done = not self.host_reads or bool(done.any())
+        # Episode statistics of the finished envs, accumulated on the device.
+        self._fell = fall
+        if any_done:
+            info["final_critic_obs"] = self._critic(b, self._proprio(b))
+            donef = done.double()
+            self._ep_acc += (self._sums.double() * donef[:, None]).sum(dim=0)
+            self._ep_len += (self.step_count.double() * donef).sum() * self.dt
+            self._ep_count += done.sum()
+            self.reset_envs(done)
         resample = (self.step_count % self.resample_steps == 0) & ~done & (self.step_count > 0)
-        if resample.any():
-            self._sample_commands(np.flatnonzero(resample))
-        self.obs, self.critic_obs = self._observe()
+        if not self.host_reads or bool(resample.any()):
+            self._sample_commands(resample)
+        self.obs, self.critic_obs = self._observe(None if any_done else b)
+        if not any_done:  # nothing was reset: the state the step reached is the current one
+            info["final_critic_obs"] = self.critic_obs
         return self.obs, self.critic_obs, reward, done, info
+
+    @property
+    def episode_sums(self) -> dict[str, Tensor]:
+        """Running sums of weight · term · dt of the current episodes, ``{term: (N,)}`` (views)."""
+        return {k: self._sums[:, j] for j, k in enumerate(self._names)}
+
+    def pop_episode_stats(self) -> dict[str, float]:
+        """Means over the episodes finished since the last call (one host sync), then clear the accumulators.
+
+        Returns:
+            ``{term: mean episode sum}`` for every reward term and ``termination``, plus ``length_s``
+            (mean episode length [s]); empty when no episode finished.
+        """
+        count = int(self._ep_count)
+        out: dict[str, float] = {}
+        if count:
+            out = {k: v / count for k, v in zip(self._names, self._ep_acc.tolist(), strict=True)}
+            out["length_s"] = float(self._ep_len) / count
+        self._ep_acc.zero_()
+        self._ep_len.zero_()
+        self._ep_count.zero_()
+        return out
 
     def close(self) -> None:
         self.sim.close()

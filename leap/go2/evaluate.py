@@ -1,7 +1,7 @@
 """Evaluation of π_loco on CPU MuJoCo (§12): command tracking, falls, success over pits/planks/steps.
 
-``evaluate`` runs the deterministic actor (the Gaussian's mean) in :class:`leap.go2.env.LocoEnv`
-with domain randomisation off (friction 1, nominal mass and motor strength):
+``evaluate`` runs the deterministic actor (the Gaussian's mean) in :class:`leap.go2.env.LocoEnv` on
+CPU MuJoCo with domain randomisation off (friction 1, nominal mass and motor strength):
 
 1. **Flat tracking.** On flat ground, for each twist command in :data:`TRACK_COMMANDS` (held for
    ``duration_s``), the mean absolute error of the forward speed |v_x − v| [m/s] and of the yaw rate
@@ -14,7 +14,7 @@ with domain randomisation off (friction 1, nominal mass and motor strength):
    on it; ``course_difficulties`` repeats the courses at other difficulties (``course_sweep``).
 
 A fall is the paper's (§12): base tilt > 60° or base–ground contact force > 25 % of the body weight
-(:func:`leap.go2.env.is_fall`). Results go to ``<out>/eval.json``; the gait is drawn to
+(:func:`leap.go2.rules.is_fall`). Results go to ``<out>/eval.json``; the gait is drawn to
 ``<out>/gait.png`` — rendered frames when an offscreen OpenGL context exists (``MUJOCO_GL=egl``), else a
 matplotlib strip of the simulated base and feet trajectories.
 """
@@ -150,9 +150,12 @@ def run_episodes(
     obs = env.obs
     with torch.no_grad():
         for t in range(steps):
-            action = actor(torch.from_numpy(obs)).numpy()
-            obs, _, _, done, info = env.step(action)
-            b = info["base"]  # the state this step reached, before any respawn
+            obs, _, _, done_t, info_t = env.step(actor(obs))
+            done = done_t.numpy()
+            info = {k: info_t[k].numpy() for k in ("fall", "contact", "foot_pos")}
+            b = {
+                k: v.numpy() for k, v in info_t["base"].items()
+            }  # the state this step reached, before any respawn
             running = ~ended
             new_fall = info["fall"] & running
             fall_step[new_fall] = t

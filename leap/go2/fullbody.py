@@ -53,7 +53,6 @@ import numpy as np
 import torch
 
 from leap import constants as C
-from leap.go2.env import GRAVITY, fall_parts, quat_to_matrix
 from leap.go2.env import EnvConfig as LocoEnvConfig
 from leap.go2.model import (
     DECIMATION,
@@ -64,6 +63,7 @@ from leap.go2.model import (
     build_model,
     stand_height,
 )
+from leap.go2.rules import GRAVITY, fall_parts, quat_to_matrix
 from leap.go2.scan import SCAN_CLIP, actor_pattern, scan_points
 from leap.learn.env import NavEnv, TilePool
 from leap.learn.env.config import EnvConfig, Variant

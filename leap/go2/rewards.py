@@ -6,11 +6,10 @@ for a trot: diagonal-pair synchrony, foot clearance (mjlab's ``foot_clearance`` 
 length (feet air time, legged_gym's form, plus the touchdown stride). Weights live in
 :class:`RewardWeights`; the environment sums ``weight · term · dt``.
 
-Every term takes NumPy arrays (→ float64 results, used by :class:`leap.go2.env.LocoEnv`) or torch
-tensors (→ results in the inputs' float dtype, on their device, used by
-:class:`leap.go2.env_torch.TorchLocoEnv`): one body serves both, written with operators and the few
-functions of :func:`_ns` (the NumPy path runs the same NumPy operations as the NumPy-only
-version did; the torch path is tested against it).
+Every term takes NumPy arrays (→ float64 results) or torch tensors (→ results in the inputs' float
+dtype, on their device, as :class:`leap.go2.env.LocoEnv` calls them through
+:func:`leap.go2.rules.reward_terms`): one body serves both, written with operators and the few
+functions of :func:`array_namespace` (the torch path is tested against the NumPy one).
 """
 
 from __future__ import annotations
@@ -77,14 +76,14 @@ class RewardWeights:
         return tuple(f.name for f in fields(self))
 
 
-def _is_torch(x: Any) -> bool:
+def is_tensor(x: Any) -> bool:
     """Whether ``x`` is a torch tensor (without importing torch for NumPy callers)."""
     return type(x).__module__.startswith("torch")
 
 
-def _ns(x: Any) -> Any:
+def array_namespace(x: Any) -> Any:
     """The array namespace of ``x``: ``torch`` for a tensor, else ``numpy`` (exp, abs, sum(…, axis=))."""
-    if _is_torch(x):
+    if is_tensor(x):
         import torch
 
         return torch
@@ -93,19 +92,19 @@ def _ns(x: Any) -> Any:
 
 def _as_float(mask: Any, like: Any) -> Any:
     """A boolean/int array as floats: float64 for NumPy, the dtype of the float tensor ``like`` for torch."""
-    if _is_torch(mask):
+    if is_tensor(mask):
         return mask.to(like.dtype)
     return np.asarray(mask).astype(np.float64)
 
 
 def _max_scalar(x: Any, c: float) -> Any:
     """Elementwise max(x, c) for a scalar c."""
-    return x.clamp(min=c) if _is_torch(x) else np.maximum(x, c)
+    return x.clamp(min=c) if is_tensor(x) else np.maximum(x, c)
 
 
 def _min_scalar(x: Any, c: float) -> Any:
     """Elementwise min(x, c) for a scalar c."""
-    return x.clamp(max=c) if _is_torch(x) else np.minimum(x, c)
+    return x.clamp(max=c) if is_tensor(x) else np.minimum(x, c)
 
 
 def track_lin_vel(v_body_xy: np.ndarray, command: np.ndarray) -> np.ndarray:
@@ -116,13 +115,13 @@ def track_lin_vel(v_body_xy: np.ndarray, command: np.ndarray) -> np.ndarray:
         command: (v, ψ̇), (N, 2).
     """
     err = (v_body_xy[:, 0] - command[:, 0]) ** 2 + v_body_xy[:, 1] ** 2
-    return _ns(err).exp(-err / TRACKING_SIGMA2)
+    return array_namespace(err).exp(-err / TRACKING_SIGMA2)
 
 
 def track_ang_vel(yaw_rate: np.ndarray, command: np.ndarray) -> np.ndarray:
     """Exponential kernel of the yaw-rate error; ``yaw_rate`` [rad/s] (N,), command (N, 2)."""
     err = (yaw_rate - command[:, 1]) ** 2
-    return _ns(err).exp(-err / TRACKING_SIGMA2)
+    return array_namespace(err).exp(-err / TRACKING_SIGMA2)
 
 
 def lin_vel_z(v_z: np.ndarray) -> np.ndarray:
@@ -137,17 +136,17 @@ def ang_vel_xy(omega_body: np.ndarray) -> np.ndarray:
 
 def torques(tau: np.ndarray) -> np.ndarray:
     """Σ τ² over the joints, tau (N, 12) [N·m]."""
-    return _ns(tau).sum(tau**2, axis=1)
+    return array_namespace(tau).sum(tau**2, axis=1)
 
 
 def joint_acc(qd: np.ndarray, qd_prev: np.ndarray, dt: float) -> np.ndarray:
     """Σ ((q̇ − q̇_prev)/dt)², velocities (N, 12) [rad/s], dt [s]."""
-    return _ns(qd).sum(((qd - qd_prev) / dt) ** 2, axis=1)
+    return array_namespace(qd).sum(((qd - qd_prev) / dt) ** 2, axis=1)
 
 
 def action_rate(action: np.ndarray, prev_action: np.ndarray) -> np.ndarray:
     """Σ (a_t − a_{t−1})², actions (N, 12)."""
-    return _ns(action).sum((action - prev_action) ** 2, axis=1)
+    return array_namespace(action).sum((action - prev_action) ** 2, axis=1)
 
 
 def orientation(gravity_body: np.ndarray) -> np.ndarray:
@@ -157,12 +156,12 @@ def orientation(gravity_body: np.ndarray) -> np.ndarray:
 
 def undesired_contacts(thigh_force: np.ndarray, threshold: float = 1.0) -> np.ndarray:
     """Number of thighs whose contact force exceeds ``threshold`` [N]; thigh_force (N, 4)."""
-    return _as_float(_ns(thigh_force).sum(thigh_force > threshold, axis=1), thigh_force)
+    return _as_float(array_namespace(thigh_force).sum(thigh_force > threshold, axis=1), thigh_force)
 
 
 def moving(command: np.ndarray, threshold: float = 0.1) -> np.ndarray:
     """1 where the command asks for motion (|v| or |ψ̇| above ``threshold``), (N,) float."""
-    xp = _ns(command)
+    xp = array_namespace(command)
     return _as_float((xp.abs(command[:, 0]) > threshold) | (xp.abs(command[:, 1]) > threshold), command)
 
 
@@ -183,7 +182,7 @@ def feet_air_time(
         cap: Swing duration above which the term stops growing [s] (≥ target).
     """
     capped = _min_scalar(air_time, cap)
-    return _ns(air_time).sum((capped - target) * first_contact, axis=1) * moving(command)
+    return array_namespace(air_time).sum((capped - target) * first_contact, axis=1) * moving(command)
 
 
 def foot_clearance(
@@ -197,7 +196,7 @@ def foot_clearance(
             :data:`CLEARANCE_SUPPORT_RADIUS` (the floor directly below would put the target inside gaps).
         foot_speed_xy: Horizontal foot speed [m/s], (N, 4).
     """
-    return _ns(foot_height).sum((foot_height - target) ** 2 * foot_speed_xy, axis=1)
+    return array_namespace(foot_height).sum((foot_height - target) ** 2 * foot_speed_xy, axis=1)
 
 
 def stride(
@@ -211,7 +210,7 @@ def stride(
             the swing that just ended [m], (N, 4) (signed: backwards counts negative).
         command: (v, ψ̇), (N, 2).
     """
-    xp = _ns(command)
+    xp = array_namespace(command)
     target = _max_scalar(xp.abs(command[:, 0]) * period / 2, 0.05)
     ratio = _min_scalar(stride_length / target[:, None], 1.0)
     return xp.sum(ratio * first_contact, axis=1) * moving(command)
@@ -233,5 +232,5 @@ def trot(contact: np.ndarray, command: np.ndarray) -> np.ndarray:
 
 def stand_still(q: np.ndarray, q_stand: np.ndarray, command: np.ndarray) -> np.ndarray:
     """Σ |q − q_stand| [rad] when the command is (near) zero, else 0; q (N, 12), q_stand (12,)."""
-    xp = _ns(q)
+    xp = array_namespace(q)
     return xp.sum(xp.abs(q - q_stand), axis=1) * (1.0 - moving(command))

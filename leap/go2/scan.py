@@ -126,7 +126,7 @@ def height_scan(
     return np.clip(rel, -SCAN_CLIP, SCAN_CLIP).astype(np.float32)
 
 
-# -- torch twins (device-resident environment, :mod:`leap.go2.env_torch`) ---------------------------
+# -- torch twins (the environment, :mod:`leap.go2.env`) ----------------------------------------------
 def actor_pattern_torch(command: Any) -> Any:
     """Torch twin of :func:`actor_pattern`: (N, 2) command tensor → (N, 19, 2) points [m], its dtype/device."""
     import torch

@@ -1,6 +1,6 @@
 """Batched Go2 physics: multi-threaded CPU MuJoCo (``mujoco.rollout``) and GPU MuJoCo Warp (§13).
 
-Both simulators expose the same small interface to :class:`leap.go2.env.LocoEnv`:
+Both simulators expose the same small NumPy interface:
 
 - ``qpos`` (N, 19) and ``qvel`` (N, 18) arrays of the current states (free joint first: world
   position, unit quaternion w-x-y-z, then the 12 joints; qvel: world linear velocity, *body* angular
@@ -16,6 +16,12 @@ and motor strength) and advances all of them with one ``mujoco.rollout`` call pe
 persistent pool of ``nthread`` threads. :class:`WarpSim` runs ``mujoco_warp`` with one batched model
 (``nworld`` = N) on a Warp device: ``"cuda:0"`` for training, ``"cpu"`` for the tests on a CPU-only box
 (same code; ``mujoco_warp`` and ``warp`` are imported lazily, only when a WarpSim is made).
+
+Both also expose the torch interface :class:`leap.go2.env.LocoEnv` drives: ``torch_device``,
+``torch["qpos"]`` / ``torch["qvel"]``, ``step_torch(ctrl, nstep)`` → (nstep, N, 45),
+``set_state_where(mask, qpos, qvel)``, ``set_params_where(mask, …)`` and ``check_overflow()``. On
+:class:`WarpSim` these are device tensors of float32 (no host synchronisation); on :class:`CpuSim`
+CPU tensors of float64 sharing its NumPy state.
 """
 
 from __future__ import annotations
@@ -144,6 +150,50 @@ class CpuSim:
         self.state = np.ascontiguousarray(state[:, -1])
         return sensordata
 
+    # -- torch interface of :class:`leap.go2.env.LocoEnv` (CPU tensors sharing the float64 state) ---------
+    @property
+    def torch_device(self) -> Any:
+        """The torch device of :attr:`torch` and :meth:`step_torch` (the CPU)."""
+        import torch
+
+        return torch.device("cpu")
+
+    @property
+    def torch(self) -> dict[str, Any]:
+        """``qpos`` (N, 19) and ``qvel`` (N, 18) as float64 tensors sharing the current state's memory
+        (the next :meth:`step` replaces the state: read them again after it)."""
+        import torch
+
+        return {"qpos": torch.from_numpy(self.qpos), "qvel": torch.from_numpy(self.qvel)}
+
+    def step_torch(self, ctrl: Any, nstep: int) -> Any:
+        """:meth:`step` with a tensor ``ctrl`` (N, 12) [rad]; sensor data of every sub-step as a float64
+        tensor (nstep, N, 45) (the layout of :meth:`WarpSim.step_torch`)."""
+        import torch
+
+        return torch.from_numpy(self.step(ctrl.detach().cpu().numpy(), nstep)).transpose(0, 1)
+
+    def set_state_where(self, mask: Any, qpos: Any, qvel: Any) -> None:
+        """:meth:`set_state` of the environments where the bool tensor ``mask`` (N,) is set; ``qpos``
+        (N, 19) and ``qvel`` (N, 18) tensors (rows of the others are ignored)."""
+        index = mask.nonzero()[:, 0].numpy()
+        if len(index):
+            self.set_state(index, qpos[index].numpy(), qvel[index].numpy())
+
+    def set_params_where(self, mask: Any, *, friction: Any, mass_offset: Any, motor_strength: Any) -> None:
+        """:meth:`set_params` of the environments where ``mask`` (N,) is set, from (N,) tensors."""
+        index = mask.nonzero()[:, 0].numpy()
+        if len(index):
+            self.set_params(
+                index,
+                friction=friction[index].numpy(),
+                mass_offset=mass_offset[index].numpy(),
+                motor_strength=motor_strength[index].numpy(),
+            )
+
+    def check_overflow(self) -> None:
+        """Nothing to check: CPU MuJoCo allocates contacts and constraint rows as it needs them."""
+
     def close(self) -> None:
         """Stop the thread pool."""
         self._rollout.close()
@@ -184,7 +234,7 @@ class WarpSim:
     device). :attr:`torch` exposes zero-copy views of the device arrays for a device-resident consumer
     (ordered with the physics when used on torch's default CUDA stream).
 
-    Device-resident interface (:class:`leap.go2.env_torch.TorchLocoEnv`): :meth:`step_torch` (ctrl and
+    Device-resident interface (:class:`leap.go2.env.LocoEnv`): :meth:`step_torch` (ctrl and
     sensordata as device tensors), :meth:`set_state_where` / :meth:`set_params_where` (masked writes
     from device tensors, same meaning as :meth:`set_state` / :meth:`set_params`) and
     :meth:`check_overflow` (buffer overflows are OR-ed into a device accumulator by ``step_torch``

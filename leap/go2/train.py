@@ -11,11 +11,10 @@ Presets (:func:`preset`): ``smoke`` (4 envs, 1 iteration: CLI test), ``cpu`` (64
 2-core box, [256, 128, 64] MLPs), ``gpu`` (4096 envs on MuJoCo Warp on CUDA, ``device='warp:cuda:0'``,
 rsl_rl's [512, 256, 128]).
 
-Environment: a 'warp…' simulator (``cfg.env.device``) means the device-resident
-:class:`leap.go2.env_torch.TorchLocoEnv` — observations, rewards and resets stay on the simulator's
-device, the rollout loop makes no host round trip (tracking errors, falls and episode statistics
-accumulate on the device and are read once per iteration, with the simulator's buffer-overflow
-check); the CPU simulator means the NumPy :class:`leap.go2.env.LocoEnv`, unchanged.
+Environment: :class:`leap.go2.env.LocoEnv` on the simulator ``cfg.env.device`` names (CPU MuJoCo or
+MuJoCo Warp). Observations, rewards and resets stay on the simulator's device and the rollout loop
+makes no host round trip: tracking errors, falls and episode statistics accumulate on the device and
+are read once per iteration, with the simulator's buffer-overflow check.
 """
 
 from __future__ import annotations
@@ -36,7 +35,6 @@ import torch
 
 from leap._io import remove_stale_temps, truncate_jsonl
 from leap.go2.env import ACTOR_OBS_DIM, CRITIC_OBS_DIM, EnvConfig, LocoEnv
-from leap.go2.env_torch import TorchLocoEnv
 from leap.go2.ppo import PPO, ActorCritic, PPOConfig
 from leap.go2.terrain import KINDS, TerrainConfig
 from leap.learn.checkpoint import CheckpointError, error_line, load_checkpoint, save_checkpoint
@@ -163,42 +161,14 @@ def _no_distribution_validation() -> Iterator[None]:
         torch.distributions.Distribution.set_default_validate_args(before)
 
 
-class _HostStats:
-    """Rollout statistics of the NumPy :class:`LocoEnv`, gathered on the host step by step."""
-
-    def __init__(self) -> None:
-        self.err_v: list[np.ndarray] = []
-        self.err_w: list[np.ndarray] = []
-        self.falls = self.dones = 0
-        self.episodes: dict[str, list[float]] = {}
-
-    def add(self, base: dict[str, Any], cmd: Any, done: Any, info: dict[str, Any]) -> None:
-        """One step: tracking errors of the envs still running (finished ones have a new command)."""
-        self.err_v.append(np.abs(base["v_body"][:, 0] - np.where(done, np.nan, cmd[:, 0])))
-        self.err_w.append(np.abs(base["omega"][:, 2] - np.where(done, np.nan, cmd[:, 1])))
-        self.falls += int(info["fall"].sum())
-        self.dones += int(done.sum())
-        for k, v in info.get("episode", {}).items():
-            self.episodes.setdefault(k, []).append(v)
-
-    def read(self, env: LocoEnv) -> tuple[float, float, int, int, dict[str, list[float]]]:
-        """(mean |v error|, mean |ψ̇ error|, falls, dones, episode sums) of the rollout."""
-        return (
-            float(np.nanmean(self.err_v)),
-            float(np.nanmean(self.err_w)),
-            self.falls,
-            self.dones,
-            self.episodes,
-        )
-
-
-class _DeviceStats:
-    """Rollout statistics of :class:`TorchLocoEnv`, summed on the device and read once (one sync)."""
+class RolloutStats:
+    """Rollout statistics of :class:`LocoEnv`, summed on its device and read once (one sync)."""
 
     def __init__(self, device: torch.device) -> None:
         self.acc = torch.zeros(5, dtype=torch.float64, device=device)  # Σ|e_v|, Σ|e_ψ̇|, n_alive, falls, dones
 
     def add(self, base: dict[str, Any], cmd: Any, done: Any, info: dict[str, Any]) -> None:
+        """One step: tracking errors of the envs still running (finished ones have a new command)."""
         alive = (~done).double()
         self.acc += torch.stack(
             [
@@ -210,8 +180,9 @@ class _DeviceStats:
             ]
         )
 
-    def read(self, env: TorchLocoEnv) -> tuple[float, float, int, int, dict[str, list[float]]]:
-        """As :meth:`_HostStats.read`; also checks the simulator's overflow bits (the same sync)."""
+    def read(self, env: LocoEnv) -> tuple[float, float, int, int, dict[str, list[float]]]:
+        """(mean |v error|, mean |ψ̇ error|, falls, dones, episode means) of the rollout; also checks the
+        simulator's overflow bits (the same sync)."""
         env.sim.check_overflow()
         sv, sw, n_alive, n_fall, n_done = self.acc.tolist()
         err_v = sv / n_alive if n_alive else math.nan
@@ -249,8 +220,7 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
                 f"cannot resume from {str(ckpt_path)!r}: it is not a train-loco checkpoint (it lacks "
                 f"{missing}); move it away or pick another --out"
             )
-    on_device = cfg.env.device.startswith("warp")
-    env: Any = TorchLocoEnv(cfg.env) if on_device else LocoEnv(cfg.env)
+    env = LocoEnv(cfg.env)
     policy = ActorCritic(ACTOR_OBS_DIM, CRITIC_OBS_DIM, 12, cfg.ppo).to(device)
     ppo = PPO(policy, cfg.ppo)
     it, total_steps, wall = 0, 0, 0.0
@@ -274,18 +244,10 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
         ppo.lr = state["lr"]
         it, total_steps, wall = state["iteration"], state["total_steps"], state["wall_s"]
         if len(state["levels"]) == cfg.env.num_envs:
-            if on_device:
-                env.level = torch.as_tensor(np.asarray(state["levels"]), dtype=torch.int64, device=env.device)
-            else:
-                env.level[:] = state["levels"]
-        if on_device:
-            if state.get("env_torch_rng") is not None:
-                env.generator.set_state(state["env_torch_rng"].cpu())
-            env.reset_envs(torch.ones(cfg.env.num_envs, dtype=torch.bool, device=env.device))
-        else:
-            if state.get("np_rng") is not None:
-                env.rng.bit_generator.state = state["np_rng"]
-            env.reset_envs(np.arange(cfg.env.num_envs))
+            env.level = torch.as_tensor(np.asarray(state["levels"]), dtype=torch.int64, device=env.device)
+        if state.get("env_rng") is not None:
+            env.generator.set_state(state["env_rng"].cpu())
+        env.reset_envs(torch.ones(cfg.env.num_envs, dtype=torch.bool, device=env.device))
         torch.set_rng_state(state["torch_rng"].cpu())
         if device.type == "cuda" and state.get("cuda_rng") is not None:
             torch.cuda.set_rng_state(state["cuda_rng"].cpu(), device)
@@ -297,12 +259,7 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
     t_start = time.monotonic()
     record: dict[str, Any] = {}
 
-    def to_dev(x: np.ndarray | torch.Tensor) -> torch.Tensor:
-        if isinstance(x, torch.Tensor):
-            return x.to(device)  # no copy when the env already lives on `device`
-        return torch.from_numpy(x).to(device, non_blocking=True)
-
-    obs, cobs = to_dev(env.obs), to_dev(env.critic_obs)
+    obs, cobs = env.obs.to(device), env.critic_obs.to(device)  # no copy when the env lives on `device`
 
     def checkpoint() -> None:
         save_checkpoint(
@@ -314,9 +271,8 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
                 "iteration": it,
                 "total_steps": total_steps,
                 "wall_s": wall + time.monotonic() - t_start,
-                "levels": env.level.cpu().numpy().copy() if on_device else env.level.copy(),
-                "np_rng": None if on_device else env.rng.bit_generator.state,
-                "env_torch_rng": env.generator.get_state() if on_device else None,
+                "levels": env.level.cpu().numpy().copy(),
+                "env_rng": env.generator.get_state(),
                 "torch_rng": torch.get_rng_state(),
                 "cuda_rng": torch.cuda.get_rng_state(device) if device.type == "cuda" else None,
                 "config": dataclasses.asdict(cfg),
@@ -330,20 +286,16 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
             k: []
             for k in ("obs", "critic_obs", "actions", "mu", "sigma", "log_prob", "values", "rewards", "dones")
         }
-        stats_acc = _DeviceStats(env.device) if on_device else _HostStats()
-        # On the device path, no torch.distributions checks either (they synchronise every step).
-        no_check = _no_distribution_validation() if on_device else contextlib.nullcontext()
-        with torch.no_grad(), no_check:
+        stats_acc = RolloutStats(env.device)
+        # No torch.distributions checks either (on a GPU they synchronise every step).
+        with torch.no_grad(), _no_distribution_validation():
             for _ in range(T):
                 dist = policy.dist(obs)
                 action = dist.sample()
                 value = policy.value(cobs)
-                if on_device:
-                    nobs, ncobs, reward, done, info = env.step(action.to(env.device))
-                else:
-                    nobs, ncobs, reward, done, info = env.step(action.cpu().numpy())
-                reward_t = to_dev(reward).float()
-                time_out = to_dev(info["time_out"] & ~info["fall"]).float()
+                nobs, ncobs, reward, done, info = env.step(action.to(env.device))
+                reward_t = reward.to(device).float()
+                time_out = (info["time_out"] & ~info["fall"]).to(device).float()
                 reward_t = reward_t + cfg.ppo.gamma * value * time_out  # bootstrap truncated episodes
                 for k, v in (
                     ("obs", obs),
@@ -354,12 +306,12 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
                     ("log_prob", dist.log_prob(action).sum(-1)),
                     ("values", value),
                     ("rewards", reward_t),
-                    ("dones", to_dev(done).float()),
+                    ("dones", done.to(device).float()),
                 ):
                     buf[k].append(v)
                 # after a reset the command of reset envs is new; done envs are left out
                 stats_acc.add(info["base"], env.command, done, info)
-                obs, cobs = to_dev(nobs), to_dev(ncobs)
+                obs, cobs = nobs.to(device), ncobs.to(device)
             last_value = policy.value(cobs)
         err_v, err_w, falls, dones_n, ep_stats = stats_acc.read(env)  # on the device: one sync
         batch = {k: torch.stack(v) for k, v in buf.items()} | {"last_value": last_value}
@@ -395,12 +347,12 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
     return record
 
 
-def level_stats(env: LocoEnv | TorchLocoEnv) -> dict[str, float]:
+def level_stats(env: LocoEnv) -> dict[str, float]:
     """The curriculum's state, from one host copy of the rows: ``mean_level`` over all envs, then
     ``level/<kind>``, the mean row of the envs now on each terrain kind (kinds that no env is on are
     left out; with ``EnvConfig.fixed_kinds`` this is the curriculum's state per kind)."""
-    level = np.asarray(env.level.cpu() if isinstance(env.level, torch.Tensor) else env.level, np.float64)
-    kind = np.asarray(env.kind.cpu() if isinstance(env.kind, torch.Tensor) else env.kind)
+    level = env.level.cpu().numpy().astype(np.float64)
+    kind = env.kind.cpu().numpy()
     return {"mean_level": float(level.mean())} | {
         f"level/{k}": round(float(level[kind == i].mean()), 4)
         for i, k in enumerate(KINDS)

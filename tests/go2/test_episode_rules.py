@@ -1,5 +1,5 @@
-"""Episode rules of the π_loco environments: the command mix, the terrain curriculum (command odometry,
-the row-change rule) and their wiring in LocoEnv and TorchLocoEnv."""
+"""Episode rules of the π_loco environment: the command mix, the terrain curriculum (command odometry,
+the row-change rule) and their wiring in LocoEnv on both simulators."""
 
 from __future__ import annotations
 
@@ -10,14 +10,8 @@ import numpy as np
 import pytest
 import torch
 
-from leap.go2.env import (
-    CURRICULUM_MIN_WALK,
-    EnvConfig,
-    LocoEnv,
-    advance_command_odometry,
-    curriculum_moves,
-    env_kinds,
-)
+from leap.go2.env import EnvConfig, LocoEnv
+from leap.go2.rules import CURRICULUM_MIN_WALK, advance_command_odometry, curriculum_moves, env_kinds
 from leap.go2.terrain import KINDS, TerrainConfig
 
 needs_mujoco_warp = pytest.mark.skipif(
@@ -69,29 +63,18 @@ def test_curriculum_moves_rule():
 
 def _walk_and_reset(env, walked: np.ndarray, commanded: np.ndarray, fell: np.ndarray) -> np.ndarray:
     """Put each robot ``walked`` m from its spawn with ``commanded`` m of command odometry, then reset all."""
-    is_torch = isinstance(env.level, torch.Tensor)
-    if is_torch:
-        env.level = torch.full_like(env.level, 1)
-        spawn = env.spawn_xy.cpu().numpy()
-    else:
-        env.level[:] = 1
-        spawn = env.spawn_xy.copy()
+    env.level = torch.full_like(env.level, 1)
+    spawn = env.spawn_xy.cpu().numpy()
     q = env.sim.qpos.copy()
     q[:, 0] = spawn[:, 0] + walked
     q[:, 1] = spawn[:, 1]
     env.sim.set_state(np.arange(len(walked)), q, np.zeros((len(walked), 18)))
     odom = np.zeros((len(walked), 3))
     odom[:, 1] = commanded
-    if is_torch:
-        env.command_odom = torch.as_tensor(odom, dtype=torch.float32, device=env.device)
-        env._fell = torch.as_tensor(fell, device=env.device)
-        env.reset_envs(torch.ones(len(walked), dtype=torch.bool, device=env.device))
-        level, odom_after = env.level.cpu().numpy(), env.command_odom.cpu().numpy()
-    else:
-        env.command_odom = odom
-        env._fell = fell.copy()
-        env.reset_envs(np.arange(len(walked)))
-        level, odom_after = env.level, env.command_odom
+    env.command_odom = torch.as_tensor(odom, dtype=env.dtype, device=env.device)
+    env._fell = torch.as_tensor(fell, device=env.device)
+    env.reset_envs(torch.ones(len(walked), dtype=torch.bool, device=env.device))
+    level, odom_after = env.level.cpu().numpy(), env.command_odom.cpu().numpy()
     assert (odom_after == 0).all()
     return level
 
@@ -105,26 +88,25 @@ EXPECTED = [2, 0, 1, 1]  # up; down; fell (neither: 1.5 ≥ 0.9); too short to c
 
 
 def test_loco_env_moves_rows_on_reset():
-    """LocoEnv: the rows of reset envs follow curriculum_moves; step() integrates the command odometry."""
+    """LocoEnv (CpuSim): the rows of reset envs follow curriculum_moves; step() integrates the command odometry."""
     env = LocoEnv(EnvConfig(num_envs=4, nthread=1, terrain=TERRAIN, seed=1))
     try:
         np.testing.assert_array_equal(_walk_and_reset(env, *CASES), EXPECTED)
-        np.testing.assert_array_equal(env.kind, env_kinds(4))  # fixed_kinds: the rows stay per kind
+        np.testing.assert_array_equal(env.kind.numpy(), env_kinds(4))  # fixed_kinds: the rows stay per kind
         assert CURRICULUM_MIN_WALK <= CASES[0][0]
-        cmd = env.command.copy()
-        env.step(np.zeros((4, 12)))
-        np.testing.assert_allclose(env.command_odom, advance_command_odometry(np.zeros((4, 3)), cmd, env.dt))
+        cmd = env.command.clone()
+        env.step(torch.zeros(4, 12))
+        want = advance_command_odometry(torch.zeros(4, 3, dtype=torch.float64), cmd, env.dt)
+        torch.testing.assert_close(env.command_odom, want)
     finally:
         env.close()
 
 
 @pytest.mark.heavy
 @needs_mujoco_warp
-def test_torch_env_moves_rows_on_reset():
-    """TorchLocoEnv applies the same rule (warp:cpu)."""
-    from leap.go2.env_torch import TorchLocoEnv
-
-    env = TorchLocoEnv(EnvConfig(num_envs=4, device="warp:cpu", terrain=TERRAIN, seed=1))
+def test_warp_env_moves_rows_on_reset():
+    """LocoEnv on MuJoCo Warp applies the same rule (warp:cpu)."""
+    env = LocoEnv(EnvConfig(num_envs=4, device="warp:cpu", terrain=TERRAIN, seed=1))
     try:
         np.testing.assert_array_equal(_walk_and_reset(env, *CASES), EXPECTED)
         np.testing.assert_array_equal(env.kind.cpu().numpy(), env_kinds(4))
@@ -150,10 +132,10 @@ def test_mixed_kinds_draw_a_kind_at_every_reset():
     """fixed_kinds=False (the shipped policy's training): each reset draws the kind anew."""
     env = LocoEnv(EnvConfig(num_envs=8, nthread=1, terrain=TERRAIN, seed=2, fixed_kinds=False))
     try:
-        seen = [env.kind.copy()]
+        seen = [env.kind.numpy().copy()]
         for _ in range(5):
-            env.reset_envs(np.arange(8))
-            seen.append(env.kind.copy())
+            env.reset_envs(torch.ones(8, dtype=torch.bool))
+            seen.append(env.kind.numpy().copy())
         seen = np.stack(seen)
         assert (seen != seen[0]).any(axis=0).sum() >= 6  # almost every env changed kind at some reset
     finally:
@@ -161,22 +143,17 @@ def test_mixed_kinds_draw_a_kind_at_every_reset():
     fixed = LocoEnv(EnvConfig(num_envs=8, nthread=1, terrain=TERRAIN, seed=2))
     try:
         for _ in range(5):
-            fixed.reset_envs(np.arange(8))
-        np.testing.assert_array_equal(fixed.kind, env_kinds(8))
+            fixed.reset_envs(torch.ones(8, dtype=torch.bool))
+        np.testing.assert_array_equal(fixed.kind.numpy(), env_kinds(8))
     finally:
         fixed.close()
 
 
 def _command_mix(env, draws: int) -> np.ndarray:
-    is_torch = isinstance(env.command, torch.Tensor)
     out = []
     for _ in range(draws):
-        if is_torch:
-            env._sample_commands(torch.ones(env.cfg.num_envs, dtype=torch.bool, device=env.device))
-            out.append(env.command.cpu().numpy().copy())
-        else:
-            env._sample_commands(np.arange(env.cfg.num_envs))
-            out.append(env.command.copy())
+        env._sample_commands(torch.ones(env.cfg.num_envs, dtype=torch.bool, device=env.device))
+        out.append(env.command.cpu().numpy().copy())
     return np.concatenate(out)
 
 
@@ -202,6 +179,7 @@ def test_command_mix_stands_turns_and_walks():
     env = LocoEnv(EnvConfig(num_envs=4, nthread=1, terrain=TERRAIN, seed=2))
     try:
         _check_mix(_command_mix(env, 1500))
+        assert env.command.dtype == torch.float64
     finally:
         env.close()
     for bad in (
@@ -216,11 +194,9 @@ def test_command_mix_stands_turns_and_walks():
 
 @pytest.mark.heavy
 @needs_mujoco_warp
-def test_torch_env_command_mix():
-    """TorchLocoEnv draws the same mix (warp:cpu)."""
-    from leap.go2.env_torch import TorchLocoEnv
-
-    env = TorchLocoEnv(EnvConfig(num_envs=64, device="warp:cpu", terrain=TERRAIN, seed=2))
+def test_warp_env_command_mix():
+    """LocoEnv on MuJoCo Warp draws the same mix (warp:cpu)."""
+    env = LocoEnv(EnvConfig(num_envs=64, device="warp:cpu", terrain=TERRAIN, seed=2))
     try:
         _check_mix(_command_mix(env, 100))
     finally:

@@ -14,7 +14,7 @@ import torch
 
 from leap import constants as C
 from leap.go2.env import EnvConfig as LocoEnvConfig
-from leap.go2.env import LocoEnv, quat_to_matrix
+from leap.go2.env import LocoEnv
 from leap.go2.fullbody import (
     FullBodyNavEnv,
     LocoPolicy,
@@ -27,6 +27,7 @@ from leap.go2.fullbody import (
 )
 from leap.go2.model import HeightField
 from leap.go2.ppo import Actor
+from leap.go2.rules import quat_to_matrix
 from leap.go2.scan import actor_pattern, height_scan
 from leap.learn.env import NavEnv, TilePool, cpu_test_config
 from leap.learn.env.camera import camera_pose
@@ -170,9 +171,9 @@ def test_proprioception_equals_locoenvs():
     env = LocoEnv(
         LocoEnvConfig(num_envs=2, nthread=0), terrain=field, fixed_command=(0.5, 0.3), spawn=(0, 0, 0.4)
     )
-    obs, *_ = env.step(np.random.default_rng(0).normal(size=(2, 12)))
-    got = loco_proprio(env.sim.qpos, env.sim.qvel, env.action, env.command).astype(np.float32)
-    np.testing.assert_allclose(got, obs[:, :47], atol=1e-6)
+    obs, *_ = env.step(torch.as_tensor(np.random.default_rng(0).normal(size=(2, 12))))
+    got = loco_proprio(env.sim.qpos, env.sim.qvel, env.action.numpy(), env.command.numpy()).astype(np.float32)
+    np.testing.assert_allclose(got, obs[:, :47].numpy(), atol=1e-6)
     env.close()
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from leap.go2 import rewards as R
-from leap.go2.env import is_fall, quat_to_matrix
+from leap.go2.rules import is_fall, quat_to_matrix
 
 
 def test_tracking_kernels():

@@ -25,15 +25,17 @@ def test_env_step_contract():
     env = LocoEnv(EnvConfig(num_envs=2, nthread=0, terrain=TINY_TERRAIN))
     assert env.obs.shape == (2, ACTOR_OBS_DIM) and env.critic_obs.shape == (2, CRITIC_OBS_DIM)
     with pytest.raises(ValueError, match="action"):
-        env.step(np.zeros((2, 11)))
+        env.step(torch.zeros(2, 11))
+    with pytest.raises(ValueError, match="action"):
+        env.step(np.zeros((2, 12)))  # a tensor, not an array
     q = env.sim.qpos.copy()
     q[1, 3:7] = [0.0, 1.0, 0.0, 0.0]  # upside down
     env.sim.set_state(np.array([1]), q[1:], np.zeros((1, 18)))
-    obs, cobs, reward, done, info = env.step(np.zeros((2, 12)))
+    obs, cobs, reward, done, info = env.step(torch.zeros(2, 12))
     assert info["fall"].tolist() == [False, True] and done[1]
     assert reward[1] < reward[0]
     assert env.step_count[1] == 0  # reset
-    assert np.isfinite(obs).all() and np.isfinite(cobs).all()
+    assert torch.isfinite(obs).all() and torch.isfinite(cobs).all()
     env.close()
 
 

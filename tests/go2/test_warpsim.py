@@ -12,6 +12,7 @@ import copy
 import mujoco
 import numpy as np
 import pytest
+import torch
 
 pytest.importorskip("mujoco_warp")
 wp = pytest.importorskip("warp")
@@ -264,14 +265,14 @@ def test_loco_env_runs_on_warp_cpu():
         env = LocoEnv(cfg)
     assert not [w for w in seen if "margin" in str(w.message)]  # the shipped go2.xml has margin 0
     assert isinstance(env.sim, WarpSim)
-    obs, cobs, reward, done, info = env.step(np.zeros((2, 12)))
-    assert obs.shape == (2, 66) and cobs.shape == (2, 190) and np.isfinite(reward).all() and not done.any()
+    obs, cobs, reward, done, info = env.step(torch.zeros(2, 12))
+    assert obs.shape == (2, 66) and cobs.shape == (2, 190) and torch.isfinite(reward).all() and not done.any()
     q = env.sim.qpos.copy()
     q[1, 3:7] = [0.0, 1.0, 0.0, 0.0]  # upside down
     env.sim.set_state(np.array([1]), q[1:], np.zeros((1, 18)))
-    obs, cobs, reward, done, info = env.step(np.zeros((2, 12)))
+    obs, cobs, reward, done, info = env.step(torch.zeros(2, 12))
     assert info["fall"].tolist() == [False, True] and done[1] and env.step_count[1] == 0
-    assert np.isfinite(obs).all() and np.isfinite(cobs).all()
+    assert torch.isfinite(obs).all() and torch.isfinite(cobs).all()
     env.close()
 
 

@@ -1,7 +1,7 @@
-"""The device-resident π_loco environment (TorchLocoEnv) against the NumPy one (LocoEnv), on Warp's CPU device.
+"""The π_loco environment (LocoEnv) on both simulators: CPU MuJoCo and MuJoCo Warp on Warp's CPU device.
 
-The quick tests compare the torch twins (rewards, scans, heightmap lookups, rotations, fall) with the
-NumPy functions on random inputs and need no Warp kernels. The ``heavy`` ones step MuJoCo Warp on
+The quick tests compare the torch and NumPy bodies of the rules (rewards, scans, heightmap lookups,
+rotations, fall) on random inputs, and step LocoEnv on CpuSim. The ``heavy`` ones step MuJoCo Warp on
 Warp's CPU device (first kernel compile ≈ 40 s per machine, cached in ~/.cache/warp afterwards).
 """
 
@@ -16,8 +16,9 @@ import torch
 
 from leap.go2 import rewards as R
 from leap.go2 import scan
-from leap.go2.env import EnvConfig, LocoEnv, is_fall, quat_to_matrix
+from leap.go2.env import EnvConfig, LocoEnv
 from leap.go2.model import STAND_POSE, HeightField, height_at_torch
+from leap.go2.rules import is_fall, quat_to_matrix
 from leap.go2.terrain import TerrainConfig
 
 TINY_TERRAIN = TerrainConfig(levels=1, patch=4.0, resolution=0.1)
@@ -145,19 +146,64 @@ def test_rotation_and_fall_torch_equal_numpy():
     assert _np(is_fall(_t(g), _t(force), _t(weight))).tolist() == is_fall(g, force, weight).tolist()
 
 
-def test_cpu_device_is_refused():
-    """TorchLocoEnv needs a Warp simulator: device 'cpu' is a ValueError naming config.device."""
-    from leap.go2.env_torch import TorchLocoEnv
+def test_cpu_env_is_float64_on_the_cpu_device():
+    """On CpuSim the env's tensors are float64 CPU tensors and the observations float32; a step time-out
+    reports the critic observation of the state it reached (before the reset) for the bootstrap."""
+    env = LocoEnv(dataclasses.replace(_fixed_config(2, "cpu"), episode_s=0.06))
+    assert env.dtype == torch.float64 and env.host_reads and env.device == torch.device("cpu")
+    assert env.obs.dtype == torch.float32 and env.critic_obs.dtype == torch.float32
+    assert env.command.dtype == torch.float64 and env.base_frame()["pos"].dtype == torch.float64
+    for _ in range(2):
+        _, cobs, reward, done, info = env.step(torch.zeros(2, 12))
+        assert not done.any() and torch.equal(info["final_critic_obs"], cobs)
+    _, cobs, reward, done, info = env.step(torch.zeros(2, 12))
+    assert done.all() and info["time_out"].all() and not info["fall"].any()
+    assert not torch.equal(info["final_critic_obs"], cobs)  # the respawned robots observe afresh
+    b = info["base"]
+    np.testing.assert_allclose(info["final_critic_obs"][:, :3], b["v_body"].float())
+    assert reward.dtype == torch.float64 and (env.step_count == 0).all()
+    env.close()
 
-    with pytest.raises(ValueError, match=r"config\.device"):
-        TorchLocoEnv(EnvConfig(num_envs=2, terrain=TINY_TERRAIN))
+
+def test_cpu_masked_writes_equal_indexed_writes(flat_model):
+    """CpuSim.set_state_where/set_params_where write exactly what set_state/set_params write."""
+    from leap.go2.sim import CpuSim
+
+    a, b = CpuSim(flat_model, 3, nthread=0), CpuSim(flat_model, 3, nthread=0)
+    rng = np.random.default_rng(4)
+    q, v = rng.normal(size=(3, 19)), rng.normal(size=(3, 18))
+    fr, mo, ms = rng.uniform(0.4, 1.2, 3), rng.uniform(-1, 2, 3), rng.uniform(0.9, 1.1, 3)
+    idx = np.array([0, 2])
+    a.set_state(idx, q[idx], v[idx])
+    a.set_params(idx, friction=fr[idx], mass_offset=mo[idx], motor_strength=ms[idx])
+    mask = torch.tensor([True, False, True])
+    t64 = torch.from_numpy
+    b.set_state_where(mask, t64(q), t64(v))
+    b.set_params_where(mask, friction=t64(fr), mass_offset=t64(mo), motor_strength=t64(ms))
+    assert np.array_equal(a.state, b.state)
+    for ma, mb in zip(a.models, b.models, strict=True):
+        for k in (
+            "geom_friction",
+            "body_mass",
+            "actuator_gainprm",
+            "actuator_biasprm",
+            "actuator_forcerange",
+        ):
+            assert np.array_equal(getattr(ma, k), getattr(mb, k)), k
+    assert torch.equal(b.torch["qpos"], t64(b.qpos))
+    ctrl = torch.as_tensor(np.tile(STAND_POSE, (3, 1)))
+    sd = b.step_torch(ctrl, 4)
+    assert sd.shape == (4, 3, 45) and sd.dtype == torch.float64
+    np.testing.assert_array_equal(sd.transpose(0, 1).numpy(), a.step(np.tile(STAND_POSE, (3, 1)), 4))
+    b.check_overflow()  # nothing to check on CPU MuJoCo
 
 
-def _fixed_config(n: int) -> EnvConfig:
-    """Warp-CPU config with every randomisation range collapsed to one value."""
+def _fixed_config(n: int, device: str = "warp:cpu") -> EnvConfig:
+    """A config with every randomisation range collapsed to one value."""
     return EnvConfig(
         num_envs=n,
-        device="warp:cpu",
+        device=device,
+        nthread=0,
         terrain=TINY_TERRAIN,
         friction_range=(0.8, 0.8),
         mass_offset_range=(0.5, 0.5),
@@ -175,14 +221,12 @@ def _flip(env, i: int) -> None:
 
 @pytest.mark.heavy
 @needs_mujoco_warp
-def test_torch_env_equals_numpy_env_step_for_step():
-    """Same obs, critic obs, rewards, dones and falls as LocoEnv over 10 steps with a forced fall and reset."""
-    from leap.go2.env_torch import TorchLocoEnv
-
+def test_warp_env_equals_cpu_env_step_for_step():
+    """LocoEnv on MuJoCo Warp (float32) gives the same obs, critic obs, rewards, dones and falls as on
+    CPU MuJoCo (float64) over 10 steps with a forced fall and reset."""
     n = 3
-    cfg = _fixed_config(n)
-    ref = LocoEnv(cfg, fixed_command=(0.6, 0.3), spawn=FLAT_CENTRE)
-    env = TorchLocoEnv(cfg, fixed_command=(0.6, 0.3), spawn=FLAT_CENTRE)
+    ref = LocoEnv(_fixed_config(n, "cpu"), fixed_command=(0.6, 0.3), spawn=FLAT_CENTRE)
+    env = LocoEnv(_fixed_config(n), fixed_command=(0.6, 0.3), spawn=FLAT_CENTRE)
     np.testing.assert_allclose(_np(env.obs), ref.obs, atol=1e-4)
     np.testing.assert_allclose(_np(env.critic_obs), ref.critic_obs, atol=1e-4)
     rng = np.random.default_rng(3)
@@ -192,21 +236,22 @@ def test_torch_env_equals_numpy_env_step_for_step():
             _flip(ref, 1)
             _flip(env, 1)
         a = rng.normal(0, 0.5, (n, 12))
-        o1, c1, r1, d1, i1 = ref.step(a)
+        o1, c1, r1, d1, i1 = (_np(x) if isinstance(x, torch.Tensor) else x for x in ref.step(_t(a)))
+        i1 = {k: _np(v) if isinstance(v, torch.Tensor) else v for k, v in i1.items()}
+        i1["terms"] = {k: _np(v) for k, v in i1["terms"].items()}
         o2, c2, r2, d2, i2 = env.step(_t(a))
         assert o2.shape == (n, 66) and c2.shape == (n, 190) and o2.dtype == torch.float32
         np.testing.assert_array_equal(_np(d2), d1, err_msg=f"step {t}")
         np.testing.assert_array_equal(_np(i2["fall"]), i1["fall"])
         np.testing.assert_array_equal(_np(i2["time_out"]), i1["time_out"])
-        # (LocoEnv's info["contact"] aliases its gait memory, which a reset sets to True: compare the others)
-        np.testing.assert_array_equal(_np(i2["contact"])[~d1], i1["contact"][~d1])
+        np.testing.assert_array_equal(_np(i2["contact"]), i1["contact"])
         np.testing.assert_allclose(_np(o2), o1, atol=5e-4, rtol=0, err_msg=f"step {t}")
         np.testing.assert_allclose(_np(c2), c1, atol=5e-4, rtol=0, err_msg=f"step {t}")
         np.testing.assert_allclose(_np(r2), r1, atol=1e-5, rtol=0, err_msg=f"step {t}")
         for k, v in i1["terms"].items():
             np.testing.assert_allclose(_np(i2["terms"][k]), v, atol=1e-3, rtol=1e-3, err_msg=f"{k} step {t}")
-        np.testing.assert_array_equal(_np(env.step_count), ref.step_count)
-        np.testing.assert_allclose(_np(env.command_odom), ref.command_odom, atol=1e-5)
+        np.testing.assert_array_equal(_np(env.step_count), _np(ref.step_count))
+        np.testing.assert_allclose(_np(env.command_odom), _np(ref.command_odom), atol=1e-5)
         falls.append(i1["fall"].copy())
     assert np.array(falls)[:, 1].any() and not np.array(falls)[:, [0, 2]].any()  # the flip was a fall
     stats = env.pop_episode_stats()
@@ -221,9 +266,7 @@ def test_torch_env_equals_numpy_env_step_for_step():
 @needs_mujoco_warp
 def test_reset_writes_only_the_reset_worlds():
     """reset_envs(mask) changes the masked worlds' sim state, DR rows and env state; the others stay bit-identical."""
-    from leap.go2.env_torch import TorchLocoEnv
-
-    env = TorchLocoEnv(EnvConfig(num_envs=4, device="warp:cpu", terrain=TINY_TERRAIN, seed=5))
+    env = LocoEnv(EnvConfig(num_envs=4, device="warp:cpu", terrain=TINY_TERRAIN, seed=5))
     with pytest.raises(ValueError, match="action"):
         env.step(torch.zeros(4, 11))
     for _ in range(3):
@@ -256,7 +299,7 @@ def test_reset_writes_only_the_reset_worlds():
     for k, v in env_before.items():
         assert torch.equal(getattr(env, k)[keep], v[keep]), k
     assert (env.step_count[mask] == 0).all() and not torch.equal(env.params[mask], env_before["params"][mask])
-    # spawns follow LocoEnv's rule: patch centre of (level, kind) + U[±0.2 m]² (exactly the centre on planks)
+    # spawns follow the rule: patch centre of (level, kind) + U[±0.2 m]² (exactly the centre on planks)
     centre = env.loco_terrain.patch_centre(_np(env.level), _np(env.kind))
     off = np.abs(_np(env.spawn_xy) - centre)
     planks = _np(env.kind) == 2
@@ -286,10 +329,8 @@ def test_overflow_is_accumulated_and_raised_by_check():
 @needs_mujoco_warp
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA (sync debug mode)")
 def test_step_has_no_host_sync_on_cuda():
-    """Under torch.cuda.set_sync_debug_mode('error'), TorchLocoEnv.step runs (no synchronising torch op)."""
-    from leap.go2.env_torch import TorchLocoEnv
-
-    env = TorchLocoEnv(EnvConfig(num_envs=4, device="warp:cuda:0", terrain=TINY_TERRAIN))
+    """Under torch.cuda.set_sync_debug_mode('error'), LocoEnv.step on Warp runs (no synchronising torch op)."""
+    env = LocoEnv(EnvConfig(num_envs=4, device="warp:cuda:0", terrain=TINY_TERRAIN))
     a = torch.zeros(4, 12, device=env.device)
     env.step(a)  # first call: graph capture outside the check
     torch.cuda.set_sync_debug_mode("error")
@@ -303,8 +344,8 @@ def test_step_has_no_host_sync_on_cuda():
 
 @pytest.mark.heavy
 @needs_mujoco_warp
-def test_train_one_iteration_with_torch_env(tmp_path):
-    """train() on warp:cpu uses TorchLocoEnv: one iteration, the usual log keys; resume restores levels and RNG."""
+def test_train_one_iteration_on_warp(tmp_path):
+    """train() on warp:cpu: one iteration, the usual log keys; resume restores levels and RNG."""
     from leap.go2.train import preset, train
     from leap.learn.checkpoint import load_checkpoint
 
@@ -321,7 +362,7 @@ def test_train_one_iteration_with_torch_env(tmp_path):
     }
     assert keys <= set(rec) and rec["iteration"] == 1 and rec["total_steps"] == 4 * 8
     ckpt = load_checkpoint(tmp_path / "run" / "checkpoint.pt")
-    assert ckpt["env_torch_rng"] is not None and ckpt["np_rng"] is None and len(ckpt["levels"]) == 4
+    assert ckpt["env_rng"] is not None and len(ckpt["levels"]) == 4
     rec2 = train(dataclasses.replace(cfg, iterations=2))
     assert rec2["iteration"] == 2
 
@@ -329,11 +370,9 @@ def test_train_one_iteration_with_torch_env(tmp_path):
 @pytest.mark.heavy
 @needs_mujoco_warp
 def test_step_reads_nothing_back_to_the_host(monkeypatch):
-    """TorchLocoEnv.step (with resets and resampling) calls no host-reading tensor method and no boolean-mask
-    indexing: the CPU stand-in for CUDA's sync check (they raise here while step runs)."""
-    from leap.go2.env_torch import TorchLocoEnv
-
-    env = TorchLocoEnv(dataclasses.replace(_fixed_config(2), command_resample_s=0.02, episode_s=0.06))
+    """LocoEnv.step on Warp (with resets and resampling) calls no host-reading tensor method and no
+    boolean-mask indexing: the CPU stand-in for CUDA's sync check (they raise here while step runs)."""
+    env = LocoEnv(dataclasses.replace(_fixed_config(2), command_resample_s=0.02, episode_s=0.06))
     env.step(torch.zeros(2, 12))  # first call records the physics graph
 
     def forbidden(name):
