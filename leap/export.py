@@ -696,7 +696,7 @@ def write_loco_onnx(
     opset: int = DEFAULT_OPSET,
     exporter: str = "torchscript",
 ) -> dict[str, Any]:
-    """Export π_loco's actor (``leap.go2.ppo.Actor``) to ``dst`` (+ its JSON sidecar); returns the metadata."""
+    """Export π_loco's actor (``leap.go2.policy.Actor``) to ``dst`` (+ its JSON sidecar); returns the metadata."""
     return write_onnx(
         LocoActor(actor),
         loco_sample_inputs(2, seed=0, actor=actor),

@@ -112,7 +112,7 @@ def _train_config(
     if entropy_coef is not None:
         if not entropy_coef >= 0:
             raise ValueError(f"--entropy-coef must be ≥ 0, got {entropy_coef}")
-        over["ppo"] = dataclasses.replace(cfg.ppo, entropy_coef=entropy_coef)
+        over["ppo"] = dataclasses.replace(cfg.ppo, entropy_coef=entropy_coef, entropy_coef_final=entropy_coef)
     env_over: dict = {"seed": seed}
     if num_envs:
         env_over["num_envs"] = num_envs

@@ -33,7 +33,7 @@ import torch
 from leap._io import atomic_output, write_text_atomic
 from leap.go2.env import EnvConfig, LocoEnv
 from leap.go2.model import HeightField
-from leap.go2.ppo import Actor
+from leap.go2.policy import Actor
 from leap.go2.terrain import TerrainConfig, single_patch
 from leap.go2.train import POLICY_FORMAT, policy_file_state
 from leap.learn.checkpoint import CheckpointError, error_line, read_file
@@ -91,7 +91,8 @@ def _checkpoint_as_policy(state: dict[str, Any]) -> dict[str, Any]:
     cfg = state["config"]  # dataclasses.asdict of the run's TrainConfig
     return policy_file_state(
         {k.removeprefix("actor."): v for k, v in state["policy"].items() if k.startswith("actor.")},
-        actor_hidden=cfg["ppo"]["actor_hidden"],
+        # (the network sizes moved from the "ppo" to the "policy" section of the config)
+        actor_hidden=cfg["policy" if "policy" in cfg else "ppo"]["actor_hidden"],
         action_scale=cfg["env"]["action_scale"],
         record={"iteration": state["iteration"], "total_steps": state["total_steps"]},
     )

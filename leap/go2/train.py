@@ -11,6 +11,13 @@ Presets (:func:`preset`): ``smoke`` (4 envs, 1 iteration: CLI test), ``cpu`` (64
 2-core box, [256, 128, 64] MLPs), ``gpu`` (4096 envs on MuJoCo Warp on CUDA, ``device='warp:cuda:0'``,
 rsl_rl's [512, 256, 128]).
 
+PPO is navigation's (:class:`leap.learn.ppo.PPO` on a :class:`leap.learn.storage.RolloutStorage`) with
+rsl_rl's hyper-parameters (:func:`loco_ppo`) and π_loco's MLP actor-critic (:mod:`leap.go2.policy`):
+the same GAE, surrogate and value clipping, the same KL-adaptive learning-rate rule, the same
+:class:`leap.learn.ppo.NonFiniteLossError`, and the same time-out rule: a time-out (episode length
+reached, or the base left the map) is a truncation, bootstrapped as r_t ← r_t + γ·V(final critic
+observation), the state the step reached before the reset; a fall terminates.
+
 Environment: :class:`leap.go2.env.LocoEnv` on the simulator ``cfg.env.device`` names (CPU MuJoCo or
 MuJoCo Warp). Observations, rewards and resets stay on the simulator's device and the rollout loop
 makes no host round trip: tracking errors, falls and episode statistics accumulate on the device and
@@ -35,11 +42,53 @@ import torch
 
 from leap._io import remove_stale_temps, truncate_jsonl
 from leap.go2.env import ACTOR_OBS_DIM, CRITIC_OBS_DIM, EnvConfig, LocoEnv
-from leap.go2.ppo import PPO, ActorCritic, PPOConfig
+from leap.go2.policy import ActorCritic, PolicyConfig
 from leap.go2.terrain import KINDS, TerrainConfig
 from leap.learn.checkpoint import CheckpointError, error_line, load_checkpoint, save_checkpoint
+from leap.learn.ppo import PPO, PPOConfig
+from leap.learn.storage import RolloutStorage
 
 POLICY_FORMAT = "leap-go2-policy-v1"
+
+
+LOG_PPO_KEYS = {
+    "policy_loss": "surrogate",
+    "value_loss": "value_loss",
+    "entropy": "entropy",
+    "kl": "approx_kl",
+    "clip_fraction": "clip_fraction",
+    "grad_norm": "grad_norm",
+    "explained_variance": "explained_variance",
+    "lr": "lr_end",
+    "action_std": "action_std",
+}
+"""train_log.jsonl key → :meth:`leap.learn.ppo.PPO.update` statistic (``lr``: the actor's learning rate
+after the update, where the adaptive schedule left it)."""
+
+
+def loco_ppo(*, entropy_coef: float = 0.01, **overrides: Any) -> PPOConfig:
+    """π_loco's PPO hyper-parameters: rsl_rl's defaults for legged robots (IsaacLab
+    ``UnitreeGo2RoughPPORunnerCfg``) on the shared :class:`leap.learn.ppo.PPO`: γ = 0.99, λ = 0.95,
+    clip 0.2, 5 epochs × 4 mini-batches, value loss coefficient 1.0 (clipped), Adam lr 1e−3 with the
+    KL-adaptive schedule (target KL 0.01; it steers the actor only), grad-norm clip 1.0, and a constant
+    entropy bonus ``entropy_coef`` (rsl_rl's 0.01). ``overrides`` replace other PPOConfig fields."""
+    base = {
+        "epochs": 5,
+        "minibatches": 4,
+        "gamma": 0.99,
+        "lam": 0.95,
+        "lr": 1e-3,
+        "lr_schedule": "adaptive",
+        "desired_kl": 0.01,
+        "value_coef": 1.0,
+        "clip": 0.2,
+        "max_grad_norm": 1.0,
+        "entropy_coef": entropy_coef,
+        "entropy_coef_final": entropy_coef,
+    }
+    return PPOConfig(**(base | overrides))
+
+
 _CHECKPOINT_KEYS = ("policy", "optimizer", "lr", "iteration", "total_steps", "wall_s", "levels", "torch_rng")
 """What a train-loco checkpoint holds (a resume reads them all)."""
 
@@ -50,8 +99,12 @@ class TrainConfig:
 
     env: EnvConfig = field(default_factory=EnvConfig)
     """Environment settings."""
-    ppo: PPOConfig = field(default_factory=PPOConfig)
-    """PPO hyper-parameters."""
+    ppo: PPOConfig = field(default_factory=lambda: loco_ppo())
+    """PPO hyper-parameters (:func:`loco_ppo`: rsl_rl's recipe)."""
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    """Network sizes and initial action std."""
+    steps_per_env: int = 24
+    """Rollout length per environment per iteration."""
     iterations: int = 1000
     """Total PPO iterations of the run (counting resumed ones)."""
     time_budget_s: float = math.inf
@@ -77,9 +130,9 @@ def preset(name: Literal["smoke", "cpu", "gpu"], **overrides: Any) -> TrainConfi
     if name == "smoke":
         cfg = TrainConfig(
             env=EnvConfig(num_envs=4, nthread=1, terrain=TerrainConfig(levels=2, patch=4.0)),
-            ppo=PPOConfig(
-                steps_per_env=8, actor_hidden=(32, 32), critic_hidden=(32, 32), minibatches=2, epochs=1
-            ),
+            ppo=loco_ppo(minibatches=2, epochs=1),
+            policy=PolicyConfig(actor_hidden=(32, 32), critic_hidden=(32, 32)),
+            steps_per_env=8,
             iterations=1,
             save_every=1,
             out="out/go2/smoke",
@@ -89,7 +142,8 @@ def preset(name: Literal["smoke", "cpu", "gpu"], **overrides: Any) -> TrainConfi
             env=EnvConfig(num_envs=64, nthread=2, episode_s=10.0),
             # Entropy bonus ¼ of rsl_rl's: with 3 k-sample batches the noisy policy gradient lost to the
             # (noise-free) entropy gradient and the action std rose 1.0 → 1.6 over 15 M samples (docs/go2.md).
-            ppo=PPOConfig(actor_hidden=(256, 128, 64), critic_hidden=(256, 128, 64), entropy_coef=0.0025),
+            ppo=loco_ppo(entropy_coef=0.0025),
+            policy=PolicyConfig(actor_hidden=(256, 128, 64), critic_hidden=(256, 128, 64)),
             iterations=100000,
             save_every=5,
             out="out/go2/loco",
@@ -100,7 +154,7 @@ def preset(name: Literal["smoke", "cpu", "gpu"], **overrides: Any) -> TrainConfi
             # Entropy bonus ¼ of rsl_rl's here too: the first CUDA run (session 7, 97 M samples at 0.01)
             # saw the action std rise 0.9 → 2.4 after 10 M samples and the mean step reward fall from
             # its peak at 40 M (docs/go2.md).
-            ppo=PPOConfig(entropy_coef=0.0025),
+            ppo=loco_ppo(entropy_coef=0.0025),
             device="cuda",
             torch_threads=4,
             iterations=3000,
@@ -143,7 +197,7 @@ def export_policy(
         path,
         policy_file_state(
             policy.actor.state_dict(),
-            actor_hidden=config.ppo.actor_hidden,
+            actor_hidden=config.policy.actor_hidden,
             action_scale=config.env.action_scale,
             record=record,
         ),
@@ -221,8 +275,16 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
                 f"{missing}); move it away or pick another --out"
             )
     env = LocoEnv(cfg.env)
-    policy = ActorCritic(ACTOR_OBS_DIM, CRITIC_OBS_DIM, 12, cfg.ppo).to(device)
-    ppo = PPO(policy, cfg.ppo)
+    policy = ActorCritic(ACTOR_OBS_DIM, CRITIC_OBS_DIM, 12, cfg.policy).to(device)
+    ppo = PPO(policy, cfg.ppo, num_iterations=max(cfg.iterations, 1))
+    T, N = cfg.steps_per_env, cfg.env.num_envs
+    storage = RolloutStorage(
+        num_steps=T,
+        num_envs=N,
+        obs_shapes={"actor": (ACTOR_OBS_DIM,), "critic": (CRITIC_OBS_DIM,)},
+        action_dim=12,
+        device=device,
+    )
     it, total_steps, wall = 0, 0, 0.0
     torch.manual_seed(cfg.seed)
     if state is not None:
@@ -241,7 +303,7 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
                 f"cannot resume from {str(ckpt_path)!r}: its policy does not fit this run "
                 f"({error_line(e)}); pick another --out"
             ) from None
-        ppo.lr = state["lr"]
+        ppo.adaptive_lr = float(state["lr"])
         it, total_steps, wall = state["iteration"], state["total_steps"], state["wall_s"]
         if len(state["levels"]) == cfg.env.num_envs:
             env.level = torch.as_tensor(np.asarray(state["levels"]), dtype=torch.int64, device=env.device)
@@ -267,7 +329,7 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
             {
                 "policy": policy.state_dict(),
                 "optimizer": ppo.optimizer.state_dict(),
-                "lr": ppo.lr,
+                "lr": ppo.adaptive_lr,
                 "iteration": it,
                 "total_steps": total_steps,
                 "wall_s": wall + time.monotonic() - t_start,
@@ -281,45 +343,37 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
 
     while it < cfg.iterations and time.monotonic() - t_invocation < cfg.time_budget_s:
         t_iter = time.monotonic()
-        T, N = cfg.ppo.steps_per_env, cfg.env.num_envs
-        buf = {
-            k: []
-            for k in ("obs", "critic_obs", "actions", "mu", "sigma", "log_prob", "values", "rewards", "dones")
-        }
         stats_acc = RolloutStats(env.device)
+        storage.clear()
         # No torch.distributions checks either (on a GPU they synchronise every step).
         with torch.no_grad(), _no_distribution_validation():
             for _ in range(T):
                 dist = policy.dist(obs)
                 action = dist.sample()
-                value = policy.value(cobs)
+                storage.add_action(
+                    {"actor": obs, "critic": cobs}, action, dist.log_prob(action).sum(-1), policy.value(cobs)
+                )
                 nobs, ncobs, reward, done, info = env.step(action.to(env.device))
-                reward_t = reward.to(device).float()
-                time_out = (info["time_out"] & ~info["fall"]).to(device).float()
-                reward_t = reward_t + cfg.ppo.gamma * value * time_out  # bootstrap truncated episodes
-                for k, v in (
-                    ("obs", obs),
-                    ("critic_obs", cobs),
-                    ("actions", action),
-                    ("mu", dist.mean),
-                    ("sigma", dist.stddev),
-                    ("log_prob", dist.log_prob(action).sum(-1)),
-                    ("values", value),
-                    ("rewards", reward_t),
-                    ("dones", done.to(device).float()),
-                ):
-                    buf[k].append(v)
+                # A time-out is a truncation: the storage adds γ·V(final critic obs), the state reached
+                # before the reset (leap.learn.storage); a fall terminates.
+                final_values = policy.value(info["final_critic_obs"].to(device))
+                storage.add_outcome(
+                    reward.to(device),
+                    info["fall"].to(device),
+                    info["time_out"].to(device),
+                    final_values,
+                    gamma=cfg.ppo.gamma,
+                )
                 # after a reset the command of reset envs is new; done envs are left out
                 stats_acc.add(info["base"], env.command, done, info)
                 obs, cobs = nobs.to(device), ncobs.to(device)
-            last_value = policy.value(cobs)
+            storage.compute_returns(policy.value(cobs), gamma=cfg.ppo.gamma, lam=cfg.ppo.lam)
         err_v, err_w, falls, dones_n, ep_stats = stats_acc.read(env)  # on the device: one sync
-        batch = {k: torch.stack(v) for k, v in buf.items()} | {"last_value": last_value}
-        stats = ppo.update(batch)
-        # Normaliser statistics are frozen during a rollout and its update (so the stored μ, σ and
-        # log-probabilities match what the update recomputes: KL starts at exactly 0), then folded in.
-        policy.actor.norm.update(batch["obs"].flatten(0, 1))
-        policy.critic_norm.update(batch["critic_obs"].flatten(0, 1))
+        stats = ppo.update(storage, it)
+        # Normaliser statistics are frozen during a rollout and its update (so the stored log-probabilities
+        # match what the update recomputes: the first ratio is exactly 1), then folded in.
+        policy.actor.norm.update(storage.obs["actor"].flatten(0, 1))
+        policy.critic_norm.update(storage.obs["critic"].flatten(0, 1))
         it += 1
         total_steps += T * N
         record = {
@@ -327,13 +381,13 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
             "total_steps": total_steps,
             "wall_s": round(wall + time.monotonic() - t_start, 1),
             "iter_s": round(time.monotonic() - t_iter, 2),
-            "mean_step_reward": float(batch["rewards"].mean()),
+            "mean_step_reward": float(storage.rewards.mean()),
             "track_err_v": err_v,
             "track_err_yaw_rate": err_w,
             "falls_per_step": falls / (T * N),
             "episodes_done": dones_n,
             **level_stats(env),
-            **{k: round(v, 5) for k, v in stats.items()},
+            **{k: round(stats[v], 5) for k, v in LOG_PPO_KEYS.items()},
             **{f"ep/{k}": round(float(np.mean(v)), 5) for k, v in ep_stats.items()},
         }
         if log:

@@ -14,7 +14,9 @@ with r = π(a|s)/π_old(a|s) and per-minibatch normalised advantages Â::
     L_V    = mean(max((V − R)², (V_clip − R)²))          # value clipping (same ε)
     H      = mean(entropy)                                 # controlled action channels only
 
-Adam with gradient-norm clip 0.2. Schedules are linear in the training progress
+Adam with gradient-norm clip 0.2 (one parameter group; a policy with an ``optimizer_groups()``
+method gets one group per entry, and the learning-rate schedule then steers only the groups it marks
+as scheduled: π_loco's critic keeps its learning rate while the actor's adapts). Schedules are linear in the training progress
 p = iteration / (num_iterations − 1) ∈ [0, 1], so the first iteration uses the start value and
 the last exactly the end value: lr 5e-4 → 0, entropy coefficient 0.01 → −0.005. The iteration
 counts over the whole budget the run trains (``leap-train --total-steps``), a warm start's steps
@@ -24,6 +26,13 @@ rate by rsl_rl's KL-adaptive rule: after each minibatch, lr ÷ 1.5 when its appr
 
 After every optimiser step the policy's log-std is projected into its bounds
 (``ActorCritic.project_log_std_``).
+
+The policy is anything with this interface (:class:`leap.learn.policy.ActorCritic` for navigation,
+:class:`leap.go2.policy.ActorCritic` for π_loco): ``forward(obs) → (mean, value)`` on the storage's
+observation dict, ``log_prob_entropy(mean, actions)``, ``std()``, ``action_mask`` (the channels it
+controls), ``project_log_std_()`` and ``parameters()``.
+
+Time-outs are bootstrapped in the rollout storage (:mod:`leap.learn.storage`): r_t ← r_t + γ·V(final_obs_t).
 
 Diagnostics: approx-KL = mean((r − 1) − log r) (an unbiased, non-negative estimator of
 KL(π_old‖π), Schulman 2020, as in CleanRL), clip fraction = mean(|r − 1| > ε) and the explained
@@ -160,7 +169,13 @@ class PPO:
         self.dist_info = dist_info or DistInfo()
         self.autocast_dtype = autocast_dtype
         self.params = [p for p in policy.parameters() if p.requires_grad]
-        self.optimizer = torch.optim.Adam(self.params, lr=config.lr)
+        groups = policy.optimizer_groups() if hasattr(policy, "optimizer_groups") else [(self.params, True)]
+        self.optimizer = torch.optim.Adam([{"params": list(p)} for p, _ in groups], lr=config.lr)
+        self.scheduled_groups = [i for i, (_, scheduled) in enumerate(groups) if scheduled]
+        """Indices of the optimiser's parameter groups whose learning rate follows the schedule (the
+        others keep ``config.lr``)."""
+        if not self.scheduled_groups:
+            raise ValueError("optimizer_groups() must mark at least one group as scheduled")
         self.adaptive_lr = config.lr
         """The KL-adaptive learning rate (``lr_schedule = "adaptive"``), carried across iterations."""
 
@@ -181,8 +196,11 @@ class PPO:
             self.adaptive_lr = max(ADAPTIVE_LR_RANGE[0], self.adaptive_lr / 1.5)
         elif 0.0 < kl < 0.5 * target:
             self.adaptive_lr = min(ADAPTIVE_LR_RANGE[1], self.adaptive_lr * 1.5)
-        for group in self.optimizer.param_groups:
-            group["lr"] = self.adaptive_lr
+        self._set_lr(self.adaptive_lr)
+
+    def _set_lr(self, lr: float) -> None:
+        for i in self.scheduled_groups:
+            self.optimizer.param_groups[i]["lr"] = lr
 
     def autocast(self) -> contextlib.AbstractContextManager:
         """Autocast context for the forward pass (no-op when ``autocast_dtype`` is None)."""
@@ -240,8 +258,7 @@ class PPO:
         """
         c = self.config
         lr, ent_coef = self.schedules(iteration)
-        for group in self.optimizer.param_groups:
-            group["lr"] = lr
+        self._set_lr(lr)
         names = ("loss", "surrogate", "value_loss", "entropy", "approx_kl", "clip_fraction", "grad_norm")
         sums = torch.zeros(len(names), device=storage.device)
         count = 0
@@ -275,7 +292,7 @@ class PPO:
             action_std = float(self.policy.std()[mask].mean())
         stats.update(
             lr=lr,
-            lr_end=float(self.optimizer.param_groups[0]["lr"]),
+            lr_end=float(self.optimizer.param_groups[self.scheduled_groups[0]]["lr"]),
             entropy_coef=ent_coef,
             action_std=action_std,
             explained_variance=explained_variance(storage.values, storage.returns),

@@ -26,7 +26,7 @@ from leap.go2.fullbody import (
     standing_base_height,
 )
 from leap.go2.model import HeightField
-from leap.go2.ppo import Actor
+from leap.go2.policy import Actor
 from leap.go2.rules import quat_to_matrix
 from leap.go2.scan import actor_pattern, height_scan
 from leap.learn.env import NavEnv, TilePool, cpu_test_config
