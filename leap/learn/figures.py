@@ -182,7 +182,7 @@ def plot_gaze(
 def gaze_figure(densities: Mapping[str, np.ndarray], traces: Mapping[str, Any]) -> Figure:
     """Dwell-time heatmaps of the camera direction, one panel per row, with a traced episode.
 
-    Panels run in Table I order (``evaluate.report._row_order``) and share one square-root colour
+    Panels run in Table I order (``evaluate.report.row_order``) and share one square-root colour
     scale (one colourbar), so the panels' intensities compare.
 
     Args:
@@ -190,11 +190,11 @@ def gaze_figure(densities: Mapping[str, np.ndarray], traces: Mapping[str, Any]) 
             pan ∈ [−85°, 85°] (columns) and tilt ∈ [−60°, 60°] (rows, bottom = −60°).
         traces: ``{row: EpisodeTrace}`` (its ``pan``, ``tilt`` per step [rad]) overlaid as a line.
     """
-    from leap.learn.evaluate.report import _row_order
+    from leap.learn.evaluate.report import row_order
 
     if not densities:
         raise ValueError("densities must hold at least one row")
-    names = _row_order(list(densities))
+    names = row_order(list(densities))
     dens_of = {name: np.asarray(densities[name], np.float64) for name in names}
     n = len(names)
     # wide enough for the title with one panel too (the title names the traced episode)

@@ -229,7 +229,7 @@ def test_both_gives_paired_rows_and_leaves_the_mean_rows_unchanged(tmp_path):
 def test_row_order_puts_sampled_rows_next_to_their_mean_rows():
     """Table I order with each '+sampled' row right after its variant; the planner rows last."""
     names = ["planner-active", "gt+sampled", "active+sampled", "gt", "passive", "active", "passive+sampled"]
-    assert ev._row_order(names) == [
+    assert ev.row_order(names) == [
         "passive",
         "passive+sampled",
         "active",

@@ -26,7 +26,7 @@ Modules (one concern each; every name below is re-exported here, and ``leap-eval
 * :mod:`.runs` — :class:`Run`, the controllers (a policy's mean or sampled actions, :func:`with_action`),
   :func:`planner_runs`, the loading of checkpoints and shipped policies;
 * :mod:`.episodes` — :class:`PinnedNavEnv`, :class:`GazeHistogram`, :class:`EpisodeTrace`,
-  :func:`run_episodes`;
+  :func:`run_batch` (one batch's episode loop, also run by ``leap.go2.fullbody``), :func:`run_episodes`;
 * :mod:`.protocol` — held-out layouts, :class:`EvalConfig`, :class:`EvalResult`, :func:`evaluate`;
 * :mod:`.report` — :func:`summarize`, :func:`summarize_robustness`, :func:`markdown_table`, the JSON
   document and the output files;
@@ -35,12 +35,12 @@ Modules (one concern each; every name below is re-exported here, and ``leap-eval
 """
 
 # Names outside ``__all__`` are re-exported as ``X as X``: leap.go2.fullbody and the tests import them
-# from here (this package was one module, leap/learn/evaluate.py).
+# from here.
 from leap.learn.evaluate.cli import _parser as _parser
 from leap.learn.evaluate.cli import main
 from leap.learn.evaluate.episodes import PAN_BINS as PAN_BINS
 from leap.learn.evaluate.episodes import TILT_BINS as TILT_BINS
-from leap.learn.evaluate.episodes import EpisodeTrace, GazeHistogram, PinnedNavEnv, run_episodes
+from leap.learn.evaluate.episodes import EpisodeTrace, GazeHistogram, PinnedNavEnv, run_batch, run_episodes
 from leap.learn.evaluate.episodes import _outcome_name as _outcome_name
 from leap.learn.evaluate.episodes import _record_step as _record_step
 from leap.learn.evaluate.merge import PROTOCOL_FIELDS as PROTOCOL_FIELDS
@@ -59,11 +59,11 @@ from leap.learn.evaluate.protocol import EvalResult as EvalResult
 from leap.learn.evaluate.protocol import _rows as _rows
 from leap.learn.evaluate.report import VARIANT_ORDER, markdown_table, summarize, summarize_robustness
 from leap.learn.evaluate.report import _pm as _pm
-from leap.learn.evaluate.report import _row_order as _row_order
 from leap.learn.evaluate.report import json_safe as json_safe
 from leap.learn.evaluate.report import mean_std as mean_std
 from leap.learn.evaluate.report import results_json as results_json
 from leap.learn.evaluate.report import row_label as row_label
+from leap.learn.evaluate.report import row_order as row_order
 from leap.learn.evaluate.report import write_outputs as write_outputs
 from leap.learn.evaluate.report import write_text_atomic as write_text_atomic
 from leap.learn.evaluate.runs import ACTIONS as ACTIONS
@@ -107,6 +107,7 @@ __all__ = [
     "markdown_table",
     "merge_results",
     "planner_runs",
+    "run_batch",
     "run_episodes",
     "summarize",
     "summarize_robustness",

@@ -274,10 +274,6 @@ def run_episodes(
         ctrl = run.make_controller()
         if hasattr(ctrl, "seed_batch"):  # a stochastic controller's noise follows the batch (runs.py)
             ctrl.seed_batch(seed)
-        obs = env.reset()
-        running = torch.ones(n, dtype=torch.bool, device=env.device)
-        ctrl.reset(env, running.clone())
-        spawn = env.xy.clone()
         local = {
             j: traces.setdefault(
                 i, EpisodeTrace(family=rows[i][0], layout=rows[i][1], episode=rows[i][2], tile=rows[i][3])
@@ -285,42 +281,105 @@ def run_episodes(
             for j, i in enumerate(chunk)
             if i in trace
         }
-        steps = 0
-        while bool(running.any()):
-            if gaze is not None:
-                gaze.add(env.pan[running], env.tilt[running])
-            for j, tr in local.items():
-                if bool(running[j]):
-                    _record_step(tr, env, obs, j, maps=chunk[j] in trace_maps)
-            actions = ctrl.act(env, obs)
-            obs, _, _, _, info = env.step(actions)
-            steps += 1
-            done = info["done"] & running
-            capped = max_steps is not None and steps >= int(max_steps)
-            finish = running.clone() if capped else done
-            for j in finish.nonzero()[:, 0].tolist():
-                ended = bool(done[j])
-                end_xy = (env.end_xy[j] if ended else env.xy[j]).tolist()
-                outcomes[chunk[j]] = outcome_record(
-                    run,
-                    info,
-                    j,
-                    row=rows[chunk[j]][:3],
-                    difficulty=diffs[chunk[j]],
-                    dt=cfg.dt,
-                    ended=ended,
-                    steps=steps,
-                    spawn_xy=spawn[j].tolist(),
-                    end_xy=end_xy,
-                )
-                if j in local:
-                    local[j].end_xy = tuple(end_xy)
-                    local[j].outcome = outcomes[chunk[j]]["outcome"]
-            running &= ~finish
-            ctrl.reset(env, info["done"])
+        done_rows = run_batch(
+            run,
+            env,
+            ctrl,
+            [rows[i][:3] for i in chunk],
+            difficulty=[diffs[i] for i in chunk],
+            max_steps=max_steps,
+            gaze=gaze,
+            traces=local,
+            trace_maps={j for j, i in enumerate(chunk) if i in trace_maps},
+        )
+        for j, i in enumerate(chunk):
+            outcomes[i] = done_rows[j]
         if on_batch is not None:
             on_batch(b + 1, n_batches, chunk[-1] + 1, len(rows))
     return [o for o in outcomes if o is not None], traces
+
+
+def run_batch(
+    run: Run,
+    env: NavEnv,
+    ctrl,
+    rows: Sequence[tuple[str, int, int]],
+    *,
+    difficulty: Sequence[float],
+    max_steps: int | None = None,
+    gaze: GazeHistogram | None = None,
+    traces: dict[int, EpisodeTrace] | None = None,
+    trace_maps: set[int] | frozenset[int] = frozenset(),
+    on_finish: Callable[[dict, int], None] | None = None,
+) -> list[dict]:
+    """The episode loop of one batch: reset ``env``, step it with ``ctrl`` until every row's episode
+    has ended (or ``max_steps``), and record each episode's outcome as it finishes.
+
+    Shared by :func:`run_episodes` (``leap-eval``) and the full-body evaluation (``leap.go2.fullbody``,
+    whose environment has the Go2 as its body).
+
+    Args:
+        run: The agent (labels the records).
+        env: The batch's environment, ``len(rows)`` rows, its spawns set up for ``reset()``; besides
+            NavEnv's interface it has ``end_xy`` (N, 2), the body positions before the last step's
+            in-place resets (:class:`PinnedNavEnv`, ``FullBodyNavEnv``).
+        ctrl: The controller (``run.make_controller()``, seeded by the caller if it samples).
+        rows: (family, layout seed, episode index) of each environment row.
+        difficulty: Spawn distance d of each row.
+        max_steps: Optional cap [control steps]: episodes still running then are recorded as timeouts
+            with ``capped = True``.
+        gaze: Histogram to add every control step's (pan, tilt) of running episodes to.
+        traces: ``{row: EpisodeTrace}`` of the rows whose poses are recorded per step.
+        trace_maps: Rows (of ``traces``) whose belief maps are recorded too.
+        on_finish: Called as ``on_finish(outcome, row)`` when a row's episode finishes, before the
+            next step (e.g. to add keys that only the environment knows then).
+
+    Returns:
+        One outcome dict per row (:func:`outcome_record`), in row order.
+    """
+    n = len(rows)
+    traces = traces or {}
+    outcomes: list[dict | None] = [None] * n
+    obs = env.reset()
+    running = torch.ones(n, dtype=torch.bool, device=env.device)
+    ctrl.reset(env, running.clone())
+    spawn = env.xy.clone()
+    steps = 0
+    while bool(running.any()):
+        if gaze is not None:
+            gaze.add(env.pan[running], env.tilt[running])
+        for j, tr in traces.items():
+            if bool(running[j]):
+                _record_step(tr, env, obs, j, maps=j in trace_maps)
+        actions = ctrl.act(env, obs)
+        obs, _, _, _, info = env.step(actions)
+        steps += 1
+        done = info["done"] & running
+        capped = max_steps is not None and steps >= int(max_steps)
+        finish = running.clone() if capped else done
+        for j in finish.nonzero()[:, 0].tolist():
+            ended = bool(done[j])
+            end_xy = (env.end_xy[j] if ended else env.xy[j]).tolist()
+            outcomes[j] = outcome_record(
+                run,
+                info,
+                j,
+                row=tuple(rows[j]),
+                difficulty=difficulty[j],
+                dt=env.cfg.dt,
+                ended=ended,
+                steps=steps,
+                spawn_xy=spawn[j].tolist(),
+                end_xy=end_xy,
+            )
+            if on_finish is not None:
+                on_finish(outcomes[j], j)
+            if j in traces:
+                traces[j].end_xy = tuple(end_xy)
+                traces[j].outcome = outcomes[j]["outcome"]
+        running &= ~finish
+        ctrl.reset(env, info["done"])
+    return [o for o in outcomes if o is not None]
 
 
 def _record_step(tr: EpisodeTrace, env: NavEnv, obs: dict[str, torch.Tensor], j: int, *, maps: bool) -> None:

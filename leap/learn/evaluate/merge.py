@@ -29,10 +29,10 @@ from leap._io import write_text_atomic
 from leap.learn.evaluate.episodes import GazeHistogram
 from leap.learn.evaluate.protocol import EvalConfig, heldout_seeds
 from leap.learn.evaluate.report import (
-    _row_order,
     json_safe,
     markdown_table,
     robustness_counts,
+    row_order,
     summarize,
     summarize_robustness,
 )
@@ -167,7 +167,7 @@ def write_merged(paths: Sequence[str | os.PathLike], out_dir: str | os.PathLike)
     # Fig. 6 panels in Table I order
     dwell = doc["gaze_dwell"]
     densities = {
-        n: GazeHistogram.from_counts(dwell[n]["counts_tilt_by_pan"]).density() for n in _row_order(dwell)
+        n: GazeHistogram.from_counts(dwell[n]["counts_tilt_by_pan"]).density() for n in row_order(dwell)
     }
     # each trace: family, layout, episode, pan, tilt (what plot_gaze reads of an EpisodeTrace)
     traces = {n: SimpleNamespace(**t) for n, t in doc["gaze_trace"].items()}

@@ -32,9 +32,11 @@ _SHOWN = ("active", f"active{SAMPLED_SUFFIX}", "gt", f"gt{SAMPLED_SUFFIX}")
 
 
 # -- summaries ------------------------------------------------------------------------------------
-def _row_order(names: Sequence[str]) -> list[str]:
-    """Rows in Table I order: passive, sweep, active, gt (each ``<variant>+sampled`` row right after
-    its mean row); then the planner rows in the same gaze order."""
+def row_order(names: Sequence[str]) -> list[str]:
+    """The distinct row (method) names of ``names`` in Table I order: passive, sweep, active, gt (each
+    ``<variant>+sampled`` row right after its mean row), then the planner rows in the same gaze order,
+    then any other name (alphabetically). Every table of ``leap-eval``, ``leap-eval --merge``, the
+    figures and ``leap-go2 eval-nav`` lists its rows in this order."""
 
     def key(name: str) -> tuple[int, int, str, int]:
         sampled = name.endswith(SAMPLED_SUFFIX)
@@ -70,7 +72,7 @@ def summarize(episodes: Sequence[dict], families: Sequence[str]) -> dict[str, di
         "episodes": count, "per_seed": {seed: {...}}}}``; rates in %.
     """
     out: dict[str, dict[str, Any]] = {}
-    for name in _row_order([e["method"] for e in episodes]):
+    for name in row_order([e["method"] for e in episodes]):
         mine = [e for e in episodes if e["method"] == name]
         per_seed: dict[int, dict[str, Any]] = {}
         for seed in sorted(set(e["seed"] for e in mine)):
@@ -112,7 +114,7 @@ def summarize(episodes: Sequence[dict], families: Sequence[str]) -> dict[str, di
 def summarize_robustness(episodes: Sequence[dict]) -> dict[str, dict[float, dict[str, tuple[float, float]]]]:
     """Fig. 5 statistics: per row and spawn distance d, success / fall / timeout % (mean, std over seeds)."""
     out: dict[str, dict[float, dict[str, tuple[float, float]]]] = {}
-    for name in _row_order([e["method"] for e in episodes]):
+    for name in row_order([e["method"] for e in episodes]):
         mine = [e for e in episodes if e["method"] == name]
         out[name] = {}
         for d in sorted(set(e["difficulty"] for e in mine)):
@@ -130,7 +132,7 @@ def robustness_counts(episodes: Sequence[dict]) -> dict[str, tuple[int, int]]:
     """What each Fig. 5 point of a row rests on: ``{row: (seeds k, episodes n per point and seed)}``
     (n: the fewest episodes of any (d, seed) of the row; they are equal in a ``leap-eval`` sweep)."""
     out: dict[str, tuple[int, int]] = {}
-    for name in _row_order([e["method"] for e in episodes]):
+    for name in row_order([e["method"] for e in episodes]):
         per: dict[tuple[float, int], int] = {}
         for e in episodes:
             if e["method"] == name:
