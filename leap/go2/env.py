@@ -97,12 +97,12 @@ class EnvConfig:
     """Map layout."""
     curriculum: bool = True
     """Move an env up a difficulty row after walking most of the commanded distance across its patch, down
-    after walking less than half of it (:func:`curriculum_moves`)."""
+    after walking less than half of it (:func:`leap.go2.rules.curriculum_moves`)."""
     max_init_level: int = 1
     """Initial rows are drawn from 0 … max_init_level."""
     fixed_kinds: bool = True
     """Each env keeps one terrain kind (map column) for the whole run, env i → kind ⌊i · 4 / N⌋
-    (:func:`env_kinds`), so its curriculum row tracks its competence on that kind (IsaacLab's
+    (:func:`leap.go2.rules.env_kinds`), so its curriculum row tracks its competence on that kind (IsaacLab's
     ``terrain_types``). False: a random kind at every reset, with one row per env shared by all kinds
     (how the shipped π_loco was trained): an env promoted by planks and steps then met pits rows beyond
     what it could cross, and the shipped policy stops in front of gaps of 11 cm (docs/go2.md)."""

@@ -151,9 +151,9 @@ def preset(name: Literal["smoke", "cpu", "gpu"], **overrides: Any) -> TrainConfi
     elif name == "gpu":
         cfg = TrainConfig(
             env=EnvConfig(num_envs=4096, device="warp:cuda:0", terrain=TerrainConfig(levels=10)),
-            # Entropy bonus ¼ of rsl_rl's here too: the first CUDA run (session 7, 97 M samples at 0.01)
-            # saw the action std rise 0.9 → 2.4 after 10 M samples and the mean step reward fall from
-            # its peak at 40 M (docs/go2.md).
+            # Entropy bonus ¼ of rsl_rl's here too: at 0.01 a CUDA run of 97 M samples saw the action
+            # std rise 0.9 → 2.4 after 10 M samples and the mean step reward fall from its peak at 40 M
+            # (docs/go2.md).
             ppo=loco_ppo(entropy_coef=0.0025),
             device="cuda",
             torch_threads=4,
@@ -289,7 +289,7 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
     torch.manual_seed(cfg.seed)
     if state is not None:
         saved_kinds = bool(state.get("config", {}).get("env", {}).get("fixed_kinds", False))
-        if saved_kinds != cfg.env.fixed_kinds:  # checkpoints before session 8 trained with mixed kinds
+        if saved_kinds != cfg.env.fixed_kinds:  # e.g. a checkpoint trained with mixed kinds
             print(
                 f"train-loco: resuming a run trained with fixed_kinds={saved_kinds} under "
                 f"fixed_kinds={cfg.env.fixed_kinds}: the curriculum rows now track "

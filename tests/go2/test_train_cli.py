@@ -95,7 +95,7 @@ def test_time_budget_counts_setup(tmp_path, monkeypatch):
 
 
 def test_resume_says_when_the_kind_assignment_changes(tmp_path, capsys):
-    """A run trained with mixed kinds and resumed with fixed kinds (the default since session 8) says so."""
+    """A run trained with mixed kinds and resumed with fixed kinds (the default) says so."""
     cfg = dataclasses.replace(preset("smoke"), out=str(tmp_path / "run"))
     mixed = dataclasses.replace(cfg.env, terrain=TINY_TERRAIN, fixed_kinds=False)
     train(dataclasses.replace(cfg, env=mixed))
