@@ -165,11 +165,9 @@ def test_cpu_env_is_float64_on_the_cpu_device():
     env.close()
 
 
-def test_cpu_masked_writes_equal_indexed_writes(flat_model):
-    """CpuSim.set_state_where/set_params_where write exactly what set_state/set_params write."""
-    from leap.go2.sim import CpuSim
-
-    a, b = CpuSim(flat_model, 3, nthread=0), CpuSim(flat_model, 3, nthread=0)
+def _indexed_and_masked_writes(a, b, tensor) -> torch.Tensor:
+    """The same random states and DR values for worlds 0 and 2: through set_state/set_params on ``a``,
+    through set_state_where/set_params_where on ``b`` (arrays made tensors by ``tensor``); the mask."""
     rng = np.random.default_rng(4)
     q, v = rng.normal(size=(3, 19)), rng.normal(size=(3, 18))
     fr, mo, ms = rng.uniform(0.4, 1.2, 3), rng.uniform(-1, 2, 3), rng.uniform(0.9, 1.1, 3)
@@ -177,9 +175,17 @@ def test_cpu_masked_writes_equal_indexed_writes(flat_model):
     a.set_state(idx, q[idx], v[idx])
     a.set_params(idx, friction=fr[idx], mass_offset=mo[idx], motor_strength=ms[idx])
     mask = torch.tensor([True, False, True])
-    t64 = torch.from_numpy
-    b.set_state_where(mask, t64(q), t64(v))
-    b.set_params_where(mask, friction=t64(fr), mass_offset=t64(mo), motor_strength=t64(ms))
+    b.set_state_where(mask, tensor(q), tensor(v))
+    b.set_params_where(mask, friction=tensor(fr), mass_offset=tensor(mo), motor_strength=tensor(ms))
+    return mask
+
+
+def test_cpu_masked_writes_equal_indexed_writes(flat_model):
+    """CpuSim.set_state_where/set_params_where write exactly what set_state/set_params write."""
+    from leap.go2.sim import CpuSim
+
+    a, b = CpuSim(flat_model, 3, nthread=0), CpuSim(flat_model, 3, nthread=0)
+    _indexed_and_masked_writes(a, b, torch.from_numpy)
     assert np.array_equal(a.state, b.state)
     for ma, mb in zip(a.models, b.models, strict=True):
         for k in (
@@ -190,7 +196,7 @@ def test_cpu_masked_writes_equal_indexed_writes(flat_model):
             "actuator_forcerange",
         ):
             assert np.array_equal(getattr(ma, k), getattr(mb, k)), k
-    assert torch.equal(b.torch["qpos"], t64(b.qpos))
+    assert torch.equal(b.torch["qpos"], torch.from_numpy(b.qpos))
     ctrl = torch.as_tensor(np.tile(STAND_POSE, (3, 1)))
     sd = b.step_torch(ctrl, 4)
     assert sd.shape == (4, 3, 45) and sd.dtype == torch.float64
@@ -427,20 +433,13 @@ def test_masked_writes_equal_indexed_writes(flat_model):
         sim.torch["qvel"].fill_(0.5)
         sim.torch["time"].fill_(1.0)
         sim.torch["qacc_warmstart"].fill_(2.0)
-    rng = np.random.default_rng(4)
-    q, v = rng.normal(size=(3, 19)), rng.normal(size=(3, 18))
-    fr, mo, ms = rng.uniform(0.4, 1.2, 3), rng.uniform(-1, 2, 3), rng.uniform(0.9, 1.1, 3)
-    idx = np.array([0, 2])
-    a.set_state(idx, q[idx], v[idx])
-    a.set_params(idx, friction=fr[idx], mass_offset=mo[idx], motor_strength=ms[idx])
-    mask = torch.tensor([True, False, True])
-    b.set_state_where(mask, _t(q), _t(v))
-    b.set_params_where(mask, friction=_t(fr), mass_offset=_t(mo), motor_strength=_t(ms))
+    mask = _indexed_and_masked_writes(a, b, _t)
     for k in ("qpos", "qvel", "time", "act", "qacc_warmstart"):
         assert torch.equal(a.torch[k], b.torch[k]), k
     for k in a._params:
         assert torch.equal(a._params[k], b._params[k]), k
     assert b.torch["time"].tolist() == [0.0, 1.0, 0.0]
+    q, v = np.zeros((3, 19)), np.zeros((3, 18))
     with pytest.raises(ValueError, match="mask"):
         b.set_state_where(torch.tensor([1, 0, 1]), _t(q), _t(v))
     with pytest.raises(ValueError, match="qpos"):
