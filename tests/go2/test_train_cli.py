@@ -346,3 +346,41 @@ def test_episode_that_leaves_the_map_ends_where_it_left():
     assert not r["fell"][0]
     assert r["final_xy"][0, 0] >= 2.4, r["final_xy"]
     assert 0.0 <= r["v_err"][0] < 0.5
+
+
+def test_shipped_policy_episodes_keep_their_numbers():
+    """The shipped π_loco's evaluation episodes (flat ground at (1.0, 0.3); the 0.25 steps course at
+    (0.8, 0)) give the numbers the NumPy environment gave before LocoEnv became one torch environment
+    (float64 on CpuSim): tracking errors, final position and lowest base height, to 1e−9."""
+    from leap.go2.evaluate import flat_field, run_episodes
+    from leap.go2.terrain import single_patch
+
+    actor, _ = load_policy()
+    for field, command, want in (
+        (
+            flat_field(),
+            (1.0, 0.3),
+            (
+                0.02007230335521427,
+                0.02777231972980741,
+                1.6933606539908668,
+                0.5317432678844408,
+                -0.023503877787829752,
+            ),
+        ),
+        (
+            single_patch("steps", 0.25),
+            (0.8, 0.0),
+            (
+                0.06447627119985022,
+                0.06712190809039756,
+                1.543145756926047,
+                -0.05612960493469878,
+                -0.02673726977942375,
+            ),
+        ),
+    ):
+        r = run_episodes(actor, field, command, episodes=1, duration_s=2.0, seed=1)
+        got = (r["v_err"][0], r["w_err"][0], *r["final_xy"][0], r["min_dz"][0])
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+        assert not r["fell"][0]
