@@ -33,7 +33,7 @@
 #            for a smoke run; EVAL_TIMEOUT_S bounds each shard (an unfinished one is left out of the merge);
 #            RESUME=1 keeps the shards an earlier call finished in OUT_DIR and runs only the others.
 #   go2      one slice (SLICE_S, default 540 s, setup included) of `leap-go2 train-loco --preset gpu`
-#            (TorchLocoEnv on MuJoCo Warp, PPO on CUDA), resuming OUT_DIR/go2/checkpoint.pt (5.6 MB; when it
+#            (LocoEnv on MuJoCo Warp, PPO on CUDA), resuming OUT_DIR/go2/checkpoint.pt (5.6 MB; when it
 #            is missing, $CARRY, a checkpoint brought from an earlier machine, is copied there first); writes
 #            OUT_DIR/go2/policy.pt and train_log.jsonl. Setup and kernel compile take ≈ 175 s on a fresh
 #            machine and ≈ 20 s once Warp's kernel cache is warm; then ≈ 170–180 k samples/s on an H100 or
