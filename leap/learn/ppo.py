@@ -16,8 +16,9 @@ with r = π(a|s)/π_old(a|s) and per-minibatch normalised advantages Â::
 
 Adam with gradient-norm clip 0.2 (one parameter group; a policy with an ``optimizer_groups()``
 method gets one group per entry, and the learning-rate schedule then steers only the groups it marks
-as scheduled: π_loco's critic keeps its learning rate while the actor's adapts). Schedules are linear in the training progress
-p = iteration / (num_iterations − 1) ∈ [0, 1], so the first iteration uses the start value and
+as scheduled: π_loco's critic keeps its learning rate while the actor's adapts). Schedules are
+linear in the training progress p = iteration / (num_iterations − 1) ∈ [0, 1], so the first
+iteration uses the start value and
 the last exactly the end value: lr 5e-4 → 0, entropy coefficient 0.01 → −0.005. The iteration
 counts over the whole budget the run trains (``leap-train --total-steps``), a warm start's steps
 included (docs/training.md, "Schedules"). ``lr_schedule = "adaptive"`` replaces the linear learning
@@ -32,7 +33,8 @@ The policy is anything with this interface (:class:`leap.learn.policy.ActorCriti
 observation dict, ``log_prob_entropy(mean, actions)``, ``std()``, ``action_mask`` (the channels it
 controls), ``project_log_std_()`` and ``parameters()``.
 
-Time-outs are bootstrapped in the rollout storage (:mod:`leap.learn.storage`): r_t ← r_t + γ·V(final_obs_t).
+Time-outs are bootstrapped in the rollout storage (:mod:`leap.learn.storage`):
+r_t ← r_t + γ·V(final_obs_t).
 
 Diagnostics: approx-KL = mean((r − 1) − log r) (an unbiased, non-negative estimator of
 KL(π_old‖π), Schulman 2020, as in CleanRL), clip fraction = mean(|r − 1| > ε) and the explained
