@@ -18,8 +18,8 @@ Adam with gradient-norm clip 0.2 (one parameter group; a policy with an ``optimi
 method gets one group per entry, and the learning-rate schedule then steers only the groups it marks
 as scheduled: π_loco's critic keeps its learning rate while the actor's adapts). Schedules are
 linear in the training progress p = iteration / (num_iterations − 1) ∈ [0, 1], so the first
-iteration uses the start value and
-the last exactly the end value: lr 5e-4 → 0, entropy coefficient 0.01 → −0.005. The iteration
+iteration uses the start value and the last exactly the end value: lr 5e-4 → 0, entropy
+coefficient 0.01 → −0.005. The iteration
 counts over the whole budget the run trains (``leap-train --total-steps``), a warm start's steps
 included (docs/training.md, "Schedules"). ``lr_schedule = "adaptive"`` replaces the linear learning
 rate by rsl_rl's KL-adaptive rule: after each minibatch, lr ÷ 1.5 when its approx-KL exceeds
