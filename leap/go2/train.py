@@ -11,11 +11,17 @@ Presets (:func:`preset`): ``smoke`` (4 envs, 1 iteration: CLI test), ``cpu`` (64
 2-core box, [256, 128, 64] MLPs), ``gpu`` (4096 envs on MuJoCo Warp on CUDA, ``device='warp:cuda:0'``,
 rsl_rl's [512, 256, 128]).
 
-Environment: a 'warp…' simulator (``cfg.env.device``) means the device-resident
-:class:`leap.go2.env_torch.TorchLocoEnv` — observations, rewards and resets stay on the simulator's
-device, the rollout loop makes no host round trip (tracking errors, falls and episode statistics
-accumulate on the device and are read once per iteration, with the simulator's buffer-overflow
-check); the CPU simulator means the NumPy :class:`leap.go2.env.LocoEnv`, unchanged.
+PPO is navigation's (:class:`leap.learn.ppo.PPO` on a :class:`leap.learn.storage.RolloutStorage`) with
+rsl_rl's hyper-parameters (:func:`loco_ppo`) and π_loco's MLP actor-critic (:mod:`leap.go2.policy`):
+the same GAE, surrogate and value clipping, the same KL-adaptive learning-rate rule, the same
+:class:`leap.learn.ppo.NonFiniteLossError`, and the same time-out rule: a time-out (episode length
+reached, or the base left the map) is a truncation, bootstrapped as r_t ← r_t + γ·V(final critic
+observation), the state the step reached before the reset; a fall terminates.
+
+Environment: :class:`leap.go2.env.LocoEnv` on the simulator ``cfg.env.device`` names (CPU MuJoCo or
+MuJoCo Warp). Observations, rewards and resets stay on the simulator's device and the rollout loop
+makes no host round trip: tracking errors, falls and episode statistics accumulate on the device and
+are read once per iteration, with the simulator's buffer-overflow check.
 """
 
 from __future__ import annotations
@@ -36,12 +42,53 @@ import torch
 
 from leap._io import remove_stale_temps, truncate_jsonl
 from leap.go2.env import ACTOR_OBS_DIM, CRITIC_OBS_DIM, EnvConfig, LocoEnv
-from leap.go2.env_torch import TorchLocoEnv
-from leap.go2.ppo import PPO, ActorCritic, PPOConfig
+from leap.go2.policy import ActorCritic, PolicyConfig
 from leap.go2.terrain import KINDS, TerrainConfig
 from leap.learn.checkpoint import CheckpointError, error_line, load_checkpoint, save_checkpoint
+from leap.learn.ppo import PPO, PPOConfig
+from leap.learn.storage import RolloutStorage
 
 POLICY_FORMAT = "leap-go2-policy-v1"
+
+
+LOG_PPO_KEYS = {
+    "policy_loss": "surrogate",
+    "value_loss": "value_loss",
+    "entropy": "entropy",
+    "kl": "approx_kl",
+    "clip_fraction": "clip_fraction",
+    "grad_norm": "grad_norm",
+    "explained_variance": "explained_variance",
+    "lr": "lr_end",
+    "action_std": "action_std",
+}
+"""train_log.jsonl key → :meth:`leap.learn.ppo.PPO.update` statistic (``lr``: the actor's learning rate
+after the update, where the adaptive schedule left it)."""
+
+
+def loco_ppo(*, entropy_coef: float = 0.01, **overrides: Any) -> PPOConfig:
+    """π_loco's PPO hyper-parameters: rsl_rl's defaults for legged robots (IsaacLab
+    ``UnitreeGo2RoughPPORunnerCfg``) on the shared :class:`leap.learn.ppo.PPO`: γ = 0.99, λ = 0.95,
+    clip 0.2, 5 epochs × 4 mini-batches, value loss coefficient 1.0 (clipped), Adam lr 1e−3 with the
+    KL-adaptive schedule (target KL 0.01; it steers the actor only), grad-norm clip 1.0, and a constant
+    entropy bonus ``entropy_coef`` (rsl_rl's 0.01). ``overrides`` replace other PPOConfig fields."""
+    base = {
+        "epochs": 5,
+        "minibatches": 4,
+        "gamma": 0.99,
+        "lam": 0.95,
+        "lr": 1e-3,
+        "lr_schedule": "adaptive",
+        "desired_kl": 0.01,
+        "value_coef": 1.0,
+        "clip": 0.2,
+        "max_grad_norm": 1.0,
+        "entropy_coef": entropy_coef,
+        "entropy_coef_final": entropy_coef,
+    }
+    return PPOConfig(**(base | overrides))
+
+
 _CHECKPOINT_KEYS = ("policy", "optimizer", "lr", "iteration", "total_steps", "wall_s", "levels", "torch_rng")
 """What a train-loco checkpoint holds (a resume reads them all)."""
 
@@ -52,8 +99,12 @@ class TrainConfig:
 
     env: EnvConfig = field(default_factory=EnvConfig)
     """Environment settings."""
-    ppo: PPOConfig = field(default_factory=PPOConfig)
-    """PPO hyper-parameters."""
+    ppo: PPOConfig = field(default_factory=lambda: loco_ppo())
+    """PPO hyper-parameters (:func:`loco_ppo`: rsl_rl's recipe)."""
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    """Network sizes and initial action std."""
+    steps_per_env: int = 24
+    """Rollout length per environment per iteration."""
     iterations: int = 1000
     """Total PPO iterations of the run (counting resumed ones)."""
     time_budget_s: float = math.inf
@@ -79,9 +130,9 @@ def preset(name: Literal["smoke", "cpu", "gpu"], **overrides: Any) -> TrainConfi
     if name == "smoke":
         cfg = TrainConfig(
             env=EnvConfig(num_envs=4, nthread=1, terrain=TerrainConfig(levels=2, patch=4.0)),
-            ppo=PPOConfig(
-                steps_per_env=8, actor_hidden=(32, 32), critic_hidden=(32, 32), minibatches=2, epochs=1
-            ),
+            ppo=loco_ppo(minibatches=2, epochs=1),
+            policy=PolicyConfig(actor_hidden=(32, 32), critic_hidden=(32, 32)),
+            steps_per_env=8,
             iterations=1,
             save_every=1,
             out="out/go2/smoke",
@@ -91,7 +142,8 @@ def preset(name: Literal["smoke", "cpu", "gpu"], **overrides: Any) -> TrainConfi
             env=EnvConfig(num_envs=64, nthread=2, episode_s=10.0),
             # Entropy bonus ¼ of rsl_rl's: with 3 k-sample batches the noisy policy gradient lost to the
             # (noise-free) entropy gradient and the action std rose 1.0 → 1.6 over 15 M samples (docs/go2.md).
-            ppo=PPOConfig(actor_hidden=(256, 128, 64), critic_hidden=(256, 128, 64), entropy_coef=0.0025),
+            ppo=loco_ppo(entropy_coef=0.0025),
+            policy=PolicyConfig(actor_hidden=(256, 128, 64), critic_hidden=(256, 128, 64)),
             iterations=100000,
             save_every=5,
             out="out/go2/loco",
@@ -99,10 +151,10 @@ def preset(name: Literal["smoke", "cpu", "gpu"], **overrides: Any) -> TrainConfi
     elif name == "gpu":
         cfg = TrainConfig(
             env=EnvConfig(num_envs=4096, device="warp:cuda:0", terrain=TerrainConfig(levels=10)),
-            # Entropy bonus ¼ of rsl_rl's here too: the first CUDA run (session 7, 97 M samples at 0.01)
-            # saw the action std rise 0.9 → 2.4 after 10 M samples and the mean step reward fall from
-            # its peak at 40 M (docs/go2.md).
-            ppo=PPOConfig(entropy_coef=0.0025),
+            # Entropy bonus ¼ of rsl_rl's here too: at 0.01 a CUDA run of 97 M samples saw the action
+            # std rise 0.9 → 2.4 after 10 M samples and the mean step reward fall from its peak at 40 M
+            # (docs/go2.md).
+            ppo=loco_ppo(entropy_coef=0.0025),
             device="cuda",
             torch_threads=4,
             iterations=3000,
@@ -145,7 +197,7 @@ def export_policy(
         path,
         policy_file_state(
             policy.actor.state_dict(),
-            actor_hidden=config.ppo.actor_hidden,
+            actor_hidden=config.policy.actor_hidden,
             action_scale=config.env.action_scale,
             record=record,
         ),
@@ -163,42 +215,14 @@ def _no_distribution_validation() -> Iterator[None]:
         torch.distributions.Distribution.set_default_validate_args(before)
 
 
-class _HostStats:
-    """Rollout statistics of the NumPy :class:`LocoEnv`, gathered on the host step by step."""
-
-    def __init__(self) -> None:
-        self.err_v: list[np.ndarray] = []
-        self.err_w: list[np.ndarray] = []
-        self.falls = self.dones = 0
-        self.episodes: dict[str, list[float]] = {}
-
-    def add(self, base: dict[str, Any], cmd: Any, done: Any, info: dict[str, Any]) -> None:
-        """One step: tracking errors of the envs still running (finished ones have a new command)."""
-        self.err_v.append(np.abs(base["v_body"][:, 0] - np.where(done, np.nan, cmd[:, 0])))
-        self.err_w.append(np.abs(base["omega"][:, 2] - np.where(done, np.nan, cmd[:, 1])))
-        self.falls += int(info["fall"].sum())
-        self.dones += int(done.sum())
-        for k, v in info.get("episode", {}).items():
-            self.episodes.setdefault(k, []).append(v)
-
-    def read(self, env: LocoEnv) -> tuple[float, float, int, int, dict[str, list[float]]]:
-        """(mean |v error|, mean |ψ̇ error|, falls, dones, episode sums) of the rollout."""
-        return (
-            float(np.nanmean(self.err_v)),
-            float(np.nanmean(self.err_w)),
-            self.falls,
-            self.dones,
-            self.episodes,
-        )
-
-
-class _DeviceStats:
-    """Rollout statistics of :class:`TorchLocoEnv`, summed on the device and read once (one sync)."""
+class RolloutStats:
+    """Rollout statistics of :class:`LocoEnv`, summed on its device and read once (one sync)."""
 
     def __init__(self, device: torch.device) -> None:
         self.acc = torch.zeros(5, dtype=torch.float64, device=device)  # Σ|e_v|, Σ|e_ψ̇|, n_alive, falls, dones
 
     def add(self, base: dict[str, Any], cmd: Any, done: Any, info: dict[str, Any]) -> None:
+        """One step: tracking errors of the envs still running (finished ones have a new command)."""
         alive = (~done).double()
         self.acc += torch.stack(
             [
@@ -210,8 +234,9 @@ class _DeviceStats:
             ]
         )
 
-    def read(self, env: TorchLocoEnv) -> tuple[float, float, int, int, dict[str, list[float]]]:
-        """As :meth:`_HostStats.read`; also checks the simulator's overflow bits (the same sync)."""
+    def read(self, env: LocoEnv) -> tuple[float, float, int, int, dict[str, list[float]]]:
+        """(mean |v error|, mean |ψ̇ error|, falls, dones, episode means) of the rollout; also checks the
+        simulator's overflow bits (the same sync)."""
         env.sim.check_overflow()
         sv, sw, n_alive, n_fall, n_done = self.acc.tolist()
         err_v = sv / n_alive if n_alive else math.nan
@@ -249,15 +274,22 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
                 f"cannot resume from {str(ckpt_path)!r}: it is not a train-loco checkpoint (it lacks "
                 f"{missing}); move it away or pick another --out"
             )
-    on_device = cfg.env.device.startswith("warp")
-    env: Any = TorchLocoEnv(cfg.env) if on_device else LocoEnv(cfg.env)
-    policy = ActorCritic(ACTOR_OBS_DIM, CRITIC_OBS_DIM, 12, cfg.ppo).to(device)
-    ppo = PPO(policy, cfg.ppo)
+    env = LocoEnv(cfg.env)
+    policy = ActorCritic(ACTOR_OBS_DIM, CRITIC_OBS_DIM, 12, cfg.policy).to(device)
+    ppo = PPO(policy, cfg.ppo, num_iterations=max(cfg.iterations, 1))
+    T, N = cfg.steps_per_env, cfg.env.num_envs
+    storage = RolloutStorage(
+        num_steps=T,
+        num_envs=N,
+        obs_shapes={"actor": (ACTOR_OBS_DIM,), "critic": (CRITIC_OBS_DIM,)},
+        action_dim=12,
+        device=device,
+    )
     it, total_steps, wall = 0, 0, 0.0
     torch.manual_seed(cfg.seed)
     if state is not None:
         saved_kinds = bool(state.get("config", {}).get("env", {}).get("fixed_kinds", False))
-        if saved_kinds != cfg.env.fixed_kinds:  # checkpoints before session 8 trained with mixed kinds
+        if saved_kinds != cfg.env.fixed_kinds:  # e.g. a checkpoint trained with mixed kinds
             print(
                 f"train-loco: resuming a run trained with fixed_kinds={saved_kinds} under "
                 f"fixed_kinds={cfg.env.fixed_kinds}: the curriculum rows now track "
@@ -271,21 +303,13 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
                 f"cannot resume from {str(ckpt_path)!r}: its policy does not fit this run "
                 f"({error_line(e)}); pick another --out"
             ) from None
-        ppo.lr = state["lr"]
+        ppo.adaptive_lr = float(state["lr"])
         it, total_steps, wall = state["iteration"], state["total_steps"], state["wall_s"]
         if len(state["levels"]) == cfg.env.num_envs:
-            if on_device:
-                env.level = torch.as_tensor(np.asarray(state["levels"]), dtype=torch.int64, device=env.device)
-            else:
-                env.level[:] = state["levels"]
-        if on_device:
-            if state.get("env_torch_rng") is not None:
-                env.generator.set_state(state["env_torch_rng"].cpu())
-            env.reset_envs(torch.ones(cfg.env.num_envs, dtype=torch.bool, device=env.device))
-        else:
-            if state.get("np_rng") is not None:
-                env.rng.bit_generator.state = state["np_rng"]
-            env.reset_envs(np.arange(cfg.env.num_envs))
+            env.level = torch.as_tensor(np.asarray(state["levels"]), dtype=torch.int64, device=env.device)
+        if state.get("env_rng") is not None:
+            env.generator.set_state(state["env_rng"].cpu())
+        env.reset_envs(torch.ones(cfg.env.num_envs, dtype=torch.bool, device=env.device))
         torch.set_rng_state(state["torch_rng"].cpu())
         if device.type == "cuda" and state.get("cuda_rng") is not None:
             torch.cuda.set_rng_state(state["cuda_rng"].cpu(), device)
@@ -297,12 +321,7 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
     t_start = time.monotonic()
     record: dict[str, Any] = {}
 
-    def to_dev(x: np.ndarray | torch.Tensor) -> torch.Tensor:
-        if isinstance(x, torch.Tensor):
-            return x.to(device)  # no copy when the env already lives on `device`
-        return torch.from_numpy(x).to(device, non_blocking=True)
-
-    obs, cobs = to_dev(env.obs), to_dev(env.critic_obs)
+    obs, cobs = env.obs.to(device), env.critic_obs.to(device)  # no copy when the env lives on `device`
 
     def checkpoint() -> None:
         save_checkpoint(
@@ -310,13 +329,12 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
             {
                 "policy": policy.state_dict(),
                 "optimizer": ppo.optimizer.state_dict(),
-                "lr": ppo.lr,
+                "lr": ppo.adaptive_lr,
                 "iteration": it,
                 "total_steps": total_steps,
                 "wall_s": wall + time.monotonic() - t_start,
-                "levels": env.level.cpu().numpy().copy() if on_device else env.level.copy(),
-                "np_rng": None if on_device else env.rng.bit_generator.state,
-                "env_torch_rng": env.generator.get_state() if on_device else None,
+                "levels": env.level.cpu().numpy().copy(),
+                "env_rng": env.generator.get_state(),
                 "torch_rng": torch.get_rng_state(),
                 "cuda_rng": torch.cuda.get_rng_state(device) if device.type == "cuda" else None,
                 "config": dataclasses.asdict(cfg),
@@ -325,49 +343,37 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
 
     while it < cfg.iterations and time.monotonic() - t_invocation < cfg.time_budget_s:
         t_iter = time.monotonic()
-        T, N = cfg.ppo.steps_per_env, cfg.env.num_envs
-        buf = {
-            k: []
-            for k in ("obs", "critic_obs", "actions", "mu", "sigma", "log_prob", "values", "rewards", "dones")
-        }
-        stats_acc = _DeviceStats(env.device) if on_device else _HostStats()
-        # On the device path, no torch.distributions checks either (they synchronise every step).
-        no_check = _no_distribution_validation() if on_device else contextlib.nullcontext()
-        with torch.no_grad(), no_check:
+        stats_acc = RolloutStats(env.device)
+        storage.clear()
+        # No torch.distributions checks either (on a GPU they synchronise every step).
+        with torch.no_grad(), _no_distribution_validation():
             for _ in range(T):
                 dist = policy.dist(obs)
                 action = dist.sample()
-                value = policy.value(cobs)
-                if on_device:
-                    nobs, ncobs, reward, done, info = env.step(action.to(env.device))
-                else:
-                    nobs, ncobs, reward, done, info = env.step(action.cpu().numpy())
-                reward_t = to_dev(reward).float()
-                time_out = to_dev(info["time_out"] & ~info["fall"]).float()
-                reward_t = reward_t + cfg.ppo.gamma * value * time_out  # bootstrap truncated episodes
-                for k, v in (
-                    ("obs", obs),
-                    ("critic_obs", cobs),
-                    ("actions", action),
-                    ("mu", dist.mean),
-                    ("sigma", dist.stddev),
-                    ("log_prob", dist.log_prob(action).sum(-1)),
-                    ("values", value),
-                    ("rewards", reward_t),
-                    ("dones", to_dev(done).float()),
-                ):
-                    buf[k].append(v)
+                storage.add_action(
+                    {"actor": obs, "critic": cobs}, action, dist.log_prob(action).sum(-1), policy.value(cobs)
+                )
+                nobs, ncobs, reward, done, info = env.step(action.to(env.device))
+                # A time-out is a truncation: the storage adds γ·V(final critic obs), the state reached
+                # before the reset (leap.learn.storage); a fall terminates.
+                final_values = policy.value(info["final_critic_obs"].to(device))
+                storage.add_outcome(
+                    reward.to(device),
+                    info["fall"].to(device),
+                    info["time_out"].to(device),
+                    final_values,
+                    gamma=cfg.ppo.gamma,
+                )
                 # after a reset the command of reset envs is new; done envs are left out
                 stats_acc.add(info["base"], env.command, done, info)
-                obs, cobs = to_dev(nobs), to_dev(ncobs)
-            last_value = policy.value(cobs)
+                obs, cobs = nobs.to(device), ncobs.to(device)
+            storage.compute_returns(policy.value(cobs), gamma=cfg.ppo.gamma, lam=cfg.ppo.lam)
         err_v, err_w, falls, dones_n, ep_stats = stats_acc.read(env)  # on the device: one sync
-        batch = {k: torch.stack(v) for k, v in buf.items()} | {"last_value": last_value}
-        stats = ppo.update(batch)
-        # Normaliser statistics are frozen during a rollout and its update (so the stored μ, σ and
-        # log-probabilities match what the update recomputes: KL starts at exactly 0), then folded in.
-        policy.actor.norm.update(batch["obs"].flatten(0, 1))
-        policy.critic_norm.update(batch["critic_obs"].flatten(0, 1))
+        stats = ppo.update(storage, it)
+        # Normaliser statistics are frozen during a rollout and its update (so the stored log-probabilities
+        # match what the update recomputes: the first ratio is exactly 1), then folded in.
+        policy.actor.norm.update(storage.obs["actor"].flatten(0, 1))
+        policy.critic_norm.update(storage.obs["critic"].flatten(0, 1))
         it += 1
         total_steps += T * N
         record = {
@@ -375,13 +381,13 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
             "total_steps": total_steps,
             "wall_s": round(wall + time.monotonic() - t_start, 1),
             "iter_s": round(time.monotonic() - t_iter, 2),
-            "mean_step_reward": float(batch["rewards"].mean()),
+            "mean_step_reward": float(storage.rewards.mean()),
             "track_err_v": err_v,
             "track_err_yaw_rate": err_w,
             "falls_per_step": falls / (T * N),
             "episodes_done": dones_n,
             **level_stats(env),
-            **{k: round(v, 5) for k, v in stats.items()},
+            **{k: round(stats[v], 5) for k, v in LOG_PPO_KEYS.items()},
             **{f"ep/{k}": round(float(np.mean(v)), 5) for k, v in ep_stats.items()},
         }
         if log:
@@ -395,12 +401,12 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
     return record
 
 
-def level_stats(env: LocoEnv | TorchLocoEnv) -> dict[str, float]:
+def level_stats(env: LocoEnv) -> dict[str, float]:
     """The curriculum's state, from one host copy of the rows: ``mean_level`` over all envs, then
     ``level/<kind>``, the mean row of the envs now on each terrain kind (kinds that no env is on are
     left out; with ``EnvConfig.fixed_kinds`` this is the curriculum's state per kind)."""
-    level = np.asarray(env.level.cpu() if isinstance(env.level, torch.Tensor) else env.level, np.float64)
-    kind = np.asarray(env.kind.cpu() if isinstance(env.kind, torch.Tensor) else env.kind)
+    level = env.level.cpu().numpy().astype(np.float64)
+    kind = env.kind.cpu().numpy()
     return {"mean_level": float(level.mean())} | {
         f"level/{k}": round(float(level[kind == i].mean()), 4)
         for i, k in enumerate(KINDS)

@@ -25,15 +25,17 @@ def test_env_step_contract():
     env = LocoEnv(EnvConfig(num_envs=2, nthread=0, terrain=TINY_TERRAIN))
     assert env.obs.shape == (2, ACTOR_OBS_DIM) and env.critic_obs.shape == (2, CRITIC_OBS_DIM)
     with pytest.raises(ValueError, match="action"):
-        env.step(np.zeros((2, 11)))
+        env.step(torch.zeros(2, 11))
+    with pytest.raises(ValueError, match="action"):
+        env.step(np.zeros((2, 12)))  # a tensor, not an array
     q = env.sim.qpos.copy()
     q[1, 3:7] = [0.0, 1.0, 0.0, 0.0]  # upside down
     env.sim.set_state(np.array([1]), q[1:], np.zeros((1, 18)))
-    obs, cobs, reward, done, info = env.step(np.zeros((2, 12)))
+    obs, cobs, reward, done, info = env.step(torch.zeros(2, 12))
     assert info["fall"].tolist() == [False, True] and done[1]
     assert reward[1] < reward[0]
     assert env.step_count[1] == 0  # reset
-    assert np.isfinite(obs).all() and np.isfinite(cobs).all()
+    assert torch.isfinite(obs).all() and torch.isfinite(cobs).all()
     env.close()
 
 
@@ -93,7 +95,7 @@ def test_time_budget_counts_setup(tmp_path, monkeypatch):
 
 
 def test_resume_says_when_the_kind_assignment_changes(tmp_path, capsys):
-    """A run trained with mixed kinds and resumed with fixed kinds (the default since session 8) says so."""
+    """A run trained with mixed kinds and resumed with fixed kinds (the default) says so."""
     cfg = dataclasses.replace(preset("smoke"), out=str(tmp_path / "run"))
     mixed = dataclasses.replace(cfg.env, terrain=TINY_TERRAIN, fixed_kinds=False)
     train(dataclasses.replace(cfg, env=mixed))
@@ -344,3 +346,41 @@ def test_episode_that_leaves_the_map_ends_where_it_left():
     assert not r["fell"][0]
     assert r["final_xy"][0, 0] >= 2.4, r["final_xy"]
     assert 0.0 <= r["v_err"][0] < 0.5
+
+
+def test_shipped_policy_episodes_keep_their_numbers():
+    """The shipped π_loco's evaluation episodes (flat ground at (1.0, 0.3); the 0.25 steps course at
+    (0.8, 0)) give the numbers the NumPy environment gave before LocoEnv became one torch environment
+    (float64 on CpuSim): tracking errors, final position and lowest base height, to 1e−9."""
+    from leap.go2.evaluate import flat_field, run_episodes
+    from leap.go2.terrain import single_patch
+
+    actor, _ = load_policy()
+    for field, command, want in (
+        (
+            flat_field(),
+            (1.0, 0.3),
+            (
+                0.02007230335521427,
+                0.02777231972980741,
+                1.6933606539908668,
+                0.5317432678844408,
+                -0.023503877787829752,
+            ),
+        ),
+        (
+            single_patch("steps", 0.25),
+            (0.8, 0.0),
+            (
+                0.06447627119985022,
+                0.06712190809039756,
+                1.543145756926047,
+                -0.05612960493469878,
+                -0.02673726977942375,
+            ),
+        ),
+    ):
+        r = run_episodes(actor, field, command, episodes=1, duration_s=2.0, seed=1)
+        got = (r["v_err"][0], r["w_err"][0], *r["final_xy"][0], r["min_dz"][0])
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-9)
+        assert not r["fell"][0]

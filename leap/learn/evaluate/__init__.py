@@ -26,7 +26,7 @@ Modules (one concern each; every name below is re-exported here, and ``leap-eval
 * :mod:`.runs` — :class:`Run`, the controllers (a policy's mean or sampled actions, :func:`with_action`),
   :func:`planner_runs`, the loading of checkpoints and shipped policies;
 * :mod:`.episodes` — :class:`PinnedNavEnv`, :class:`GazeHistogram`, :class:`EpisodeTrace`,
-  :func:`run_episodes`;
+  :func:`run_batch` (one batch's episode loop, also run by ``leap.go2.fullbody``), :func:`run_episodes`;
 * :mod:`.protocol` — held-out layouts, :class:`EvalConfig`, :class:`EvalResult`, :func:`evaluate`;
 * :mod:`.report` — :func:`summarize`, :func:`summarize_robustness`, :func:`markdown_table`, the JSON
   document and the output files;
@@ -39,7 +39,7 @@ Modules (one concern each; every name below is re-exported here, and ``leap-eval
 from leap.learn.evaluate.cli import main
 from leap.learn.evaluate.episodes import PAN_BINS as PAN_BINS
 from leap.learn.evaluate.episodes import TILT_BINS as TILT_BINS
-from leap.learn.evaluate.episodes import EpisodeTrace, GazeHistogram, PinnedNavEnv, run_episodes
+from leap.learn.evaluate.episodes import EpisodeTrace, GazeHistogram, PinnedNavEnv, run_batch, run_episodes
 from leap.learn.evaluate.merge import PROTOCOL_FIELDS as PROTOCOL_FIELDS
 from leap.learn.evaluate.merge import load_results, merge_results, write_merged
 from leap.learn.evaluate.protocol import (
@@ -79,9 +79,6 @@ from leap.learn.evaluate.runs import resolve_checkpoint as resolve_checkpoint
 from leap.learn.evaluate.runs import shipped_name as shipped_name
 from leap.learn.evaluate.runs import shipped_policies as shipped_policies
 
-_row_order = row_order
-"""The name leap.go2.fullbody imports; the report's public name is :func:`row_order`."""
-
 __all__ = [
     "EVAL_ACTIONS",
     "ROBUSTNESS_DIFFICULTIES",
@@ -103,6 +100,7 @@ __all__ = [
     "markdown_table",
     "merge_results",
     "planner_runs",
+    "run_batch",
     "run_episodes",
     "summarize",
     "summarize_robustness",

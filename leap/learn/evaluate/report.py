@@ -33,8 +33,10 @@ _SHOWN = ("active", f"active{SAMPLED_SUFFIX}", "gt", f"gt{SAMPLED_SUFFIX}")
 
 # -- summaries ------------------------------------------------------------------------------------
 def row_order(names: Sequence[str]) -> list[str]:
-    """Rows in Table I order: passive, sweep, active, gt (each ``<variant>+sampled`` row right after
-    its mean row); then the planner rows in the same gaze order."""
+    """The distinct row (method) names of ``names`` in Table I order: passive, sweep, active, gt (each
+    ``<variant>+sampled`` row right after its mean row), then the planner rows in the same gaze order,
+    then any other name (alphabetically). Every table of ``leap-eval``, ``leap-eval --merge``, the
+    figures and ``leap-go2 eval-nav`` lists its rows in this order."""
 
     def key(name: str) -> tuple[int, int, str, int]:
         sampled = name.endswith(SAMPLED_SUFFIX)
