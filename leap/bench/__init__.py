@@ -1,1 +1,1 @@
-"""``leap-bench``: throughput benchmarks of leap's operations and the mesh-BVH baselines (issue 4)."""
+"""``leap-bench``: throughput benchmarks of leap's operations and the mesh-BVH baselines."""

@@ -1,4 +1,4 @@
-"""The ray-caster design IsaacLab uses, rebuilt with Warp: one BVH query per ray (issue 4).
+"""The ray-caster design IsaacLab uses, rebuilt with Warp: one BVH query per ray.
 
 IsaacLab's ``RayCaster`` launches ``raycast_mesh_kernel`` (``isaaclab/utils/warp/kernels.py``): one
 thread per ray, each calling ``wp.mesh_query_ray`` against a static triangle mesh of the whole

@@ -1,4 +1,4 @@
-"""Triangle meshes of heightmaps for the mesh-BVH baseline ray-casters (issue 4, SPEC §1).
+"""Triangle meshes of heightmaps for the mesh-BVH baseline ray-casters (SPEC §1).
 
 Two meshings of the same heightmap:
 

@@ -1,4 +1,4 @@
-"""MuJoCo Warp's batched ray casting as a third ``leap-bench raycast`` baseline (issue 4, item 1).
+"""MuJoCo Warp's batched ray casting as a third ``leap-bench raycast`` baseline.
 
 ``mujoco_warp.rays(m, d, pnt, vec, ..., rc)`` casts a (nworld, nray) batch of world-frame rays in
 one launch. Given a render context ``rc`` (``mujoco_warp.create_render_context``) it runs the BVH

@@ -1,4 +1,4 @@
-"""Benchmark inputs: terrain tiles of each family and camera poses over them (issue 4).
+"""Benchmark inputs: terrain tiles of each family and camera poses over them.
 
 Poses are drawn the way the environment produces them: the camera 0.4 m above the ground at a
 uniformly drawn position on the tile (0.5 m away from the border), yaw uniform, pan uniform in

@@ -1,4 +1,4 @@
-"""Timing with device synchronisation, and a description of the machine (issue 4)."""
+"""Timing with device synchronisation, and a description of the machine."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import platform
 import statistics
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from importlib import metadata
 
 
@@ -39,9 +39,6 @@ class Timing:
     def spread_ms(self) -> float:
         """Interquartile range [ms]."""
         return self.p75_ms - self.p25_ms
-
-    def as_dict(self) -> dict[str, float]:
-        return asdict(self)
 
 
 def measure(fn: Callable[[], object], *, device: str, warmup: int = 3, repeats: int = 10) -> Timing:

@@ -125,45 +125,64 @@ class TrainConfig:
     """torch seed (the env has its own in ``env.seed``)."""
 
 
-def preset(name: Literal["smoke", "cpu", "gpu"], **overrides: Any) -> TrainConfig:
-    """Named training presets; ``overrides`` replace top-level TrainConfig fields."""
-    if name == "smoke":
-        cfg = TrainConfig(
-            env=EnvConfig(num_envs=4, nthread=1, terrain=TerrainConfig(levels=2, patch=4.0)),
-            ppo=loco_ppo(minibatches=2, epochs=1),
-            policy=PolicyConfig(actor_hidden=(32, 32), critic_hidden=(32, 32)),
-            steps_per_env=8,
-            iterations=1,
-            save_every=1,
-            out="out/go2/smoke",
-        )
-    elif name == "cpu":
-        cfg = TrainConfig(
-            env=EnvConfig(num_envs=64, nthread=2, episode_s=10.0),
-            # Entropy bonus ¼ of rsl_rl's: with 3 k-sample batches the noisy policy gradient lost to the
-            # (noise-free) entropy gradient and the action std rose 1.0 → 1.6 over 15 M samples (docs/go2.md).
-            ppo=loco_ppo(entropy_coef=0.0025),
-            policy=PolicyConfig(actor_hidden=(256, 128, 64), critic_hidden=(256, 128, 64)),
-            iterations=100000,
-            save_every=5,
-            out="out/go2/loco",
-        )
-    elif name == "gpu":
-        cfg = TrainConfig(
-            env=EnvConfig(num_envs=4096, device="warp:cuda:0", terrain=TerrainConfig(levels=10)),
-            # Entropy bonus ¼ of rsl_rl's here too: at 0.01 a CUDA run of 97 M samples saw the action
-            # std rise 0.9 → 2.4 after 10 M samples and the mean step reward fall from its peak at 40 M
-            # (docs/go2.md).
-            ppo=loco_ppo(entropy_coef=0.0025),
-            device="cuda",
-            torch_threads=4,
-            iterations=3000,
-            save_every=50,
-            out="out/go2/loco_gpu",
-        )
-    else:
-        raise ValueError(f"preset must be 'smoke', 'cpu' or 'gpu', got {name!r}")
+def smoke(**overrides: Any) -> TrainConfig:
+    """A one-iteration run of 4 envs × 8 steps with [32, 32] MLPs (tests, a quick look)."""
+    cfg = TrainConfig(
+        env=EnvConfig(num_envs=4, nthread=1, terrain=TerrainConfig(levels=2, patch=4.0)),
+        ppo=loco_ppo(minibatches=2, epochs=1),
+        policy=PolicyConfig(actor_hidden=(32, 32), critic_hidden=(32, 32)),
+        steps_per_env=8,
+        iterations=1,
+        save_every=1,
+        out="out/go2/smoke",
+    )
     return dataclasses.replace(cfg, **overrides)
+
+
+def cpu(**overrides: Any) -> TrainConfig:
+    """64 envs on CPU MuJoCo (2 threads), [256, 128, 64] MLPs."""
+    cfg = TrainConfig(
+        env=EnvConfig(num_envs=64, nthread=2, episode_s=10.0),
+        # Entropy bonus ¼ of rsl_rl's: with 3 k-sample batches the noisy policy gradient lost to the
+        # (noise-free) entropy gradient and the action std rose 1.0 → 1.6 over 15 M samples (docs/go2.md).
+        ppo=loco_ppo(entropy_coef=0.0025),
+        policy=PolicyConfig(actor_hidden=(256, 128, 64), critic_hidden=(256, 128, 64)),
+        iterations=100000,
+        save_every=5,
+        out="out/go2/loco",
+    )
+    return dataclasses.replace(cfg, **overrides)
+
+
+def gpu(**overrides: Any) -> TrainConfig:
+    """4096 worlds on MuJoCo Warp with PPO on the card (the shipped π_loco's preset)."""
+    cfg = TrainConfig(
+        env=EnvConfig(num_envs=4096, device="warp:cuda:0", terrain=TerrainConfig(levels=10)),
+        # Entropy bonus ¼ of rsl_rl's here too: at 0.01 a CUDA run of 97 M samples saw the action
+        # std rise 0.9 → 2.4 after 10 M samples and the mean step reward fall from its peak at 40 M
+        # (docs/go2.md).
+        ppo=loco_ppo(entropy_coef=0.0025),
+        device="cuda",
+        torch_threads=4,
+        iterations=3000,
+        save_every=50,
+        out="out/go2/loco_gpu",
+    )
+    return dataclasses.replace(cfg, **overrides)
+
+
+PRESETS = {"smoke": smoke, "cpu": cpu, "gpu": gpu}
+"""Preset factories by name (``leap-go2 train-loco --preset NAME``)."""
+
+
+def preset(name: Literal["smoke", "cpu", "gpu"], **overrides: Any) -> TrainConfig:
+    """The config of the preset ``name`` (a key of :data:`PRESETS`); ``overrides`` replace top-level
+    TrainConfig fields. ``ValueError`` listing the presets for an unknown name."""
+    try:
+        factory = PRESETS[name]
+    except KeyError:
+        raise ValueError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}") from None
+    return factory(**overrides)
 
 
 def _append_jsonl(path: Path, record: dict[str, Any]) -> None:

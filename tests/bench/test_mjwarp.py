@@ -1,4 +1,4 @@
-"""The mujoco_warp baseline casts against the heightfield surface of docs/go2.md (issue 4, item 1).
+"""The mujoco_warp baseline casts against the heightfield surface of docs/go2.md.
 
 Hand-made map (r = 0.5 m, vertices at cell centres x ∈ {0.25, 0.75, 1.25, 1.75}, y ∈ {0.25, 0.75,
 1.25}); MuJoCo splits cell (r, c) along (r, c)–(r+1, c+1). In a quad with corner heights z00, z01
