@@ -596,22 +596,6 @@ def write_nav_onnx(
     )
 
 
-def export_nav(
-    src: str | os.PathLike,
-    dst: str | os.PathLike,
-    *,
-    opset: int = DEFAULT_OPSET,
-    exporter: str = "torchscript",
-) -> dict[str, Any]:
-    """``leap-export SRC DST``: the navigation policy of SRC (checkpoint, policy file or ``shipped:…``) as ONNX."""
-    check_destination(dst)
-    require_onnx(exporter)
-    policy, path, training = load_nav_policy(src)
-    return write_nav_onnx(
-        policy, dst, source=str(src), source_file=path, training=training, opset=opset, exporter=exporter
-    )
-
-
 # -- π_loco -----------------------------------------------------------------------------------------
 def load_loco_policy(src: str | os.PathLike) -> tuple[nn.Module, str, dict[str, Any]]:
     """π_loco's actor from a policy file, a ``train-loco`` checkpoint or ``shipped:pi_loco``, its path and
@@ -709,20 +693,42 @@ def write_loco_onnx(
     )
 
 
-def export_loco(
+def export(
     src: str | os.PathLike,
     dst: str | os.PathLike,
     *,
+    loco: bool = False,
     opset: int = DEFAULT_OPSET,
     exporter: str = "torchscript",
 ) -> dict[str, Any]:
-    """``leap-export --loco SRC DST``: π_loco's deterministic actor as ONNX."""
+    """``leap-export [--loco] SRC DST``: the navigation policy of SRC (checkpoint, policy file or
+    ``shipped:…``), or with ``loco`` π_loco's deterministic actor, as ONNX; returns the metadata.
+
+    Raises:
+        ExportError: SRC cannot be read as that kind of policy, or DST cannot be written.
+        MissingDependencyError: onnx / onnxruntime (or onnxscript for ``exporter="dynamo"``) is missing.
+    """
     check_destination(dst)
     require_onnx(exporter)
-    actor, path, meta = load_loco_policy(src)
-    return write_loco_onnx(
-        actor, dst, meta=meta, source=str(src), source_file=path, opset=opset, exporter=exporter
+    if loco:
+        actor, path, meta = load_loco_policy(src)
+        return write_loco_onnx(
+            actor, dst, meta=meta, source=str(src), source_file=path, opset=opset, exporter=exporter
+        )
+    policy, path, training = load_nav_policy(src)
+    return write_nav_onnx(
+        policy, dst, source=str(src), source_file=path, training=training, opset=opset, exporter=exporter
     )
+
+
+def export_nav(src: str | os.PathLike, dst: str | os.PathLike, **kwargs: Any) -> dict[str, Any]:
+    """:func:`export` of a navigation policy."""
+    return export(src, dst, loco=False, **kwargs)
+
+
+def export_loco(src: str | os.PathLike, dst: str | os.PathLike, **kwargs: Any) -> dict[str, Any]:
+    """:func:`export` of π_loco."""
+    return export(src, dst, loco=True, **kwargs)
 
 
 # -- command line -----------------------------------------------------------------------------------
@@ -762,10 +768,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Console entry point ``leap-export``; returns the exit status."""
     args = parse_args(argv)
     try:
-        check_destination(args.dst)
-        require_onnx(args.exporter)
-        export = export_loco if args.loco else export_nav
-        meta = export(args.src, args.dst, opset=args.opset, exporter=args.exporter)
+        meta = export(args.src, args.dst, loco=args.loco, opset=args.opset, exporter=args.exporter)
     except (ExportError, MissingDependencyError) as e:
         print(f"leap-export: error: {e}", file=sys.stderr)
         return 2
