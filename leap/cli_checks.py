@@ -80,6 +80,31 @@ def flag_given(argv: Sequence[str] | None, *flags: str) -> bool:
     return any(a.split("=", 1)[0] in names for a in argv)
 
 
+def flag_value(argv: Sequence[str] | None, flag: str, default: str) -> tuple[str, list[str]]:
+    """The value of ``flag`` in ``argv`` (``--name v`` or ``--name=v``, the ``_`` spelling too; the last one
+    wins) and ``argv`` without it; ``default`` where it is absent.
+
+    Raises:
+        CLIError: the flag is last in ``argv`` with no value.
+    """
+    args = list(sys.argv[1:] if argv is None else argv)
+    names = {flag, "--" + flag[2:].replace("-", "_")}
+    value, rest, i = default, [], 0
+    while i < len(args):
+        name, eq, inline = args[i].partition("=")
+        if name in names:
+            if eq:
+                value = inline
+            elif i + 1 < len(args):
+                value, i = args[i + 1], i + 1
+            else:
+                raise CLIError(f"{flag} needs a value")
+        else:
+            rest.append(args[i])
+        i += 1
+    return value, rest
+
+
 # -- backends -------------------------------------------------------------------------------------
 def default_backend_name() -> str:
     """The backend ``None`` stands for: ``$LEAP_BACKEND``, else numpy (as :func:`leap.api.get_backend`)."""

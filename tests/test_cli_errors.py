@@ -127,7 +127,8 @@ CASES = [
     ("train-variant-foo", "leap-train", ["--preset", "cpu", "--variant", "foo"], [], "own", ["--variant"]),
     ("train-num-envs-0", "leap-train", ["--preset", "cpu", "--num-envs", "0"], [], "tyro", ["num_envs must be ≥ 1"]),
     ("train-time-budget-negative", "leap-train", ["--preset", "cpu", "--time-budget-s", "-5"], [], "tyro", ["time_budget_s"]),
-    ("train-preset-foo", "leap-train", ["--preset", "foo"], [], "argparse", ["--preset"]),
+    ("train-preset-foo", "leap-train", ["--preset", "foo"], [], "own", ["--preset", "paper, fast, cpu"]),
+    ("train-preset-no-value", "leap-train", ["--preset"], [], "own", ["--preset needs a value"]),
     ("train-unknown-flag", "leap-train", ["--preset", "cpu", "--no-such-flag"], [], "tyro", []),
     ("train-num-envs-abc", "leap-train", ["--preset", "cpu", "--num-envs", "abc"], [], "tyro", []),
     # leap-eval ----------------------------------------------------------------------------------

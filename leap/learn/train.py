@@ -11,7 +11,6 @@ iterations an atomic checkpoint that lets ``--resume`` continue exactly.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
@@ -733,26 +732,26 @@ def _check_compatible(state: dict, cfg: TrainConfig, info: D.DistInfo) -> None:
 def parse_args(argv: Sequence[str] | None = None) -> TrainConfig:
     """Parse ``leap-train`` arguments: ``--preset {cpu,paper}`` (default paper) and ``--variant``
     choose the preset's defaults, every :class:`TrainConfig` field can then be overridden."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    pre = argparse.ArgumentParser(prog="leap-train", add_help=False)
-    pre.add_argument("--preset", choices=sorted(PRESETS), default="paper")
-    pre.add_argument("--variant", default="active")
-    known, rest = pre.parse_known_args(argv)
-    if known.variant not in VARIANTS:
-        from leap.cli_checks import fail
-
-        fail("leap-train", f"--variant must be one of {', '.join(VARIANTS)}; got {known.variant!r}")
     import tyro
 
-    default = PRESETS[known.preset](known.variant)
+    from leap import cli_checks as cc
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    preset, rest = cc.report("leap-train", lambda: cc.flag_value(argv, "--preset", "paper"))
+    variant, rest = cc.report("leap-train", lambda: cc.flag_value(rest, "--variant", "active"))
+    if preset not in PRESETS:
+        cc.fail("leap-train", f"--preset must be one of {', '.join(PRESETS)}; got {preset!r}")
+    if variant not in VARIANTS:
+        cc.fail("leap-train", f"--variant must be one of {', '.join(VARIANTS)}; got {variant!r}")
+    default = PRESETS[preset](variant)
     cfg = tyro.cli(
         TrainConfig,
         default=default,
         args=rest,
         prog="leap-train",
         description=(
-            f"Train the LEAP navigation policy with PPO (preset: {known.preset}).\n"
-            "Choose the defaults with --preset {cpu,paper} (default paper) and --variant "
+            f"Train the LEAP navigation policy with PPO (preset: {preset}).\n"
+            "Choose the defaults with --preset {paper,fast,cpu} (default paper) and --variant "
             "{passive,sweep,active,gt}; every field below overrides the preset. --resume PATH "
             "continues the run in PATH's own directory unless --log-dir says otherwise."
         ),
@@ -779,9 +778,7 @@ def check_invocation(cfg: TrainConfig, argv: Sequence[str] | None = None) -> Non
     cc.check_backend(cfg.backend)
     if str(cfg.device).split(":")[0] == "cuda" and not torch.cuda.is_available():
         if not cc.flag_given(argv, "--device"):  # the preset's default, not the user's choice
-            pre = argparse.ArgumentParser(add_help=False)
-            pre.add_argument("--preset", default="paper")
-            preset = pre.parse_known_args(list(sys.argv[1:] if argv is None else argv))[0].preset
+            preset = cc.flag_value(argv, "--preset", "paper")[0]
             raise cc.CLIError(
                 f"the {preset} preset trains on CUDA (device {cfg.device!r}), which is not available here "
                 f"(torch {torch.__version__}); pass --preset cpu, or --device cpu to train this preset on the CPU"
