@@ -730,7 +730,7 @@ def _check_compatible(state: dict, cfg: TrainConfig, info: D.DistInfo) -> None:
 
 # -- command line -------------------------------------------------------------------------------
 def parse_args(argv: Sequence[str] | None = None) -> TrainConfig:
-    """Parse ``leap-train`` arguments: ``--preset {cpu,paper}`` (default paper) and ``--variant``
+    """Parse ``leap-train`` arguments: ``--preset {paper,fast,cpu}`` (default paper) and ``--variant``
     choose the preset's defaults, every :class:`TrainConfig` field can then be overridden."""
     import tyro
 
