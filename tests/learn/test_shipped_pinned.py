@@ -11,9 +11,6 @@ from __future__ import annotations
 
 import math
 
-import pytest
-import torch
-
 from leap.learn import evaluate as ev
 
 # (row, family, episode, outcome, steps, episode return; None while still running at the step cap)
@@ -38,15 +35,7 @@ PINNED = [
 RETURN_RTOL = 1e-3
 
 
-@pytest.fixture
-def one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
-def test_shipped_cpu_policies_give_the_pinned_outcomes(one_thread):
+def test_shipped_cpu_policies_give_the_pinned_outcomes(single_thread):
     cfg = ev.EvalConfig(
         families=("islands", "pillars"),
         layouts=1,
