@@ -287,6 +287,9 @@ def eval_nav(
         out: Output directory.
         quiet: No progress lines.
     """
+    from leap._heap import bound_heap_fragmentation
+
+    bound_heap_fragmentation()
     from pathlib import Path
 
     import torch

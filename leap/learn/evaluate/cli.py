@@ -186,9 +186,11 @@ def _installed_backends(runs: list) -> list:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Console entry point ``leap-eval``; returns the exit status."""
+    from leap._heap import bound_heap_fragmentation
     from leap.terrain.solve import enable_solve_workers
 
     enable_solve_workers()
+    bound_heap_fragmentation()
     args = parse_args(argv)
     if args.merge is not None:
         if args.checkpoint or args.shipped or args.planner:
