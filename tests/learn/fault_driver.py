@@ -57,11 +57,12 @@ def slow_writes(delay: float) -> None:
         line = json.dumps({"step": step, **stats}) + "\n"
         half = len(line) // 2
         _announce("metrics.jsonl")
-        self._jsonl.write(line[:half])
-        self._jsonl.flush()
+        f = self._jsonl._file  # the open metrics.jsonl of T._JsonlLog
+        f.write(line[:half])
+        f.flush()
         time.sleep(delay)  # a kill now leaves a torn last line
-        self._jsonl.write(line[half:])
-        self._jsonl.flush()
+        f.write(line[half:])
+        f.flush()
 
     T._MetricLog.log = log
 
