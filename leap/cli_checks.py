@@ -76,8 +76,13 @@ def flag_given(argv: Sequence[str] | None, *flags: str) -> bool:
     """Whether any of ``flags`` (``--name``; ``--name=value`` and the ``_`` spelling count) is in ``argv``."""
     if argv is None:
         argv = sys.argv[1:]
-    names = set(flags) | {"--" + f[2:].replace("-", "_") for f in flags}
+    names = _spellings(flags)
     return any(a.split("=", 1)[0] in names for a in argv)
+
+
+def _spellings(flags: Sequence[str]) -> set[str]:
+    """``flags`` (``--some-name``) and their ``--some_name`` spellings."""
+    return set(flags) | {"--" + f[2:].replace("-", "_") for f in flags}
 
 
 def flag_value(argv: Sequence[str] | None, flag: str, default: str) -> tuple[str, list[str]]:
@@ -88,7 +93,7 @@ def flag_value(argv: Sequence[str] | None, flag: str, default: str) -> tuple[str
         CLIError: the flag is last in ``argv`` with no value.
     """
     args = list(sys.argv[1:] if argv is None else argv)
-    names = {flag, "--" + flag[2:].replace("-", "_")}
+    names = _spellings((flag,))
     value, rest, i = default, [], 0
     while i < len(args):
         name, eq, inline = args[i].partition("=")

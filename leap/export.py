@@ -43,7 +43,7 @@ import warnings
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Annotated, Any, Final, Literal
+from typing import Annotated, Any, Final, Literal, get_args
 
 import numpy as np
 import torch
@@ -59,7 +59,8 @@ DEFAULT_OPSET: Final = 17
 """ONNX opset of the export (17: native LayerNormalization; ONNX Runtime ≥ 1.13)."""
 MIN_OPSET: Final = 14
 """The lowest opset the attention layers export at (the TorchScript exporter's SDPA needs 14)."""
-EXPORTERS: Final = ("torchscript", "dynamo")
+Exporter = Literal["torchscript", "dynamo"]
+EXPORTERS: Final = get_args(Exporter)
 """``torch.onnx.export`` back ends: the TorchScript tracer (``dynamo=False``, the default: no onnxscript
 needed) or the torch.export-based exporter (``dynamo=True``, needs onnxscript)."""
 CHECK_ATOL: Final = 1e-4
@@ -748,7 +749,7 @@ class ExportArgs:
     """SRC is π_loco (leap-go2 train-loco), not a navigation policy."""
     opset: int = DEFAULT_OPSET
     """ONNX opset."""
-    exporter: Literal["torchscript", "dynamo"] = "torchscript"
+    exporter: Exporter = "torchscript"
     """torch.onnx back end: torchscript, or dynamo (needs onnxscript)."""
     quiet: bool = False
     """Print nothing on success."""
