@@ -366,16 +366,20 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
         storage.clear()
         # No torch.distributions checks either (on a GPU they synchronise every step).
         with torch.no_grad(), _no_distribution_validation():
+            value = policy.value(cobs)
             for _ in range(T):
                 dist = policy.dist(obs)
                 action = dist.sample()
                 storage.add_action(
-                    {"actor": obs, "critic": cobs}, action, dist.log_prob(action).sum(-1), policy.value(cobs)
+                    {"actor": obs, "critic": cobs}, action, dist.log_prob(action).sum(-1), value
                 )
                 nobs, ncobs, reward, done, info = env.step(action.to(env.device))
+                next_value = policy.value(ncobs.to(device))
                 # A time-out is a truncation: the storage adds γ·V(final critic obs), the state reached
-                # before the reset (leap.learn.storage); a fall terminates.
-                final_values = policy.value(info["final_critic_obs"].to(device))
+                # before the reset (leap.learn.storage); a fall terminates. A step that reset no env
+                # returns the next observation itself as the final one, whose value is next_value.
+                final = info["final_critic_obs"]
+                final_values = next_value if final is ncobs else policy.value(final.to(device))
                 storage.add_outcome(
                     reward.to(device),
                     info["fall"].to(device),
@@ -385,8 +389,8 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
                 )
                 # after a reset the command of reset envs is new; done envs are left out
                 stats_acc.add(info["base"], env.command, done, info)
-                obs, cobs = nobs.to(device), ncobs.to(device)
-            storage.compute_returns(policy.value(cobs), gamma=cfg.ppo.gamma, lam=cfg.ppo.lam)
+                obs, cobs, value = nobs.to(device), ncobs.to(device), next_value
+            storage.compute_returns(value, gamma=cfg.ppo.gamma, lam=cfg.ppo.lam)
         err_v, err_w, falls, dones_n, ep_stats = stats_acc.read(env)  # on the device: one sync
         stats = ppo.update(storage, it)
         # Normaliser statistics are frozen during a rollout and its update (so the stored log-probabilities
