@@ -347,7 +347,7 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
             ckpt_path,
             {
                 "policy": policy.state_dict(),
-                "optimizer": ppo.optimizer.state_dict(),
+                "optimizer": ppo.state_dict()["optimizer"],
                 "lr": ppo.adaptive_lr,
                 "iteration": it,
                 "total_steps": total_steps,

@@ -28,6 +28,14 @@ rate by rsl_rl's KL-adaptive rule: after each minibatch, lr ÷ 1.5 when its appr
 After every optimiser step the policy's log-std is projected into its bounds
 (``ActorCritic.project_log_std_``).
 
+The update waits for the host once, at its end: the optimiser is a fused Adam whose learning rates
+are device tensors changed in place (the adaptive rule runs on the device), and the check that every
+loss term and the gradient norm are finite runs on the device as the optimiser's ``found_inf``. A
+minibatch that fails it, and every later one of the same update, is skipped by the fused kernel
+(parameters, moments and step count unchanged); the update then raises
+:class:`NonFiniteLossError` naming the first failure, so the parameters are those after the last
+finite minibatch.
+
 The policy is anything with this interface (:class:`leap.learn.policy.ActorCritic` for navigation,
 :class:`leap.go2.policy.ActorCritic` for π_loco): ``forward(obs) → (mean, value)`` on the storage's
 observation dict, ``log_prob_entropy(mean, actions)``, ``std()``, ``action_mask`` (the channels it
@@ -131,7 +139,7 @@ class NonFiniteLossError(FloatingPointError):
         )
         super().__init__(
             f"non-finite {term} ({value}) at iteration {iteration}, epoch {epoch}, minibatch {minibatch}; "
-            "the parameters were not updated by this minibatch"
+            "the parameters were not updated by this or any later minibatch of the update"
         )
 
 
@@ -172,14 +180,37 @@ class PPO:
         self.autocast_dtype = autocast_dtype
         self.params = [p for p in policy.parameters() if p.requires_grad]
         groups = policy.optimizer_groups() if hasattr(policy, "optimizer_groups") else [(self.params, True)]
-        self.optimizer = torch.optim.Adam([{"params": list(p)} for p, _ in groups], lr=config.lr)
         self.scheduled_groups = [i for i, (_, scheduled) in enumerate(groups) if scheduled]
         """Indices of the optimiser's parameter groups whose learning rate follows the schedule (the
         others keep ``config.lr``)."""
         if not self.scheduled_groups:
             raise ValueError("optimizer_groups() must mark at least one group as scheduled")
-        self.adaptive_lr = config.lr
+        device = self.params[0].device
+        # The learning rates are device tensors (float32, as the fused kernel reads them), changed in
+        # place: the adaptive rule then runs on the device, and no minibatch waits for the host.
+        self._lr = torch.full((), config.lr, dtype=torch.float32, device=device)
+        """The scheduled groups' learning rate (the linear schedule's value, or the adaptive rate)."""
+        self._lr_fixed = torch.full((), config.lr, dtype=torch.float32, device=device)
+        """The learning rate of the groups the schedule does not steer."""
+        self._lr_of_group = [
+            self._lr if i in self.scheduled_groups else self._lr_fixed for i in range(len(groups))
+        ]
+        # Fused Adam takes ``found_inf``: a minibatch with a non-finite loss or gradient is skipped on
+        # the device (parameters, moments and step count untouched) without a host sync.
+        self.optimizer = torch.optim.Adam(
+            [{"params": list(p), "lr": lr} for (p, _), lr in zip(groups, self._lr_of_group, strict=True)],
+            lr=config.lr,
+            fused=True,
+        )
+
+    @property
+    def adaptive_lr(self) -> float:
         """The KL-adaptive learning rate (``lr_schedule = "adaptive"``), carried across iterations."""
+        return float(self._lr)
+
+    @adaptive_lr.setter
+    def adaptive_lr(self, value: float) -> None:
+        self._lr.fill_(float(value))
 
     def schedules(self, iteration: int) -> tuple[float, float]:
         """``(learning rate, entropy coefficient)`` at the start of ``iteration``."""
@@ -191,18 +222,26 @@ class PPO:
         )
         return lr, linear_schedule(c.entropy_coef, c.entropy_coef_final, iteration, self.num_iterations)
 
-    def _adapt_lr(self, approx_kl: float) -> None:
-        """rsl_rl's KL-adaptive step of the learning rate after one minibatch."""
-        kl, target = approx_kl, self.config.desired_kl
-        if kl > 2.0 * target:
-            self.adaptive_lr = max(ADAPTIVE_LR_RANGE[0], self.adaptive_lr / 1.5)
-        elif 0.0 < kl < 0.5 * target:
-            self.adaptive_lr = min(ADAPTIVE_LR_RANGE[1], self.adaptive_lr * 1.5)
-        self._set_lr(self.adaptive_lr)
+    def _adapt_lr(self, approx_kl: Tensor | float, skip: Tensor | None = None) -> None:
+        """rsl_rl's KL-adaptive step of the learning rate after one minibatch, on the device: ÷ 1.5
+        above 2·desired_kl, × 1.5 in (0, desired_kl/2), within ``ADAPTIVE_LR_RANGE``; unchanged where
+        ``skip`` (a minibatch that was not applied)."""
+        kl = torch.as_tensor(approx_kl, dtype=torch.float32, device=self._lr.device)
+        target, (low, high) = self.config.desired_kl, ADAPTIVE_LR_RANGE
+        lr = self._lr
+        new = torch.where(
+            kl > 2.0 * target,
+            (lr / 1.5).clamp_min(low),
+            torch.where((kl > 0.0) & (kl < 0.5 * target), (lr * 1.5).clamp_max(high), lr),
+        )
+        lr.copy_(new if skip is None else torch.where(skip, lr, new))
 
     def _set_lr(self, lr: float) -> None:
-        for i in self.scheduled_groups:
-            self.optimizer.param_groups[i]["lr"] = lr
+        self._lr.fill_(lr)
+        self._lr_fixed.fill_(self.config.lr)
+        # optimizer.load_state_dict replaces the groups' learning rates by the saved ones.
+        for group, tensor in zip(self.optimizer.param_groups, self._lr_of_group, strict=True):
+            group["lr"] = tensor
 
     def autocast(self) -> contextlib.AbstractContextManager:
         """Autocast context for the forward pass (no-op when ``autocast_dtype`` is None)."""
@@ -255,14 +294,18 @@ class PPO:
             ``entropy_coef``, ``grad_norm`` and ``explained_variance``.
 
         Raises:
-            NonFiniteLossError: a loss term or the gradient norm is NaN/inf; the offending
-                minibatch is not applied.
+            NonFiniteLossError: a loss term or the gradient norm is NaN/inf; neither the offending
+                minibatch nor any later one of this update is applied.
         """
         c = self.config
         lr, ent_coef = self.schedules(iteration)
         self._set_lr(lr)
         names = ("loss", "surrogate", "value_loss", "entropy", "approx_kl", "clip_fraction", "grad_norm")
         sums = torch.zeros(len(names), device=storage.device)
+        checks = torch.zeros(c.epochs, c.minibatches, 4, device=storage.device)
+        """Per minibatch: the surrogate, value loss, entropy and gradient norm, read once at the end."""
+        failed = torch.zeros((), dtype=torch.bool, device=self._lr.device)
+        """Whether a minibatch of this update had a non-finite term: it and every later one is skipped."""
         count = 0
         for epoch in range(c.epochs):
             for mb, batch in enumerate(storage.minibatches(c.minibatches, generator)):
@@ -274,20 +317,28 @@ class PPO:
                 checked = torch.stack(
                     [terms["surrogate"], terms["value_loss"], terms["entropy"], grad_norm.to(sums.device)]
                 ).detach()
-                finite = torch.isfinite(checked)
-                if not bool(finite.all()):  # one host sync per minibatch
-                    k = int((~finite).nonzero()[0, 0])
-                    term = ("surrogate loss", "value loss", "entropy", "gradient norm")[k]
-                    raise NonFiniteLossError(term, iteration, epoch, mb, float(checked[k]))
-                self.optimizer.step()
+                checks[epoch, mb] = checked
+                failed = failed | ~torch.isfinite(checked).all().to(failed.device)
+                self.optimizer.found_inf = failed.float()
+                try:
+                    self.optimizer.step()
+                finally:
+                    del self.optimizer.found_inf
                 self.policy.project_log_std_()
                 if c.lr_schedule == "adaptive":
-                    kl = terms["approx_kl"]
+                    kl = terms["approx_kl"].detach().float().reshape(1)
                     if self.dist_info.enabled:
-                        kl = all_reduce_mean(kl.detach().float().reshape(1), self.dist_info)[0]
-                    self._adapt_lr(float(kl))
+                        kl = all_reduce_mean(kl, self.dist_info)
+                    self._adapt_lr(kl[0], skip=failed)
                 sums += torch.stack([terms[n].detach().float() for n in names[:-1]] + [grad_norm.float()])
                 count += 1
+        if bool(failed):  # the update's one host sync for the check
+            flat = checks.reshape(-1, 4)
+            row = int((~torch.isfinite(flat)).any(dim=1).nonzero()[0, 0])  # the first one, epoch-major
+            k = int((~torch.isfinite(flat[row])).nonzero()[0, 0])
+            term = ("surrogate loss", "value loss", "entropy", "gradient norm")[k]
+            epoch, mb = divmod(row, c.minibatches)
+            raise NonFiniteLossError(term, iteration, epoch, mb, float(flat[row, k]))
         stats = dict(zip(names, (sums / count).tolist(), strict=True))
         mask = self.policy.action_mask
         with torch.no_grad():
@@ -304,7 +355,10 @@ class PPO:
     def state_dict(self) -> dict:
         """Optimiser state and the adaptive learning rate (the linear schedules' position is the
         iteration, saved by the trainer)."""
-        return {"optimizer": self.optimizer.state_dict(), "adaptive_lr": self.adaptive_lr}
+        optimizer = self.optimizer.state_dict()
+        for group in optimizer["param_groups"]:  # plain numbers: a checkpoint loads on any device
+            group["lr"] = float(group["lr"])
+        return {"optimizer": optimizer, "adaptive_lr": self.adaptive_lr}
 
     def load_state_dict(self, state: dict) -> None:
         """Restore :meth:`state_dict` (a checkpoint without ``adaptive_lr`` keeps the start value)."""

@@ -104,6 +104,40 @@ def test_nan_loss_is_diagnosed_and_not_applied(make_obs, monkeypatch):
     assert all(torch.equal(a, b) for a, b in zip(before, pi.parameters(), strict=True))
 
 
+def test_a_non_finite_minibatch_mid_update_stops_the_updates_on_the_device(make_obs):
+    """A NaN in a later minibatch: the error names its epoch and minibatch, and the parameters,
+    Adam's moments and the adaptive learning rate are exactly those after the finite minibatches
+    before it (the fused optimiser skips the failed one and all later ones without a host sync)."""
+    import copy
+    import dataclasses
+    import itertools
+
+    torch.manual_seed(0)
+    pi = ActorCritic(variant="active", config=SMALL)
+    clean = _filled_storage(pi, make_obs)
+    bad = _filled_storage(pi, make_obs)
+    bad.returns[1, 3] = math.nan  # flat sample 1 · 8 + 3 = 11
+    perm = torch.randperm(32, generator=torch.Generator().manual_seed(5))
+    failed_mb = [int(11 in chunk) for chunk in torch.tensor_split(perm, 4)].index(1)
+    assert failed_mb > 0  # the seed puts the NaN after a finite minibatch
+    cfg = PPOConfig(epochs=2, minibatches=4, lr_schedule="adaptive", lr=1e-3)
+    a = PPO(pi, cfg, num_iterations=3)
+    b = PPO(copy.deepcopy(pi), dataclasses.replace(cfg, epochs=1), num_iterations=3)
+    with pytest.raises(NonFiniteLossError, match="value loss") as e:
+        a.update(bad, 0, generator=torch.Generator().manual_seed(5))
+    assert (e.value.epoch, e.value.minibatch) == (0, failed_mb)
+    # The reference applies exactly the minibatches before the failed one, on the clean rollout.
+    orig = clean.minibatches
+    clean.minibatches = lambda n, g: itertools.islice(orig(n, g), failed_mb)
+    b.update(clean, 0, generator=torch.Generator().manual_seed(5))
+    for pa, pb in zip(a.params, b.params, strict=True):
+        assert torch.equal(pa, pb)
+        sa, sb = a.optimizer.state[pa], b.optimizer.state[pb]
+        assert sa.keys() == sb.keys() and all(torch.equal(sa[k], sb[k]) for k in sa)
+        assert int(sa["step"]) == failed_mb
+    assert a.adaptive_lr == b.adaptive_lr
+
+
 def test_gradient_norm_is_clipped(make_obs):
     """The reported pre-clip grad norm may exceed 0.2, but the applied gradient's norm is ≤ 0.2."""
     torch.manual_seed(0)
