@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import gzip
 import tempfile
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -28,6 +31,10 @@ class TrainBench(Common):
     memory, not time)."""
     compile: bool = False
     """torch.compile the policy forward (``leap-train --compile``); the warm-up iterations compile."""
+    profile: Path | None = None
+    """Also trace one more iteration after the timed ones with ``torch.profiler`` and write, in this
+    directory, ``BACKEND-VARIANT.trace.json.gz`` (a Chrome trace) and ``BACKEND-VARIANT.profile.md``,
+    its summary per phase (:mod:`leap.bench.profile`); the traced iteration is not timed."""
 
 
 def run(cfg: TrainBench, progress=None) -> list[dict]:
@@ -51,7 +58,7 @@ def run(cfg: TrainBench, progress=None) -> list[dict]:
         for variant in cfg.variants:
             progress.set_description(f"train {name} {variant}")
             base = preset(cfg.preset, variant)
-            iterations = cfg.warmup + cfg.repeats
+            iterations = cfg.warmup + cfg.repeats + (cfg.profile is not None)
             samples = base.rollout * cfg.envs
             with tempfile.TemporaryDirectory(prefix="leap-bench-train-") as tmp:
                 tcfg = dataclasses.replace(
@@ -72,8 +79,14 @@ def run(cfg: TrainBench, progress=None) -> list[dict]:
                     progress=False,
                 )
                 stats: list[dict[str, float]] = []
-                train(tcfg, on_iteration=lambda _i, st, out=stats: out.append(st))
-            timed = stats[cfg.warmup :]
+                with _profiler(cfg, name, variant, skip=iterations - 1) as step:
+
+                    def on_iteration(_i, st, out=stats, step=step):
+                        out.append(st)
+                        step()
+
+                    train(tcfg, on_iteration=on_iteration)
+            timed = stats[cfg.warmup : cfg.warmup + cfg.repeats]
             it_s = np.array([samples / st["steps_per_s"] for st in timed])
             q25, q50, q75 = np.percentile(it_s, [25, 50, 75])
             rows.append(
@@ -95,6 +108,37 @@ def run(cfg: TrainBench, progress=None) -> list[dict]:
             )
             progress.update(1)
     return rows
+
+
+@contextlib.contextmanager
+def _profiler(cfg: TrainBench, backend: str, variant: str, *, skip: int):
+    """Yields the callback that ends an iteration; with ``cfg.profile``, the iterations after the
+    first ``skip`` are traced (the profiler's warm-up is the iteration before them) and the trace and
+    its summary are written when the block ends."""
+    if cfg.profile is None:
+        yield lambda: None
+        return
+    import torch
+    from torch.profiler import ProfilerActivity, profile, schedule
+
+    from leap._io import atomic_output
+    from leap.bench import profile as summary
+
+    activities = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if torch.cuda.is_available() else [])
+    cfg.profile.mkdir(parents=True, exist_ok=True)
+    stem = cfg.profile / f"{backend}-{variant}"
+    with profile(
+        activities=activities, schedule=schedule(wait=max(skip - 1, 0), warmup=min(skip, 1), active=1)
+    ) as prof:
+        yield prof.step
+    with tempfile.TemporaryDirectory() as tmp:
+        raw = Path(tmp) / "trace.json"
+        prof.export_chrome_trace(str(raw))
+        events = summary.load_trace(raw)
+        with atomic_output(stem.with_suffix(".trace.json.gz")) as out, gzip.open(out, "wb") as z:
+            z.write(raw.read_bytes())
+    with atomic_output(stem.with_suffix(".profile.md")) as out:
+        out.write_text(summary.markdown(summary.summarize(events)))
 
 
 def progress_total(cfg: TrainBench) -> int:

@@ -22,6 +22,7 @@ from typing import Any, Protocol
 
 import torch
 from torch import Tensor
+from torch.profiler import record_function
 
 from leap._io import remove_stale_temps, truncate_jsonl
 from leap.learn import checkpoint as ckpt
@@ -385,24 +386,27 @@ def _iteration(run: _Run, iteration: int) -> dict[str, float]:
     """One training iteration: a rollout, its returns, the PPO update; returns its statistics."""
     cfg, info, storage = run.cfg, run.info, run.storage
     t0 = time.perf_counter()
-    run.obs, episode = _rollout(
-        run.env,
-        run.forward,
-        run.policy,
-        storage,
-        run.obs,
-        cfg,
-        run.gens["sample"],
-        run.ppo.autocast,
-        run.device,
-        run.norm_reduce,
-    )
-    with torch.no_grad(), run.ppo.autocast():
-        last_values = run.forward(run.obs)[1].float()
-    storage.compute_returns(last_values, gamma=cfg.gamma, lam=cfg.lam)
-    _check_rollout(storage, iteration, info)
+    with record_function("leap.rollout"):  # the phases of leap.bench.profile.PHASES
+        run.obs, episode = _rollout(
+            run.env,
+            run.forward,
+            run.policy,
+            storage,
+            run.obs,
+            cfg,
+            run.gens["sample"],
+            run.ppo.autocast,
+            run.device,
+            run.norm_reduce,
+        )
+    with record_function("leap.returns"):
+        with torch.no_grad(), run.ppo.autocast():
+            last_values = run.forward(run.obs)[1].float()
+        storage.compute_returns(last_values, gamma=cfg.gamma, lam=cfg.lam)
+        _check_rollout(storage, iteration, info)
     t1 = time.perf_counter()
-    stats = run.ppo.update(storage, iteration, generator=run.gens["shuffle"])
+    with record_function("leap.update"):
+        stats = run.ppo.update(storage, iteration, generator=run.gens["shuffle"])
     t2 = time.perf_counter()
     storage.clear()
     run.global_step += cfg.rollout * cfg.num_envs * info.world_size
@@ -581,14 +585,16 @@ def _rollout(env, forward, policy, storage, obs, cfg, generator, autocast, devic
     difficulty = torch.zeros((), device=device)
     with torch.no_grad():
         for _ in range(cfg.rollout):
-            policy.update_normalization(obs, norm_reduce)
-            with autocast():
-                mean, value = forward(obs)
-            mean = mean.float()
-            actions = policy.sample(mean, generator)
-            log_prob, _ = policy.log_prob_entropy(mean, actions)
-            storage.add_action(obs, actions, log_prob, value.float())
-            obs, reward, terminated, truncated, info = env.step(actions)
+            with record_function("leap.policy_act"):
+                policy.update_normalization(obs, norm_reduce)
+                with autocast():
+                    mean, value = forward(obs)
+                mean = mean.float()
+                actions = policy.sample(mean, generator)
+                log_prob, _ = policy.log_prob_entropy(mean, actions)
+                storage.add_action(obs, actions, log_prob, value.float())
+            with record_function("leap.env_step"):
+                obs, reward, terminated, truncated, info = env.step(actions)
             boot_idx = (truncated & ~terminated).nonzero()[:, 0]
             with autocast():
                 final_values = _final_values(forward, info, boot_idx, n, device)
