@@ -294,6 +294,7 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
                 f"{missing}); move it away or pick another --out"
             )
     env = LocoEnv(cfg.env)
+    torch.manual_seed(cfg.seed)  # the policy's initial weights, then the rollout's action samples
     policy = ActorCritic(ACTOR_OBS_DIM, CRITIC_OBS_DIM, 12, cfg.policy).to(device)
     ppo = PPO(policy, cfg.ppo, num_iterations=max(cfg.iterations, 1))
     T, N = cfg.steps_per_env, cfg.env.num_envs
@@ -305,7 +306,6 @@ def train(cfg: TrainConfig, *, log: bool = True) -> dict[str, Any]:
         device=device,
     )
     it, total_steps, wall = 0, 0, 0.0
-    torch.manual_seed(cfg.seed)
     if state is not None:
         saved_kinds = bool(state.get("config", {}).get("env", {}).get("fixed_kinds", False))
         if saved_kinds != cfg.env.fixed_kinds:  # e.g. a checkpoint trained with mixed kinds

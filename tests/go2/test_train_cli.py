@@ -73,6 +73,24 @@ def test_resume_round_trip(tmp_path):
         load_policy(tmp_path / "other.pt")
 
 
+def test_training_repeats_itself_whatever_the_global_rng_held(tmp_path):
+    """Two runs of one config are identical, whatever torch's global generator held before: the
+    policy's initial weights and the action samples both come from ``cfg.seed``."""
+    cfg = dataclasses.replace(preset("smoke"), iterations=2)
+    cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, terrain=TINY_TERRAIN))
+    logs, weights = [], []
+    for k, noise in enumerate((123, 456)):
+        torch.manual_seed(noise)
+        train(dataclasses.replace(cfg, out=str(tmp_path / f"run{k}")))
+        lines = (tmp_path / f"run{k}" / "train_log.jsonl").read_text().splitlines()
+        logs.append(
+            [{x: v for x, v in json.loads(line).items() if x not in ("wall_s", "iter_s")} for line in lines]
+        )
+        weights.append(load_checkpoint(tmp_path / f"run{k}" / "checkpoint.pt")["policy"])
+    assert logs[0] == logs[1]
+    assert all(torch.equal(weights[0][name], weights[1][name]) for name in weights[0])
+
+
 def test_time_budget_counts_setup(tmp_path, monkeypatch):
     """The budget runs from the call, setup included: a budget the environment build alone exceeds
     trains no iteration, and the run still leaves a resumable checkpoint."""
