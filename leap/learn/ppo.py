@@ -149,6 +149,32 @@ def explained_variance(values: Tensor, returns: Tensor) -> float:
     return float(1.0 - (returns - values).float().var() / var_r) if var_r > 0 else math.nan
 
 
+_STAT_NAMES = ("loss", "surrogate", "value_loss", "entropy", "approx_kl", "clip_fraction", "grad_norm")
+"""The per-minibatch statistics that :meth:`PPO.update` averages (in the order of its sums)."""
+GRAPH_WARMUP = 3
+"""Eager minibatches before :meth:`PPO.update` captures its CUDA graph (``cuda_graphs``)."""
+
+
+class _UpdateBuffers:
+    """Device-side state of one PPO update, changed in place by every minibatch step."""
+
+    def __init__(self, steps: int, *, device: torch.device, flag_device: torch.device) -> None:
+        self.sums = torch.zeros(len(_STAT_NAMES), device=device)
+        """Running sums of the statistics of :data:`_STAT_NAMES`."""
+        self.checks = torch.zeros(steps, 4, device=device)
+        """Per minibatch (epoch-major): the surrogate, value loss, entropy and gradient norm."""
+        self.row = torch.zeros((), dtype=torch.int64, device=device)
+        """The next row of ``checks``."""
+        self.failed = torch.zeros((), dtype=torch.bool, device=flag_device)
+        """Whether a minibatch of this update had a non-finite term: it and every later one is skipped."""
+        self.found = torch.zeros((), dtype=torch.float32, device=flag_device)
+        """``failed`` as the fused Adam's ``found_inf``."""
+
+    def zero_(self) -> None:
+        for t in (self.sums, self.checks, self.row, self.failed, self.found):
+            t.zero_()
+
+
 class PPO:
     """PPO updates of one :class:`ActorCritic` (optionally through a compiled forward).
 
@@ -160,6 +186,8 @@ class PPO:
             defaults to ``policy`` itself.
         dist_info: Process-group membership; gradients are all-reduced when it has > 1 rank.
         autocast_dtype: Autocast dtype for the forward pass (``torch.bfloat16``) or None.
+        cuda_graphs: Run each minibatch step as one replay of a CUDA graph (CUDA parameters, one
+            process); the eager path is the reference.
     """
 
     def __init__(
@@ -171,6 +199,7 @@ class PPO:
         forward: Callable[[dict[str, Tensor]], tuple[Tensor, Tensor]] | nn.Module | None = None,
         dist_info: DistInfo | None = None,
         autocast_dtype: torch.dtype | None = None,
+        cuda_graphs: bool = False,
     ) -> None:
         if num_iterations < 1:
             raise ValueError(f"num_iterations must be ≥ 1, got {num_iterations}")
@@ -186,6 +215,18 @@ class PPO:
         if not self.scheduled_groups:
             raise ValueError("optimizer_groups() must mark at least one group as scheduled")
         device = self.params[0].device
+        if cuda_graphs and (device.type != "cuda" or (dist_info is not None and dist_info.enabled)):
+            raise ValueError(
+                f"cuda_graphs needs the policy on a CUDA device and one process, got {device}"
+                + (" with several processes" if dist_info is not None and dist_info.enabled else "")
+            )
+        self.cuda_graphs = cuda_graphs
+        self._graph: torch.cuda.CUDAGraph | None = None
+        self._graph_key: tuple | None = None
+        self._graph_warm = 0
+        self._run: _UpdateBuffers | None = None
+        self._ent_coef = torch.zeros((), dtype=torch.float32, device=device)
+        """The entropy coefficient of the current update (a device tensor, so a graph reads it)."""
         # The learning rates are device tensors (float32, as the fused kernel reads them), changed in
         # place: the adaptive rule then runs on the device, and no minibatch waits for the host.
         self._lr = torch.full((), config.lr, dtype=torch.float32, device=device)
@@ -201,6 +242,7 @@ class PPO:
             [{"params": list(p), "lr": lr} for (p, _), lr in zip(groups, self._lr_of_group, strict=True)],
             lr=config.lr,
             fused=True,
+            capturable=cuda_graphs,
         )
 
     @property
@@ -279,6 +321,71 @@ class PPO:
             "clip_fraction": clip_frac,
         }
 
+    def _step(self, run: _UpdateBuffers, batch: dict) -> None:
+        """One minibatch: loss, backward, gradient clip, the device-side check, the (skippable) Adam
+        step, the log-std projection, the adaptive rate and the running sums; no host sync, no
+        tensor whose address changes between calls (so it can be captured as a CUDA graph)."""
+        c = self.config
+        terms = self.losses(batch, self._ent_coef)
+        self.optimizer.zero_grad(set_to_none=not self.cuda_graphs)  # a graph keeps its .grad tensors
+        terms["loss"].backward()
+        all_reduce_gradients(self.params, self.dist_info)
+        grad_norm = nn.utils.clip_grad_norm_(self.params, c.max_grad_norm)
+        checked = torch.stack(
+            [terms["surrogate"], terms["value_loss"], terms["entropy"], grad_norm.to(run.sums.device)]
+        ).detach()
+        run.checks.index_copy_(0, run.row, checked[None])
+        run.row += 1
+        run.failed |= ~torch.isfinite(checked).all().to(run.failed.device)
+        run.found.copy_(run.failed)
+        self.optimizer.step()  # skipped by the fused kernel where run.found is set
+        self.policy.project_log_std_()
+        if c.lr_schedule == "adaptive":
+            kl = terms["approx_kl"].detach().float().reshape(1)
+            if self.dist_info.enabled:
+                kl = all_reduce_mean(kl, self.dist_info)
+            self._adapt_lr(kl[0], skip=run.failed)
+        run.sums += torch.stack([terms[n].detach().float() for n in _STAT_NAMES[:-1]] + [grad_norm.float()])
+
+    def _buffers(self, device: torch.device) -> _UpdateBuffers:
+        """The update's device-side counters, allocated once and zeroed for each update (a CUDA graph
+        of :meth:`_step` holds their addresses)."""
+        c = self.config
+        if self._run is None or self._run.sums.device != torch.device(device):
+            self._run = _UpdateBuffers(c.epochs * c.minibatches, device=device, flag_device=self._lr.device)
+        self._run.zero_()
+        return self._run
+
+    def _graphed_step(self, run: _UpdateBuffers, storage: RolloutStorage, idx: Tensor) -> None:
+        """:meth:`_step` as a CUDA graph over static buffers: the first ``GRAPH_WARMUP`` minibatches
+        run eagerly on a side stream (compilation, allocator and library warm-up), the next one is
+        captured and replayed, every later one replays it. The graph reads the minibatch indices
+        from a static tensor and gathers the samples itself; a new storage or minibatch size
+        captures anew. Minibatches of unequal size (``minibatches`` not dividing T·N) run eagerly."""
+        if idx.numel() * self.config.minibatches != storage.num_steps * storage.num_envs:
+            self._step(run, storage.gather(idx))
+            return
+        key = (id(storage), idx.numel())
+        if self._graph_key != key:
+            self._graph, self._graph_key, self._graph_warm = None, key, 0
+            self._graph_idx = idx.clone()
+            self._graph_batch = storage.gather(self._graph_idx)
+        self._graph_idx.copy_(idx)
+        if self._graph is None and self._graph_warm < GRAPH_WARMUP:
+            side = torch.cuda.Stream()
+            side.wait_stream(torch.cuda.current_stream())
+            with torch.cuda.stream(side):
+                self._step(run, storage.gather(self._graph_idx, out=self._graph_batch))
+            torch.cuda.current_stream().wait_stream(side)
+            self._graph_warm += 1
+            return
+        if self._graph is None:
+            graph = torch.cuda.CUDAGraph()
+            with torch.cuda.graph(graph):
+                self._step(run, storage.gather(self._graph_idx, out=self._graph_batch))
+            self._graph = graph
+        self._graph.replay()
+
     def update(
         self, storage: RolloutStorage, iteration: int, *, generator: torch.Generator | None = None
     ) -> dict[str, float]:
@@ -300,45 +407,25 @@ class PPO:
         c = self.config
         lr, ent_coef = self.schedules(iteration)
         self._set_lr(lr)
-        names = ("loss", "surrogate", "value_loss", "entropy", "approx_kl", "clip_fraction", "grad_norm")
-        sums = torch.zeros(len(names), device=storage.device)
-        checks = torch.zeros(c.epochs, c.minibatches, 4, device=storage.device)
-        """Per minibatch: the surrogate, value loss, entropy and gradient norm, read once at the end."""
-        failed = torch.zeros((), dtype=torch.bool, device=self._lr.device)
-        """Whether a minibatch of this update had a non-finite term: it and every later one is skipped."""
-        count = 0
-        for epoch in range(c.epochs):
-            for mb, batch in enumerate(storage.minibatches(c.minibatches, generator)):
-                terms = self.losses(batch, ent_coef)
-                self.optimizer.zero_grad(set_to_none=True)
-                terms["loss"].backward()
-                all_reduce_gradients(self.params, self.dist_info)
-                grad_norm = nn.utils.clip_grad_norm_(self.params, c.max_grad_norm)
-                checked = torch.stack(
-                    [terms["surrogate"], terms["value_loss"], terms["entropy"], grad_norm.to(sums.device)]
-                ).detach()
-                checks[epoch, mb] = checked
-                failed = failed | ~torch.isfinite(checked).all().to(failed.device)
-                self.optimizer.found_inf = failed.float()
-                try:
-                    self.optimizer.step()
-                finally:
-                    del self.optimizer.found_inf
-                self.policy.project_log_std_()
-                if c.lr_schedule == "adaptive":
-                    kl = terms["approx_kl"].detach().float().reshape(1)
-                    if self.dist_info.enabled:
-                        kl = all_reduce_mean(kl, self.dist_info)
-                    self._adapt_lr(kl[0], skip=failed)
-                sums += torch.stack([terms[n].detach().float() for n in names[:-1]] + [grad_norm.float()])
-                count += 1
-        if bool(failed):  # the update's one host sync for the check
-            flat = checks.reshape(-1, 4)
-            row = int((~torch.isfinite(flat)).any(dim=1).nonzero()[0, 0])  # the first one, epoch-major
-            k = int((~torch.isfinite(flat[row])).nonzero()[0, 0])
+        self._ent_coef.fill_(ent_coef)
+        run = self._buffers(storage.device)
+        self.optimizer.found_inf = run.found  # read by the fused kernel at every step
+        try:
+            for _epoch in range(c.epochs):
+                for idx in storage.minibatch_indices(c.minibatches, generator):
+                    if self.cuda_graphs:
+                        self._graphed_step(run, storage, idx)
+                    else:
+                        self._step(run, storage.gather(idx))
+        finally:
+            del self.optimizer.found_inf
+        if bool(run.failed):  # the update's one host sync for the check
+            row = int((~torch.isfinite(run.checks)).any(dim=1).nonzero()[0, 0])  # the first, epoch-major
+            k = int((~torch.isfinite(run.checks[row])).nonzero()[0, 0])
             term = ("surrogate loss", "value loss", "entropy", "gradient norm")[k]
             epoch, mb = divmod(row, c.minibatches)
-            raise NonFiniteLossError(term, iteration, epoch, mb, float(flat[row, k]))
+            raise NonFiniteLossError(term, iteration, epoch, mb, float(run.checks[row, k]))
+        names, sums, count = _STAT_NAMES, run.sums, len(run.checks)
         stats = dict(zip(names, (sums / count).tolist(), strict=True))
         mask = self.policy.action_mask
         with torch.no_grad():

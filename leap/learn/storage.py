@@ -181,19 +181,41 @@ class RolloutStorage:
             num_minibatches: How many minibatches; must not exceed T·N.
             generator: Torch generator for the permutation (on the CPU), for reproducibility.
         """
+        for idx in self.minibatch_indices(num_minibatches, generator):
+            yield self.gather(idx)
+
+    def minibatch_indices(
+        self, num_minibatches: int, generator: torch.Generator | None = None
+    ) -> Iterator[Tensor]:
+        """The flat sample indices of :meth:`minibatches`' minibatches, (B,) int64 on the device each."""
         total = self.num_steps * self.num_envs
         if not 0 < num_minibatches <= total:
             raise ValueError(f"num_minibatches must be in [1, {total}], got {num_minibatches}")
         perm = torch.randperm(total, generator=generator).to(self.device)
-        flat_obs = {k: v.flatten(0, 1) for k, v in self.obs.items()}
-        flat = {
+        yield from torch.tensor_split(perm, num_minibatches)
+
+    def flat(self) -> dict:
+        """Every buffer a minibatch reads, as (T·N, …) views (``obs`` a dict of them)."""
+        return {
+            "obs": {k: v.flatten(0, 1) for k, v in self.obs.items()},
             "actions": self.actions.flatten(0, 1),
             "log_probs": self.log_probs.flatten(0, 1),
             "values": self.values.flatten(0, 1),
             "advantages": self.advantages.flatten(0, 1),
             "returns": self.returns.flatten(0, 1),
         }
-        for idx in torch.tensor_split(perm, num_minibatches):
-            batch = {k: v[idx] for k, v in flat.items()}
-            batch["obs"] = {k: v[idx] for k, v in flat_obs.items()}
-            yield batch
+
+    def gather(self, idx: Tensor, out: dict | None = None) -> dict:
+        """The minibatch of the flat sample indices ``idx`` (B,): fresh tensors, or written into
+        ``out`` (a dict shaped like the result, e.g. an earlier result) and returned."""
+        flat = self.flat()
+        if out is None:
+            batch = {k: v[idx] for k, v in flat.items() if k != "obs"}
+            batch["obs"] = {k: v[idx] for k, v in flat["obs"].items()}
+            return batch
+        for k, v in flat.items():
+            if k != "obs":
+                torch.index_select(v, 0, idx, out=out[k])
+        for k, v in flat["obs"].items():
+            torch.index_select(v, 0, idx, out=out["obs"][k])
+        return out

@@ -299,6 +299,7 @@ def _build_learner(cfg: TrainConfig, info: D.DistInfo, device: torch.device) -> 
         forward=forward,
         dist_info=info,
         autocast_dtype=torch.bfloat16 if cfg.bf16 else None,
+        cuda_graphs=cfg.cuda_graphs,
     )
     n = cfg.num_iterations(info.world_size)
     return _Run(cfg=cfg, info=info, device=device, policy=policy, forward=forward, ppo=ppo, num_iterations=n)
@@ -790,6 +791,8 @@ def check_invocation(cfg: TrainConfig, argv: Sequence[str] | None = None) -> Non
                 f"(torch {torch.__version__}); pass --preset cpu, or --device cpu to train this preset on the CPU"
             )
     cc.check_device(cfg.device)
+    if cfg.cuda_graphs and str(cfg.device).split(":")[0] != "cuda":
+        raise cc.CLIError(f"--cuda-graphs needs a CUDA --device, got {cfg.device!r}; drop --cuda-graphs")
     if cfg.resume is None or cc.flag_given(argv, "--log-dir"):
         # (A --resume without --log-dir continues in the checkpoint's directory: the checkpoint's own
         # checks, leap.learn.checkpoint's CheckpointError, speak for a path that is not one.)

@@ -127,8 +127,8 @@ def test_a_non_finite_minibatch_mid_update_stops_the_updates_on_the_device(make_
         a.update(bad, 0, generator=torch.Generator().manual_seed(5))
     assert (e.value.epoch, e.value.minibatch) == (0, failed_mb)
     # The reference applies exactly the minibatches before the failed one, on the clean rollout.
-    orig = clean.minibatches
-    clean.minibatches = lambda n, g: itertools.islice(orig(n, g), failed_mb)
+    orig = clean.minibatch_indices
+    clean.minibatch_indices = lambda n, g: itertools.islice(orig(n, g), failed_mb)
     b.update(clean, 0, generator=torch.Generator().manual_seed(5))
     for pa, pb in zip(a.params, b.params, strict=True):
         assert torch.equal(pa, pb)
@@ -191,3 +191,53 @@ def test_clipped_surrogate_and_value_loss_by_hand():
         assert terms["entropy"].item() == pytest.approx(h, abs=1e-6)
         assert terms["loss"].item() == pytest.approx(want + 0.5 * 0.445 - 0.01 * h, abs=1e-6)
         assert terms["clip_fraction"].item() == pytest.approx(1.0)
+
+
+def _to_cuda(s: RolloutStorage) -> RolloutStorage:
+    """The same rollout in a storage on the CUDA device."""
+    c = RolloutStorage(
+        num_steps=s.num_steps,
+        num_envs=s.num_envs,
+        obs_shapes={k: tuple(v.shape[2:]) for k, v in s.obs.items()},
+        action_dim=s.actions.shape[-1],
+        device="cuda",
+    )
+    for k, v in s.obs.items():
+        c.obs[k].copy_(v)
+    for name in ("actions", "log_probs", "values", "rewards", "dones", "advantages", "returns"):
+        getattr(c, name).copy_(getattr(s, name))
+    return c
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+@pytest.mark.parametrize("schedule", ["linear", "adaptive"])
+def test_cuda_graphed_updates_equal_the_eager_ones(make_obs, schedule):
+    """Three updates of 2 × 4 minibatches (3 eager warm-up steps, then the captured graph's replays):
+    the same losses, learning rates and parameters as the eager path, and a NaN is caught the same way."""
+    import copy
+
+    torch.manual_seed(0)
+    pi = ActorCritic(variant="active", config=SMALL)
+    storage = _to_cuda(_filled_storage(pi, make_obs))
+    eager_pi, graph_pi = copy.deepcopy(pi).cuda(), copy.deepcopy(pi).cuda()
+    cfg = PPOConfig(epochs=2, minibatches=4, lr_schedule=schedule)
+    eager = PPO(eager_pi, cfg, num_iterations=5)
+    graphed = PPO(graph_pi, cfg, num_iterations=5, cuda_graphs=True)
+    with pytest.raises(ValueError, match="cuda_graphs"):
+        PPO(ActorCritic(variant="active", config=SMALL), cfg, num_iterations=5, cuda_graphs=True)
+    ge, gg = torch.Generator().manual_seed(1), torch.Generator().manual_seed(1)
+    for it in range(3):
+        se, sg = eager.update(storage, it, generator=ge), graphed.update(storage, it, generator=gg)
+        for key in ("loss", "surrogate", "value_loss", "entropy", "approx_kl", "grad_norm", "lr_end"):
+            assert sg[key] == pytest.approx(se[key], rel=1e-6, abs=1e-9), (it, key)
+    assert graphed._graph is not None  # the later minibatches replayed a graph
+    for a, b in zip(eager_pi.parameters(), graph_pi.parameters(), strict=True):
+        torch.testing.assert_close(b, a, rtol=1e-6, atol=1e-7)
+    storage.returns[0, 0] = math.nan
+    with pytest.raises(NonFiniteLossError, match="value loss") as e_eager:
+        eager.update(storage, 3, generator=ge)
+    with pytest.raises(NonFiniteLossError, match="value loss") as e_graph:
+        graphed.update(storage, 3, generator=gg)
+    assert (e_graph.value.epoch, e_graph.value.minibatch) == (e_eager.value.epoch, e_eager.value.minibatch)
+    for a, b in zip(eager_pi.parameters(), graph_pi.parameters(), strict=True):
+        torch.testing.assert_close(b, a, rtol=1e-6, atol=1e-7)
