@@ -31,6 +31,8 @@ class TrainBench(Common):
     memory, not time)."""
     compile: bool = False
     """torch.compile the policy forward (``leap-train --compile``); the warm-up iterations compile."""
+    cuda_graphs: bool = False
+    """Replay each PPO minibatch step as a CUDA graph (``leap-train --cuda-graphs``; CUDA only)."""
     profile: Path | None = None
     """Also trace one more iteration after the timed ones with ``torch.profiler`` and write, in this
     directory, ``BACKEND-VARIANT.trace.json.gz`` (a Chrome trace) and ``BACKEND-VARIANT.profile.md``,
@@ -73,6 +75,7 @@ def run(cfg: TrainBench, progress=None) -> list[dict]:
                     seed=cfg.seed,
                     bf16=base.bf16 and not cfg.device.startswith("cpu"),
                     compile=cfg.compile,
+                    cuda_graphs=cfg.cuda_graphs,
                     checkpoint_every=10**9,  # one checkpoint, at the end
                     stop_after=iterations,
                     log_dir=tmp,
@@ -98,6 +101,7 @@ def run(cfg: TrainBench, progress=None) -> list[dict]:
                     "rollout": base.rollout,
                     "bf16": tcfg.bf16,
                     "compile": cfg.compile,
+                    "cuda_graphs": cfg.cuda_graphs,
                     "s_per_iteration": float(q50),
                     "s_per_iteration_iqr": float(q75 - q25),
                     "rollout_s": float(np.median([st["rollout_s"] for st in timed])),
