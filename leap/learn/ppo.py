@@ -163,7 +163,7 @@ class _UpdateBuffers:
         """Running sums of the statistics of :data:`_STAT_NAMES`."""
         self.checks = torch.zeros(steps, 4, device=device)
         """Per minibatch (epoch-major): the surrogate, value loss, entropy and gradient norm."""
-        self.row = torch.zeros((), dtype=torch.int64, device=device)
+        self.row = torch.zeros(1, dtype=torch.int64, device=device)
         """The next row of ``checks``."""
         self.failed = torch.zeros((), dtype=torch.bool, device=flag_device)
         """Whether a minibatch of this update had a non-finite term: it and every later one is skipped."""
@@ -351,7 +351,8 @@ class PPO:
         """The update's device-side counters, allocated once and zeroed for each update (a CUDA graph
         of :meth:`_step` holds their addresses)."""
         c = self.config
-        if self._run is None or self._run.sums.device != torch.device(device):
+        device = torch.empty(0, device=device).device  # "cuda" → "cuda:0": compare like with like
+        if self._run is None or self._run.sums.device != device:
             self._run = _UpdateBuffers(c.epochs * c.minibatches, device=device, flag_device=self._lr.device)
         self._run.zero_()
         return self._run

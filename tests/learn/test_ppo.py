@@ -193,6 +193,20 @@ def test_clipped_surrogate_and_value_loss_by_hand():
         assert terms["clip_fraction"].item() == pytest.approx(1.0)
 
 
+def test_the_update_buffers_live_as_long_as_the_ppo(make_obs):
+    """One set of device counters serves every update (a CUDA graph of the step holds their addresses;
+    a storage device written "cuda" against the counters' "cuda:0" once reallocated them per update)."""
+    torch.manual_seed(0)
+    pi = ActorCritic(variant="active", config=SMALL)
+    s = _filled_storage(pi, make_obs)
+    ppo = PPO(pi, PPOConfig(epochs=1, minibatches=2), num_iterations=3)
+    ppo.update(s, 0)
+    first = ppo._run
+    s.device = torch.device("cpu", 0)  # the same device, spelled unlike the counters' "cpu"
+    ppo.update(s, 1)
+    assert ppo._run is first and int(first.row[0]) == 2
+
+
 def _to_cuda(s: RolloutStorage) -> RolloutStorage:
     """The same rollout in a storage on the CUDA device."""
     c = RolloutStorage(
