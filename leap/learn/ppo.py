@@ -165,13 +165,12 @@ class _UpdateBuffers:
         """Per minibatch (epoch-major): the surrogate, value loss, entropy and gradient norm."""
         self.row = torch.zeros(1, dtype=torch.int64, device=device)
         """The next row of ``checks``."""
-        self.failed = torch.zeros((), dtype=torch.bool, device=flag_device)
-        """Whether a minibatch of this update had a non-finite term: it and every later one is skipped."""
         self.found = torch.zeros((), dtype=torch.float32, device=flag_device)
-        """``failed`` as the fused Adam's ``found_inf``."""
+        """1 once a minibatch of this update had a non-finite term, else 0: the fused Adam's
+        ``found_inf``, so that minibatch and every later one is skipped."""
 
     def zero_(self) -> None:
-        for t in (self.sums, self.checks, self.row, self.failed, self.found):
+        for t in (self.sums, self.checks, self.row, self.found):
             t.zero_()
 
 
@@ -336,15 +335,14 @@ class PPO:
         ).detach()
         run.checks.index_copy_(0, run.row, checked[None])
         run.row += 1
-        run.failed |= ~torch.isfinite(checked).all().to(run.failed.device)
-        run.found.copy_(run.failed)
+        run.found.copy_(torch.maximum(run.found, (~torch.isfinite(checked).all()).to(run.found)))
         self.optimizer.step()  # skipped by the fused kernel where run.found is set
         self.policy.project_log_std_()
         if c.lr_schedule == "adaptive":
             kl = terms["approx_kl"].detach().float().reshape(1)
             if self.dist_info.enabled:
                 kl = all_reduce_mean(kl, self.dist_info)
-            self._adapt_lr(kl[0], skip=run.failed)
+            self._adapt_lr(kl[0], skip=run.found > 0)
         run.sums += torch.stack([terms[n].detach().float() for n in _STAT_NAMES[:-1]] + [grad_norm.float()])
 
     def _buffers(self, device: torch.device) -> _UpdateBuffers:
@@ -420,7 +418,7 @@ class PPO:
                         self._step(run, storage.gather(idx))
         finally:
             del self.optimizer.found_inf
-        if bool(run.failed):  # the update's one host sync for the check
+        if bool(run.found):  # the update's one host sync for the check
             row = int((~torch.isfinite(run.checks)).any(dim=1).nonzero()[0, 0])  # the first, epoch-major
             k = int((~torch.isfinite(run.checks[row])).nonzero()[0, 0])
             term = ("surrogate loss", "value loss", "entropy", "gradient norm")[k]
