@@ -13,7 +13,7 @@ per phase and for the whole iteration:
   (``cudaStreamSynchronize``, ``cudaDeviceSynchronize``, ``cudaEventSynchronize``) and
   ``d2h_copies``: device-to-host copies (each one a host wait unless it is asynchronous);
 
-and the operators with the most device time. On a CPU the kernel columns are zero and the wall
+and the operators with the most GPU time. On a CPU the kernel columns are zero and the wall
 times still hold.
 """
 
@@ -61,7 +61,7 @@ def summarize(events: list[dict], *, top: int = 25) -> dict:
 
     Args:
         events: A Chrome trace's ``traceEvents`` (:func:`load_trace`).
-        top: How many operators to list by device time.
+        top: How many operators to list by GPU time.
 
     Returns:
         ``{"phases": {name: {...}}, "iteration": {...}, "top_ops": [...]}``; times in ms. A phase
@@ -129,7 +129,7 @@ def summarize(events: list[dict], *, top: int = 25) -> dict:
 
 
 def markdown(summary: dict) -> str:
-    """The summary as two Markdown tables (phases, then the operators with the most device time)."""
+    """The summary as two Markdown tables (phases, then the operators with the most GPU time)."""
     cols = ("count", "wall_ms", "kernel_ms", "busy_ms", "idle_ms", "kernels", "syncs", "d2h_copies")
     lines = ["| phase | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
     rows = dict(summary["phases"])
