@@ -117,6 +117,7 @@ _PARTS = {
     ("learn/env/camera.py", "optical_axis"): "observations",
     ("learn/env/camera.py", "render"): "render (noise, points)",
     ("learn/env/camera.py", "sphere_entry"): "render (noise, points)",
+    ("learn/env/env.py", "_range_noise"): "render (noise, points)",  # the render's noise, drawn first
     ("learn/env/camera.py", "raycast"): "raycast (backend)",
     ("learn/env/env.py", "_goals"): "goal marker",
     ("learn/env/env.py", "_observe"): "observations",

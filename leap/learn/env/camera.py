@@ -215,6 +215,8 @@ class CameraRig:
         rotation: torch.Tensor,
         goals: torch.Tensor,
         generator: torch.Generator,
+        *,
+        noise: torch.Tensor | None = None,
     ) -> DepthFrame:
         """Render depth, add range noise, and back-project to world points (§7).
 
@@ -230,6 +232,10 @@ class CameraRig:
             rotation: Camera-to-world rotations, shape (N, 3, 3), float32.
             goals: Goal sphere (centre xyz, radius) [m], shape (N, 4), float32.
             generator: Torch generator of the sensor noise (on ``origin.device``).
+            noise: Standard-normal range noise, shape (N, P), float32, used instead of drawing it
+                from ``generator`` (which is then left untouched): the caller made the same draw
+                earlier, ``torch.randn((N, P), generator=generator)`` (a CUDA graph of the step
+                reads it from a static buffer).
         """
         ranges, goal_hit = self.raycast(backend, scene, tile, origin, rotation, goals)
         dirs = world_directions(rotation, self.directions)  # (N, P, 3) world
@@ -237,7 +243,13 @@ class CameraRig:
         # full-size zeros_like/full_like (same values and launch count, no (N, P) write).
         valid = torch.isfinite(ranges) & (ranges > 0)
         z = torch.where(valid, ranges, 0.0) * self.cos
-        noise = torch.randn(z.shape, generator=generator, device=z.device, dtype=z.dtype)
+        if noise is None:
+            noise = torch.randn(z.shape, generator=generator, device=z.device, dtype=z.dtype)
+        elif noise.shape != z.shape or noise.dtype != z.dtype or noise.device != z.device:
+            raise ValueError(
+                f"noise must be {z.dtype} of shape {tuple(z.shape)} on {z.device}, "
+                f"got {noise.dtype} {tuple(noise.shape)} on {noise.device}"
+            )
         z_noisy = (z + C.DEPTH_NOISE_COEF * z * z * noise).clamp_min(0.0)
         rng = z_noisy / self.cos
         points = back_project(origin, dirs, rng)

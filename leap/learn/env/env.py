@@ -38,6 +38,7 @@ from leap.learn.env.config import EnvConfig, Variant
 from leap.learn.env.curriculum import Curriculum, struggling, time_budget_steps
 from leap.learn.env.dynamics import Actuation, body_attitude, integrate_body, squash_actions
 from leap.learn.env.gaze import SweepGaze
+from leap.learn.env.graph import StepGraph
 from leap.learn.env.reward import reward as step_reward
 from leap.learn.env.reward import success as is_success
 from leap.learn.env.tiles import TilePool
@@ -112,6 +113,11 @@ class NavEnv:
         tile_assignment: Optional tile index per environment, shape (N,), int, in [0, T): every
             episode of environment i plays tile ``tile_assignment[i]`` (evaluation protocols);
             default: each episode draws its tile uniformly from the pool.
+        cuda_graphs: Run the step's core (everything before the in-place resets) as one replay of
+            a CUDA graph (:mod:`leap.learn.env.graph`; docs/environment.md "Step cost"). Needs a CUDA
+            device, a backend that takes torch tensors (warp) and NavEnv's own body (a subclass that
+            replaces :meth:`_advance_body` runs eagerly); the eager step is the reference. While it
+            is on, the state tensors (``env.xy``, …) are buffers updated in place by each step.
 
     Observation dict (per-env shapes in :attr:`observation_shapes`): ``robot`` (N, 33),
     ``privileged`` (N, 110), ``bm_fine`` / ``bm_coarse`` (N, 5, 32, 32) raw belief views
@@ -129,7 +135,9 @@ class NavEnv:
         device: str | torch.device = "cpu",
         seed: int = 0,
         tile_assignment: torch.Tensor | None = None,
+        cuda_graphs: bool = False,
     ) -> None:
+        self._graph: StepGraph | None = None
         if not isinstance(cfg, EnvConfig):
             raise TypeError(f"cfg must be an EnvConfig, got {type(cfg).__name__}")
         self.cfg = cfg
@@ -192,6 +200,8 @@ class NavEnv:
         self._stall_steps = (
             None if cfg.stall_timeout_s is None else max(1, math.ceil(cfg.stall_timeout_s / cfg.dt - 1e-6))
         )
+        if cuda_graphs:
+            self._graph = StepGraph(self)
 
     # -- interface ------------------------------------------------------------------------------
     @property
@@ -246,6 +256,52 @@ class NavEnv:
 
     # -- step -----------------------------------------------------------------------------------
     def _step(self, actions: torch.Tensor):
+        if self._graph is not None:  # the core as a CUDA graph replay (leap.learn.env.graph)
+            obs, rew, terminated, timeout, info = self._graph.core(actions)
+        else:
+            obs, rew, terminated, timeout, info = self._step_core(actions, self._range_noise())
+        done = info["done"]
+        # The step's one host sync (docs/environment.md "Step cost"): the finished environments
+        # are re-rendered and re-integrated as a subset, whose size the host must know. It
+        # replaces a separate `done.any()` read; a step where no episode ends costs just this.
+        idx = done.nonzero()[:, 0]
+        if idx.numel():
+            obs = self._reset_done(
+                done,
+                idx,
+                obs,
+                success=info["success"],
+                fall=info["fall"],
+                timeout=timeout,
+                stalled=info["stalled"],
+            )
+        return obs, rew, terminated, timeout, info
+
+    def _range_noise(self) -> torch.Tensor:
+        """The standard-normal range noise of the step's render of all N environments, shape (N, P),
+        float32: the draw :meth:`CameraRig.render` makes from the sensor-noise generator, made before
+        the step's core so that the core itself consumes no random numbers."""
+        return torch.randn(
+            (self.num_envs, self.rig.num_rays),
+            generator=self._noise_rng,
+            device=self.device,
+            dtype=torch.float32,
+        )
+
+    def _step_core(self, actions: torch.Tensor, noise: torch.Tensor):
+        """Everything of a step up to the episode ends, for all N at once, with static shapes and no
+        host sync (what ``cuda_graphs`` captures): squash, EMA, gimbal, body, φ, reward, timeouts,
+        stall, history, render and belief update, observation, and ``info``.
+
+        Args:
+            actions: Raw actions, shape (N, 4), float32.
+            noise: Standard-normal range noise of the render, shape (N, P), float32
+                (:meth:`_range_noise`).
+
+        Returns:
+            ``(obs, reward, terminated, truncated, info)`` before the in-place resets
+            (``info["final_obs"]`` is ``obs``).
+        """
         cfg, pool = self.cfg, self.pool
         cmd = squash_actions(actions)
         u = self.actuation.smooth(cmd[:, :2])
@@ -274,7 +330,7 @@ class NavEnv:
         self.history = torch.cat([new[:, None], self.history[:, :-1]], dim=1)
         self.episode_return = self.episode_return + rew
 
-        self._sense(None)
+        self._sense(None, noise=noise)
         obs = self._observe(None)
         done = success | fall | timeout
         info: dict[str, Any] = {
@@ -291,14 +347,6 @@ class NavEnv:
             "final_phi": self.phi.clone(),
             "stalled": stalled if stalled is not None else torch.zeros_like(done),
         }
-        # The step's one host sync (docs/environment.md "Step cost"): the finished environments
-        # are re-rendered and re-integrated as a subset, whose size the host must know. It
-        # replaces a separate `done.any()` read; a step where no episode ends costs just this.
-        idx = done.nonzero()[:, 0]
-        if idx.numel():
-            obs = self._reset_done(
-                done, idx, obs, success=success, fall=fall, timeout=timeout, stalled=info["stalled"]
-            )
         return obs, rew, success | fall, timeout, info
 
     def _stalled(self, ended: torch.Tensor) -> torch.Tensor | None:
@@ -438,10 +486,13 @@ class NavEnv:
     def _take(x: torch.Tensor, idx: torch.Tensor | None) -> torch.Tensor:
         return x if idx is None else x[idx]
 
-    def _sense(self, idx: torch.Tensor | None, *, reset: bool = False) -> None:
+    def _sense(
+        self, idx: torch.Tensor | None, *, reset: bool = False, noise: torch.Tensor | None = None
+    ) -> None:
         """Render at the current pose and update both belief maps of ``idx`` (None = all).
 
-        With ``reset``, those grids are first cleared and centred on the agent (§8).
+        With ``reset``, those grids are first cleared and centred on the agent (§8). ``noise``: the
+        render's range noise (:meth:`CameraRig.render`); None draws it from the sensor-noise generator.
         """
         if idx is not None and idx.numel() == 0:
             return
@@ -450,7 +501,7 @@ class NavEnv:
         body_xyz = torch.cat([xy, tk(self.z)[:, None]], dim=1)
         origin, rot = camera_pose(body_xyz, tk(self.rot), tk(self.pan), tk(self.tilt))
         frame = self.rig.render(
-            self.backend, self.pool.scene, tile, origin, rot, self._goals(idx), self._noise_rng
+            self.backend, self.pool.scene, tile, origin, rot, self._goals(idx), self._noise_rng, noise=noise
         )
         arrays = dict(
             agent_xy=xy,
