@@ -192,6 +192,11 @@ class Backend(abc.ABC):
     """Registry name ('numpy', 'taichi', 'warp')."""
     accepts_torch: ClassVar[bool] = False
     """Whether torch tensors are accepted (and returned) in place of NumPy arrays."""
+    cuda_graph_capturable: ClassVar[bool] = False
+    """Whether, with CUDA tensors and value checks off (``leap._arrays.finite_checks(False)``),
+    raycast and the belief reset, update and view launch on torch's current stream, with no host
+    synchronisation and no allocation outside torch's allocator, so a torch CUDA graph can capture
+    them (what ``NavEnv(..., cuda_graphs=True)`` needs)."""
 
     # -- scene ---------------------------------------------------------------------------------
     def scene(self, heights: Array, *, resolution: float) -> Scene:

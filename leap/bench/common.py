@@ -107,3 +107,23 @@ def markdown(kind: str, rows: list[dict], body=None) -> str:
     else:
         lines = body(rows)
     return "\n".join([f"### {kind}", "", *lines]) + "\n"
+
+
+def check_cuda_graphs(cfg: Common) -> Common:
+    """The ``check`` of the cases with a ``cuda_graphs`` option (env, train): refuse it (``CLIError``)
+    off CUDA or with a backend that a CUDA graph cannot capture
+    (:attr:`leap.api.Backend.cuda_graph_capturable`); ``cfg`` unchanged otherwise."""
+    if not cfg.cuda_graphs:
+        return cfg
+    from leap import cli_checks as cc
+    from leap.api import get_backend
+
+    if str(cfg.device).split(":")[0] != "cuda":
+        raise cc.CLIError(f"--cuda-graphs needs a CUDA --device, got {cfg.device!r}; drop --cuda-graphs")
+    for name in cfg.backends:
+        if not get_backend(name).cuda_graph_capturable:
+            raise cc.CLIError(
+                f"--cuda-graphs graphs the environment step, which needs backends whose kernels a CUDA "
+                f"graph captures (warp); --backends has {name!r}: pass --backends warp or drop --cuda-graphs"
+            )
+    return cfg

@@ -6,7 +6,7 @@ import functools
 from dataclasses import dataclass
 
 from leap import constants as C
-from leap.bench.common import Common, NoProgress
+from leap.bench.common import Common, NoProgress, check_cuda_graphs
 from leap.bench.common import markdown as _markdown
 from leap.bench.timing import measure
 
@@ -27,6 +27,9 @@ class EnvBench(Common):
     """One training tile (seed 0) of each family is in the pool."""
     resolution: float = C.TILE_RESOLUTION
     """Tile resolution [m]; tiles are solved (or loaded from the cache) with the measured backend."""
+    cuda_graphs: bool = False
+    """Replay each step's core as a CUDA graph (``NavEnv(cuda_graphs=True)``, ``leap-train
+    --cuda-graphs``; CUDA and the warp backend); run once with and once without to compare."""
 
 
 def random_steps(env, gen, count: int) -> None:
@@ -54,7 +57,7 @@ def run(cfg: EnvBench, progress=None) -> list[dict]:
         ]
         pool = TilePool.from_tiles(tiles, backend=name, device=cfg.device)
         env_cfg = default_config(num_envs=cfg.envs, camera=Intrinsics(width=cfg.width, height=cfg.height))
-        env = NavEnv(env_cfg, pool, device=cfg.device, seed=cfg.seed)
+        env = NavEnv(env_cfg, pool, device=cfg.device, seed=cfg.seed, cuda_graphs=cfg.cuda_graphs)
         env.reset()
         gen = torch.Generator(device=env.device).manual_seed(cfg.seed)
 
@@ -65,12 +68,18 @@ def run(cfg: EnvBench, progress=None) -> list[dict]:
                 "backend": name,
                 "envs": cfg.envs,
                 "pixels": cfg.width * cfg.height,
+                "cuda_graphs": cfg.cuda_graphs,
                 "ms_per_step": tm.median_ms / cfg.steps,
                 "env_steps_per_s": cfg.envs * cfg.steps / tm.median_ms * 1e3,
             }
         )
         progress.update(1)
     return rows
+
+
+def check(cfg: EnvBench, argv: list[str] | None, prog: str) -> EnvBench:
+    """``--cuda-graphs`` needs a CUDA ``--device`` and backends whose kernels a graph captures."""
+    return check_cuda_graphs(cfg)
 
 
 def markdown(rows: list[dict]) -> str:

@@ -12,7 +12,7 @@ from typing import Literal
 
 import numpy as np
 
-from leap.bench.common import Common, NoProgress
+from leap.bench.common import Common, NoProgress, check_cuda_graphs
 from leap.bench.common import markdown as _markdown
 
 
@@ -32,7 +32,8 @@ class TrainBench(Common):
     compile: bool = False
     """torch.compile the policy forward (``leap-train --compile``); the warm-up iterations compile."""
     cuda_graphs: bool = False
-    """Replay each PPO minibatch step as a CUDA graph (``leap-train --cuda-graphs``; CUDA only)."""
+    """Replay each PPO minibatch step and each environment step's core as CUDA graphs (``leap-train
+    --cuda-graphs``; CUDA and the warp backend)."""
     profile: Path | None = None
     """Also trace one more iteration after the timed ones with ``torch.profiler`` and write, in this
     directory, ``BACKEND-VARIANT.trace.json.gz`` (a Chrome trace) and ``BACKEND-VARIANT.profile.md``,
@@ -143,6 +144,11 @@ def _profiler(cfg: TrainBench, backend: str, variant: str, *, skip: int):
             z.write(raw.read_bytes())
     with atomic_output(stem.with_suffix(".profile.md")) as out:
         out.write_text(summary.markdown(summary.summarize(events)))
+
+
+def check(cfg: TrainBench, argv: list[str] | None, prog: str) -> TrainBench:
+    """``--cuda-graphs`` needs a CUDA ``--device`` and backends whose kernels a graph captures."""
+    return check_cuda_graphs(cfg)
 
 
 def progress_total(cfg: TrainBench) -> int:

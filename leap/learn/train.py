@@ -24,6 +24,7 @@ import torch
 from torch import Tensor
 from torch.profiler import record_function
 
+from leap._arrays import finite_checks
 from leap._io import remove_stale_temps, truncate_jsonl
 from leap.learn import checkpoint as ckpt
 from leap.learn import distributed as D
@@ -77,11 +78,17 @@ def build_tiles(cfg: TrainConfig, device: torch.device | str | None = None) -> l
 
 
 def navenv_factory(cfg: TrainConfig, device: torch.device, env_seed: int) -> Env:
-    """The real environment: :class:`leap.learn.env.NavEnv` over :func:`build_tiles`."""
+    """The real environment: :class:`leap.learn.env.NavEnv` over :func:`build_tiles`; with
+    ``cfg.cuda_graphs`` its step's core is a CUDA graph replay too (``NavEnv(cuda_graphs=True)``)."""
     from leap.learn.env import NavEnv
 
     return NavEnv(
-        cfg.env_config(), build_tiles(cfg, device), backend=cfg.backend, device=str(device), seed=env_seed
+        cfg.env_config(),
+        build_tiles(cfg, device),
+        backend=cfg.backend,
+        device=str(device),
+        seed=env_seed,
+        cuda_graphs=cfg.cuda_graphs,
     )
 
 
@@ -404,7 +411,7 @@ def _iteration(run: _Run, iteration: int) -> dict[str, float]:
         with torch.no_grad(), run.ppo.autocast():
             last_values = run.forward(run.obs)[1].float()
         storage.compute_returns(last_values, gamma=cfg.gamma, lam=cfg.lam)
-        _check_rollout(storage, iteration, info)
+        _check_rollout(storage, iteration, info, actions_finite=episode["actions_finite"])
     t1 = time.perf_counter()
     with record_function("leap.update"):
         stats = run.ppo.update(storage, iteration, generator=run.gens["shuffle"])
@@ -578,12 +585,17 @@ def _rollout(env, forward, policy, storage, obs, cfg, generator, autocast, devic
 
     Every step's observation is merged into the policy's running input statistics (when it
     normalises) before the forward pass that acts on it; the stored observations are raw, so the
-    PPO update standardises them with the statistics of the end of the rollout."""
+    PPO update standardises them with the statistics of the end of the rollout.
+
+    The environment steps with value checks off (its finiteness check of the actions is a host
+    sync per step); instead the actions' finiteness is AND-ed into a device flag,
+    ``actions_finite``, which :func:`_check_rollout` reads once after the rollout."""
     n = cfg.num_envs
     # Tallies (tensors, no host sync): episodes ended, successes, falls, timeouts, return, length,
     # summed length of the episodes that timed out.
     tally = torch.zeros(7, device=device)
     difficulty = torch.zeros((), device=device)
+    actions_finite = torch.ones((), dtype=torch.bool, device=device)
     with torch.no_grad():
         for _ in range(cfg.rollout):
             with record_function("leap.policy_act"):
@@ -594,7 +606,8 @@ def _rollout(env, forward, policy, storage, obs, cfg, generator, autocast, devic
                 actions = policy.sample(mean, generator)
                 log_prob, _ = policy.log_prob_entropy(mean, actions)
                 storage.add_action(obs, actions, log_prob, value.float())
-            with record_function("leap.env_step"):
+            actions_finite &= torch.isfinite(actions).all()
+            with record_function("leap.env_step"), finite_checks(False):
                 obs, reward, terminated, truncated, info = env.step(actions)
             boot_idx = (truncated & ~terminated).nonzero()[:, 0]
             with autocast():
@@ -613,7 +626,7 @@ def _rollout(env, forward, policy, storage, obs, cfg, generator, autocast, devic
                 ]
             )
             difficulty += info["difficulty"].float().mean()
-    return obs, {"tally": tally, "difficulty": difficulty / cfg.rollout}
+    return obs, {"tally": tally, "difficulty": difficulty / cfg.rollout, "actions_finite": actions_finite}
 
 
 def _episode_stats(episode: dict, info: D.DistInfo) -> dict[str, float]:
@@ -637,14 +650,28 @@ def _episode_stats(episode: dict, info: D.DistInfo) -> dict[str, float]:
     }
 
 
-def _check_rollout(storage: RolloutStorage, iteration: int, info: D.DistInfo) -> None:
-    """Raise :class:`NonFiniteRolloutError` naming the first non-finite rollout quantity.
+def _check_rollout(
+    storage: RolloutStorage, iteration: int, info: D.DistInfo, *, actions_finite: Tensor | None = None
+) -> None:
+    """Raise :class:`NonFiniteRolloutError` naming the first non-finite rollout quantity: the
+    policy's actions first (``actions_finite``, the rollout's device flag; a non-finite action is the
+    cause of whatever follows it), then rewards, values and returns.
 
     Collective: every rank learns whether any rank saw one (one all-reduce of a flag), so all ranks
     stop together instead of some waiting in the next all-reduce forever.
     """
     found = None
+    if actions_finite is not None and not bool(actions_finite):  # the rollout's one read of it
+        bad = (~torch.isfinite(storage.actions).all(dim=-1)).nonzero()
+        where = f"first at step {int(bad[0, 0])}, env {int(bad[0, 1])}, " if len(bad) else ""
+        found = (
+            f"the policy produced non-finite actions (NaN/inf) in the rollout of iteration {iteration} "
+            f"({where}rank {info.rank}); the environment was stepped with them, so its rewards and "
+            "state from there on are not meaningful"
+        )
     for name, x in (("reward", storage.rewards), ("value", storage.values), ("return", storage.returns)):
+        if found is not None:
+            break
         bad = ~torch.isfinite(x)
         if bool(bad.any()):
             t, e = (int(i) for i in bad.nonzero()[0])
@@ -793,6 +820,15 @@ def check_invocation(cfg: TrainConfig, argv: Sequence[str] | None = None) -> Non
     cc.check_device(cfg.device)
     if cfg.cuda_graphs and str(cfg.device).split(":")[0] != "cuda":
         raise cc.CLIError(f"--cuda-graphs needs a CUDA --device, got {cfg.device!r}; drop --cuda-graphs")
+    if cfg.cuda_graphs:
+        from leap.api import get_backend
+
+        name = cc.check_backend(cfg.backend)
+        if not get_backend(name).cuda_graph_capturable:
+            raise cc.CLIError(
+                f"--cuda-graphs also graphs the environment step, which needs a backend whose kernels a "
+                f"CUDA graph captures (warp); got {name!r}: pass --backend warp or drop --cuda-graphs"
+            )
     if cfg.resume is None or cc.flag_given(argv, "--log-dir"):
         # (A --resume without --log-dir continues in the checkpoint's directory: the checkpoint's own
         # checks, leap.learn.checkpoint's CheckpointError, speak for a path that is not one.)

@@ -5,8 +5,11 @@ from __future__ import annotations
 import json
 
 import pytest
+import torch
 
-from leap.bench.cli import main
+from leap.bench.cli import check_invocation, main
+from leap.bench.env import EnvBench
+from leap.cli_checks import CLIError
 
 pytest.importorskip("warp")
 
@@ -119,6 +122,21 @@ def test_env_tiny(tmp_path, monkeypatch):
     )
     (row,) = json.loads(out.read_text())["rows"]
     assert row["env_steps_per_s"] > 0 and row["envs"] == 2
+
+
+def test_cuda_graphs_needs_cuda_and_a_capturable_backend(tmp_path, monkeypatch, capsys):
+    """``leap-bench env/train --cuda-graphs`` refuse, before anything is built, a CPU device, and on
+    CUDA a backend whose kernels a CUDA graph cannot capture (NumPy), naming the flags."""
+    for kind in ("env", "train"):
+        with pytest.raises(SystemExit) as e:
+            main([kind, "--device", "cpu", "--backends", "numpy", "--cuda-graphs"])
+        assert e.value.code == 2
+        assert "--cuda-graphs needs a CUDA --device, got 'cpu'" in capsys.readouterr().err
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    monkeypatch.setattr(torch.cuda, "device_count", lambda: 1)
+    cfg = EnvBench(device="cuda", backends=("numpy",), cuda_graphs=True)
+    with pytest.raises(CLIError, match=r"--backends has 'numpy': pass --backends warp or drop --cuda-graphs"):
+        check_invocation("env", cfg, ["env", "--device", "cuda", "--backends", "numpy", "--cuda-graphs"])
 
 
 def test_train_tiny(tmp_path, monkeypatch):

@@ -301,6 +301,65 @@ def test_nan_reward_stops_and_keeps_last_good_checkpoint(tmp_path, env_factory, 
     assert "last good checkpoint kept" in capsys.readouterr().err
 
 
+def test_nan_action_stops_the_run_naming_the_iteration(tmp_path, env_factory, monkeypatch, capsys):
+    """A NaN action from the policy (step 1 of iteration 1, env 2) stops the run after that rollout
+    with an error naming the actions, the iteration, step and env; the iteration-1 checkpoint stays."""
+    orig, calls = ActorCritic.sample, []
+
+    def sample(self, mean, generator=None):
+        actions = orig(self, mean, generator)
+        calls.append(None)
+        if len(calls) == 4 + 2:  # the second step of the second rollout (4 steps each)
+            actions = actions.clone()
+            actions[2, 1] = float("nan")
+        return actions
+
+    monkeypatch.setattr(ActorCritic, "sample", sample)
+    with pytest.raises(
+        T.NonFiniteRolloutError,
+        match=r"policy produced non-finite actions .* iteration 1 \(first at step 1, env 2, rank 0\)",
+    ):
+        T.train(tiny(tmp_path), env_factory=env_factory)
+    assert len(calls) == 8  # the rollout ran to its end: the flag is read once, after it
+    assert ckpt.load_checkpoint(tmp_path / T.CHECKPOINT_NAME)["iteration"] == 1
+
+
+def test_rollout_steps_the_env_with_value_checks_off(tmp_path, env_factory):
+    """The rollout's env.step runs inside finite_checks(False): no per-step host read of the actions."""
+    from leap._arrays import value_checks_enabled
+
+    seen = []
+
+    def factory(cfg, device, seed):
+        env = env_factory(cfg, device, seed)
+        step = env.step
+
+        def step_and_record(actions):
+            seen.append(value_checks_enabled())
+            return step(actions)
+
+        env.step = step_and_record
+        return env
+
+    T.train(tiny(tmp_path, iterations=2), env_factory=factory)
+    assert seen == [False] * 8 and value_checks_enabled()
+
+
+def test_cuda_graphs_refuses_a_backend_a_graph_cannot_capture(tmp_path, monkeypatch):
+    """--cuda-graphs graphs the env step too: on CUDA it refuses, before anything is built, a backend
+    whose kernels a CUDA graph cannot capture (NumPy), naming both flags."""
+    from leap.cli_checks import CLIError
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    monkeypatch.setattr(torch.cuda, "device_count", lambda: 1)
+    cfg = replace(cpu(), device="cuda", cuda_graphs=True, backend="numpy", log_dir=str(tmp_path / "run"))
+    with pytest.raises(
+        CLIError, match=r"--cuda-graphs also graphs the environment step.*'numpy'.*--backend warp"
+    ):
+        T.check_invocation(cfg, ["--device", "cuda", "--cuda-graphs", "--backend", "numpy"])
+    assert not (tmp_path / "run").exists()
+
+
 def test_nan_loss_stops_and_keeps_last_good_checkpoint(tmp_path, env_factory, monkeypatch):
     """A NaN injected into the value loss at iteration 1 stops the run; the iteration-1 checkpoint is intact."""
     orig = PPO.update

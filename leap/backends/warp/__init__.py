@@ -23,6 +23,7 @@ class WarpBackend(Backend):
 
     name = "warp"
     accepts_torch = True
+    cuda_graph_capturable = True  # launches on torch's stream (runtime.stream_scope), torch allocations
 
     def _scene(self, heights, resolution) -> Scene:
         return Scene(

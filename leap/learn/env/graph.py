@@ -59,7 +59,8 @@ StatePath = tuple[Any, ...]
 
 def check_graphable(env: NavEnv, *, emulate: bool = False) -> None:
     """Raise ValueError (naming ``cuda_graphs``) if ``env``'s step core cannot be graphed: a backend
-    that does not take torch tensors (its calls are host round trips), a subclass that replaced the
+    that does not take torch tensors (its calls are host round trips) or whose kernels a torch graph
+    cannot capture (:attr:`leap.api.Backend.cuda_graph_capturable`), a subclass that replaced the
     body (:meth:`NavEnv._advance_body`, e.g. the full-body Go2 in MuJoCo on the CPU), or — unless
     ``emulate`` — a device that is not CUDA."""
     from leap.learn.env.env import NavEnv
@@ -68,6 +69,12 @@ def check_graphable(env: NavEnv, *, emulate: bool = False) -> None:
         raise ValueError(
             f"cuda_graphs needs a backend that takes torch tensors; {env.backend.name!r} works on "
             "NumPy arrays (a host round trip per call); use the warp backend or cuda_graphs=False"
+        )
+    if not env.backend.cuda_graph_capturable:
+        raise ValueError(
+            f"cuda_graphs needs a backend whose kernels a torch CUDA graph can capture "
+            f"(Backend.cuda_graph_capturable: warp); {env.backend.name!r} is not one; "
+            "use the warp backend or cuda_graphs=False"
         )
     if type(env)._advance_body is not NavEnv._advance_body:
         raise ValueError(

@@ -286,8 +286,9 @@ def test_static_noise_draw_equals_the_eager_draw():
         assert torch.equal(buf, want) and torch.equal(g1.get_state(), g2.get_state())
 
 
-def test_cuda_graphs_refuses_what_it_cannot_graph(flat_tile, pillar_tile):
-    """cuda_graphs=True names itself in the error: a NumPy backend, a replaced body, a CPU device."""
+def test_cuda_graphs_refuses_what_it_cannot_graph(flat_tile, pillar_tile, monkeypatch):
+    """cuda_graphs=True names itself in the error: a NumPy backend, a backend a graph cannot capture,
+    a replaced body, a CPU device."""
     tiles = [flat_tile, pillar_tile]
     numpy_pool = TilePool.from_tiles(tiles, backend="numpy")
     with pytest.raises(ValueError, match=r"cuda_graphs needs a backend that takes torch tensors; 'numpy'"):
@@ -304,6 +305,12 @@ def test_cuda_graphs_refuses_what_it_cannot_graph(flat_tile, pillar_tile):
         OwnBody(cpu_test_config(), pool, cuda_graphs=True)
     with pytest.raises(ValueError, match=r"cuda_graphs needs a CUDA device, got cpu"):
         NavEnv(cpu_test_config(), pool, cuda_graphs=True)
+    with monkeypatch.context() as m:
+        m.setattr(type(pool.backend), "cuda_graph_capturable", False)
+        with pytest.raises(
+            ValueError, match=r"cuda_graphs needs a backend whose kernels .* 'warp' is not one"
+        ):
+            NavEnv(cpu_test_config(), pool, cuda_graphs=True)
     with pytest.raises(ValueError, match="OwnBody replaces _advance_body"):
         G.StepGraph(OwnBody(cpu_test_config(), pool), emulate=True)
 
