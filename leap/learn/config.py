@@ -95,9 +95,10 @@ class TrainConfig:
     compile: bool = False
     """Wrap the policy forward in torch.compile."""
     cuda_graphs: bool = False
-    """Run each PPO minibatch step (gather, forward, backward, clip, check, Adam) as one replay of a
-    CUDA graph (one process on CUDA; docs/training.md, "CUDA graphs"). Off by default: the graphed
-    step has not yet been checked against the eager one on a card."""
+    """Run each PPO minibatch step (gather, forward, backward, clip, check, Adam) and the core of each
+    environment step (everything before the in-place resets; ``NavEnv(cuda_graphs=True)``) as
+    replays of CUDA graphs (one process on CUDA, the warp backend; docs/training.md, "CUDA graphs").
+    Off by default: neither graphed step has yet been checked against the eager one on a card."""
     checkpoint_every: int = 50
     """Write ``<log_dir>/checkpoint.pt`` every this many iterations (and at the end)."""
     exact_resume: bool = True

@@ -17,6 +17,10 @@ One control step (dt = 0.1 s), for every environment at once:
 5. finished environments: update the curriculum, start a new episode in place (new tile, spawn,
    randomisation, empty belief integrated with a first image at the spawn), and overwrite their
    rows of the observation. ``info["final_obs"]`` keeps the rows from step 4.
+
+Steps 1–4 are the step's core (:meth:`NavEnv._step_core`: static shapes, no host sync), which
+``cuda_graphs=True`` replays as one CUDA graph (:mod:`leap.learn.env.graph`); step 5 reads the done
+indices (the step's one host sync) and stays eager.
 """
 
 from __future__ import annotations
