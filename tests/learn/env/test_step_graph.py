@@ -326,8 +326,10 @@ def test_cuda_graphed_step_matches_the_eager_step(name, flat_tile, pillar_tile, 
 
     Bit-identical except the belief views' μ̂ and σ̂ channels: the belief update adds terrain points
     into the grid sums with float atomics, whose order — and so the last bits of S1 and S2 — is not
-    fixed on a GPU, not even between two eager runs. Those channels are compared within 1e-5; the
-    count channels (atomic adds of 1.0 in any order give the same sum), the poses, rewards,
+    fixed on a GPU, not even between two eager runs. Those channels are compared within 1e-4
+    (absolute and relative: float32 sums of at most a few hundred terms per cell, decayed over the
+    steps, differ by ~1e-5 relative from reordering; a protocol error — stale or missing state, a
+    wrong pose — moves the views by whole cells); the count channels (atomic adds of 1.0 in any order give the same sum), the poses, rewards,
     terminations, GT maps and every info entry must match exactly. Returned tensors are fresh: a
     step's outputs keep their values through the next replay."""
     tiles = [flat_tile, pillar_tile, platform_tile]
@@ -342,7 +344,7 @@ def test_cuda_graphed_step_matches_the_eager_step(name, flat_tile, pillar_tile, 
     previous = None
     for i, a in enumerate(acts[:40]):
         want, got = eager.step(a), graphed.step(a)
-        _assert_same_step(got, want, f"step {i}", belief_tol=1e-5)
+        _assert_same_step(got, want, f"step {i}", belief_tol=1e-4)
         resets += int(want[4]["done"].sum())
         if previous is not None:  # the last step's outputs survived this replay
             held, copy = previous
@@ -356,6 +358,6 @@ def test_cuda_graphed_step_matches_the_eager_step(name, flat_tile, pillar_tile, 
         eager.step(a)
     graphed.load_state_dict(eager.state_dict())
     for i, a in enumerate(acts[50:]):
-        _assert_same_step(graphed.step(a), eager.step(a), f"step {i} after the load", belief_tol=1e-5)
+        _assert_same_step(graphed.step(a), eager.step(a), f"step {i} after the load", belief_tol=1e-4)
     assert graphed._graph.captures == 1
     assert torch.equal(eager._noise_rng.get_state(), graphed._noise_rng.get_state())
