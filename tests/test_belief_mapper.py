@@ -51,9 +51,9 @@ def recording():
         records[-1]["t_goal"] = t
         return t
 
-    def spy_render(backend, scene, tile_idx, origin, rotation, goals, generator):
+    def spy_render(backend, scene, tile_idx, origin, rotation, goals, generator, **kw):
         records.append(dict(origin=origin.clone(), rotation=rotation.clone()))
-        records[-1]["frame"] = render(backend, scene, tile_idx, origin, rotation, goals, generator)
+        records[-1]["frame"] = render(backend, scene, tile_idx, origin, rotation, goals, generator, **kw)
         return records[-1]["frame"]
 
     steps = []

@@ -119,9 +119,10 @@ class NavEnv:
             default: each episode draws its tile uniformly from the pool.
         cuda_graphs: Run the step's core (everything before the in-place resets) as one replay of
             a CUDA graph (:mod:`leap.learn.env.graph`; docs/environment.md "Step cost"). Needs a CUDA
-            device, a backend that takes torch tensors (warp) and NavEnv's own body (a subclass that
-            replaces :meth:`_advance_body` runs eagerly); the eager step is the reference. While it
-            is on, the state tensors (``env.xy``, …) are buffers updated in place by each step.
+            device, a backend whose kernels a CUDA graph captures
+            (:attr:`leap.api.Backend.cuda_graph_capturable`: warp) and NavEnv's own body (a subclass
+            that replaces :meth:`_advance_body` runs eagerly); the eager step is the reference. While
+            it is on, the state tensors (``env.xy``, …) are buffers updated in place by each step.
 
     Observation dict (per-env shapes in :attr:`observation_shapes`): ``robot`` (N, 33),
     ``privileged`` (N, 110), ``bm_fine`` / ``bm_coarse`` (N, 5, 32, 32) raw belief views
