@@ -22,6 +22,8 @@
 #   nonorm  recipe without the input normalisation
 #   fast    the fast preset's options on the recipe: γ 0.995, the 15 s stall truncation, the
 #           KL-adaptive learning rate
+#   family  recipe with each environment kept in one terrain family (--env.tile-sampling family),
+#           so each d_i follows one family's competence instead of the five families' mixture
 # Common sizes: NUM_ENVS (2048) environments per arm with 32 minibatches (4096 samples each, like the
 # paper's 64 · 4096 / 64), TOTAL_STEPS (40 M) budget, TILE_SEEDS (0-39: 200 tiles), validation every
 # VALIDATE_EVERY (10) iterations at d = 0.3 / 0.6 / 1.0 with VAL_EPISODES (64) episodes per d and mode.
@@ -52,6 +54,7 @@ arm_flags() {
     sigma05) echo "--policy.init-log-std -0.6931471805599453" ;;
     nonorm) echo "--policy.no-normalize-obs" ;;
     fast) echo "--gamma 0.995 --env.stall-timeout-s 15 --lr-schedule adaptive" ;;
+    family) echo "--env.tile-sampling family" ;;
     *) echo "unknown arm $1" >&2; return 1 ;;
   esac
 }

@@ -30,6 +30,7 @@ __all__ = [
     "format_validation_table",
     "std_error",
     "validation_distances",
+    "validation_family_key",
     "validation_key",
     "validation_table",
 ]
@@ -52,6 +53,18 @@ def validation_key(d: float | str, outcome: str) -> str:
         raise ValueError(f"outcome must be one of {_OUTCOMES}, got {outcome!r}")
     label = d if isinstance(d, str) else f"{d:g}"
     return f"val/d{label}/{outcome}"
+
+
+def validation_family_key(d: float | str, family: str) -> str:
+    """Log key of one family's validation success rate (mean action):
+    ``validation_family_key(0.3, "islands") == "val/d0.3/family/islands"``.
+
+    Args:
+        d: Spawn distance (formatted with ``:g``) or its label as logged.
+        family: Terrain family name (``leap.constants.FAMILIES``).
+    """
+    label = d if isinstance(d, str) else f"{d:g}"
+    return f"val/d{label}/family/{family}"
 
 
 def validation_distances(log: Mapping[str, Any]) -> list[str]:

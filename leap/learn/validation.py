@@ -25,7 +25,8 @@ from dataclasses import replace
 import torch
 from torch import Tensor
 
-from leap.learn.curves import VALIDATION_EPISODES, validation_key
+from leap.constants import FAMILIES
+from leap.learn.curves import VALIDATION_EPISODES, validation_family_key, validation_key
 
 VALIDATION_SEED_OFFSET = 2_000_000
 """Validation layouts use tile seeds VALIDATION_SEED_OFFSET + k (disjoint from training and held-out seeds)."""
@@ -73,6 +74,8 @@ class Validator:
         self.row_difficulty = torch.tensor([d for _, d, _ in rows], dtype=torch.float32, device=dev)
         self.row_sampled = torch.tensor([m == "sampled" for m, _, _ in rows], device=dev)
         self.row_tile = torch.tensor([e % self.pool.num_tiles for _, _, e in rows], device=dev)
+        self.row_family = self.pool.family[self.row_tile]
+        self.families = sorted(set(self.row_family[:n_ep].tolist()))  # those the episodes of one d play
         self.env_cfg = replace(
             cfg.env_config(), num_envs=self.num_rows, curriculum_step=0.0, stall_timeout_s=None
         )
@@ -95,7 +98,8 @@ class Validator:
 
         Returns:
             ``val/d{d}/success``, ``/fall``, ``/timeout`` per spawn distance (mean action), the same
-            with suffix ``_sampled`` for the sampled policy, ``val/episodes`` (per d and mode),
+            with suffix ``_sampled`` for the sampled policy, ``val/d{d}/family/<family>`` (each
+            family's success, mean action), ``val/episodes`` (per d and mode),
             ``val/steps`` (control steps run) and ``val/seconds``.
         """
         from leap.learn.env import NavEnv
@@ -138,6 +142,10 @@ class Validator:
                 r = rates[:, rows].mean(dim=1).tolist()
                 for name, v in zip(("success", "fall", "timeout"), r, strict=True):
                     out[validation_key(d, name + suffix)] = v
+                if mode == "mean":  # each family's success: which terrains the mean hides
+                    for f in self.families:
+                        sel = rows & (self.row_family == f)
+                        out[validation_family_key(d, FAMILIES[f])] = float(rates[0, sel].mean())
         out[VALIDATION_EPISODES] = float(self.episodes)
         out["val/steps"] = float(steps)
         out["val/seconds"] = time.perf_counter() - t0

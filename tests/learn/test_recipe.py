@@ -299,6 +299,32 @@ def test_validation_runs_fixed_difficulty_episodes_and_repeats_itself(tmp_path, 
     assert a["val/episodes"] == 3
 
 
+def test_validation_reports_each_familys_success(tmp_path, monkeypatch):
+    """``val/d{d}/family/<family>``: the mean-action success of each family's rows; with equal rows
+    per family their mean is the overall rate."""
+    from leap.learn.curves import validation_family_key, validation_key
+    from leap.learn.validation import Validator
+
+    monkeypatch.setenv("LEAP_CACHE_DIR", str(tmp_path / "tiles"))
+    cfg = cpu(
+        families=("pillars", "decoys"),
+        tile_seeds=(0,),
+        validation_layouts=1,
+        validation_episodes=4,
+        validation_difficulties=(0.05,),
+        validation_sampled=False,
+        policy=SMALL,
+    )
+    val = Validator(cfg, "cpu", seed=1)
+    out = val.run(ActorCritic(variant="active", config=SMALL))
+    per_family = {f: out[validation_family_key(0.05, f)] for f in ("pillars", "decoys")}
+    assert not any(
+        "family" in k for k in out if k not in {validation_family_key(0.05, f) for f in per_family}
+    )
+    assert sum(per_family.values()) / 2 == pytest.approx(out[validation_key(0.05, "success")])
+    assert validation_family_key(0.3, "islands") == "val/d0.3/family/islands"
+
+
 def test_training_logs_validation_every_k_iterations(tmp_path, monkeypatch):
     """leap-train runs the validation every validate_every iterations and after the last one, and
     writes it to validation.jsonl (and the metric log)."""

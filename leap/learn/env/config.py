@@ -70,6 +70,12 @@ class EnvConfig:
     """What the robot state's action history holds (§9): 'command', the executed command after the
     tanh squash (v [m/s], ψ̇, pan rate, tilt rate [rad/s]; bounded, whatever the policy's σ), or
     'raw', the unbounded pre-squash action (configs pickled before this field load with 'raw')."""
+    tile_sampling: str = "pool"
+    """How a new episode picks its tile: 'pool', uniformly from the whole pool (every family
+    mixed under one d_i per environment); 'family', environment i keeps the family i mod F of the
+    pool's F families for every episode and draws the layout uniformly within it, so that each
+    environment's d_i follows that family's competence (docs/training.md "Tile sampling"). Pinned
+    tiles (``NavEnv(tile_assignment=...)``, the evaluation protocols) override both."""
     stall_timeout_s: float | None = None
     """Training-only truncation: an episode whose φ has not dropped below its best value for this
     long [s] ends as a timeout (bootstrapped, and a struggling failure for the curriculum). None:
@@ -108,6 +114,8 @@ class EnvConfig:
             raise ValueError("sweep periods must be > 0 s")
         if self.history_action not in HISTORY_ACTIONS:
             raise ValueError(f"history_action must be one of {HISTORY_ACTIONS}, got {self.history_action!r}")
+        if self.tile_sampling not in TILE_SAMPLING:
+            raise ValueError(f"tile_sampling must be one of {TILE_SAMPLING}, got {self.tile_sampling!r}")
         if self.stall_timeout_s is not None and not (
             math.isfinite(self.stall_timeout_s) and self.stall_timeout_s > self.dt
         ):
@@ -118,7 +126,9 @@ class EnvConfig:
 
 HISTORY_ACTIONS = ("command", "raw")
 """Values of :attr:`EnvConfig.history_action`."""
-ENV_LEGACY = {"history_action": "raw", "stall_timeout_s": None}
+TILE_SAMPLING = ("pool", "family")
+"""Values of :attr:`EnvConfig.tile_sampling`."""
+ENV_LEGACY = {"history_action": "raw", "stall_timeout_s": None, "tile_sampling": "pool"}
 """Values of :class:`EnvConfig` fields for configs pickled before those fields existed."""
 
 

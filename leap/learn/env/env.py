@@ -104,6 +104,27 @@ STALL_PROGRESS = 0.05
 training-only stall truncation, ``EnvConfig.stall_timeout_s``)."""
 
 
+def _family_tables(pool: TilePool, num_envs: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Per-family tile tables of ``EnvConfig.tile_sampling = 'family'``.
+
+    Returns:
+        ``(slot, tiles, count)``: the family slot of each environment, shape (N,), int64, i mod F
+        over the pool's F families in index order (so the families share the environments as
+        evenly as N allows); the pool indices of each family's tiles, shape (F, K), int64, padded
+        with the family's first tile to K, the largest family's size; and each family's tile
+        count, shape (F,), int64.
+    """
+    family = pool.family.cpu()
+    present = torch.unique(family)  # sorted family indices (read once, at construction)
+    members = [torch.nonzero(family == f)[:, 0] for f in present]
+    k = max(len(m) for m in members)
+    tiles = torch.stack([torch.cat([m, m[:1].repeat(k - len(m))]) for m in members])
+    count = torch.tensor([len(m) for m in members], dtype=torch.int64)
+    slot = torch.arange(num_envs, dtype=torch.int64) % len(members)
+    dev = pool.device
+    return slot.to(dev), tiles.to(dev), count.to(dev)
+
+
 class NavEnv:
     """Batched goal-oriented navigation with active perception.
 
@@ -116,7 +137,8 @@ class NavEnv:
         seed: Seed of the episode randomisation and sensor-noise generators.
         tile_assignment: Optional tile index per environment, shape (N,), int, in [0, T): every
             episode of environment i plays tile ``tile_assignment[i]`` (evaluation protocols);
-            default: each episode draws its tile uniformly from the pool.
+            default: each episode draws its tile as ``cfg.tile_sampling`` says (uniformly from the
+            pool, or from the environment's own family).
         cuda_graphs: Run the step's core (everything before the in-place resets) as one replay of
             a CUDA graph (:mod:`leap.learn.env.graph`; docs/environment.md "Step cost"). Needs a CUDA
             device, a backend whose kernels a CUDA graph captures
@@ -172,6 +194,9 @@ class NavEnv:
             if n and (int(pinned.min()) < 0 or int(pinned.max()) >= self.pool.num_tiles):
                 raise ValueError(f"tile_assignment must lie in [0, {self.pool.num_tiles})")
             self.tile_assignment = pinned.to(torch.int64)
+        self._family_slot = self._family_tiles = self._family_count = None
+        if cfg.tile_sampling == "family":
+            self._family_slot, self._family_tiles, self._family_count = _family_tables(self.pool, n)
         self.rig = CameraRig(cfg.camera, device=dev)
         self.curriculum = Curriculum(n, initial=cfg.initial_difficulty, step=cfg.curriculum_step, device=dev)
         self.actuation = Actuation.zeros(n, dev)
@@ -439,7 +464,12 @@ class NavEnv:
         update run on the subset ``idx``.
         """
         cfg, pool, g, n, dev = self.cfg, self.pool, self._rng, self.num_envs, self.device
-        tile = torch.randint(pool.num_tiles, (n,), generator=g, device=dev)  # drawn even when pinned,
+        if self._family_slot is None:  # uniform over the pool
+            tile = torch.randint(pool.num_tiles, (n,), generator=g, device=dev)  # drawn even when pinned,
+        else:  # uniform within the environment's family (EnvConfig.tile_sampling = 'family')
+            count = self._family_count[self._family_slot]
+            k = torch.minimum((torch.rand(n, generator=g, device=dev) * count).long(), count - 1)
+            tile = self._family_tiles[self._family_slot, k]
         if self.tile_assignment is not None:  # so pinning leaves every other draw unchanged
             tile = self.tile_assignment
         yaw = -math.pi + 2 * math.pi * torch.rand(n, generator=g, device=dev)  # ψ0 ~ U[−π, π)
