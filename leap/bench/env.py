@@ -33,11 +33,15 @@ class EnvBench(Common):
 
 
 def random_steps(env, gen, count: int) -> None:
-    """``count`` environment steps with standard-normal raw actions."""
+    """``count`` environment steps with standard-normal raw actions, with value checks off as in
+    training's rollout (the finiteness check of the actions is a host sync per step)."""
     import torch
 
-    for _ in range(count):
-        env.step(torch.randn((env.num_envs, env.action_dim), generator=gen, device=env.device))
+    from leap._arrays import finite_checks
+
+    with finite_checks(False):
+        for _ in range(count):
+            env.step(torch.randn((env.num_envs, env.action_dim), generator=gen, device=env.device))
 
 
 def run(cfg: EnvBench, progress=None) -> list[dict]:
