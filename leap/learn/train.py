@@ -24,6 +24,7 @@ import torch
 from torch import Tensor
 from torch.profiler import record_function
 
+from leap import constants as C
 from leap._arrays import finite_checks
 from leap._io import remove_stale_temps, truncate_jsonl
 from leap.learn import checkpoint as ckpt
@@ -596,6 +597,9 @@ def _rollout(env, forward, policy, storage, obs, cfg, generator, autocast, devic
     tally = torch.zeros(7, device=device)
     difficulty = torch.zeros((), device=device)
     actions_finite = torch.ones((), dtype=torch.bool, device=device)
+    # Per terrain family (environments that report info["family"]): env-steps, summed difficulty,
+    # episodes ended, successes.
+    by_family = torch.zeros(len(C.FAMILIES), 4, device=device)
     with torch.no_grad():
         for _ in range(cfg.rollout):
             with record_function("leap.policy_act"):
@@ -626,17 +630,30 @@ def _rollout(env, forward, policy, storage, obs, cfg, generator, autocast, devic
                 ]
             )
             difficulty += info["difficulty"].float().mean()
-    return obs, {"tally": tally, "difficulty": difficulty / cfg.rollout, "actions_finite": actions_finite}
+            if "family" in info:
+                success = info["success"].float() * done
+                cols = torch.stack([torch.ones_like(done), info["difficulty"].float(), done, success], dim=1)
+                by_family.index_add_(0, info["family"], cols)
+    episode = {"tally": tally, "difficulty": difficulty / cfg.rollout, "actions_finite": actions_finite}
+    return obs, episode | {"by_family": by_family}
 
 
 def _episode_stats(episode: dict, info: D.DistInfo) -> dict[str, float]:
     """Episode metrics of one iteration, summed over ranks (rates are NaN if no episode ended)."""
-    packed = torch.cat([episode["tally"], episode["difficulty"][None]])
+    by_family = episode.get("by_family", torch.zeros(len(C.FAMILIES), 4, device=episode["tally"].device))
+    packed = torch.cat([episode["tally"], episode["difficulty"][None], by_family.flatten()])
     if info.enabled:
         packed = D.all_reduce_mean(packed, info)  # means of sums: ratios below are unaffected
-    ended, success, fall, timeout, ret, length, timeout_length, difficulty = packed.tolist()
+    values = packed.tolist()
+    ended, success, fall, timeout, ret, length, timeout_length, difficulty = values[:8]
     rate = (lambda x: x / ended) if ended > 0 else (lambda x: math.nan)
-    return {
+    families: dict[str, float] = {}
+    for k, name in enumerate(C.FAMILIES):  # the families the environments played this iteration
+        steps, d_sum, f_ended, f_success = values[8 + 4 * k : 12 + 4 * k]
+        if steps > 0:
+            families[f"family/{name}/difficulty"] = d_sum / steps
+            families[f"family/{name}/success_rate"] = f_success / f_ended if f_ended > 0 else math.nan
+    return families | {
         # Of the steps of the episodes that ended this iteration, the share spent in episodes that
         # timed out (an estimate of the samples spent on episodes that never finish).
         "timeout_step_share": timeout_length / length if length > 0 else math.nan,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import json
+import math
 import os
 import re
 import socket
@@ -598,3 +599,26 @@ def test_training_log_reads_back_and_plots(tmp_path, env_factory, monkeypatch):
         read_training_log(tmp_path / "empty")
     with pytest.raises(ValueError, match="step"):
         plot_training_curves({"x": {"success_rate": [1.0]}})
+
+
+def test_episode_stats_report_each_familys_difficulty_and_success():
+    """``family/<name>/difficulty`` is the mean d_i over the env-steps played on that family;
+    ``family/<name>/success_rate`` the successes over its ended episodes (NaN if none ended); a
+    family no environment played is absent."""
+    from leap.constants import FAMILIES
+
+    by_family = torch.zeros(len(FAMILIES), 4)
+    by_family[FAMILIES.index("islands")] = torch.tensor([8.0, 0.8, 2.0, 1.0])  # steps, Σd, ended, successes
+    by_family[FAMILIES.index("pillars")] = torch.tensor([8.0, 2.4, 0.0, 0.0])
+    episode = {
+        "tally": torch.tensor([2.0, 1.0, 1.0, 0.0, 0.5, 30.0, 0.0]),
+        "difficulty": torch.tensor(0.2),
+        "by_family": by_family,
+    }
+    stats = T._episode_stats(episode, D.DistInfo())
+    assert stats["family/islands/difficulty"] == pytest.approx(0.1)
+    assert stats["family/islands/success_rate"] == pytest.approx(0.5)
+    assert stats["family/pillars/difficulty"] == pytest.approx(0.3)
+    assert math.isnan(stats["family/pillars/success_rate"])
+    assert not any(k.startswith(("family/crests", "family/bridges", "family/decoys")) for k in stats)
+    assert stats["success_rate"] == pytest.approx(0.5) and stats["difficulty"] == pytest.approx(0.2)

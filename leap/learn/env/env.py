@@ -276,7 +276,8 @@ class NavEnv:
             finished episode's d_i, before the curriculum update), ``episode_length`` (N,) int64
             [steps], ``episode_return`` (N,) float32 (undiscounted), ``final_xy`` (N, 2) [m] and
             ``final_phi`` (N,) [m], the body position and φ before the resets — meaningful where
-            ``done``.
+            ``done``; ``family`` (N,) int64, the terrain family (``leap.constants.FAMILIES`` index)
+            of the step's episode, before the resets.
         """
         check_array("actions", actions, (self.num_envs, self.action_dim), "float32", finite=True)
         if actions.device != self.device:
@@ -376,6 +377,7 @@ class NavEnv:
             "final_xy": self.xy.clone(),
             "final_phi": self.phi.clone(),
             "stalled": stalled if stalled is not None else torch.zeros_like(done),
+            "family": pool.family[self.tile],
         }
         return obs, rew, success | fall, timeout, info
 
