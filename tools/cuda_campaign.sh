@@ -8,6 +8,12 @@
 #   bench    leap-bench raycast (taichi, warp, both BVH baselines, mujoco_warp if installed),
 #            tiles (100 whole solves, serial vs workers), belief, eikonal (64 tiles), env (warp,
 #            taichi) and train (paper preset, 4096 envs, warp), JSON + Markdown into OUT_DIR
+#   throughput  the CUDA-graph measurements side by side (docs/benchmarks.md "CUDA graphs"): the
+#            graphed-vs-eager equality tests on the card, then `leap-bench env` (4096 envs, warp) and
+#            `leap-bench train` (paper preset, --compile, 2 warm-up + 3 timed iterations, one traced
+#            with torch.profiler) with --no-cuda-graphs and --cuda-graphs. OUT_DIR gets
+#            cuda_graph_tests.txt, env-*.json, train-*.json, profile-*/*.profile.md and the graphed
+#            run's Chrome trace (8 files, within a call's limit); ≈ 6–8 min on a fresh machine.
 #   tiles    prefill the tile cache for the paper preset on the GPU (run once per fresh machine; the
 #            per-tile CPU stages run in one process per core, docs/terrains.md)
 #   train V  one slice (540 s) of `leap-train --preset paper --variant V --backend warp --compile
@@ -45,7 +51,7 @@
 #
 # Run from the repository root with leap importable (pip install -e . or PYTHONPATH=$PWD).
 set -uo pipefail
-stage=${1:?stage: check | bench | tiles | train VARIANT | eval | go2}
+stage=${1:?stage: check | bench | throughput | tiles | train VARIANT | eval | go2}
 out=${2:-out/cuda}
 [ "$stage" = train ] && { variant=${2:?train needs a variant (or several in one word)}; out=${3:-out/cuda}; }
 mkdir -p "$out"
@@ -69,6 +75,18 @@ case "$stage" in
     python -m leap.bench.cli env --device cuda --json "$out/env.json" --markdown "$out/env.md"
     python -m leap.bench.cli train --device cuda --backends warp --variants passive active --warmup 2 \
       --repeats 5 --json "$out/train.json" --markdown "$out/train.md"
+    ;;
+  throughput)
+    python -m pytest -q -p no:cacheprovider tests/learn/env/test_step_graph.py tests/learn/test_ppo.py \
+      tests/backends/warp/test_cuda.py -k "cuda or capture" > "$out/cuda_graph_tests.txt" 2>&1
+    tail -n 3 "$out/cuda_graph_tests.txt"
+    for g in no-cuda-graphs cuda-graphs; do
+      python -m leap.bench.cli env --device cuda --backends warp --envs 4096 --"$g" --json "$out/env-$g.json"
+      python -m leap.bench.cli train --device cuda --backends warp --compile --"$g" --warmup 2 --repeats 3 \
+        --json "$out/train-$g.json" --profile "$out/profile-$g"
+    done
+    rm -f "$out"/profile-no-cuda-graphs/*.trace.json.gz  # the eager trace: its summary is kept
+    find "$out" -name '*.trace.json.gz' -size +15M -delete  # over a call's per-file limit
     ;;
   tiles)
     python -c "
