@@ -176,6 +176,18 @@ class CameraRig:
     def num_rays(self) -> int:
         return int(self.directions.shape[0])
 
+    def range_noise(
+        self, n: int, generator: torch.Generator, *, out: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """Standard-normal range noise of ``n`` images, shape (n, P), float32, on the rig's device:
+        the one draw :meth:`render` makes from ``generator`` (``out``: draw it into that buffer, the
+        same numbers; what a CUDA graph of the step reads)."""
+        if out is not None:
+            return torch.randn((n, self.num_rays), generator=generator, out=out)
+        return torch.randn(
+            (n, self.num_rays), generator=generator, device=self.directions.device, dtype=torch.float32
+        )
+
     def raycast(
         self,
         backend: Backend,
@@ -234,8 +246,7 @@ class CameraRig:
             generator: Torch generator of the sensor noise (on ``origin.device``).
             noise: Standard-normal range noise, shape (N, P), float32, used instead of drawing it
                 from ``generator`` (which is then left untouched): the caller made the same draw
-                earlier, ``torch.randn((N, P), generator=generator)`` (a CUDA graph of the step
-                reads it from a static buffer).
+                earlier, :meth:`range_noise` (a CUDA graph of the step reads it from a static buffer).
         """
         ranges, goal_hit = self.raycast(backend, scene, tile, origin, rotation, goals)
         dirs = world_directions(rotation, self.directions)  # (N, P, 3) world
@@ -244,7 +255,7 @@ class CameraRig:
         valid = torch.isfinite(ranges) & (ranges > 0)
         z = torch.where(valid, ranges, 0.0) * self.cos
         if noise is None:
-            noise = torch.randn(z.shape, generator=generator, device=z.device, dtype=z.dtype)
+            noise = self.range_noise(z.shape[0], generator)
         elif noise.shape != z.shape or noise.dtype != z.dtype or noise.device != z.device:
             raise ValueError(
                 f"noise must be {z.dtype} of shape {tuple(z.shape)} on {z.device}, "

@@ -312,12 +312,7 @@ class NavEnv:
         """The standard-normal range noise of the step's render of all N environments, shape (N, P),
         float32: the draw :meth:`CameraRig.render` makes from the sensor-noise generator, made before
         the step's core so that the core itself consumes no random numbers."""
-        return torch.randn(
-            (self.num_envs, self.rig.num_rays),
-            generator=self._noise_rng,
-            device=self.device,
-            dtype=torch.float32,
-        )
+        return self.rig.range_noise(self.num_envs, self._noise_rng)
 
     def _step_core(self, actions: torch.Tensor, noise: torch.Tensor):
         """Everything of a step up to the episode ends, for all N at once, with static shapes and no

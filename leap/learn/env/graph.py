@@ -23,7 +23,7 @@ protocol (docs/environment.md "Step cost", "CUDA graphs"):
   added or removed) drops the graph: the next steps warm up and capture again.
 * **Inputs.** The actions are copied into a static buffer; the render's range noise is drawn, from
   the environment's sensor-noise generator and outside the graph, into a static buffer with the
-  same call as the eager step (``torch.randn(..., generator=g, out=buffer)``), so the random stream
+  same call as the eager step (``CameraRig.range_noise(..., out=buffer)``), so the random stream
   is the eager one and no generator is registered with the graph.
 * **Outputs.** The graph's outputs live in its private memory and are overwritten by the next
   replay: the step returns fresh clones (the same aliasing as the eager step: ``info["final_obs"]``
@@ -218,7 +218,7 @@ class StepGraph:
                 return self._warm_step(actions)
             self._capture(actions)
         self._actions.copy_(actions)
-        torch.randn(self._noise.shape, generator=self.env._noise_rng, out=self._noise)
+        self.env.rig.range_noise(self.env.num_envs, self.env._noise_rng, out=self._noise)
         if self.emulate:
             self._outputs = self._run_core()
         else:
