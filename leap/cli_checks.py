@@ -165,6 +165,31 @@ def check_backend(name: str | None, *, flag: str = "--backend") -> str:
     return resolved
 
 
+def check_cuda_graphs(device: str, backends: Iterable[str], *, flag: str = "--backend") -> None:
+    """Refuse ``--cuda-graphs`` off CUDA or with a backend whose kernels a CUDA graph cannot capture
+    (:attr:`leap.api.Backend.cuda_graph_capturable`): the flag graphs the environment step too.
+
+    Args:
+        device: The run's torch device.
+        backends: Resolved backend names (:func:`check_backend`).
+        flag: The option that names them, for the message (``--backend``, ``--backends``).
+
+    Raises:
+        CLIError: ``--cuda-graphs needs a CUDA --device, got 'cpu'; ...`` or ``... --backend has
+            'numpy': pass --backend warp or drop --cuda-graphs``.
+    """
+    from leap.api import get_backend
+
+    if str(device).split(":")[0] != "cuda":
+        raise CLIError(f"--cuda-graphs needs a CUDA --device, got {device!r}; drop --cuda-graphs")
+    for name in backends:
+        if not get_backend(name).cuda_graph_capturable:
+            raise CLIError(
+                f"--cuda-graphs also graphs the environment step, which needs a backend whose kernels a "
+                f"CUDA graph captures (warp); {flag} has {name!r}: pass {flag} warp or drop --cuda-graphs"
+            )
+
+
 # -- devices --------------------------------------------------------------------------------------
 def check_device(device: str, *, flag: str = "--device", fix: str | None = None) -> str:
     """Refuse a torch device this machine does not have (``cuda`` without CUDA, ``cuda:3`` of 2 GPUs,

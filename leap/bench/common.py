@@ -113,17 +113,8 @@ def check_cuda_graphs(cfg: Common) -> Common:
     """The ``check`` of the cases with a ``cuda_graphs`` option (env, train): refuse it (``CLIError``)
     off CUDA or with a backend that a CUDA graph cannot capture
     (:attr:`leap.api.Backend.cuda_graph_capturable`); ``cfg`` unchanged otherwise."""
-    if not cfg.cuda_graphs:
-        return cfg
-    from leap import cli_checks as cc
-    from leap.api import get_backend
+    if cfg.cuda_graphs:
+        from leap import cli_checks as cc
 
-    if str(cfg.device).split(":")[0] != "cuda":
-        raise cc.CLIError(f"--cuda-graphs needs a CUDA --device, got {cfg.device!r}; drop --cuda-graphs")
-    for name in cfg.backends:
-        if not get_backend(name).cuda_graph_capturable:
-            raise cc.CLIError(
-                f"--cuda-graphs graphs the environment step, which needs backends whose kernels a CUDA "
-                f"graph captures (warp); --backends has {name!r}: pass --backends warp or drop --cuda-graphs"
-            )
+        cc.check_cuda_graphs(cfg.device, cfg.backends, flag="--backends")
     return cfg

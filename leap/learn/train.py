@@ -634,14 +634,17 @@ def _rollout(env, forward, policy, storage, obs, cfg, generator, autocast, devic
                 success = info["success"].float() * done
                 cols = torch.stack([torch.ones_like(done), info["difficulty"].float(), done, success], dim=1)
                 by_family.index_add_(0, info["family"], cols)
-    episode = {"tally": tally, "difficulty": difficulty / cfg.rollout, "actions_finite": actions_finite}
-    return obs, episode | {"by_family": by_family}
+    return obs, {
+        "tally": tally,
+        "difficulty": difficulty / cfg.rollout,
+        "actions_finite": actions_finite,
+        "by_family": by_family,
+    }
 
 
 def _episode_stats(episode: dict, info: D.DistInfo) -> dict[str, float]:
     """Episode metrics of one iteration, summed over ranks (rates are NaN if no episode ended)."""
-    by_family = episode.get("by_family", torch.zeros(len(C.FAMILIES), 4, device=episode["tally"].device))
-    packed = torch.cat([episode["tally"], episode["difficulty"][None], by_family.flatten()])
+    packed = torch.cat([episode["tally"], episode["difficulty"][None], episode["by_family"].flatten()])
     if info.enabled:
         packed = D.all_reduce_mean(packed, info)  # means of sums: ratios below are unaffected
     values = packed.tolist()
@@ -835,17 +838,8 @@ def check_invocation(cfg: TrainConfig, argv: Sequence[str] | None = None) -> Non
                 f"(torch {torch.__version__}); pass --preset cpu, or --device cpu to train this preset on the CPU"
             )
     cc.check_device(cfg.device)
-    if cfg.cuda_graphs and str(cfg.device).split(":")[0] != "cuda":
-        raise cc.CLIError(f"--cuda-graphs needs a CUDA --device, got {cfg.device!r}; drop --cuda-graphs")
     if cfg.cuda_graphs:
-        from leap.api import get_backend
-
-        name = cc.check_backend(cfg.backend)
-        if not get_backend(name).cuda_graph_capturable:
-            raise cc.CLIError(
-                f"--cuda-graphs also graphs the environment step, which needs a backend whose kernels a "
-                f"CUDA graph captures (warp); got {name!r}: pass --backend warp or drop --cuda-graphs"
-            )
+        cc.check_cuda_graphs(cfg.device, [cc.check_backend(cfg.backend)])
     if cfg.resume is None or cc.flag_given(argv, "--log-dir"):
         # (A --resume without --log-dir continues in the checkpoint's directory: the checkpoint's own
         # checks, leap.learn.checkpoint's CheckpointError, speak for a path that is not one.)
