@@ -14,16 +14,20 @@
 #
 # ARMS (default "today recipe nonorm fast") chooses the arms; their flags are in arm_flags below:
 #   today   none of the recipe's changes: σ unbounded from 1, raw inputs, the raw action in the robot
-#           state, schedules laid over the paper's 900 M steps
+#           state, schedules laid over the paper's 900 M steps, tiles drawn from the whole pool
 #   sigma   today's recipe with the bound on the action noise alone (σ from 1, within [0.05, 1])
 #   recipe  every change (the paper preset's defaults): σ from 1 within [0.05, 1], input normalisation,
-#           the executed command in the robot state, schedules over --total-steps
+#           the executed command in the robot state, schedules over --total-steps, each environment
+#           kept in one terrain family (--env.tile-sampling family)
+#   pool    recipe with every episode's tile drawn from the whole pool (the recipe before
+#           2026-12-20; the arm called `recipe` in the measurements of 2026-12-19 and 2026-12-20)
+#   family  the same flags as recipe, spelled out (the arm of that name in the 2026-12-20 fork)
 #   sigma05 recipe with σ starting at 0.5
 #   nonorm  recipe without the input normalisation
 #   fast    the fast preset's options on the recipe: γ 0.995, the 15 s stall truncation, the
 #           KL-adaptive learning rate
-#   family  recipe with each environment kept in one terrain family (--env.tile-sampling family),
-#           so each d_i follows one family's competence instead of the five families' mixture
+# sigma05, nonorm and fast were measured on the pool recipe (before the presets kept each environment
+# in one family): add --env.tile-sampling pool to their flags to repeat those runs.
 # Common sizes: NUM_ENVS (2048) environments per arm with 32 minibatches (4096 samples each, like the
 # paper's 64 · 4096 / 64), TOTAL_STEPS (40 M) budget, TILE_SEEDS (0-39: 200 tiles), validation every
 # VALIDATE_EVERY (10) iterations at d = 0.3 / 0.6 / 1.0 with VAL_EPISODES (64) episodes per d and mode.
@@ -46,11 +50,12 @@ SLICE_S=${SLICE_S:-480}
 THREADS=${THREADS:-4}
 
 arm_flags() {
-  local today="--policy.init-log-std 0 --policy.log-std-bounds None --policy.no-normalize-obs --env.history-action raw --schedule-steps 900000000"
+  local today="--policy.init-log-std 0 --policy.log-std-bounds None --policy.no-normalize-obs --env.history-action raw --schedule-steps 900000000 --env.tile-sampling pool"
   case "$1" in
     today) echo "$today" ;;
-    sigma) echo "--policy.no-normalize-obs --env.history-action raw --schedule-steps 900000000" ;;
+    sigma) echo "--policy.no-normalize-obs --env.history-action raw --schedule-steps 900000000 --env.tile-sampling pool" ;;
     recipe) echo "" ;;
+    pool) echo "--env.tile-sampling pool" ;;
     sigma05) echo "--policy.init-log-std -0.6931471805599453" ;;
     nonorm) echo "--policy.no-normalize-obs" ;;
     fast) echo "--gamma 0.995 --env.stall-timeout-s 15 --lr-schedule adaptive" ;;

@@ -234,7 +234,7 @@ class TrainConfig:
 def paper(variant: VariantName = "active", **overrides) -> TrainConfig:
     """The paper's run (§10, Table III): 4096 envs per GPU, rollout 64, 900 M steps (400 M for gt),
     the 200 × 116 D435 image, all 5 families × 100 training seeds at r = 0.025 m, bf16 on CUDA,
-    curriculum from d = 0.1."""
+    curriculum from d = 0.1, each environment kept in one terrain family."""
     cfg = TrainConfig(
         variant=variant,
         device="cuda",
@@ -243,7 +243,9 @@ def paper(variant: VariantName = "active", **overrides) -> TrainConfig:
         # §5 leaves d_i's start open. A reverse curriculum starts near the goal and moves out as the
         # policy succeeds ("scales the difficulty as the policy improves"): from d = 1 the first
         # millions of steps end almost only in falls and never see the goal (docs/training.md).
-        env=EnvConfig(variant=variant, initial_difficulty=CURRICULUM_START),
+        # The paper does not say how an episode picks its tile. Each environment keeps one family
+        # (d_i then follows that family's competence): the 2026-12-20 ablation, docs/training.md.
+        env=EnvConfig(variant=variant, initial_difficulty=CURRICULUM_START, tile_sampling="family"),
         bf16=True,
         exact_resume=False,
         validation_episodes=128,
@@ -276,6 +278,7 @@ def cpu(variant: VariantName = "active", **overrides) -> TrainConfig:
             variant=variant,
             camera=Intrinsics(width=40, height=24),
             initial_difficulty=CURRICULUM_START,
+            tile_sampling="family",
         ),
         families=("islands", "pillars"),
         tile_seeds=(0, 1, 2, 3),

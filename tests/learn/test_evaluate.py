@@ -425,6 +425,30 @@ def test_shipped_paper_policies_are_the_paper_preset():
         ev.check_heldout(ev.heldout_seeds(100), run.training_seeds)
 
 
+def test_shipped_recipe_policy_is_the_recipe_at_the_papers_size():
+    """The recipe set holds the ablation's winning Active policy: the paper's sensor and tile
+    resolution, the recipe's bounded σ, input normalisation, executed-command history and per-family
+    tile sampling, trained on seeds disjoint from the held-out and validation layouts."""
+    from leap.learn.validation import validation_seeds
+
+    shipped = ev.shipped_policies("recipe")
+    assert "active" in shipped
+    run = ev.load_policy_run("shipped:recipe/active")
+    assert run.name == "active" and run.resolution == 0.025
+    assert (run.env.camera.width, run.env.camera.height) == (200, 116)
+    assert run.env.tile_sampling == "family" and run.env.history_action == "command"
+    assert run.policy.config.log_std_bounds is not None and run.policy.config.normalize_obs
+    ev.check_heldout(ev.heldout_seeds(100), run.training_seeds)
+    assert not set(run.training_seeds) & set(validation_seeds(100))
+    assert parse_shipped(["--shipped", "recipe"]) == "recipe"
+
+
+def parse_shipped(argv):
+    from leap.learn.evaluate.cli import parse_args
+
+    return parse_args(argv).shipped
+
+
 def test_shipped_policies_are_the_four_variants_and_load():
     """The package ships one policy file per variant; each loads as a run of that variant whose
     training tiles do not overlap the held-out seeds."""

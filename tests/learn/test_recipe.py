@@ -257,12 +257,14 @@ def test_adaptive_learning_rate_follows_the_kl_and_is_checkpointed(tmp_path, env
 # -- presets ---------------------------------------------------------------------------------------
 def test_presets_adopt_the_fixes_and_keep_the_papers_values():
     """paper and cpu: σ bounded to [0.05, 1] from 1, normalised inputs, the executed command in the
-    robot state, validation on; the paper's Table III values unchanged."""
+    robot state, each environment kept in one terrain family, validation on; the paper's Table III
+    values unchanged."""
     for cfg in (paper(), cpu()):
         lo, hi = cfg.policy.log_std_bounds
         assert (math.exp(lo), math.exp(hi)) == pytest.approx((0.05, 1.0)) and cfg.policy.normalize_obs
         assert math.exp(cfg.policy.init_log_std) == pytest.approx(1.0)
         assert cfg.env.history_action == "command" and cfg.env.stall_timeout_s is None
+        assert cfg.env.tile_sampling == "family"
         assert cfg.validate_every > 0
         assert (cfg.gamma, cfg.lam, cfg.lr, cfg.clip, cfg.max_grad_norm) == (0.99, 0.95, 5e-4, 0.2, 0.2)
         assert (cfg.entropy_coef, cfg.entropy_coef_final, cfg.lr_schedule) == (0.01, -0.005, "linear")

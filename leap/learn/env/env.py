@@ -195,8 +195,14 @@ class NavEnv:
                 raise ValueError(f"tile_assignment must lie in [0, {self.pool.num_tiles})")
             self.tile_assignment = pinned.to(torch.int64)
         self._family_slot = self._family_tiles = self._family_count = None
-        if cfg.tile_sampling == "family":
+        if cfg.tile_sampling == "family" and self.tile_assignment is None:
             self._family_slot, self._family_tiles, self._family_count = _family_tables(self.pool, n)
+            families = len(self._family_count)
+            if n < families:  # environment i keeps family i mod F: families past N would never play
+                raise ValueError(
+                    f"num_envs must be ≥ the pool's {families} terrain families with "
+                    f"tile_sampling='family' (each environment keeps one family), got {n}"
+                )
         self.rig = CameraRig(cfg.camera, device=dev)
         self.curriculum = Curriculum(n, initial=cfg.initial_difficulty, step=cfg.curriculum_step, device=dev)
         self.actuation = Actuation.zeros(n, dev)

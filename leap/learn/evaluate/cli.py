@@ -43,10 +43,11 @@ class EvalArgs(EvalConfig):
     checkpoint: tuple[str, ...] = ()
     """leap-train checkpoints or policy files, one per training seed and/or variant (several after one
     flag, or the flag repeated); shipped:<variant> picks a policy shipped in the package,
-    shipped:paper/<variant> one of the GPU-trained paper-preset set."""
+    shipped:<set>/<variant> one of another shipped set (paper, recipe)."""
     shipped: Literal[SHIPPED_SETS] | None = None  # type: ignore[valid-type]
     """Evaluate every policy of a set shipped in the package: cpu (``--shipped`` alone; the cpu preset,
-    leap/data/policies) or paper (the GPU-trained paper preset, leap/data/policies/paper)."""
+    leap/data/policies), paper (the GPU-trained paper preset, leap/data/policies/paper) or recipe (the
+    recipe ablation's winning arm, leap/data/policies/recipe)."""
     planner: bool = False
     """Evaluate the scripted privileged planner baseline."""
     merge: tuple[str, ...] | None = None

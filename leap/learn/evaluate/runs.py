@@ -245,10 +245,12 @@ SHIPPED_PREFIX = "shipped:"
 """``--checkpoint shipped:<variant>`` names a policy file shipped in the package (``leap/data/policies``);
 ``shipped:<set>/<variant>`` one of another shipped set (:data:`SHIPPED_SETS`)."""
 
-SHIPPED_SETS = ("cpu", "paper")
+SHIPPED_SETS = ("cpu", "paper", "recipe")
 """The shipped policy sets: ``cpu`` (``leap/data/policies/<variant>.pt``, the `cpu` preset: a 40 × 24
-image, quick on a CPU) and ``paper`` (``leap/data/policies/paper/<variant>.pt``, the paper preset trained
-on the GPU: a 200 × 116 image, 0.025 m tiles). Budgets: each folder's README.md and docs/results.md."""
+image, quick on a CPU), ``paper`` (``leap/data/policies/paper/<variant>.pt``, the paper preset trained
+on the GPU before the recipe's fixes: a 200 × 116 image, 0.025 m tiles) and ``recipe``
+(``leap/data/policies/recipe/<variant>.pt``, the recipe ablation's winning arm, docs/training.md).
+Budgets: each folder's README.md and docs/results.md."""
 
 
 def shipped_policies(which: str = "cpu") -> dict[str, Path]:

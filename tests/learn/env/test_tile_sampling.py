@@ -77,6 +77,36 @@ def test_pinned_tiles_override_family_sampling(mixed_pool):
     assert torch.equal(env.tile, pinned)
 
 
+def test_pinned_episodes_do_not_depend_on_tile_sampling(mixed_pool):
+    """With pinned tiles (evaluation, validation) the spawns, headings and noise are the same for a
+    policy trained with either sampling, so two such runs play the same episodes."""
+    from leap.learn.env import NavEnv
+
+    pinned = torch.tensor([2, 2, 0, 1, 6, 5])
+    envs = [
+        NavEnv(
+            cpu_test_config(num_envs=6, tile_sampling=s, initial_difficulty=0.3),
+            mixed_pool,
+            tile_assignment=pinned,
+            seed=3,
+        )
+        for s in ("pool", "family")
+    ]
+    obs = [e.reset() for e in envs]
+    for k in obs[0]:
+        assert torch.equal(obs[0][k], obs[1][k]), k
+    for _ in range(5):
+        steps = [e.step(torch.full((6, 4), 0.3)) for e in envs]
+        for k in steps[0][0]:
+            assert torch.equal(steps[0][0][k], steps[1][0][k]), k
+    assert torch.equal(envs[0].yaw, envs[1].yaw) and torch.equal(envs[0].xy, envs[1].xy)
+
+
+def test_family_sampling_needs_an_environment_per_family(mixed_pool):
+    with pytest.raises(ValueError, match="num_envs must be ≥ the pool's 3 terrain families"):
+        make_env(mixed_pool, num_envs=2, tile_sampling="family")
+
+
 def test_tile_sampling_is_checked():
     with pytest.raises(ValueError, match="tile_sampling must be one of"):
         cpu_test_config(tile_sampling="families")
