@@ -201,7 +201,8 @@ class NavEnv:
             if n < families:  # environment i keeps family i mod F: families past N would never play
                 raise ValueError(
                     f"num_envs must be ≥ the pool's {families} terrain families with "
-                    f"tile_sampling='family' (each environment keeps one family), got {n}"
+                    f"tile_sampling='family' (each environment keeps one family), got {n}; use "
+                    "more environments, fewer families, tile_sampling='pool' or a tile_assignment"
                 )
         self.rig = CameraRig(cfg.camera, device=dev)
         self.curriculum = Curriculum(n, initial=cfg.initial_difficulty, step=cfg.curriculum_step, device=dev)
