@@ -26,6 +26,8 @@
 #   nonorm  recipe without the input normalisation
 #   fast    the fast preset's options on the recipe: γ 0.995, the 15 s stall truncation, the
 #           KL-adaptive learning rate
+# An arm named ARM-VARIANT (VARIANT: passive, sweep or gt) trains that variant with ARM's flags
+# (e.g. recipe-passive); a bare ARM trains active.
 # sigma05, nonorm and fast were measured on the pool recipe (before the presets kept each environment
 # in one family): add --env.tile-sampling pool to their flags to repeat those runs.
 # Common sizes: NUM_ENVS (2048) environments per arm with 32 minibatches (4096 samples each, like the
@@ -64,7 +66,7 @@ arm_flags() {
   esac
 }
 
-common="--preset paper --variant active --backend warp --compile --num-envs $NUM_ENVS \
+common="--preset paper --backend warp --compile --num-envs $NUM_ENVS \
   --minibatches $MINIBATCHES --total-steps $TOTAL_STEPS --tile-seeds $TILE_SEEDS \
   --validate-every $VALIDATE_EVERY --validation-episodes $VAL_EPISODES --threads $THREADS --no-progress"
 
@@ -85,7 +87,9 @@ print(len(load_or_solve_many(req, resolution=cfg.tile_resolution, backend='warp'
   train)
     pids=()
     for arm in $ARMS; do
-      flags=$(arm_flags "$arm") || exit 2
+      variant=active base=$arm
+      case "$arm" in *-passive | *-sweep | *-gt) variant=${arm##*-} base=${arm%-*} ;; esac
+      flags="--variant $variant $(arm_flags "$base")" || exit 2
       dir=runs/ablation/$arm
       mkdir -p "$dir"
       resume=()
