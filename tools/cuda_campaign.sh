@@ -46,7 +46,8 @@
 #            H200 with the card to itself (223 M samples in three calls, docs/go2.md)
 #
 # TILE_SEEDS="0 1 2 …" restricts the tile pool of `tiles` and `train` (default: the paper's 100 seeds
-# per family); SLICE_S sets the training slice length [s] (default 540); THREADS the torch CPU threads
+# per family); TOTAL_STEPS sets `train`'s budget, over which lr and c_e run (default: the preset's 900 M,
+# 400 M for gt; keep it the same in every slice of one run); SLICE_S sets the training slice length [s] (default 540); THREADS the torch CPU threads
 # of each training process (default: torch's, 4 when several variants train at once).
 #
 # Run from the repository root with leap importable (pip install -e . or PYTHONPATH=$PWD).
@@ -116,6 +117,7 @@ print(len(build_tiles(cfg, 'cuda')), 'tiles cached')"
       ( python -m leap.learn.train --preset paper --variant "$v" --backend warp --device cuda \
           --compile --no-progress --exact-resume --compact-copy --time-budget-s "${SLICE_S:-540}" \
           ${THREADS:+--threads $THREADS} --log-dir "$dir" ${TILE_SEEDS:+--tile-seeds $TILE_SEEDS} \
+          ${TOTAL_STEPS:+--total-steps $TOTAL_STEPS} \
           "${start[@]}" > "$dir/stdout_$(date +%s).log" 2>&1
         rc=$?; echo "train $v: exit $rc"; tail -n 1 "$dir"/stdout_*.log
         [ $rc -eq 0 ] && python -m leap.learn.checkpoint "$ckpt" "$out/$v.pt" ) &
