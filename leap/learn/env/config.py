@@ -72,10 +72,11 @@ class EnvConfig:
     'raw', the unbounded pre-squash action (configs pickled before this field load with 'raw')."""
     tile_sampling: str = "pool"
     """How a new episode picks its tile: 'pool', uniformly from the whole pool (every family
-    mixed under one d_i per environment); 'family', environment i keeps the family i mod F of the
-    pool's F families for every episode and draws the layout uniformly within it, so that each
-    environment's d_i follows that family's competence (docs/training.md "Tile sampling"). Pinned
-    tiles (``NavEnv(tile_assignment=...)``, the evaluation protocols) override both."""
+    mixed under one d_i per environment); 'family' (both training presets), environment i keeps the
+    family i mod F of the pool's F families for every episode and draws the layout uniformly within
+    it, so that each environment's d_i follows that family's competence (docs/environment.md "Tile
+    sampling"). Pinned tiles (``NavEnv(tile_assignment=...)``, the evaluation protocols) override
+    both and draw the rest of the episode as 'pool' does."""
     stall_timeout_s: float | None = None
     """Training-only truncation: an episode whose φ has not dropped below its best value for this
     long [s] ends as a timeout (bootstrapped, and a struggling failure for the curriculum). None:
