@@ -26,6 +26,7 @@
 #   nonorm  recipe without the input normalisation
 #   fast    the fast preset's options on the recipe: γ 0.995, the 15 s stall truncation, the
 #           KL-adaptive learning rate
+#   gamma   recipe with γ 0.995 alone (a fall's −2.5 is immediate, the success bonus seconds away)
 # An arm named ARM-VARIANT (VARIANT: passive, sweep or gt) trains that variant with ARM's flags
 # (e.g. recipe-passive); a bare ARM trains active.
 # sigma05, nonorm and fast were measured on the pool recipe (before the presets kept each environment
@@ -61,6 +62,7 @@ arm_flags() {
     sigma05) echo "--policy.init-log-std -0.6931471805599453" ;;
     nonorm) echo "--policy.no-normalize-obs" ;;
     fast) echo "--gamma 0.995 --env.stall-timeout-s 15 --lr-schedule adaptive" ;;
+    gamma) echo "--gamma 0.995" ;;
     family) echo "--env.tile-sampling family" ;;
     *) echo "unknown arm $1" >&2; return 1 ;;
   esac
