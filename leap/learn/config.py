@@ -171,6 +171,12 @@ class TrainConfig:
             )
         if not self.families or any(f not in C.FAMILIES for f in self.families):
             raise ValueError(f"families must be a non-empty subset of {C.FAMILIES}, got {self.families}")
+        if self.env.tile_sampling == "family" and self.num_envs < len(set(self.families)):
+            raise ValueError(
+                f"num_envs ({self.num_envs}) must be ≥ the {len(set(self.families))} families with "
+                "env.tile_sampling='family' (each environment keeps one family); pass more "
+                "environments, fewer --families or --env.tile-sampling pool"
+            )
         if not self.tile_seeds:
             raise ValueError("tile_seeds must not be empty")
         if not (self.tile_resolution > 0 and math.isfinite(self.tile_resolution)):

@@ -107,6 +107,19 @@ def test_family_sampling_needs_an_environment_per_family(mixed_pool):
         make_env(mixed_pool, num_envs=2, tile_sampling="family")
 
 
+def test_training_config_needs_an_environment_per_family():
+    """leap-train refuses the combination before it solves any tile."""
+    from leap.learn.config import paper
+
+    with pytest.raises(ValueError, match=r"num_envs \(3\) must be ≥ the 5 families"):
+        paper(num_envs=3)
+    assert paper(num_envs=3, families=("islands", "crests")).num_envs == 3
+    from dataclasses import replace
+
+    pool_env = replace(paper().env, tile_sampling="pool")
+    assert paper(num_envs=3, env=pool_env).num_envs == 3
+
+
 def test_tile_sampling_is_checked():
     with pytest.raises(ValueError, match="tile_sampling must be one of"):
         cpu_test_config(tile_sampling="families")
