@@ -126,6 +126,7 @@ CASES = [
     ("train-env-backend-foo", "leap-train", ["--device", "cpu"], ["env_backend_foo"], "own", ["$LEAP_BACKEND=foo"]),
     ("train-variant-foo", "leap-train", ["--preset", "cpu", "--variant", "foo"], [], "own", ["--variant"]),
     ("train-num-envs-0", "leap-train", ["--preset", "cpu", "--num-envs", "0"], [], "tyro", ["num_envs must be ≥ 1"]),
+    ("train-num-envs-families", "leap-train", ["--preset", "cpu", "--num-envs", "1"], [], "tyro", ["must be ≥ the 2 families"]),
     ("train-time-budget-negative", "leap-train", ["--preset", "cpu", "--time-budget-s", "-5"], [], "tyro", ["time_budget_s"]),
     ("train-preset-foo", "leap-train", ["--preset", "foo"], [], "own", ["--preset", "paper, fast, cpu"]),
     ("train-preset-no-value", "leap-train", ["--preset"], [], "own", ["--preset needs a value"]),
