@@ -97,8 +97,9 @@ class TrainConfig:
     cuda_graphs: bool = False
     """Run each PPO minibatch step (gather, forward, backward, clip, check, Adam) and the core of each
     environment step (everything before the in-place resets; ``NavEnv(cuda_graphs=True)``) as
-    replays of CUDA graphs (one process on CUDA, the warp backend; docs/training.md, "CUDA graphs").
-    Off by default: neither graphed step has yet been checked against the eager one on a card."""
+    replays of CUDA graphs (one process on CUDA, the warp backend; docs/training.md, "CUDA graphs"),
+    and the validation environment's step likewise. Both graphed steps match the eager ones on an
+    NVIDIA H200 (their CUDA tests, 2026-12-20); off by default until the speed-up is measured."""
     checkpoint_every: int = 50
     """Write ``<log_dir>/checkpoint.pt`` every this many iterations (and at the end)."""
     exact_resume: bool = True

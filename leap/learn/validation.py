@@ -46,7 +46,9 @@ class Validator:
 
     Args:
         cfg: The training config (``TrainConfig``): its environment, families, tile resolution,
-            backend and ``validation_*`` fields.
+            backend, ``cuda_graphs`` (the validation environment's step is graphed like the
+            training's: its episodes run ≈ 1 500 steps of a few hundred envs, launch-bound) and
+            ``validation_*`` fields.
         device: Torch device of the training.
         tiles: Solved validation tiles (default: loaded or solved through the tile cache).
         seed: Seed of the validation episodes' randomisation (fixed for a run).
@@ -110,7 +112,12 @@ class Validator:
         was_training = policy.training
         policy.eval()
         env = NavEnv(
-            self.env_cfg, self.pool, device=str(self.device), seed=self.seed, tile_assignment=self.row_tile
+            self.env_cfg,
+            self.pool,
+            device=str(self.device),
+            seed=self.seed,
+            tile_assignment=self.row_tile,
+            cuda_graphs=bool(getattr(self.cfg, "cuda_graphs", False)),  # the training's step graph
         )
         env.curriculum.load_state_dict({"difficulty": self.row_difficulty.cpu(), "step": 0.0})
         obs = env.reset()

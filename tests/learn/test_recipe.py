@@ -301,6 +301,36 @@ def test_validation_runs_fixed_difficulty_episodes_and_repeats_itself(tmp_path, 
     assert a["val/episodes"] == 3
 
 
+def test_validation_environment_follows_the_trainings_cuda_graphs(tmp_path, monkeypatch):
+    """With cuda_graphs the validation's environment is built graphed too (its episodes are long runs
+    of a launch-bound step); without, eagerly."""
+    import leap.learn.env as E
+    from leap.learn.validation import Validator
+
+    seen = []
+
+    class Recording(E.NavEnv):
+        def __init__(self, *args, cuda_graphs=False, **kwargs):
+            seen.append(cuda_graphs)
+            super().__init__(*args, **kwargs)  # eager: this machine may have no CUDA
+
+    monkeypatch.setenv("LEAP_CACHE_DIR", str(tmp_path / "tiles"))
+    monkeypatch.setattr(E, "NavEnv", Recording)
+    cfg = cpu(
+        families=("pillars",),
+        tile_seeds=(0,),
+        validation_layouts=1,
+        validation_episodes=1,
+        validation_difficulties=(0.05,),
+        validation_sampled=False,
+        policy=SMALL,
+    )
+    pi = ActorCritic(variant="active", config=SMALL)
+    for graphs in (False, True):
+        Validator(replace(cfg, cuda_graphs=graphs), "cpu").run(pi)
+    assert seen == [False, True]
+
+
 def test_validation_reports_each_familys_success(tmp_path, monkeypatch):
     """``val/d{d}/family/<family>``: the mean-action success of each family's rows; with equal rows
     per family their mean is the overall rate."""
