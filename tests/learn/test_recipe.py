@@ -301,6 +301,20 @@ def test_validation_runs_fixed_difficulty_episodes_and_repeats_itself(tmp_path, 
     assert a["val/episodes"] == 3
 
 
+def _mean_validation_config(families: tuple[str, ...], *, episodes: int):
+    """A small cpu-preset config validating ``episodes`` mean-action rows at d = 0.05 on one
+    validation layout per family."""
+    return cpu(
+        families=families,
+        tile_seeds=(0,),
+        validation_layouts=1,
+        validation_episodes=episodes,
+        validation_difficulties=(0.05,),
+        validation_sampled=False,
+        policy=SMALL,
+    )
+
+
 def test_validation_environment_follows_the_trainings_cuda_graphs(tmp_path, monkeypatch):
     """With cuda_graphs the validation's environment is built graphed too (its episodes are long runs
     of a launch-bound step); without, eagerly."""
@@ -316,15 +330,7 @@ def test_validation_environment_follows_the_trainings_cuda_graphs(tmp_path, monk
 
     monkeypatch.setenv("LEAP_CACHE_DIR", str(tmp_path / "tiles"))
     monkeypatch.setattr(E, "NavEnv", Recording)
-    cfg = cpu(
-        families=("pillars",),
-        tile_seeds=(0,),
-        validation_layouts=1,
-        validation_episodes=1,
-        validation_difficulties=(0.05,),
-        validation_sampled=False,
-        policy=SMALL,
-    )
+    cfg = _mean_validation_config(("pillars",), episodes=1)
     pi = ActorCritic(variant="active", config=SMALL)
     for graphs in (False, True):
         Validator(replace(cfg, cuda_graphs=graphs), "cpu").run(pi)
@@ -338,15 +344,7 @@ def test_validation_reports_each_familys_success(tmp_path, monkeypatch):
     from leap.learn.validation import Validator
 
     monkeypatch.setenv("LEAP_CACHE_DIR", str(tmp_path / "tiles"))
-    cfg = cpu(
-        families=("pillars", "decoys"),
-        tile_seeds=(0,),
-        validation_layouts=1,
-        validation_episodes=4,
-        validation_difficulties=(0.05,),
-        validation_sampled=False,
-        policy=SMALL,
-    )
+    cfg = _mean_validation_config(("pillars", "decoys"), episodes=4)
     val = Validator(cfg, "cpu", seed=1)
     out = val.run(ActorCritic(variant="active", config=SMALL))
     per_family = {f: out[validation_family_key(0.05, f)] for f in ("pillars", "decoys")}
