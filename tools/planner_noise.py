@@ -7,7 +7,7 @@ noise of std σ added to its raw actions, as PPO samples them, on held-out layou
 The planner (:class:`leap.learn.planner.ChainPlanner`) steers along the true φ's waypoint chain,
 so its success with σ = 0 is what the body can do; its success at the σ a policy trains with
 bounds what that noise alone costs a controller that corrects its course every step. Tiles are
-the held-out layouts at the paper's 0.025 m (cached); the camera is 40 × 24 px, since the
+the held-out layouts at the paper's 0.025 m (cached; ``--resolution`` for others); the camera is 40 × 24 px, since the
 planner's body never reads it. Each row plays one episode; the table gives success, fall and
 timeout shares per family and σ. docs/training.md ("Action noise on the narrow crossings").
 """
@@ -32,12 +32,21 @@ OUTCOMES = ("success", "fall", "timeout")
 
 
 def noisy_planner_outcomes(
-    family: str, difficulty: float, sigmas: list[float], layouts: int, episodes: int, *, seed: int = 0
+    family: str,
+    difficulty: float,
+    sigmas: list[float],
+    layouts: int,
+    episodes: int,
+    *,
+    seed: int = 0,
+    resolution: float = 0.025,
+    backend: str = "taichi",
 ) -> dict[float, dict[str, float]]:
-    """Outcome shares of the noisy planner per σ on ``layouts`` held-out layouts of ``family``."""
+    """Outcome shares (success, fall, timeout) of the noisy planner per σ on ``layouts`` held-out
+    layouts of ``family`` at ``resolution`` [m], one episode per row and ``episodes`` rows per layout."""
     req = [(family, C.HELDOUT_SEED_OFFSET + k) for k in range(layouts)]
-    tiles = load_or_solve_many(req, resolution=0.025, backend="taichi", device="cpu")
-    pool = TilePool.from_tiles(tiles, backend="taichi")
+    tiles = load_or_solve_many(req, resolution=resolution, backend=backend, device="cpu")
+    pool = TilePool.from_tiles(tiles, backend=backend)
     rows = [(s, k) for s in sigmas for k in range(layouts) for _ in range(episodes)]
     n = len(rows)
     cfg = replace(
@@ -50,7 +59,7 @@ def noisy_planner_outcomes(
     env = NavEnv(
         cfg,
         pool,
-        backend="taichi",
+        backend=backend,
         device="cpu",
         seed=seed,
         tile_assignment=torch.tensor([k for _, k in rows]),
@@ -87,12 +96,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--layouts", type=int, default=4)
     p.add_argument("--episodes", type=int, default=4)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--resolution", type=float, default=0.025, help="tile resolution [m]")
+    p.add_argument("--backend", default="taichi", choices=("numpy", "taichi", "warp"))
     p.add_argument("--json", help="also write the shares as JSON")
     a = p.parse_args(argv)
     if not 0.0 <= a.difficulty <= 1.0:
         p.error(f"--difficulty must be in [0, 1], got {a.difficulty}")
     if a.layouts < 1 or a.episodes < 1:
         p.error(f"--layouts and --episodes must be ≥ 1, got {a.layouts} and {a.episodes}")
+    if not a.resolution > 0:
+        p.error(f"--resolution must be > 0 m, got {a.resolution}")
     if any(s < 0 for s in a.sigmas):
         p.error(f"--sigmas must be ≥ 0, got {a.sigmas}")
     torch.set_num_threads(1)
@@ -102,7 +115,16 @@ def main(argv: list[str] | None = None) -> int:
     )
     print("|---|---|---|---|---|")
     for family in a.families:
-        shares = noisy_planner_outcomes(family, a.difficulty, a.sigmas, a.layouts, a.episodes, seed=a.seed)
+        shares = noisy_planner_outcomes(
+            family,
+            a.difficulty,
+            a.sigmas,
+            a.layouts,
+            a.episodes,
+            seed=a.seed,
+            resolution=a.resolution,
+            backend=a.backend,
+        )
         result[family] = {str(s): v for s, v in shares.items()}
         for s, v in shares.items():
             print(

@@ -115,3 +115,23 @@ def test_active_gaze_looks_toward_the_path(decoys_tile):
     passive = ChainPlanner(PlannerConfig(gaze="passive"))
     passive.reset(env, torch.ones(1, dtype=torch.bool))
     assert torch.equal(squash_actions(passive.act(env))[0, 2:], torch.zeros(2))
+
+
+def test_planner_noise_tool_reports_outcome_shares(tmp_path, monkeypatch):
+    """tools/planner_noise.py: one episode per row, shares that sum to one per σ, and the noiseless
+    planner reaches a near goal."""
+    import importlib.util
+    from pathlib import Path
+
+    monkeypatch.setenv("LEAP_CACHE_DIR", str(tmp_path / "tiles"))
+    path = Path(__file__).resolve().parents[2] / "tools" / "planner_noise.py"
+    spec = importlib.util.spec_from_file_location("planner_noise_tool", path)
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    shares = tool.noisy_planner_outcomes("bridges", 0.1, [0.0, 1.0], 1, 2, resolution=0.1, backend="numpy")
+    assert sorted(shares) == [0.0, 1.0]
+    for v in shares.values():
+        assert sum(v.values()) == pytest.approx(1.0) and set(v) == {"success", "fall", "timeout"}
+    assert shares[0.0]["success"] == 1.0
+    with pytest.raises(SystemExit):
+        tool.main(["--difficulty", "2"])
