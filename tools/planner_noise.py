@@ -114,17 +114,9 @@ def main(argv: list[str] | None = None) -> int:
         f"| family | σ | success | fall | timeout |  (d = {a.difficulty}, {a.layouts} × {a.episodes} episodes)"
     )
     print("|---|---|---|---|---|")
+    opts = {"seed": a.seed, "resolution": a.resolution, "backend": a.backend}
     for family in a.families:
-        shares = noisy_planner_outcomes(
-            family,
-            a.difficulty,
-            a.sigmas,
-            a.layouts,
-            a.episodes,
-            seed=a.seed,
-            resolution=a.resolution,
-            backend=a.backend,
-        )
+        shares = noisy_planner_outcomes(family, a.difficulty, a.sigmas, a.layouts, a.episodes, **opts)
         result[family] = {str(s): v for s, v in shares.items()}
         for s, v in shares.items():
             print(
