@@ -47,8 +47,9 @@
 #
 # TILE_SEEDS="0 1 2 …" restricts the tile pool of `tiles` and `train` (default: the paper's 100 seeds
 # per family); TOTAL_STEPS sets `train`'s budget, over which lr and c_e run (default: the preset's 900 M,
-# 400 M for gt; keep it the same in every slice of one run); SLICE_S sets the training slice length [s] (default 540); THREADS the torch CPU threads
-# of each training process (default: torch's, 4 when several variants train at once).
+# 400 M for gt; keep it the same in every slice of one run); SLICE_S sets the training slice length [s]
+# (default 540); THREADS the torch CPU threads of each training process (default: torch's, 4 when
+# several variants train at once).
 #
 # Run from the repository root with leap importable (pip install -e . or PYTHONPATH=$PWD).
 set -uo pipefail

@@ -7,9 +7,10 @@ noise of std σ added to its raw actions, as PPO samples them, on held-out layou
 The planner (:class:`leap.learn.planner.ChainPlanner`) steers along the true φ's waypoint chain,
 so its success with σ = 0 is what the body can do; its success at the σ a policy trains with
 bounds what that noise alone costs a controller that corrects its course every step. Tiles are
-the held-out layouts at the paper's 0.025 m (cached; ``--resolution`` for others); the camera is 40 × 24 px, since the
-planner's body never reads it. Each row plays one episode; the table gives success, fall and
-timeout shares per family and σ. docs/training.md ("Action noise on the narrow crossings").
+the held-out layouts at the paper's 0.025 m (cached; ``--resolution`` for others); the camera is
+40 × 24 px, since the planner's body never reads it. Each row plays one episode; the table gives
+success, fall and timeout shares per family and σ. docs/training.md ("Action noise on the narrow
+crossings").
 """
 
 from __future__ import annotations

@@ -117,7 +117,7 @@ class Validator:
             device=str(self.device),
             seed=self.seed,
             tile_assignment=self.row_tile,
-            cuda_graphs=bool(getattr(self.cfg, "cuda_graphs", False)),  # the training's step graph
+            cuda_graphs=self.cfg.cuda_graphs,  # graphed like the training's step
         )
         env.curriculum.load_state_dict({"difficulty": self.row_difficulty.cpu(), "step": 0.0})
         obs = env.reset()

@@ -440,13 +440,9 @@ def test_shipped_recipe_policy_is_the_recipe_at_the_papers_size():
     assert run.policy.config.log_std_bounds is not None and run.policy.config.normalize_obs
     ev.check_heldout(ev.heldout_seeds(100), run.training_seeds)
     assert not set(run.training_seeds) & set(validation_seeds(100))
-    assert parse_shipped(["--shipped", "recipe"]) == "recipe"
-
-
-def parse_shipped(argv):
     from leap.learn.evaluate.cli import parse_args
 
-    return parse_args(argv).shipped
+    assert parse_args(["--shipped", "recipe"]).shipped == "recipe"
 
 
 def test_shipped_policies_are_the_four_variants_and_load():
