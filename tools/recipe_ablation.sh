@@ -34,6 +34,7 @@
 # Common sizes: NUM_ENVS (2048) environments per arm with 32 minibatches (4096 samples each, like the
 # paper's 64 · 4096 / 64), TOTAL_STEPS (40 M) budget, TILE_SEEDS (0-39: 200 tiles), validation every
 # VALIDATE_EVERY (10) iterations at d = 0.3 / 0.6 / 1.0 with VAL_EPISODES (64) episodes per d and mode.
+# EXTRA_FLAGS go to every arm's leap-train (e.g. --no-validation-sampled: validate the mean action only).
 # Run from the repository root with leap importable and Warp installed.
 set -uo pipefail
 stage=${1:?stage: tiles | train | export}
@@ -70,7 +71,7 @@ arm_flags() {
 
 common="--preset paper --backend warp --compile --num-envs $NUM_ENVS \
   --minibatches $MINIBATCHES --total-steps $TOTAL_STEPS --tile-seeds $TILE_SEEDS \
-  --validate-every $VALIDATE_EVERY --validation-episodes $VAL_EPISODES --threads $THREADS --no-progress"
+  --validate-every $VALIDATE_EVERY --validation-episodes $VAL_EPISODES --threads $THREADS --no-progress ${EXTRA_FLAGS:-}"
 
 case "$stage" in
   tiles)
