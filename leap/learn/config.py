@@ -123,8 +123,10 @@ class TrainConfig:
     stop_after: int | None = None
     """Stop (with a checkpoint) after this many iterations of THIS invocation; for time-sliced jobs and tests."""
     time_budget_s: float | None = None
-    """Stop (with a checkpoint) after the first iteration that ends this many seconds after THIS
-    invocation started (setup included); for GPU time that comes in 10-minute slices."""
+    """Stop (with a checkpoint) before an iteration that would end more than this many seconds
+    after THIS invocation started (setup included): the next iteration is expected to take what the
+    last one did, plus the last validation's time when it validates and the last checkpoint's; the
+    first iteration always runs. For GPU time that comes in 10-minute slices."""
     progress: bool = True
     """Show a tqdm progress bar on rank 0."""
     threads: int = 0

@@ -235,17 +235,24 @@ def train(
     stats: dict[str, float] = {}
     last_ckpt: Path | None = None
     iteration = run.start
+    clock = _SliceClock()
     t_loop = time.perf_counter()
     try:
         while iteration < run.num_iterations:
+            t0 = time.perf_counter()
             stats = _iteration(run, iteration)
+            t1 = time.perf_counter()
             iteration += 1
             logs.report(iteration, stats, on_iteration, t_start=t_start, t_loop=t_loop)
+            clock.took(t0, t1, time.perf_counter(), validated=logs.validates(iteration))
             stopping = cfg.stop_after is not None and iteration - run.start >= cfg.stop_after
             if cfg.time_budget_s is not None and not stopping:
-                stopping = _out_of_time(time.perf_counter() - t_start, cfg.time_budget_s, device, info)
+                end_s = time.perf_counter() - t_start + clock.next_s(validates=logs.validates(iteration + 1))
+                stopping = _out_of_time(end_s, cfg.time_budget_s, device, info)
             if iteration % cfg.checkpoint_every == 0 or iteration == run.num_iterations or stopping:
+                t_save = time.perf_counter()
                 last_ckpt = _save(run, iteration, log_dir)
+                clock.save_s = time.perf_counter() - t_save
             if stopping:
                 break
     except (NonFiniteLossError, NonFiniteRolloutError) as e:
@@ -262,6 +269,30 @@ def train(
     return TrainResult(
         iteration=iteration, global_step=run.global_step, policy=run.policy, stats=stats, checkpoint=last_ckpt
     )
+
+
+@dataclass
+class _SliceClock:
+    """What the last iterations took, for ``--time-budget-s``: a run stops before an iteration that
+    would end past the budget, and the next one is expected to take what the last one did (rollout,
+    update and logging), plus the last validation's time when it validates, plus the last
+    checkpoint's time (the checkpoint the stop writes)."""
+
+    iteration_s: float = 0.0
+    validation_s: float = 0.0
+    save_s: float = 0.0
+
+    def took(self, t0: float, t1: float, t2: float, *, validated: bool) -> None:
+        """Record an iteration: its rollout and update from ``t0`` to ``t1``, its report (with the
+        validation when ``validated``) from ``t1`` to ``t2``."""
+        if validated:
+            self.iteration_s, self.validation_s = t1 - t0, t2 - t1
+        else:
+            self.iteration_s = t2 - t0
+
+    def next_s(self, *, validates: bool) -> float:
+        """The expected time from now to the end of the next iteration and its checkpoint."""
+        return self.iteration_s + (self.validation_s if validates else 0.0) + self.save_s
 
 
 @dataclass(kw_only=True, eq=False)
@@ -449,6 +480,12 @@ class _Logs:
             self.validator = Validator(cfg, run.device, seed=cfg.seed)
         self.val_log = _ValidationLog(log_dir, run.global_step) if self.validator else None
 
+    def validates(self, iteration: int) -> bool:
+        """Whether the report after ``iteration`` runs a validation (every ``validate_every``
+        iterations and after the run's last)."""
+        every = self.run.cfg.validate_every
+        return bool(every) and (iteration % every == 0 or iteration == self.run.num_iterations)
+
     def validate(self, iteration: int) -> dict[str, float]:
         """The validation statistics (rank 0; {} on the others), logged; collective (a barrier)."""
         run = self.run
@@ -471,8 +508,7 @@ class _Logs:
     ) -> None:
         """After ``iteration``: validate when due (into ``stats``), log, call back, advance the bar."""
         run, cfg = self.run, self.run.cfg
-        last = iteration == run.num_iterations
-        if cfg.validate_every and (iteration % cfg.validate_every == 0 or last):
+        if self.validates(iteration):
             stats.update(self.validate(iteration))
         if self.metric_log is not None:
             self.metric_log.log(stats, run.global_step)
@@ -548,19 +584,20 @@ def _progress_bar(cfg: TrainConfig, total: int, initial: int):
 
 def _budget_total(num_iterations: int, iteration: int, iteration_s: float, budget_left_s: float) -> int:
     """The iteration a run at ``iteration`` will stop after: ``num_iterations``, or sooner when
-    ``--time-budget-s`` binds (it stops after the first iteration that ends past the budget), at
+    ``--time-budget-s`` binds (it stops before an iteration that would end past the budget), at
     ``iteration_s`` seconds an iteration with ``budget_left_s`` seconds of the budget left."""
     if budget_left_s <= 0:
         return iteration
     if iteration_s <= 0:
         return num_iterations
-    return min(num_iterations, iteration + math.ceil(budget_left_s / iteration_s))
+    return min(num_iterations, iteration + math.floor(budget_left_s / iteration_s))
 
 
-def _out_of_time(elapsed_s: float, budget_s: float, device: torch.device, info: D.DistInfo) -> bool:
-    """Whether the time budget is spent; under torchrun every rank follows rank 0's clock, so all
-    ranks stop after the same iteration (their checkpoint shards stay consistent)."""
-    out = elapsed_s >= budget_s
+def _out_of_time(end_s: float, budget_s: float, device: torch.device, info: D.DistInfo) -> bool:
+    """Whether the next iteration, expected to end ``end_s`` seconds after the start, would end past
+    the time budget; under torchrun every rank follows rank 0's clock, so all ranks stop after the
+    same iteration (their checkpoint shards stay consistent)."""
+    out = end_s > budget_s
     if not info.enabled:
         return out
     import torch.distributed as dist

@@ -231,6 +231,51 @@ def test_time_budget_stops_after_the_iteration_that_spends_it(tmp_path, env_fact
     assert rest.iteration == 4
 
 
+def test_slice_clock_expects_the_last_iterations_times():
+    """The next iteration is expected to take the last one's time, plus the last validation's when it
+    validates, plus the last checkpoint's."""
+    clock = T._SliceClock()
+    assert clock.next_s(validates=True) == 0.0
+    clock.took(0.0, 2.0, 2.5, validated=False)  # rollout + update 2 s, logging 0.5 s
+    assert clock.next_s(validates=False) == 2.5
+    clock.took(10.0, 12.0, 42.0, validated=True)  # a 30 s validation
+    clock.save_s = 1.0
+    assert clock.next_s(validates=False) == 3.0
+    assert clock.next_s(validates=True) == 33.0
+
+
+def test_time_budget_leaves_out_an_iteration_that_would_end_past_it(tmp_path, env_factory, monkeypatch):
+    """A slow validation due at the next iteration stops the run before it, not after: the run ends
+    within its budget when the iterations take what the last ones did."""
+    import leap.learn.validation as V
+
+    clock = {"t": 0.0}
+
+    def perf_counter():  # a clock the test moves (and a microsecond per reading)
+        clock["t"] += 1e-6
+        return clock["t"]
+
+    def iteration_10s(run, it):
+        clock["t"] += 10.0
+        return real_iteration(run, it)
+
+    def validation_100s(self, it):
+        clock["t"] += 100.0
+        return {}
+
+    real_iteration = T._iteration
+    monkeypatch.setattr(T.time, "perf_counter", perf_counter)
+    monkeypatch.setattr(T, "_iteration", iteration_10s)
+    monkeypatch.setattr(V, "Validator", lambda *args, **kwargs: None)
+    monkeypatch.setattr(T._Logs, "validate", validation_100s)
+    cfg = tiny(tmp_path, iterations=40, time_budget_s=150.0, validate_every=2)
+    result = T.train(cfg, env_factory=env_factory)
+    # 10 s, then 10 + 100 s (validation at 2), then 10 s ends at 130 s: a 4th iteration would
+    # validate and end at 240 s, past 150 s, so the run stops after 3 (at 130 s, within budget).
+    assert result.iteration == 3
+    assert clock["t"] <= 150.0
+
+
 class _RecordingBar:
     """Stands in for the tqdm bar: records ``total`` at every update."""
 
@@ -269,9 +314,9 @@ def test_progress_bar_total_follows_a_binding_time_budget(tmp_path, env_factory,
 
 
 def test_budget_total():
-    """The iteration a time budget lets a run reach (it stops after the iteration that spends it)."""
-    assert T._budget_total(100, 10, 2.0, 7.0) == 14  # 4 more iterations: the 4th ends past the budget
-    assert T._budget_total(100, 10, 2.0, 8.0) == 14
+    """The iteration a time budget lets a run reach (it stops before an iteration that would end past it)."""
+    assert T._budget_total(100, 10, 2.0, 7.0) == 13  # a 4th iteration would end at 8 s, past the budget
+    assert T._budget_total(100, 10, 2.0, 8.0) == 14  # the 4th ends exactly at the budget
     assert T._budget_total(100, 10, 2.0, 0.0) == 10  # spent: stops now
     assert T._budget_total(100, 10, 2.0, -3.0) == 10
     assert T._budget_total(100, 10, 2.0, 1e6) == 100  # the budget does not bind
