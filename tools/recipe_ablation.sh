@@ -34,6 +34,8 @@
 # Common sizes: NUM_ENVS (2048) environments per arm with 32 minibatches (4096 samples each, like the
 # paper's 64 · 4096 / 64), TOTAL_STEPS (40 M) budget, TILE_SEEDS (0-39: 200 tiles), validation every
 # VALIDATE_EVERY (10) iterations at d = 0.3 / 0.6 / 1.0 with VAL_EPISODES (64) episodes per d and mode.
+# CHECKPOINT_EVERY (10) iterations each arm writes its compact checkpoint (≈ 9 MB), so a slice
+# killed at a call's limit loses at most that many iterations.
 # EXTRA_FLAGS go to every arm's leap-train (e.g. --no-validation-sampled: validate the mean action only).
 # Run from the repository root with leap importable and Warp installed.
 set -uo pipefail
@@ -51,6 +53,7 @@ TILE_SEEDS=${TILE_SEEDS:-$(seq -s ' ' 0 39)}
 VALIDATE_EVERY=${VALIDATE_EVERY:-10}
 VAL_EPISODES=${VAL_EPISODES:-64}
 SLICE_S=${SLICE_S:-480}
+CHECKPOINT_EVERY=${CHECKPOINT_EVERY:-10}
 THREADS=${THREADS:-4}
 
 arm_flags() {
@@ -71,7 +74,7 @@ arm_flags() {
 
 common="--preset paper --backend warp --compile --num-envs $NUM_ENVS \
   --minibatches $MINIBATCHES --total-steps $TOTAL_STEPS --tile-seeds $TILE_SEEDS \
-  --validate-every $VALIDATE_EVERY --validation-episodes $VAL_EPISODES --threads $THREADS --no-progress ${EXTRA_FLAGS:-}"
+  --validate-every $VALIDATE_EVERY --validation-episodes $VAL_EPISODES --threads $THREADS --checkpoint-every $CHECKPOINT_EVERY --no-progress ${EXTRA_FLAGS:-}"
 
 case "$stage" in
   tiles)
