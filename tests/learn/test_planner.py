@@ -135,3 +135,29 @@ def test_planner_noise_tool_reports_outcome_shares(tmp_path, monkeypatch):
     assert shares[0.0]["success"] == 1.0
     with pytest.raises(SystemExit):
         tool.main(["--difficulty", "2"])
+
+
+def test_chain_narrows_tool_finds_both_moat_crossings_of_islands(tmp_path, monkeypatch):
+    """tools/chain_narrows.py: an islands chain runs over two narrow planks, one near the goal and
+    one near the spawn (docs/training.md, "Where the curricula stop"); a wide clearance makes the
+    whole chain one span and a bad clearance is refused."""
+    import importlib.util
+    from pathlib import Path
+
+    from leap.terrain.cache import load_or_solve
+
+    monkeypatch.setenv("LEAP_CACHE_DIR", str(tmp_path / "tiles"))
+    path = Path(__file__).resolve().parents[2] / "tools" / "chain_narrows.py"
+    spec = importlib.util.spec_from_file_location("chain_narrows_tool", path)
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    solved = load_or_solve("islands", 0, resolution=0.1, backend="numpy")
+    spans = tool.narrow_spans(solved, 0.25)  # at 0.1 m the distances come in steps of 0.1 m
+    assert len(spans) == 2
+    (near_lo, near_hi), (far_lo, far_hi) = spans
+    assert 0.0 < near_lo < near_hi < 0.35 and 0.65 < far_lo < far_hi < 1.0
+    assert tool.narrow_spans(solved, 100.0) == [(0.0, 1.0)]
+    with pytest.raises(ValueError, match="clearance"):
+        tool.narrow_spans(solved, 0.0)
+    with pytest.raises(SystemExit):
+        tool.main(["--clearance", "-1"])
