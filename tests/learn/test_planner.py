@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 import torch
 
@@ -161,3 +162,53 @@ def test_chain_narrows_tool_finds_both_moat_crossings_of_islands(tmp_path, monke
         tool.narrow_spans(solved, 0.0)
     with pytest.raises(SystemExit):
         tool.main(["--clearance", "-1"])
+
+
+def test_crossing_sight_tool_records_each_episode(tmp_path, monkeypatch):
+    """tools/crossing_sight.py: one record per episode with its outcome, the closest approach to the
+    crossing's outer end, and whether the plank entered either belief map; a capped episode is a
+    timeout; bad arguments are refused."""
+    import importlib.util
+    from pathlib import Path
+
+    monkeypatch.setenv("LEAP_CACHE_DIR", str(tmp_path / "tiles"))
+    path = Path(__file__).resolve().parents[2] / "tools" / "crossing_sight.py"
+    spec = importlib.util.spec_from_file_location("crossing_sight_tool", path)
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    records = tool.crossing_sight(
+        "shipped:active", "islands", 0.12, 1, 2, seed_offset=0, clearance=0.25, backend="numpy", max_steps=3
+    )
+    assert len(records) == 2
+    for r in records:
+        assert r["has_crossing"] and r["outcome"] in ("success", "fall", "timeout")
+        assert math.isfinite(r["closest_to_crossing_end"]) and r["steps"] <= 3
+        assert r["first_seen_fine"] in (None, 0, 1, 2)
+    stats = tool.summary(records)
+    assert sum(s["episodes"] for s in stats.values()) == 2
+    with pytest.raises(SystemExit):
+        tool.main(["--difficulty", "1.5"])
+
+
+def test_crossing_sight_reads_the_stored_cell_of_each_point():
+    """The evidence of a set of points is the largest decayed count n of the stored cells holding
+    them (world cell floor(p / r) minus the grid's origin); points off the grid read 0."""
+    import importlib.util
+    from pathlib import Path
+
+    from leap.api import BeliefState
+
+    path = Path(__file__).resolve().parents[2] / "tools" / "crossing_sight.py"
+    spec = importlib.util.spec_from_file_location("crossing_sight_tool", path)
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    stats = torch.zeros(2, 5, 48, 48)
+    stats[1, 0, 7, 3] = 0.8  # env 1, row iy = 7, column ix = 3 (n, channel 0)
+    stats[1, 1, 7, 3] = 5.0  # S1 is not evidence
+    state = BeliefState(scale=C.FINE, stats=stats, origin=torch.tensor([[0, 0], [10, 20]], dtype=torch.int32))
+    inside = np.array(
+        [[1.35, 2.75], [0.0, 0.0]]
+    )  # world cell (13, 27) = stored (3, 7); the other off the grid
+    assert tool._evidence(state, 1, inside, 0.1) == pytest.approx(0.8)
+    assert tool._evidence(state, 0, inside, 0.1) == 0.0
+    assert tool._evidence(state, 1, np.array([[-5.0, -5.0]]), 0.1) == 0.0
