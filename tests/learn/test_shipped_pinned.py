@@ -3,8 +3,11 @@ environment, the policy, the evaluation loop or the backends that changes what t
 
 The values were recorded with the NumPy reference on 2026-12-19 (2-core CPU machine) and are the
 same before and after the package's restructuring into one PPO core, one locomotion environment and
-the split full-body evaluation. Outcomes and step counts are discrete and compared exactly; returns
-within a tolerance that allows floating-point differences between CPUs and library versions.
+the split full-body evaluation. Outcomes are compared exactly; an episode's length to within one
+step (STEP_TOL) and its return to within RETURN_RTOL: floating-point differences between CPUs and
+library versions can move the step on which a trajectory crosses the goal or fall threshold by one
+(2026-12-24, an AMD EPYC machine: the last GT episode succeeded at step 76, with a return 8e-4 lower,
+instead of 75).
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ PINNED = [
     ("gt", "pillars", 1, "success", 75, 0.89877),
 ]
 RETURN_RTOL = 1e-3
+STEP_TOL = 1
 
 
 def test_shipped_cpu_policies_give_the_pinned_outcomes(single_thread):
@@ -55,8 +59,9 @@ def test_shipped_cpu_policies_give_the_pinned_outcomes(single_thread):
         (e["method"], e["family"], e["episode"], e["outcome"], e["steps"], e["episode_return"])
         for e in episodes
     ]
-    assert [g[:5] for g in got] == [p[:5] for p in PINNED]
+    assert [g[:4] for g in got] == [p[:4] for p in PINNED]
     for g, p in zip(got, PINNED, strict=True):
+        assert abs(g[4] - p[4]) <= STEP_TOL, (g, p)
         if p[5] is None:
             assert g[5] is None, g
         else:
