@@ -27,22 +27,23 @@ from leap.terrain.cache import load_or_solve_many
 from leap.terrain.tile import SolvedTile
 
 
+def spawn_distance(solved: SolvedTile) -> np.ndarray:
+    """The §5 spawn distance d of every chain point (1 at x0*, 0 at the goal), float64."""
+    arc = solved.chain.arclength.astype(np.float64)
+    return (arc[-1] - arc) / arc[-1]
+
+
 def narrow_spans(solved: SolvedTile, clearance: float, min_span: float = 0.01) -> list[tuple[float, float]]:
     """The spans (d_lo, d_hi) of spawn distance, goal side first, over which the chain's points lie
     within ``clearance`` [m] of an infeasible cell centre; spans shorter than ``min_span`` are left
     out (a chain grazing a corner)."""
     if not clearance > 0:
         raise ValueError(f"clearance must be > 0 m, got {clearance}")
-    r = solved.tile.resolution
-    dist = distance_transform_edt(solved.feasible) * r
-    points, arc = solved.chain.points, solved.chain.arclength
-    total = float(arc[-1])
-    if total <= 0:
+    if solved.chain.length <= 0:
         return []
-    d = (total - arc.astype(np.float64)) / total
-    h, w = dist.shape
-    ix = np.clip(np.floor(points[:, 0].astype(np.float64) / r).astype(int), 0, w - 1)
-    iy = np.clip(np.floor(points[:, 1].astype(np.float64) / r).astype(int), 0, h - 1)
+    dist = distance_transform_edt(solved.feasible) * solved.tile.resolution
+    d = spawn_distance(solved)
+    ix, iy = solved.tile.cell_of(solved.chain.points)
     narrow = dist[iy, ix] < clearance
     spans: list[tuple[float, float]] = []
     k = 0
@@ -85,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
     result: dict[str, list[dict]] = {}
     for (family, seed), solved in zip(req, tiles, strict=True):
         spans = narrow_spans(solved, a.clearance)
-        length = float(solved.chain.arclength[-1])
+        length = solved.chain.length
         result.setdefault(family, []).append(
             {"layout": seed, "chain_length": length, "phi_spawn": solved.phi_spawn, "spans": spans}
         )

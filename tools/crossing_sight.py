@@ -28,43 +28,42 @@ import numpy as np
 import torch
 
 from leap import constants as C
+from leap.backends.numpy.belief import world_cell
 from leap.learn.env import TilePool
-from leap.learn.evaluate.episodes import PinnedNavEnv
+from leap.learn.evaluate.episodes import PinnedNavEnv, run_batch
 from leap.learn.evaluate.runs import load_policy_run
 from leap.terrain.cache import load_or_solve_many
 
 
-def _narrow_spans():
+def _load_chain_narrows():
     path = Path(__file__).resolve().parent / "chain_narrows.py"
     spec = importlib.util.spec_from_file_location("chain_narrows", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    return mod.narrow_spans
+    return mod
+
+
+chain_narrows = _load_chain_narrows()
 
 
 def crossing_points(solved, clearance: float) -> tuple[np.ndarray, np.ndarray] | None:
     """The chain points (K, 2) over the first narrow span from the goal and the span's outer end (2,),
     or None when the chain has no narrow span."""
-    spans = _narrow_spans()(solved, clearance)
+    spans = chain_narrows.narrow_spans(solved, clearance)
     if not spans:
         return None
     lo, hi = spans[0]
-    arc = solved.chain.arclength.astype(np.float64)
-    d = (arc[-1] - arc) / arc[-1]
+    d = chain_narrows.spawn_distance(solved)
     on = (d >= lo) & (d <= hi)
-    end = solved.chain.points[np.argmin(np.abs(d - hi))]
-    return solved.chain.points[on].astype(np.float64), np.asarray(end, np.float64)
+    return solved.chain.points[on].astype(np.float64), solved.chain.at_difficulty(hi).astype(np.float64)
 
 
 def _evidence(state, env_index: int, points: np.ndarray, resolution: float) -> float:
     """The largest decayed count n of the stored belief cells holding ``points`` (0 off the grid)."""
-    stats = state.stats[env_index, 0]
-    stats = stats.detach().cpu().numpy() if isinstance(stats, torch.Tensor) else np.asarray(stats)
-    origin = state.origin[env_index]
-    origin = origin.detach().cpu().numpy() if isinstance(origin, torch.Tensor) else np.asarray(origin)
-    cells = np.floor(points / resolution).astype(np.int64) - origin.astype(np.int64)
-    size = stats.shape[-1]
-    inside = ((cells >= 0) & (cells < size)).all(axis=1)
+    stats = np.asarray(torch.as_tensor(state.stats[env_index, 0]).cpu())
+    origin = np.asarray(torch.as_tensor(state.origin[env_index]).cpu(), np.int64)
+    cells = world_cell(points, resolution) - origin
+    inside = ((cells >= 0) & (cells < stats.shape[-1])).all(axis=1)
     if not inside.any():
         return 0.0
     return float(stats[cells[inside, 1], cells[inside, 0]].max())
@@ -91,14 +90,11 @@ def crossing_sight(
     pool = TilePool.from_tiles(tiles, backend=backend)
     rows = [(k, e) for k in range(layouts) for e in range(episodes)]
     n = len(rows)
-    crossings = [crossing_points(tiles[k], clearance) for k, _ in rows]
+    by_layout = [crossing_points(t, clearance) for t in tiles]
+    crossings = [by_layout[k] for k, _ in rows]
     cfg = replace(run.env, num_envs=n, initial_difficulty=difficulty, curriculum_step=0.0)
     env = PinnedNavEnv(cfg, pool, pinned=torch.tensor([k for k, _ in rows]), device="cpu", seed=eval_seed)
     env.curriculum.load_state_dict({"difficulty": torch.full((n,), float(difficulty)), "step": 0.0})
-    ctrl = run.make_controller()
-    obs = env.reset()
-    running = torch.ones(n, dtype=torch.bool)
-    ctrl.reset(env, running.clone())
     rec = [
         {
             "layout": req[k][1],
@@ -110,37 +106,36 @@ def crossing_sight(
         }
         for j, (k, e) in enumerate(rows)
     ]
-    steps = 0
+    step = [0]
+
+    def watch(env, running: torch.Tensor) -> None:  # before every control step
+        xy = env.xy.numpy().astype(np.float64)
+        for j in running.nonzero()[:, 0].tolist():
+            if crossings[j] is None:
+                continue
+            pts, end = crossings[j]
+            r = rec[j]
+            r["closest_to_crossing_end"] = min(r["closest_to_crossing_end"], float(np.hypot(*(xy[j] - end))))
+            for name, scale in (("fine", C.FINE), ("coarse", C.COARSE)):
+                key = f"first_seen_{name}"
+                if r[key] is None and _evidence(env.beliefs[name], j, pts, scale.resolution) >= seen:
+                    r[key] = step[0]
+        step[0] += 1
+
     with torch.no_grad():
-        while bool(running.any()):
-            xy = env.xy.numpy().astype(np.float64)
-            for j in running.nonzero()[:, 0].tolist():
-                if crossings[j] is None:
-                    continue
-                pts, end = crossings[j]
-                r = rec[j]
-                r["closest_to_crossing_end"] = min(
-                    r["closest_to_crossing_end"], float(np.hypot(*(xy[j] - end)))
-                )
-                for name, scale in (("fine", C.FINE), ("coarse", C.COARSE)):
-                    key = f"first_seen_{name}"
-                    if r[key] is None and _evidence(env.beliefs[name], j, pts, scale.resolution) >= seen:
-                        r[key] = steps
-            obs, _, _, _, info = env.step(ctrl.act(env, obs))
-            steps += 1
-            done = info["done"] & running
-            capped = max_steps is not None and steps >= max_steps
-            for j in (running if capped else done).nonzero()[:, 0].tolist():
-                end_xy = (env.end_xy[j] if bool(done[j]) else env.xy[j]).numpy().astype(np.float64)
-                outcome = (
-                    "success" if bool(info["success"][j]) else "fall" if bool(info["fall"][j]) else "timeout"
-                )
-                rec[j]["outcome"] = outcome if bool(done[j]) else "timeout"
-                rec[j]["steps"] = steps
-                if crossings[j] is not None:
-                    rec[j]["end_to_crossing_end"] = float(np.hypot(*(end_xy - crossings[j][1])))
-            running &= ~(running if capped else done)
-            ctrl.reset(env, info["done"])
+        outcomes = run_batch(
+            run,
+            env,
+            run.make_controller(),
+            [(family, req[k][1], e) for k, e in rows],
+            difficulty=[float(difficulty)] * n,
+            max_steps=max_steps,
+            on_step=watch,
+        )
+    for r, o, crossing in zip(rec, outcomes, crossings, strict=True):
+        r["outcome"], r["steps"] = o["outcome"], o["steps"]
+        if crossing is not None:
+            r["end_to_crossing_end"] = float(np.hypot(*(np.asarray(o["end_xy"]) - crossing[1])))
     return rec
 
 

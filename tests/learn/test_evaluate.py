@@ -204,6 +204,33 @@ def test_run_episodes_outcomes_and_cap():
     assert all(o["timeout"] and o["capped"] and o["steps"] == 3 and o["time_to_goal"] is None for o in out)
 
 
+def test_run_batch_calls_on_step_before_every_step_with_the_running_rows():
+    """``on_step(env, running)`` sees the reset's state first and then each step's, with a mask of the
+    rows still running (all of them until an episode ends)."""
+    from leap.learn.evaluate.episodes import PinnedNavEnv, run_batch
+
+    cfg = ev.EvalConfig(**TINY)
+    run = ev.planner_runs(["passive"], [0], camera=(8, 6))[0]
+    tiles = ev.load_heldout_tiles(cfg.families, 1, resolution=0.1)
+    pool = TilePool.from_tiles(tiles, backend="numpy")
+    env = PinnedNavEnv(
+        replace(run.env, num_envs=2, initial_difficulty=0.5), pool, pinned=torch.zeros(2, dtype=torch.int64)
+    )
+    seen = []
+    out = run_batch(
+        run,
+        env,
+        run.make_controller(),
+        [(cfg.families[0], tiles[0].tile.seed, e) for e in range(2)],
+        difficulty=[0.5, 0.5],
+        max_steps=3,
+        on_step=lambda e, running: seen.append((e.t.clone(), running.clone())),
+    )
+    assert len(out) == 2 and len(seen) == 3
+    assert all(bool(m.all()) for _, m in seen)  # no episode ends within 3 steps at d = 0.5
+    assert [t.tolist() for t, _ in seen] == [[0, 0], [1, 1], [2, 2]]  # the reset's state, then each step's
+
+
 def test_two_runs_give_identical_tables_and_json(tmp_path):
     """Same seeds ⇒ identical table, JSON and outcomes; a different eval seed changes the episodes."""
     cfg = ev.EvalConfig(**{**TINY, "families": ("decoys",), "layouts": 1, "robustness": (0.2,)})

@@ -27,6 +27,18 @@ def decoys_tile(tmp_path_factory):
     )
 
 
+def _tool(name: str):
+    """The module of ``tools/<name>.py`` (the tools are scripts, not a package)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "tools" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(f"{name}_tool", path)
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    return tool
+
+
 def test_inverse_squash_round_trips_commands():
     """squash(inverse_squash(c)) == c inside the ranges; out-of-range commands saturate finitely."""
     c = torch.tensor([[0.6, 0.0, 0.0, 0.0], [1.2, -1.0, 0.45, -0.8], [-0.2, 1.4, -0.89, 0.3]])
@@ -121,14 +133,8 @@ def test_active_gaze_looks_toward_the_path(decoys_tile):
 def test_planner_noise_tool_reports_outcome_shares(tmp_path, monkeypatch):
     """tools/planner_noise.py: one episode per row, shares that sum to one per σ, and the noiseless
     planner reaches a near goal."""
-    import importlib.util
-    from pathlib import Path
-
     monkeypatch.setenv("LEAP_CACHE_DIR", str(tmp_path / "tiles"))
-    path = Path(__file__).resolve().parents[2] / "tools" / "planner_noise.py"
-    spec = importlib.util.spec_from_file_location("planner_noise_tool", path)
-    tool = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(tool)
+    tool = _tool("planner_noise")
     shares = tool.noisy_planner_outcomes("bridges", 0.1, [0.0, 1.0], 1, 2, resolution=0.1, backend="numpy")
     assert sorted(shares) == [0.0, 1.0]
     for v in shares.values():
@@ -142,16 +148,10 @@ def test_chain_narrows_tool_finds_both_moat_crossings_of_islands(tmp_path, monke
     """tools/chain_narrows.py: an islands chain runs over two narrow planks, one near the goal and
     one near the spawn (docs/training.md, "Where the curricula stop"); a wide clearance makes the
     whole chain one span and a bad clearance is refused."""
-    import importlib.util
-    from pathlib import Path
-
     from leap.terrain.cache import load_or_solve
 
     monkeypatch.setenv("LEAP_CACHE_DIR", str(tmp_path / "tiles"))
-    path = Path(__file__).resolve().parents[2] / "tools" / "chain_narrows.py"
-    spec = importlib.util.spec_from_file_location("chain_narrows_tool", path)
-    tool = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(tool)
+    tool = _tool("chain_narrows")
     solved = load_or_solve("islands", 0, resolution=0.1, backend="numpy")
     spans = tool.narrow_spans(solved, 0.25)  # at 0.1 m the distances come in steps of 0.1 m
     assert len(spans) == 2
@@ -168,14 +168,8 @@ def test_crossing_sight_tool_records_each_episode(tmp_path, monkeypatch):
     """tools/crossing_sight.py: one record per episode with its outcome, the closest approach to the
     crossing's outer end, and whether the plank entered either belief map; a capped episode is a
     timeout; bad arguments are refused."""
-    import importlib.util
-    from pathlib import Path
-
     monkeypatch.setenv("LEAP_CACHE_DIR", str(tmp_path / "tiles"))
-    path = Path(__file__).resolve().parents[2] / "tools" / "crossing_sight.py"
-    spec = importlib.util.spec_from_file_location("crossing_sight_tool", path)
-    tool = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(tool)
+    tool = _tool("crossing_sight")
     records = tool.crossing_sight(
         "shipped:active", "islands", 0.12, 1, 2, seed_offset=0, clearance=0.25, backend="numpy", max_steps=3
     )
@@ -193,15 +187,9 @@ def test_crossing_sight_tool_records_each_episode(tmp_path, monkeypatch):
 def test_crossing_sight_reads_the_stored_cell_of_each_point():
     """The evidence of a set of points is the largest decayed count n of the stored cells holding
     them (world cell floor(p / r) minus the grid's origin); points off the grid read 0."""
-    import importlib.util
-    from pathlib import Path
-
     from leap.api import BeliefState
 
-    path = Path(__file__).resolve().parents[2] / "tools" / "crossing_sight.py"
-    spec = importlib.util.spec_from_file_location("crossing_sight_tool", path)
-    tool = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(tool)
+    tool = _tool("crossing_sight")
     stats = torch.zeros(2, 5, 48, 48)
     stats[1, 0, 7, 3] = 0.8  # env 1, row iy = 7, column ix = 3 (n, channel 0)
     stats[1, 1, 7, 3] = 5.0  # S1 is not evidence

@@ -311,6 +311,7 @@ def run_batch(
     traces: dict[int, EpisodeTrace] | None = None,
     trace_maps: set[int] | frozenset[int] = frozenset(),
     on_finish: Callable[[dict, int], None] | None = None,
+    on_step: Callable[[NavEnv, torch.Tensor], None] | None = None,
 ) -> list[dict]:
     """The episode loop of one batch: reset ``env``, step it with ``ctrl`` until every row's episode
     has ended (or ``max_steps``), and record each episode's outcome as it finishes.
@@ -333,6 +334,9 @@ def run_batch(
         trace_maps: Rows (of ``traces``) whose belief maps are recorded too.
         on_finish: Called as ``on_finish(outcome, row)`` when a row's episode finishes, before the
             next step (e.g. to add keys that only the environment knows then).
+        on_step: Called as ``on_step(env, running)`` before every control step, the reset's
+            included, with the (N,) bool mask of the rows whose episode is still running (e.g. to
+            read the environment's state as the agent acts on it).
 
     Returns:
         One outcome dict per row (:func:`outcome_record`), in row order.
@@ -348,6 +352,8 @@ def run_batch(
     while bool(running.any()):
         if gaze is not None:
             gaze.add(env.pan[running], env.tilt[running])
+        if on_step is not None:
+            on_step(env, running)
         for j, tr in traces.items():
             if bool(running[j]):
                 _record_step(tr, env, obs, j, maps=j in trace_maps)
