@@ -35,7 +35,7 @@
 # paper's 64 · 4096 / 64), TOTAL_STEPS (40 M) budget, TILE_SEEDS (0-39: 200 tiles), validation every
 # VALIDATE_EVERY (10) iterations at d = 0.3 / 0.6 / 1.0 with VAL_EPISODES (64) episodes per d and mode.
 # CHECKPOINT_EVERY (10) iterations each arm writes its compact checkpoint (≈ 9 MB), so a slice
-# killed at a call's limit loses at most that many iterations.
+# killed at a job's time limit loses at most that many iterations.
 # EXTRA_FLAGS go to every arm's leap-train (e.g. --no-validation-sampled: validate the mean action only).
 # Run from the repository root with leap importable and Warp installed.
 set -uo pipefail
